@@ -1,0 +1,3 @@
+from seamgpt.cli import main
+
+raise SystemExit(main())
