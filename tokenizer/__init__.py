@@ -1,1 +1,33 @@
+"""Seams <-> token sequences, and the point condition the model reads."""
 
+from tokenizer.points import PointCondition, sample_point_condition, sample_points
+from tokenizer.tokens import (
+    AXIS_ORDER,
+    BOS,
+    EOS,
+    N_BINS,
+    PAD,
+    TOKENS_PER_SEGMENT,
+    TOKENS_PER_VERTEX,
+    VOCAB_SIZE,
+    Normalization,
+    TokenizedSeams,
+    canonical_segments,
+    decode,
+    dequantize,
+    detokenize,
+    encode,
+    fit_normalization,
+    quantize,
+    segment_windows,
+    tokenize_mesh,
+    tokenize_segments,
+)
+
+__all__ = [
+    "AXIS_ORDER", "BOS", "EOS", "N_BINS", "PAD", "TOKENS_PER_SEGMENT", "TOKENS_PER_VERTEX",
+    "VOCAB_SIZE", "Normalization", "PointCondition", "TokenizedSeams", "canonical_segments",
+    "decode", "dequantize", "detokenize", "encode", "fit_normalization", "quantize",
+    "sample_point_condition", "sample_points", "segment_windows", "tokenize_mesh",
+    "tokenize_segments",
+]

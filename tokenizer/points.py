@@ -1,0 +1,116 @@
+"""The point condition: points sampled on a mesh's vertices and along its edges.
+
+DESIGN.md "Point condition": 61,440 points, 30,720 on vertices (repeat-oversampled when the
+mesh has fewer, a random subset when it has more) and 30,720 along edges (per-edge count
+proportional to length), each with a normal and a vertex/edge flag. Seeded, deterministic.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+N_VERTEX_POINTS = 30_720
+N_EDGE_POINTS = 30_720
+
+
+@dataclass(frozen=True)
+class PointCondition:
+    points: np.ndarray  # (N, 3) float32
+    normals: np.ndarray  # (N, 3) float32
+    is_vertex: np.ndarray  # (N,) bool
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def as_array(self) -> np.ndarray:
+        """(N, 7) float32: xyz, normal, vertex flag (1 on vertices, 0 on edges)."""
+        return np.concatenate(
+            [self.points, self.normals, self.is_vertex[:, None].astype(np.float32)], axis=1
+        ).astype(np.float32)
+
+
+def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    tri = vertices[faces]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    acc = np.zeros_like(vertices)
+    for c in range(3):
+        np.add.at(acc, faces[:, c], n)
+    norm = np.linalg.norm(acc, axis=1, keepdims=True)
+    return np.divide(acc, norm, out=np.zeros_like(acc), where=norm > 0)
+
+
+def _unique_edges(faces: np.ndarray) -> np.ndarray:
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    e.sort(axis=1)
+    return np.unique(e, axis=0) if len(e) else e.reshape(0, 2)
+
+
+def sample_points(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    n_vertex: int = N_VERTEX_POINTS,
+    n_edge: int = N_EDGE_POINTS,
+    seed: int | np.random.Generator = 0,
+    *,
+    edges: np.ndarray | None = None,
+    vertex_normals: np.ndarray | None = None,
+) -> PointCondition:
+    """Sample the point condition.
+
+    vertices : (V, 3) float   faces : (F, 3) int
+    edges    : (E, 2) int, optional (unique edges; computed from faces when absent)
+    returns PointCondition with n_vertex + n_edge points: vertex points first, then edge points.
+    """
+    if n_vertex < 0 or n_edge < 0:
+        raise ValueError("point counts must be non-negative")
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if len(v) == 0 or len(f) == 0:
+        raise ValueError("cannot sample points on a mesh without faces")
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    vn = _vertex_normals(v, f) if vertex_normals is None else np.asarray(vertex_normals, np.float64)
+    e = _unique_edges(f) if edges is None else np.asarray(edges, dtype=np.int64)
+
+    # vertices: every vertex at least once when there is room, then repeats
+    if n_vertex >= len(v):
+        extra = rng.integers(0, len(v), n_vertex - len(v))
+        vid = np.concatenate([np.arange(len(v)), extra])
+    else:
+        vid = rng.choice(len(v), n_vertex, replace=False)
+    # edges: counts proportional to length (systematic sampling of the length CDF keeps the
+    # allocation within one point of proportional), positions uniform along each edge
+    length = np.linalg.norm(v[e[:, 1]] - v[e[:, 0]], axis=1)
+    total = length.sum()
+    if n_edge and total > 0:
+        cdf = np.cumsum(length) / total
+        u = (rng.random() + np.arange(n_edge)) / n_edge
+        eid = np.minimum(np.searchsorted(cdf, u, side="right"), len(e) - 1)
+    else:
+        eid = rng.integers(0, len(e), n_edge)
+    t = rng.random(n_edge)[:, None]
+    a, b = e[eid, 0], e[eid, 1]
+    ep = v[a] * (1 - t) + v[b] * t
+    en = vn[a] * (1 - t) + vn[b] * t
+    norm = np.linalg.norm(en, axis=1, keepdims=True)
+    en = np.divide(en, norm, out=np.zeros_like(en), where=norm > 0)
+    points = np.concatenate([v[vid], ep]).astype(np.float32)
+    normals = np.concatenate([vn[vid], en]).astype(np.float32)
+    is_vertex = np.concatenate([np.ones(len(vid), bool), np.zeros(n_edge, bool)])
+    return PointCondition(points, normals, is_vertex)
+
+
+def sample_point_condition(
+    mesh,
+    n_vertex: int = N_VERTEX_POINTS,
+    n_edge: int = N_EDGE_POINTS,
+    seed: int | np.random.Generator = 0,
+    normalization=None,
+) -> PointCondition:
+    """Point condition of a seam_extract.Mesh, in the normalised frame if one is given."""
+    v = mesh.vertices if normalization is None else normalization.apply(mesh.vertices)
+    return sample_points(
+        v, mesh.faces, n_vertex, n_edge, seed,
+        edges=mesh.topology.edges, vertex_normals=mesh.vertex_normals,
+    )
