@@ -1,0 +1,262 @@
+"""UV filters: missing UVs, palette UVs, random (fragmented) UVs, overlapping UVs.
+
+    python -m pytest tests/test_filters.py -q
+
+Glossary (seamgpt/__init__.py): a seam edge is an interior edge whose faces disagree on the UV
+of either endpoint; an island is a set of faces joined across non-seam edges; R = seam
+segments / vertices.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from filters.base import OK, FilterConfig, FilterResult
+from seam_extract.mesh import Mesh
+from seam_extract.seams import seam_edge_mask, uv_islands
+
+
+@dataclass(eq=False)
+class MeshFacts:
+    """Per-mesh quantities several filters share, computed once and lazily."""
+
+    mesh: Mesh
+
+    @cached_property
+    def uv_valid(self) -> np.ndarray:
+        """(F,) bool: faces whose three corner UVs are finite."""
+        if self.mesh.corner_uv is None:
+            return np.zeros(self.mesh.n_faces, dtype=bool)
+        return np.isfinite(self.mesh.corner_uv).all(axis=(1, 2))
+
+    @cached_property
+    def uv_signed_area(self) -> np.ndarray:
+        """(F,) float64 signed UV area (NaN where UVs are missing)."""
+        if self.mesh.corner_uv is None:
+            return np.full(self.mesh.n_faces, np.nan)
+        uv = self.mesh.corner_uv.astype(np.float64)
+        a, b = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+        return 0.5 * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+
+    @cached_property
+    def uv_zero_area(self) -> np.ndarray:
+        """(F,) bool: valid-UV faces whose UV triangle has (numerically) zero area."""
+        area = np.abs(self.uv_signed_area)
+        valid = self.uv_valid
+        if not valid.any():
+            return np.zeros(self.mesh.n_faces, dtype=bool)
+        uv = self.mesh.corner_uv[valid].reshape(-1, 2).astype(np.float64)
+        span = float(np.max(uv.max(0) - uv.min(0)))
+        # relative to the UV extent: a palette texel is a point or a line at any scale
+        eps = 1e-12 + 1e-10 * span * span
+        return valid & ~(area > eps)
+
+    @cached_property
+    def seam_mask(self) -> np.ndarray:
+        return seam_edge_mask(self.mesh)
+
+    @cached_property
+    def islands(self) -> np.ndarray:
+        return uv_islands(self.mesh)
+
+    @cached_property
+    def n_islands(self) -> int:
+        return int(self.islands.max() + 1) if len(self.islands) else 0
+
+
+def _disabled(cfg: FilterConfig, reason: str, group: str) -> bool:
+    return reason in cfg.disabled or group in cfg.disabled
+
+
+def no_uv(mesh: Mesh, cfg: FilterConfig, facts: MeshFacts | None = None) -> FilterResult:
+    """Reject meshes without UVs, or with too many faces lacking them."""
+    facts = facts or MeshFacts(mesh)
+    missing = 1.0 - float(facts.uv_valid.mean()) if mesh.n_faces else 1.0
+    m = {"has_uv": bool(mesh.has_uv), "uv_missing_frac": missing}
+    bad = (not mesh.has_uv) or missing > cfg.max_missing_uv_frac
+    if bad and not _disabled(cfg, "no_uv", "uv"):
+        return FilterResult(False, "no_uv", m)
+    return FilterResult(True, OK, m)
+
+
+def palette_uv(mesh: Mesh, cfg: FilterConfig, facts: MeshFacts | None = None) -> FilterResult:
+    """Reject palette/colormap UVs: most UV triangles have zero area (each face samples one texel)."""
+    facts = facts or MeshFacts(mesh)
+    valid = facts.uv_valid
+    frac = float(facts.uv_zero_area[valid].mean()) if valid.any() else 1.0
+    uv = mesh.corner_uv[valid] if mesh.has_uv else np.zeros((0, 3, 2), np.float32)
+    outside = float((((uv < -1e-4) | (uv > 1 + 1e-4)).any(axis=(1, 2))).mean()) if len(uv) else 0.0
+    m = {"uv_zero_area_frac": frac, "uv_outside_unit_frac": outside}
+    if frac > cfg.max_zero_area_uv_frac and not _disabled(cfg, "palette_uv", "uv"):
+        return FilterResult(False, "palette_uv", m)
+    return FilterResult(True, OK, m)
+
+
+def seam_structure(mesh: Mesh, facts: MeshFacts) -> dict:
+    """Seam metrics: seam edges, R, junction fraction, and how much seams follow creases.
+
+    seam_junction_frac : seam vertices where 3+ seam edges meet / seam vertices. Artist seams
+        are mostly chains (degree 2); a per-triangle atlas makes every vertex a junction.
+    seam_dihedral_ratio : mean dihedral angle on seam edges / mean on all manifold edges.
+        Artists cut along creases where they can (> 1); cuts that ignore the geometry sit near 1.
+    """
+    topo = mesh.topology
+    mask = facts.seam_mask
+    n_seam = int(mask.sum())
+    deg = np.bincount(topo.edges[mask].reshape(-1), minlength=mesh.n_vertices) if n_seam else np.zeros(0)
+    seam_v = int((deg > 0).sum()) if n_seam else 0
+    junction = float((deg >= 3).sum() / seam_v) if seam_v else 0.0
+    e, fa, fb = topo.manifold_pairs()
+    ratio = 1.0
+    if len(e) and n_seam:
+        n = mesh.face_normals
+        cos = np.clip(np.einsum("ij,ij->i", n[fa], n[fb]), -1.0, 1.0)
+        ang = np.arccos(cos)
+        on_seam = mask[e]
+        mean_all = float(ang.mean())
+        if on_seam.any() and mean_all > 1e-9:
+            ratio = float(ang[on_seam].mean() / mean_all)
+    return {
+        "seam_edges": n_seam,
+        "R": n_seam / mesh.n_vertices if mesh.n_vertices else 0.0,
+        "seam_junction_frac": junction,
+        "seam_dihedral_ratio": ratio,
+    }
+
+
+def random_uv(mesh: Mesh, cfg: FilterConfig, facts: MeshFacts | None = None) -> FilterResult:
+    """Reject fragmented, random-looking atlases: many islands per face, single-triangle
+    islands, R outside the configured band, seams made of junctions rather than chains."""
+    facts = facts or MeshFacts(mesh)
+    n_isl = facts.n_islands
+    sizes = np.bincount(facts.islands) if n_isl else np.zeros(0, np.int64)
+    m = {
+        "islands": n_isl,
+        "islands_per_face": n_isl / mesh.n_faces if mesh.n_faces else 0.0,
+        "single_tri_island_frac": float((sizes == 1).mean()) if n_isl else 0.0,
+        **seam_structure(mesh, facts),
+    }
+    lo, hi = cfg.r_band
+    bad = (
+        m["islands_per_face"] > cfg.max_islands_per_face
+        or m["single_tri_island_frac"] > cfg.max_single_tri_island_frac
+        or not lo <= m["R"] <= hi
+        or m["seam_junction_frac"] > cfg.max_seam_junction_frac
+    )
+    if bad and not _disabled(cfg, "random_uv", "uv"):
+        return FilterResult(False, "random_uv", m)
+    return FilterResult(True, OK, m)
+
+
+def _raster_cells(tri: np.ndarray, res: int, max_samples: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Cells of a square grid over the UVs whose centres fall strictly inside each triangle.
+
+    tri : (T, 3, 2) float64 UV triangles (non-degenerate)
+    returns (triangle index (K,) int64, cell index (K,) int64, cells along the longer side).
+    The grid is coarsened until the candidate (triangle, cell) pairs fit in max_samples.
+    """
+    lo = tri.reshape(-1, 2).min(0)
+    span = float(np.max(tri.reshape(-1, 2).max(0) - lo))
+    span = span if span > 0 else 1.0
+    while True:
+        p = (tri - lo) / span * res  # cell units
+        # sample positions = cell centre + a tiny irrational offset, so that a sample never lies
+        # exactly on an edge two neighbouring triangles share (it would count for both or neither)
+        off = 0.5 + 1e-6 * np.pi
+        x0 = np.ceil(p[..., 0].min(1) - off).astype(np.int64)
+        x1 = np.floor(p[..., 0].max(1) - off).astype(np.int64)
+        y0 = np.ceil(p[..., 1].min(1) - off).astype(np.int64)
+        y1 = np.floor(p[..., 1].max(1) - off).astype(np.int64)
+        w = np.maximum(x1 - x0 + 1, 0)
+        h = np.maximum(y1 - y0 + 1, 0)
+        n = w * h
+        total = int(n.sum())
+        if total <= max_samples or res <= 8:
+            break
+        res = max(8, int(res * np.sqrt(max_samples / total) * 0.9))
+    t = np.repeat(np.arange(len(tri)), n)
+    k = np.arange(total) - np.repeat(np.cumsum(n) - n, n)
+    cx = x0[t] + k % np.maximum(w[t], 1)
+    cy = y0[t] + k // np.maximum(w[t], 1)
+    sx, sy = cx + off, cy + off
+    pt = p[t]  # (K, 3, 2)
+    inside = np.ones(total, dtype=bool)
+    area = (pt[:, 1, 0] - pt[:, 0, 0]) * (pt[:, 2, 1] - pt[:, 0, 1]) - (pt[:, 1, 1] - pt[:, 0, 1]) * (pt[:, 2, 0] - pt[:, 0, 0])
+    sign = np.sign(area)
+    for i in range(3):
+        a, b = pt[:, i], pt[:, (i + 1) % 3]
+        edge = (b[:, 0] - a[:, 0]) * (sy - a[:, 1]) - (b[:, 1] - a[:, 1]) * (sx - a[:, 0])
+        inside &= edge * sign > 0
+    width = res + 2
+    return t[inside], (cy[inside] + 1) * width + (cx[inside] + 1), res
+
+
+def uv_overlap_metrics(
+    corner_uv: np.ndarray, islands: np.ndarray, res: int = 256, max_samples: int = 4_000_000
+) -> dict:
+    """Coverage of the UV plane by the UV triangles, by rasterisation.
+
+    corner_uv : (T, 3, 2) float UVs of non-degenerate triangles
+    islands   : (T,) int64 island label of each triangle
+    uv_overlap_frac       : cells covered more than once / cells covered (within or across islands)
+    uv_cross_overlap_frac : cells covered by two or more islands / cells covered
+    uv_self_overlap_frac  : cells covered twice by one island (folds) / cells covered
+    stacked_islands       : islands with more than half of their cells also under another island
+                            (stacked or mirrored copies)
+    mirrored_islands      : islands whose UV orientation is opposite to the mesh's majority
+    """
+    out = {
+        "uv_overlap_frac": 0.0,
+        "uv_cross_overlap_frac": 0.0,
+        "uv_self_overlap_frac": 0.0,
+        "stacked_islands": 0,
+        "mirrored_islands": 0,
+        "overlap_resolution": 0,
+    }
+    if not len(corner_uv):
+        return out
+    tri = np.asarray(corner_uv, dtype=np.float64)
+    t, cell, res_used = _raster_cells(tri, res, max_samples)
+    out["overlap_resolution"] = int(res_used)
+    a, b = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    signed = 0.5 * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+    isl_area = np.bincount(islands, weights=signed)
+    majority = np.sign(isl_area.sum()) or 1.0
+    out["mirrored_islands"] = int((np.sign(isl_area) == -majority).sum())
+    if not len(cell):
+        return out
+    _, cover = np.unique(cell, return_counts=True)
+    n_cov = len(cover)
+    out["uv_overlap_frac"] = float((cover > 1).sum() / n_cov)
+    isl = islands[t]
+    pair = np.stack([cell, isl], 1)
+    upair, pair_count = np.unique(pair, axis=0, return_counts=True)
+    cells_u, isl_per_cell = np.unique(upair[:, 0], return_counts=True)
+    out["uv_cross_overlap_frac"] = float((isl_per_cell > 1).sum() / n_cov)
+    out["uv_self_overlap_frac"] = float(len(np.unique(upair[pair_count > 1, 0])) / n_cov)
+    # islands mostly lying under some other island
+    shared_cell = np.isin(upair[:, 0], cells_u[isl_per_cell > 1])
+    n_isl = int(islands.max()) + 1
+    own = np.bincount(upair[:, 1], minlength=n_isl)
+    shared = np.bincount(upair[shared_cell, 1], minlength=n_isl)
+    out["stacked_islands"] = int(((own > 0) & (shared > 0.5 * own)).sum())
+    return out
+
+
+def overlapping_uv(mesh: Mesh, cfg: FilterConfig, facts: MeshFacts | None = None) -> FilterResult:
+    """Reject atlases where too much UV area is covered more than once (stacked, mirrored or
+    folded islands: one texel would colour two places of the surface)."""
+    facts = facts or MeshFacts(mesh)
+    use = facts.uv_valid & ~facts.uv_zero_area
+    if mesh.has_uv and use.any():
+        m = uv_overlap_metrics(
+            mesh.corner_uv[use], facts.islands[use], cfg.overlap_resolution, cfg.overlap_max_samples
+        )
+    else:
+        m = uv_overlap_metrics(np.zeros((0, 3, 2)), np.zeros(0, np.int64))
+    if m["uv_overlap_frac"] > cfg.max_overlap_frac and not _disabled(cfg, "overlapping_uv", "uv"):
+        return FilterResult(False, "overlapping_uv", m)
+    return FilterResult(True, OK, m)

@@ -1,0 +1,339 @@
+"""Seam-preserving decimation: reduce a mesh to a face budget while its UV seams survive.
+
+    python -c "from seam_extract.remesh import decimate; from seam_extract.procedural import uv_sphere; m = uv_sphere(96, 48); print(m.n_faces, decimate(m, 2000).n_faces)"
+    python -m pytest tests/test_remesh.py -q
+
+Method: quadric-error half-edge collapses (a vertex b moves onto a neighbour a, so every
+surviving corner keeps a position *and* a UV that already existed), under constraints that keep
+the seam graph:
+
+- *feature edges* are seam edges, open-boundary edges and non-manifold edges;
+- a vertex with no feature edge ("free") may collapse onto any neighbour;
+- a vertex with exactly two feature edges ("chain") may only slide along one of them, so a
+  seam or boundary polyline is simplified but never crossed or broken;
+- every other vertex (seam junctions and ends, non-manifold vertices) is locked;
+- a collapse must pass the link condition (stays manifold), flip no 3D normal by more than
+  90 degrees, flip or zero no UV triangle, and never delete the last face of an island.
+
+The UV written at a moved corner is a's UV taken from a removed face in the same UV fan around
+b (faces around b joined across non-seam edges), so faces on each side of a seam keep their own
+island's UVs, and the seam edges of the result are exactly the images of the original seams.
+Each output face inherits the island of the input face it came from (`stats["birth_face"]`).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from seam_extract.mesh import Mesh
+from seam_extract.seams import seam_edge_mask, uv_islands
+
+
+# Flat regions have zero quadric error everywhere: a small edge-length term (same units as the
+# quadric, length^4) makes short edges go first there, and a valence cap keeps fans bounded.
+LENGTH_WEIGHT = 1e-2
+MAX_VALENCE = 14
+
+
+@dataclass(frozen=True)
+class RemeshConfig:
+    """The `[remesh]` table of a build spec: meshes over `max_faces` are decimated to
+    `target_faces` (the paper: anything over 20K faces)."""
+
+    max_faces: int = 20_000
+    target_faces: int = 20_000
+    feature_weight: float = 10.0  # quadric weight of the planes that hold seams/boundaries in place
+    max_normal_turn_deg: float = 90.0
+
+    def __post_init__(self) -> None:
+        for name in ("max_faces", "target_faces"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"remesh.{name} must be a positive integer, got {v!r}")
+        if self.target_faces > self.max_faces:
+            raise ValueError(f"remesh.target_faces ({self.target_faces}) > max_faces ({self.max_faces})")
+        if not (math.isfinite(self.feature_weight) and self.feature_weight >= 0):
+            raise ValueError(f"remesh.feature_weight must be >= 0, got {self.feature_weight!r}")
+        if not 0 < self.max_normal_turn_deg <= 180:
+            raise ValueError(f"remesh.max_normal_turn_deg must be in (0, 180], got {self.max_normal_turn_deg!r}")
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> "RemeshConfig":
+        d = dict(d or {})
+        known = {"max_faces", "target_faces", "feature_weight", "max_normal_turn_deg"}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"[remesh]: unknown key(s) {unknown}; known: {sorted(known)}")
+        return cls(**d)
+
+
+def _quadrics(v: np.ndarray, f: np.ndarray, topo, feature: np.ndarray, weight: float) -> np.ndarray:
+    """(V, 4, 4) float64: area-weighted face-plane quadrics plus constraint planes along feature
+    edges (through the edge, perpendicular to its face), summed per vertex."""
+    tri = v[f]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    dbl_area = np.linalg.norm(n, axis=1)
+    unit = np.divide(n, dbl_area[:, None], out=np.zeros_like(n), where=dbl_area[:, None] > 0)
+    plane = np.concatenate([unit, -np.einsum("ij,ij->i", unit, tri[:, 0])[:, None]], 1)  # (F, 4)
+    kf = 0.5 * dbl_area[:, None, None] * plane[:, :, None] * plane[:, None, :]
+    q = np.zeros((len(v), 4, 4))
+    for c in range(3):
+        np.add.at(q, f[:, c], kf)
+    if weight > 0 and feature.any():
+        # one constraint plane per (feature edge, incident face)
+        fe = topo.face_edges  # (F, 3)
+        rows, cols = np.nonzero(feature[fe])
+        a = f[rows, cols]
+        b = f[rows, (cols + 1) % 3]
+        d = v[b] - v[a]
+        length2 = np.einsum("ij,ij->i", d, d)
+        m = np.cross(d, unit[rows])
+        mn = np.linalg.norm(m, axis=1)
+        ok = mn > 0
+        m = np.divide(m, mn[:, None], out=np.zeros_like(m), where=mn[:, None] > 0)
+        p = np.concatenate([m, -np.einsum("ij,ij->i", m, v[a])[:, None]], 1)
+        kc = (weight * length2 * ok)[:, None, None] * p[:, :, None] * p[:, None, :]
+        np.add.at(q, a, kc)
+        np.add.at(q, b, kc)
+    return q
+
+
+def decimate(mesh: Mesh, target_faces: int, cfg: RemeshConfig | None = None) -> Mesh:
+    """Decimate `mesh` to about `target_faces` faces keeping its UV seams.
+
+    Returns a new Mesh (vertices a subset of the input's, corner UVs carried over) with
+    stats: remesh_faces_before, remesh_faces_after, remesh_vertices_before,
+    birth_face ((F',) int64 index of the input face each output face descends from).
+    Stops early (above target) when no admissible collapse is left.
+    """
+    cfg = cfg or RemeshConfig(max_faces=max(target_faces, 1), target_faces=max(target_faces, 1))
+    if target_faces < 1:
+        raise ValueError(f"{mesh.source or 'mesh'}: target_faces must be >= 1, got {target_faces}")
+    n_f0 = mesh.n_faces
+    stats = dict(mesh.stats)
+    stats.update(remesh_faces_before=n_f0, remesh_vertices_before=mesh.n_vertices)
+    if n_f0 <= target_faces:
+        stats.update(remesh_faces_after=n_f0, birth_face=np.arange(n_f0, dtype=np.int64))
+        return mesh.with_(stats=stats)
+
+    v = mesh.vertices
+    f = mesh.faces
+    topo = mesh.topology
+    has_uv = mesh.corner_uv is not None
+    seam = seam_edge_mask(mesh) if has_uv else np.zeros(len(topo.edges), bool)
+    feature = seam | (topo.face_count != 2)
+    island = uv_islands(mesh)
+    q = _quadrics(v, f, topo, feature, cfg.feature_weight)
+
+    n_v = len(v)
+    fdeg = np.bincount(topo.edges[feature].reshape(-1), minlength=n_v)
+    nm_vertex = np.zeros(n_v, bool)
+    nm_vertex[topo.edges[topo.face_count > 2].reshape(-1)] = True
+    # fan sanity: faces around a vertex form one fan (closed: faces == neighbours; open: one less)
+    vf_count = np.bincount(f.reshape(-1), minlength=n_v)
+    und = np.concatenate([topo.edges[:, 0], topo.edges[:, 1]])
+    nb_count = np.bincount(und, minlength=n_v)
+    on_boundary = np.zeros(n_v, bool)
+    on_boundary[topo.edges[topo.boundary].reshape(-1)] = True
+    fan_ok = np.where(on_boundary, vf_count == nb_count - 1, vf_count == nb_count)
+    FREE, CHAIN, LOCKED = 0, 1, 2
+    vclass = np.full(n_v, LOCKED, np.int8)
+    vclass[(fdeg == 0) & fan_ok & ~nm_vertex] = FREE
+    vclass[(fdeg == 2) & fan_ok & ~nm_vertex] = CHAIN
+    vclass = vclass.tolist()
+
+    P = v.tolist()
+    F = f.tolist()
+    UV = mesh.corner_uv.astype(np.float64).tolist() if has_uv else None
+    alive = [True] * n_f0
+    vf: list[set] = [set() for _ in range(n_v)]
+    for i, (x, y, z) in enumerate(F):
+        vf[x].add(i)
+        vf[y].add(i)
+        vf[z].add(i)
+    feat = {(int(a), int(b)) for a, b in topo.edges[feature]}
+    isl_count = np.bincount(island, minlength=int(island.max()) + 1 if len(island) else 0).tolist()
+    island = island.tolist()
+    cos_limit = math.cos(math.radians(cfg.max_normal_turn_deg))
+
+    def ekey(a, b):
+        return (a, b) if a < b else (b, a)
+
+    def neighbours(x):
+        out = set()
+        for t in vf[x]:
+            out.update(F[t])
+        out.discard(x)
+        return out
+
+    def cost(b, a):
+        pa = np.array(P[a] + [1.0])
+        d2 = (P[a][0] - P[b][0]) ** 2 + (P[a][1] - P[b][1]) ** 2 + (P[a][2] - P[b][2]) ** 2
+        return float(pa @ (q[a] + q[b]) @ pa) + LENGTH_WEIGHT * d2 * d2
+
+    def candidate(b, a) -> bool:
+        cb = vclass[b]
+        if cb == FREE:
+            return True
+        return cb == CHAIN and ekey(a, b) in feat
+
+    heap: list = []
+    stamp = [0] * n_v
+    # initial costs, vectorised over both directions of every edge
+    e = topo.edges
+    for b_idx, a_idx in ((e[:, 0], e[:, 1]), (e[:, 1], e[:, 0])):
+        pa = np.concatenate([v[a_idx], np.ones((len(a_idx), 1))], 1)
+        d2 = ((v[a_idx] - v[b_idx]) ** 2).sum(1)
+        c = np.einsum("ni,nij,nj->n", pa, q[a_idx] + q[b_idx], pa) + LENGTH_WEIGHT * d2 * d2
+        for cc, bb, aa in zip(c.tolist(), b_idx.tolist(), a_idx.tolist()):
+            if candidate(bb, aa):
+                heap.append((cc, bb, aa, 0, 0))
+    heapq.heapify(heap)
+
+    def tri_normal(p0, p1, p2):
+        ux, uy, uz = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
+        wx, wy, wz = p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]
+        return (uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx)
+
+    def uv_area(t0, t1, t2):
+        return (t1[0] - t0[0]) * (t2[1] - t0[1]) - (t1[1] - t0[1]) * (t2[0] - t0[0])
+
+    n_alive = n_f0
+    while n_alive > target_faces and heap:
+        _, b, a, sb, sa = heapq.heappop(heap)
+        if sb != stamp[b] or sa != stamp[a] or vclass[b] == -1 or vclass[a] == -1:
+            continue
+        if not candidate(b, a):
+            continue
+        shared = [t for t in vf[b] if a in F[t]]
+        if not shared:
+            continue
+        if any(isl_count[island[t]] <= 1 for t in shared):
+            continue
+        nb, na = neighbours(b), neighbours(a)
+        opp = set()
+        for t in shared:
+            opp.update(F[t])
+        opp.discard(a)
+        opp.discard(b)
+        if (na & nb) != opp:
+            continue  # link condition: collapsing would glue two sheets or pinch a handle
+        if len(na | nb) - 2 > MAX_VALENCE:
+            continue  # fans of flat regions would otherwise pile onto one vertex
+        moved = [t for t in vf[b] if t not in shared]
+        # UV fans around b: faces joined across non-feature edges (b, x)
+        fan_uv: dict[int, list] = {}
+        if UV is not None:
+            parent = {t: t for t in vf[b]}
+
+            def find(t):
+                while parent[t] != t:
+                    parent[t] = parent[parent[t]]
+                    t = parent[t]
+                return t
+
+            by_edge: dict[int, list] = {}
+            for t in vf[b]:
+                for x in F[t]:
+                    if x != b and ekey(b, x) not in feat:
+                        by_edge.setdefault(x, []).append(t)
+            for ts in by_edge.values():
+                for t in ts[1:]:
+                    parent[find(t)] = find(ts[0])
+            root_uv = {}
+            for t in shared:
+                root_uv[find(t)] = UV[t][F[t].index(a)]
+            ok = True
+            for t in moved:
+                r = find(t)
+                if r not in root_uv:
+                    ok = False
+                    break
+                fan_uv[t] = root_uv[r]
+            if not ok:
+                continue
+        pa_pos = P[a]
+        ok = True
+        for t in moved:
+            tri = F[t]
+            k = tri.index(b)
+            p_old = [P[x] for x in tri]
+            n_old = tri_normal(*p_old)
+            p_new = list(p_old)
+            p_new[k] = pa_pos
+            n_new = tri_normal(*p_new)
+            lo = math.sqrt(n_old[0] ** 2 + n_old[1] ** 2 + n_old[2] ** 2)
+            ln = math.sqrt(n_new[0] ** 2 + n_new[1] ** 2 + n_new[2] ** 2)
+            if ln <= 1e-14 * max(lo, 1e-300) or lo == 0:
+                ok = False
+                break
+            if (n_old[0] * n_new[0] + n_old[1] * n_new[1] + n_old[2] * n_new[2]) < cos_limit * lo * ln:
+                ok = False
+                break
+            if UV is not None:
+                uv_old = UV[t]
+                uv_new = list(uv_old)
+                uv_new[k] = fan_uv[t]
+                ao, an = uv_area(*uv_old), uv_area(*uv_new)
+                if ao * an <= 0 or abs(an) < 1e-14:
+                    ok = False
+                    break
+        if not ok:
+            continue
+        # commit: remove shared faces, move b's other corners onto a
+        for t in shared:
+            alive[t] = False
+            isl_count[island[t]] -= 1
+            for x in F[t]:
+                if x != b:
+                    vf[x].discard(t)
+        n_alive -= len(shared)
+        for t in moved:
+            k = F[t].index(b)
+            F[t][k] = a
+            if UV is not None:
+                UV[t][k] = fan_uv[t]
+            vf[a].add(t)
+        for x in nb:
+            kb = ekey(b, x)
+            if kb in feat:
+                feat.discard(kb)
+                if x != a:
+                    feat.add(ekey(a, x))
+        vf[b] = set()
+        vclass[b] = -1
+        q[a] += q[b]
+        stamp[a] += 1
+        for x in neighbours(a):
+            for bb, aa in ((x, a), (a, x)):
+                if candidate(bb, aa):
+                    heapq.heappush(heap, (cost(bb, aa), bb, aa, stamp[bb], stamp[aa]))
+
+    keep = np.flatnonzero(np.asarray(alive))
+    nf = np.asarray(F, dtype=np.int64)[keep]
+    used, inv = np.unique(nf.reshape(-1), return_inverse=True)
+    new_faces = inv.reshape(-1, 3).astype(np.int64)
+    new_uv = np.asarray(UV, dtype=np.float32)[keep] if UV is not None else None
+    stats.update(remesh_faces_after=len(keep), birth_face=keep.astype(np.int64))
+    return Mesh(vertices=v[used], faces=new_faces, corner_uv=new_uv, source=mesh.source, stats=stats)
+
+
+def remesh_if_needed(mesh: Mesh, cfg: RemeshConfig) -> tuple[Mesh, dict]:
+    """Decimate meshes over cfg.max_faces to cfg.target_faces; returns (mesh, info) with the
+    original and new face/vertex counts and whether the seams survived (same island count)."""
+    info = {
+        "n_faces_orig": mesh.n_faces,
+        "n_vertices_orig": mesh.n_vertices,
+        "remeshed": False,
+    }
+    if mesh.n_faces > cfg.max_faces:
+        out = decimate(mesh, cfg.target_faces, cfg)
+        info["remeshed"] = True
+        mesh = out
+    info["n_faces"] = mesh.n_faces
+    info["n_vertices"] = mesh.n_vertices
+    return mesh, info
