@@ -5,6 +5,8 @@ This is the one mesh type of the project; every other package takes it.
     vertices  : (V, 3) float64   welded positions
     faces     : (F, 3) int64     indices into vertices, no degenerate faces
     corner_uv : (F, 3, 2) float32 | None   UV of each face corner (NaN where a part had none)
+    face_part : (F,) int32 | None   which input geometry (glTF primitive, OBJ object) each face
+                came from: UV islands never cross parts, since each has its own material/texture
 """
 
 from __future__ import annotations
@@ -104,6 +106,7 @@ class Mesh:
     corner_uv: np.ndarray | None = None
     source: str = ""
     stats: dict = field(default_factory=dict)
+    face_part: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         v = np.ascontiguousarray(self.vertices, dtype=np.float64)
@@ -123,6 +126,11 @@ class Mesh:
                     f"{self.source or 'mesh'}: corner_uv must be {(len(f), 3, 2)}, got {uv.shape}"
                 )
             object.__setattr__(self, "corner_uv", uv)
+        if self.face_part is not None:
+            part = np.ascontiguousarray(self.face_part, dtype=np.int32).reshape(-1)
+            if part.shape != (len(f),):
+                raise ValueError(f"{self.source or 'mesh'}: face_part must be ({len(f)},), got {part.shape}")
+            object.__setattr__(self, "face_part", part)
 
     @property
     def n_vertices(self) -> int:
@@ -179,6 +187,7 @@ class Mesh:
             corner_uv=self.corner_uv,
             source=self.source,
             stats=dict(self.stats),
+            face_part=self.face_part,
         )
         fields.update(changes)
         return Mesh(**fields)

@@ -18,7 +18,7 @@ from seam_extract.mesh import Mesh
 
 
 def _half_edge_groups(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
-    """Group the 3F half-edges by (edge, UV at lower vertex, UV at higher vertex).
+    """Group the 3F half-edges by (edge, UV at lower vertex, UV at higher vertex, part).
 
     returns (edge id per half-edge (3F,) int64, group id per half-edge (3F,) int64); two faces
     on an edge agree on its UVs exactly when their half-edges share a group.
@@ -39,7 +39,9 @@ def _half_edge_groups(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
     four = np.concatenate([uv_lo, uv_hi], axis=1) + np.float32(0.0)  # -0.0 -> 0.0
     four[np.isnan(four)] = np.nan  # one NaN bit pattern: parts without UVs agree with each other
     bits = np.ascontiguousarray(four).view(np.uint32).astype(np.int64)  # (3F, 4)
-    order = np.lexsort((bits[:, 3], bits[:, 2], bits[:, 1], bits[:, 0], edge))
+    if mesh.face_part is not None:
+        bits = np.concatenate([bits, np.repeat(mesh.face_part.astype(np.int64), 3)[:, None]], axis=1)
+    order = np.lexsort((*bits.T[::-1], edge))
     key = np.concatenate([edge[:, None], bits], axis=1)[order]
     new = np.ones(len(key), dtype=bool)
     new[1:] = np.any(key[1:] != key[:-1], axis=1)
@@ -161,12 +163,15 @@ def seam_stats(mesh: Mesh, *, chains: bool = True) -> SeamStats:
     seg = mesh.vertices[seam_e]
     length = float(np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1).sum()) if len(seg) else 0.0
     labels = uv_islands(mesh)
+    if mesh.corner_uv is not None:
+        # faces of parts without UVs belong to no island
+        labels = labels[~np.isnan(mesh.corner_uv[:, :, 0]).any(axis=1)]
     return SeamStats(
         vertices=mesh.n_vertices,
         faces=mesh.n_faces,
         seam_edges=int(mask.sum()),
         seam_length=length,
-        islands=int(labels.max() + 1) if len(labels) else 0,
+        islands=int(len(np.unique(labels))),
         R=float(mask.sum()) / mesh.n_vertices if mesh.n_vertices else 0.0,
         boundary_edges=int(topo.boundary.sum()),
         nonmanifold_edges=int(topo.nonmanifold.sum()),

@@ -39,18 +39,21 @@ def weld_mesh(
     faces: np.ndarray,
     corner_uv: np.ndarray | None,
     *,
-    weld_tol: float = 1e-7,
+    weld_tol: float = 1e-8,
     source: str = "",
     stats: dict | None = None,
+    face_part: np.ndarray | None = None,
+    drop_degenerate: bool = True,
 ) -> Mesh:
     """Build a welded Mesh from raw (unwelded) arrays.
 
     positions : (N, 3) float64       raw vertex positions (UV-split copies allowed)
     faces     : (F, 3) int64         indices into positions
     corner_uv : (F, 3, 2) float32 | None
+    face_part : (F,) int | None      input geometry of each face
     weld_tol  : tolerance relative to the bounding-box diagonal
     Faces that become degenerate (a repeated vertex after welding, or zero area) are dropped
-    and counted in stats["degenerate_faces"].
+    (unless drop_degenerate is False) and counted in stats["degenerate_faces"].
     """
     p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
@@ -71,9 +74,12 @@ def weld_mesh(
     repeated = (wf[:, 0] == wf[:, 1]) | (wf[:, 1] == wf[:, 2]) | (wf[:, 2] == wf[:, 0])
     degenerate = repeated | (area2 <= 0)
     stats["degenerate_faces"] = int(degenerate.sum()) + int(stats.get("degenerate_faces", 0))
+    if not drop_degenerate:
+        degenerate = np.zeros(len(wf), bool)
     keep = ~degenerate
     wf = wf[keep]
     uv = None if corner_uv is None else np.asarray(corner_uv, dtype=np.float32).reshape(-1, 3, 2)[keep]
+    part = None if face_part is None else np.asarray(face_part).reshape(-1)[keep]
     # drop vertices no longer referenced after removing degenerate faces
     if len(wf):
         alive = np.unique(wf)
@@ -83,4 +89,4 @@ def weld_mesh(
             vertices, wf = vertices[alive], re[wf]
     else:
         vertices = vertices[:0]
-    return Mesh(vertices=vertices, faces=wf, corner_uv=uv, source=source, stats=stats)
+    return Mesh(vertices=vertices, faces=wf, corner_uv=uv, source=source, stats=stats, face_part=part)
