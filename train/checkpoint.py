@@ -1,0 +1,276 @@
+"""The one checkpoint module, used by `train/` and `infer/`.
+
+    python -c "from train.checkpoint import load_model; print(load_model('runs/tiny')[1])"
+
+A checkpoint is a folder `RUN_DIR/checkpoints/step_XXXXXXXX/` holding
+    model.safetensors   weights; its metadata header carries the run config (JSON) and the step,
+                        so this one file is enough for inference (`--ckpt model.safetensors`)
+    state.safetensors   optimizer tensors (Adam moments, step counts) and RNG byte states
+    state.json          step, optimizer hyper-parameters, scheduler state, data position, RNG
+                        state of numpy / python, run config, format version
+It is written under a temporary name and renamed, and `RUN_DIR/checkpoints/latest` (also
+replaced atomically) names the newest complete one, so a run killed at any moment leaves either
+the previous or the new checkpoint, never half of one. Nothing here unpickles: weights and
+states are safetensors, everything else is JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+FORMAT = "seamgpt-checkpoint"
+VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing, corrupt or does not match the model; message names the file."""
+
+
+@dataclass
+class Checkpoint:
+    path: Path  # the checkpoint folder (or the model.safetensors file for weights-only)
+    step: int
+    config: dict  # RunConfig.to_dict()
+    model_state: dict  # name -> tensor
+    state: dict | None  # state.json contents (None for a weights-only file)
+    state_tensors: dict | None
+
+
+# ------------------------------------------------------------------------------------- writing
+
+
+def _optimizer_split(opt_state: dict) -> tuple[dict, dict]:
+    """torch optimizer state_dict -> (tensors by 'opt/<param>/<key>', JSON-able rest)."""
+    tensors, state_json = {}, {}
+    for pid, st in opt_state["state"].items():
+        entry = {}
+        for key, val in st.items():
+            if torch.is_tensor(val):
+                tensors[f"opt/{pid}/{key}"] = val.detach().cpu().contiguous()
+            else:
+                entry[key] = val
+        state_json[str(pid)] = entry
+    groups = [{k: (list(v) if isinstance(v, tuple) else v) for k, v in g.items()} for g in opt_state["param_groups"]]
+    return tensors, {"state": state_json, "param_groups": groups}
+
+
+def _jsonable(d: dict) -> dict:
+    out = {}
+    for k, v in d.items():
+        try:
+            json.dumps(v)
+        except TypeError:
+            continue  # e.g. LambdaLR's lr_lambdas: code, rebuilt from the config on load
+        out[k] = v
+    return out
+
+
+def _write_json(path: Path, obj) -> None:
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps(obj, indent=1))
+    os.replace(tmp, path)
+
+
+def save_checkpoint(run_dir: Path, *, step: int, config: dict, model: torch.nn.Module,
+                    optimizer: torch.optim.Optimizer | None = None, scheduler=None,
+                    data_position: dict | None = None, keep: int = 3) -> Path:
+    """Write checkpoint `step` atomically under run_dir/checkpoints; returns its folder."""
+    root = Path(run_dir) / "checkpoints"
+    root.mkdir(parents=True, exist_ok=True)
+    final = root / f"step_{step:08d}"
+    tmp = root / f".tmp_step_{step:08d}_{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    meta = {"format": FORMAT, "version": str(VERSION), "step": str(step), "config": json.dumps(config)}
+    weights = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    save_file(weights, str(tmp / "model.safetensors"), metadata=meta)
+    tensors, opt_json = ({}, None)
+    if optimizer is not None:
+        tensors, opt_json = _optimizer_split(optimizer.state_dict())
+    tensors["rng/torch"] = torch.get_rng_state()
+    if torch.cuda.is_available():
+        tensors["rng/cuda"] = torch.cuda.get_rng_state()
+    save_file(tensors, str(tmp / "state.safetensors"), metadata={"format": FORMAT})
+    py_state = random.getstate()
+    state = {
+        "format": FORMAT,
+        "version": VERSION,
+        "step": step,
+        "config": config,
+        "optimizer": opt_json,
+        "scheduler": _jsonable(scheduler.state_dict()) if scheduler is not None else None,
+        "data_position": data_position or {},
+        "rng": {"numpy": np.random.get_state(legacy=False), "python": [py_state[0], list(py_state[1]), py_state[2]]},
+    }
+    (tmp / "state.json").write_text(json.dumps(state, indent=1, default=_np_default))
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(tmp, final)
+    _write_json(root / "latest", {"step": step, "path": final.name})
+    _prune(root, keep)
+    return final
+
+
+def _np_default(o):
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
+
+
+def _prune(root: Path, keep: int) -> None:
+    done = sorted(p for p in root.glob("step_*") if p.is_dir())
+    for p in done[:-keep]:
+        shutil.rmtree(p, ignore_errors=True)
+
+
+# ------------------------------------------------------------------------------------- reading
+
+
+def latest_checkpoint(run_dir: Path) -> Path | None:
+    """The newest complete checkpoint folder of a run, or None."""
+    root = Path(run_dir) / "checkpoints"
+    pointer = root / "latest"
+    if pointer.is_file():
+        try:
+            p = root / json.loads(pointer.read_text())["path"]
+            if (p / "state.json").is_file():
+                return p
+        except (OSError, ValueError, KeyError, TypeError):
+            pass  # fall back to scanning: the pointer is only a shortcut
+    done = sorted(p for p in root.glob("step_*") if (p / "state.json").is_file())
+    return done[-1] if done else None
+
+
+def _resolve(path: Path) -> tuple[Path, Path | None]:
+    """A run folder, a checkpoint folder or a model.safetensors -> (weights file, folder or None)."""
+    path = Path(path)
+    if path.is_dir():
+        if (path / "model.safetensors").is_file():
+            return path / "model.safetensors", path
+        ck = latest_checkpoint(path)
+        if ck is None:
+            raise CheckpointError(f"{path}: no checkpoint found (expected model.safetensors or checkpoints/step_*)")
+        return ck / "model.safetensors", ck
+    if not path.exists():
+        raise CheckpointError(f"{path}: checkpoint not found")
+    return path, (path.parent if (path.parent / "state.json").is_file() else None)
+
+
+def load_checkpoint(path: Path, *, weights_only: bool = False) -> Checkpoint:
+    """Read a checkpoint (run folder, checkpoint folder, or model.safetensors) without unpickling."""
+    weights, folder = _resolve(path)
+    try:
+        model_state = load_file(str(weights))
+        from safetensors import safe_open
+
+        with safe_open(str(weights), framework="pt") as fh:
+            meta = fh.metadata() or {}
+    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        raise CheckpointError(f"{weights}: not a readable safetensors file ({exc})") from None
+    if meta.get("format") != FORMAT:
+        raise CheckpointError(f"{weights}: not a seamgpt checkpoint (metadata format={meta.get('format')!r})")
+    try:
+        config = json.loads(meta["config"])
+        step = int(meta["step"])
+    except (KeyError, ValueError) as exc:
+        raise CheckpointError(f"{weights}: checkpoint metadata is incomplete ({exc})") from None
+    state = state_tensors = None
+    if folder is not None and not weights_only:
+        sj, st = folder / "state.json", folder / "state.safetensors"
+        try:
+            state = json.loads(sj.read_text())
+            state_tensors = load_file(str(st))
+        except (OSError, ValueError, SafetensorError) as exc:
+            raise CheckpointError(f"{folder}: corrupt training state ({exc})") from None
+        if state.get("format") != FORMAT or int(state.get("step", -1)) != step:
+            raise CheckpointError(f"{sj}: training state does not belong to {weights.name} (step mismatch)")
+    return Checkpoint(Path(folder or weights), step, config, model_state, state, state_tensors)
+
+
+def load_weights(model: torch.nn.Module, ck: Checkpoint) -> None:
+    """Load weights strictly; a shape or name mismatch names the checkpoint and the first offenders."""
+    own = model.state_dict()
+    missing = sorted(set(own) - set(ck.model_state))
+    unexpected = sorted(set(ck.model_state) - set(own))
+    shapes = [k for k in own if k in ck.model_state and own[k].shape != ck.model_state[k].shape]
+    if missing or unexpected or shapes:
+        parts = []
+        if missing:
+            parts.append(f"missing {missing[:3]}")
+        if unexpected:
+            parts.append(f"unexpected {unexpected[:3]}")
+        if shapes:
+            k = shapes[0]
+            parts.append(f"shape of {k}: checkpoint {tuple(ck.model_state[k].shape)} vs model {tuple(own[k].shape)}")
+        raise CheckpointError(f"{ck.path}: checkpoint does not match the model config ({'; '.join(parts)})")
+    model.load_state_dict(ck.model_state, strict=True)
+
+
+def restore_training_state(ck: Checkpoint, optimizer: torch.optim.Optimizer, scheduler=None) -> dict:
+    """Optimizer, scheduler and RNG state from `ck`; returns the data position."""
+    if ck.state is None or ck.state_tensors is None:
+        raise CheckpointError(f"{ck.path}: weights only; cannot resume training from it (use --init-from)")
+    opt = ck.state["optimizer"]
+    if opt is not None:
+        state = {}
+        for pid, entry in opt["state"].items():
+            s = dict(entry)
+            prefix = f"opt/{pid}/"
+            for name, t in ck.state_tensors.items():
+                if name.startswith(prefix):
+                    s[name[len(prefix):]] = t
+            state[int(pid)] = s
+        try:
+            optimizer.load_state_dict({"state": state, "param_groups": opt["param_groups"]})
+        except (ValueError, KeyError, RuntimeError) as exc:
+            raise CheckpointError(f"{ck.path}: optimizer state does not match ({exc})") from None
+    if scheduler is not None and ck.state.get("scheduler"):
+        sd = scheduler.state_dict()
+        sd.update(ck.state["scheduler"])
+        scheduler.load_state_dict(sd)
+    torch.set_rng_state(ck.state_tensors["rng/torch"])
+    if "rng/cuda" in ck.state_tensors and torch.cuda.is_available():
+        torch.cuda.set_rng_state(ck.state_tensors["rng/cuda"])
+    rng = ck.state.get("rng", {})
+    if "numpy" in rng:
+        _set_np(rng["numpy"])
+    if "python" in rng:
+        v, internal, gauss = rng["python"]
+        random.setstate((v, tuple(internal), gauss))
+    return dict(ck.state.get("data_position", {}))
+
+
+def _set_np(state: dict) -> None:
+    bg = np.random.get_state(legacy=False)
+    if isinstance(state, dict) and state.get("bit_generator") == bg.get("bit_generator"):
+        inner = dict(state["state"])
+        inner["key"] = np.asarray(inner["key"], dtype=np.uint32)
+        np.random.set_state({**state, "state": inner})
+
+
+def load_model(path: Path, device: str | torch.device = "cpu"):
+    """(SeamGPT model in eval mode, RunConfig) from a run folder, checkpoint folder or model.safetensors."""
+    from train.config import RunConfig
+    from train.model import SeamGPT
+
+    ck = load_checkpoint(path, weights_only=True)
+    try:
+        cfg = RunConfig.from_dict(ck.config)
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"{ck.path}: config in checkpoint is invalid ({exc})") from None
+    model = SeamGPT(cfg.model)
+    load_weights(model, ck)
+    return model.to(device).eval(), cfg

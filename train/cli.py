@@ -1,0 +1,95 @@
+"""`seamgpt train`: pretrain, resume or finetune the model.
+
+    seamgpt train --config tiny --data procedural --out runs/tiny --max-steps 300      # CPU smoke run
+    seamgpt train --config tiny --data procedural --out runs/tiny --max-steps 600 --resume
+    seamgpt train --config tiny --data OUT --out runs/ft --init-from runs/tiny          # finetune split
+    torchrun --nproc-per-node 2 -m seamgpt train --config tiny --data procedural --out runs/ddp
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, fields, replace
+from pathlib import Path
+
+
+def _parse_value(raw: str):
+    try:
+        return json.loads(raw)
+    except json.JSONDecodeError:
+        return raw
+
+
+def build_config(args):
+    from train.config import RunConfig, TrainConfig, load_run_config
+
+    cfg = load_run_config(args.config)
+    over = {}
+    for name in ("max_steps", "batch_size", "grad_accum", "lr", "eval_every", "ckpt_every", "log_every",
+                 "seed", "workers", "kl_weight", "max_window", "warmup_steps"):
+        val = getattr(args, name)
+        if val is not None:
+            over[name] = val
+    if args.split is not None:
+        over["split"] = args.split
+    elif args.init_from:
+        over["split"] = "finetune"
+    known = {f.name for f in fields(TrainConfig)}
+    for item in args.set or []:
+        if "=" not in item:
+            raise ValueError(f"--set {item!r}: expected KEY=VALUE")
+        key, raw = item.split("=", 1)
+        if key not in known:
+            raise ValueError(f"--set {key}: unknown train config key")
+        over[key] = _parse_value(raw)
+    train_cfg = TrainConfig(**{**asdict(cfg.train), **over})
+    return RunConfig(model=cfg.model, train=train_cfg)
+
+
+def run_train(args) -> int:
+    from seamgpt.cli import CLIError
+    from train.trainer import train
+
+    out = Path(args.out)
+    if args.resume and args.init_from:
+        raise CLIError("--resume and --init-from are exclusive")
+    if args.resume and (out / "config.json").is_file() and args.config is None:
+        args.config = str(out / "config.json")
+    if args.config is None:
+        args.config = "tiny"
+    cfg = build_config(args)
+    summary = train(cfg, args.data, out, resume=args.resume, init_from=args.init_from, device=args.device,
+                    progress=not args.no_progress)
+    if summary.get("world_size", 1) == 1 or int(__import__("os").environ.get("RANK", "0")) == 0:
+        last = summary.get("last") or {}
+        print(json.dumps({"out": str(out), "steps": summary["steps"], "loss": last.get("loss"),
+                          "val_loss": summary.get("val_loss")}))
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("train", help="train the model (pretrain / resume / finetune)",
+                       description=__doc__.splitlines()[0])
+    p.add_argument("--config", default=None, help="tiny | small | paper | flat-* | FILE.json (default tiny, or "
+                                                  "the run's config.json with --resume)")
+    p.add_argument("--data", default="procedural", help="OUT folder of the data engine, or 'procedural[:N]'")
+    p.add_argument("--out", required=True, help="run folder (checkpoints, metrics.jsonl, tb/)")
+    p.add_argument("--resume", action="store_true", help="continue from the run folder's latest checkpoint")
+    p.add_argument("--init-from", default=None, metavar="CKPT", help="start from these weights (finetune)")
+    p.add_argument("--split", default=None, help="training split (default pretrain; finetune with --init-from)")
+    p.add_argument("--max-steps", type=int)
+    p.add_argument("--batch-size", type=int)
+    p.add_argument("--grad-accum", type=int)
+    p.add_argument("--lr", type=float)
+    p.add_argument("--warmup-steps", type=int)
+    p.add_argument("--kl-weight", type=float)
+    p.add_argument("--max-window", type=int)
+    p.add_argument("--eval-every", type=int)
+    p.add_argument("--ckpt-every", type=int)
+    p.add_argument("--log-every", type=int)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--workers", type=int, help="data loader worker processes")
+    p.add_argument("--device", default=None, help="cpu | cuda | cuda:N (default: cuda when present)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="any other train config field")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_train)

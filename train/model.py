@@ -1,0 +1,526 @@
+"""The SeamGPT model: point encoder, length-control embedding, hourglass decoder.
+
+    python -m pytest tests/test_train_model.py -q        # causality / alignment / cache tests (CPU)
+
+Glossary (see ../shared/DESIGN.md): a *segment* is one seam edge written as 6 coordinate
+tokens (head y,z,x then tail y,z,x); *R* = seam segments / mesh vertices.
+
+Decoder levels. Level 0 runs on tokens; level i+1 runs on groups of `shortening[i]` level-i
+positions. Before shortening by k, the level-i sequence is shifted right by k-1 (zero pad in
+front) so that group g holds level-i positions g*k-k+1 .. g*k: the last position it contains is
+the first position it feeds after upsampling (g*k .. g*k+k-1). That is the shift-before-
+shortening rule of Hourglass Transformers (Nawrot et al.) / Meshtron, and it keeps every level
+causal: the output at position t only depends on tokens <= t. With one token (BOS, or the last
+coordinate of the previous segment in a window) before the first coordinate, the level-1 group
+g >= 1 is exactly vertex g-1 and the level-2 group h >= 1 is exactly segment h-1.
+
+The flat comparison decoder is the same class with no shortening (`shortening=()`).
+
+Parallelism, mixed precision and compilation live in the trainer, not here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+VOCAB_SIZE = 1027  # 1024 coordinate bins + BOS, EOS, PAD (tokenizer.tokens); checked in tests
+
+
+# ----------------------------------------------------------------------------------- configs
+
+
+@dataclass
+class EncoderConfig:
+    """Point encoder (Hunyuan3D-2 ShapeVAE style)."""
+
+    n_vertex_points: int = 30720
+    n_edge_points: int = 30720
+    n_latents: int = 3072
+    width: int = 1024
+    n_heads: int = 16
+    n_self_layers: int = 8
+    latent_dim: int = 64
+    n_freqs: int = 8
+
+    def __post_init__(self) -> None:
+        for name in ("n_vertex_points", "n_edge_points", "n_latents", "width", "n_heads", "latent_dim"):
+            if int(getattr(self, name)) <= 0:
+                raise ValueError(f"EncoderConfig.{name} must be > 0, got {getattr(self, name)}")
+        if self.n_self_layers < 0 or self.n_freqs < 0:
+            raise ValueError("EncoderConfig.n_self_layers and n_freqs must be >= 0")
+        if self.width % self.n_heads:
+            raise ValueError(f"EncoderConfig.width {self.width} not divisible by n_heads {self.n_heads}")
+        if self.n_latents > self.n_vertex_points + self.n_edge_points:
+            raise ValueError("EncoderConfig.n_latents must not exceed the number of points")
+
+    @property
+    def n_points(self) -> int:
+        return self.n_vertex_points + self.n_edge_points
+
+
+@dataclass
+class DecoderConfig:
+    """Hourglass decoder. `pre[i]` / `post[i]` layers run at level i before / after the
+    shortened levels, `mid` layers at the shortest level. Flat: shortening=(), pre=post=()."""
+
+    width: int = 1536
+    n_heads: int = 16
+    head_dim: int = 64
+    shortening: tuple = (3, 2)
+    pre: tuple = (2, 4)
+    mid: int = 12
+    post: tuple = (4, 2)
+    max_positions: int = 36864
+    mlp_ratio: float = 4.0
+    vocab_size: int = VOCAB_SIZE
+    n_r_tokens: int = 1
+
+    def __post_init__(self) -> None:
+        self.shortening = tuple(int(k) for k in self.shortening)
+        self.pre = tuple(int(n) for n in self.pre)
+        self.post = tuple(int(n) for n in self.post)
+        if not (len(self.pre) == len(self.post) == len(self.shortening)):
+            raise ValueError("DecoderConfig: pre, post and shortening must have one entry per level")
+        if any(k < 2 for k in self.shortening):
+            raise ValueError(f"DecoderConfig.shortening factors must be >= 2, got {self.shortening}")
+        if any(n < 0 for n in self.pre + self.post) or self.mid < 1:
+            raise ValueError("DecoderConfig: layer counts must be >= 0 and mid >= 1")
+        for name in ("width", "n_heads", "head_dim", "max_positions", "vocab_size"):
+            if int(getattr(self, name)) <= 0:
+                raise ValueError(f"DecoderConfig.{name} must be > 0")
+        if self.head_dim % 2:
+            raise ValueError("DecoderConfig.head_dim must be even (rotary positions)")
+        if self.n_r_tokens < 0 or self.mlp_ratio <= 0:
+            raise ValueError("DecoderConfig: n_r_tokens >= 0, mlp_ratio > 0")
+
+    @property
+    def n_layers(self) -> int:
+        return sum(self.pre) + self.mid + sum(self.post)
+
+    @property
+    def group(self) -> int:
+        """Tokens per position of the shortest level (6 for the paper's (3, 2))."""
+        return math.prod(self.shortening) if self.shortening else 1
+
+
+@dataclass
+class ModelConfig:
+    name: str = "paper"
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    decoder: DecoderConfig = field(default_factory=DecoderConfig)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.encoder, dict):
+            self.encoder = EncoderConfig(**self.encoder)
+        if isinstance(self.decoder, dict):
+            self.decoder = DecoderConfig(**self.decoder)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        for key in ("shortening", "pre", "post"):
+            d["decoder"][key] = list(d["decoder"][key])
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ModelConfig":
+        unknown = set(d) - {"name", "encoder", "decoder"}
+        if unknown:
+            raise ValueError(f"model config: unknown keys {sorted(unknown)}")
+        return cls(name=d.get("name", "custom"), encoder=dict(d["encoder"]), decoder=dict(d["decoder"]))
+
+
+def _flat(dec: DecoderConfig) -> DecoderConfig:
+    """The flat comparison decoder: same width, heads and total depth, no shortening."""
+    return DecoderConfig(**{**asdict(dec), "shortening": (), "pre": (), "post": (), "mid": dec.n_layers})
+
+
+def named_model_config(name: str) -> ModelConfig:
+    """`tiny` (CPU tests in seconds), `small` (CPU benchmarks), `paper`; prefix `flat-` for the
+    flat decoder of the same width and depth."""
+    flat = name.startswith("flat-")
+    base = name[5:] if flat else name
+    if base == "tiny":
+        enc = EncoderConfig(n_vertex_points=128, n_edge_points=128, n_latents=16, width=32, n_heads=2,
+                            n_self_layers=1, latent_dim=8, n_freqs=4)
+        dec = DecoderConfig(width=64, n_heads=4, head_dim=16, pre=(1, 1), mid=2, post=(1, 1),
+                            max_positions=8192, mlp_ratio=2.0)
+    elif base == "small":
+        enc = EncoderConfig(n_vertex_points=2048, n_edge_points=2048, n_latents=256, width=256, n_heads=4,
+                            n_self_layers=2, latent_dim=32, n_freqs=6)
+        dec = DecoderConfig(width=384, n_heads=6, head_dim=64, pre=(1, 2), mid=6, post=(2, 1),
+                            max_positions=36864)
+    elif base == "paper":
+        enc, dec = EncoderConfig(), DecoderConfig()
+    else:
+        raise ValueError(f"unknown model config {name!r} (tiny, small, paper, flat-tiny, flat-small, flat-paper)")
+    return ModelConfig(name=name, encoder=enc, decoder=_flat(dec) if flat else dec)
+
+
+# ------------------------------------------------------------------------------ building blocks
+
+
+def rotary(x: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
+    """Rotary positions. x : (B, H, T, dh), pos : (T,) int64."""
+    dh = x.shape[-1]
+    inv = 1.0 / (10000.0 ** (torch.arange(0, dh, 2, device=x.device, dtype=torch.float32) / dh))
+    ang = pos.to(torch.float32)[:, None] * inv[None, :]  # (T, dh/2)
+    cos, sin = ang.cos().to(x.dtype), ang.sin().to(x.dtype)
+    x1, x2 = x[..., : dh // 2], x[..., dh // 2 :]
+    return torch.cat([x1 * cos - x2 * sin, x1 * sin + x2 * cos], dim=-1)
+
+
+class KVCache:
+    """Preallocated keys/values of one self-attention layer: (B, H, T_max, dh)."""
+
+    def __init__(self, batch: int, n_heads: int, t_max: int, head_dim: int, device, dtype) -> None:
+        self.k = torch.zeros(batch, n_heads, t_max, head_dim, device=device, dtype=dtype)
+        self.v = torch.zeros_like(self.k)
+        self.length = 0
+
+    def append(self, k: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        t = k.shape[2]
+        if self.length + t > self.k.shape[2]:
+            raise ValueError(f"KV cache full ({self.k.shape[2]} positions)")
+        self.k[:, :, self.length : self.length + t] = k
+        self.v[:, :, self.length : self.length + t] = v
+        self.length += t
+        return self.k[:, :, : self.length], self.v[:, :, : self.length]
+
+
+class Attention(nn.Module):
+    """Multi-head attention through torch SDPA (flash / memory-efficient kernels where present)."""
+
+    def __init__(self, width: int, n_heads: int, head_dim: int, kv_width: int | None = None,
+                 rope: bool = True) -> None:
+        super().__init__()
+        self.n_heads, self.head_dim, self.rope = n_heads, head_dim, rope
+        inner = n_heads * head_dim
+        self.q = nn.Linear(width, inner, bias=False)
+        self.kv = nn.Linear(kv_width or width, 2 * inner, bias=False)
+        self.out = nn.Linear(inner, width, bias=False)
+
+    def _heads(self, x: torch.Tensor) -> torch.Tensor:
+        b, t, _ = x.shape
+        return x.view(b, t, -1, self.head_dim).transpose(1, 2)  # (B, H, T, dh)
+
+    def kv_of(self, mem: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        k, v = self.kv(mem).chunk(2, dim=-1)
+        return self._heads(k), self._heads(v)
+
+    def forward(self, x: torch.Tensor, *, pos: torch.Tensor | None = None, mem: torch.Tensor | None = None,
+                mem_kv: tuple | None = None, cache: KVCache | None = None) -> torch.Tensor:
+        """Self-attention (causal, rotary) when mem is None and mem_kv is None, else cross-attention.
+        With `cache`, x holds only the new positions and attends to everything cached before."""
+        q = self._heads(self.q(x))
+        if mem is None and mem_kv is None:
+            k, v = self.kv_of(x)
+            if self.rope:
+                q, k = rotary(q, pos), rotary(k, pos)
+            if cache is not None:
+                if q.shape[2] != 1:
+                    raise ValueError("cached attention steps one position at a time")
+                k, v = cache.append(k, v)
+                causal = False  # one query at the newest position sees every cached key
+            else:
+                causal = True
+        else:
+            k, v = mem_kv if mem_kv is not None else self.kv_of(mem)
+            causal = False
+        y = F.scaled_dot_product_attention(q, k.to(q.dtype), v.to(q.dtype), is_causal=causal)
+        b, h, t, dh = y.shape
+        return self.out(y.transpose(1, 2).reshape(b, t, h * dh))
+
+
+class MLP(nn.Module):
+    def __init__(self, width: int, ratio: float) -> None:
+        super().__init__()
+        hidden = int(width * ratio)
+        self.fc = nn.Linear(width, hidden)
+        self.proj = nn.Linear(hidden, width)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.proj(F.gelu(self.fc(x)))
+
+
+class Block(nn.Module):
+    """Pre-norm block: causal self-attention (optional), cross-attention to memory, MLP."""
+
+    def __init__(self, width: int, n_heads: int, head_dim: int, mlp_ratio: float, *,
+                 self_attn: bool = True, cross: bool = True, kv_width: int | None = None) -> None:
+        super().__init__()
+        self.n1 = nn.RMSNorm(width) if self_attn else None
+        self.attn = Attention(width, n_heads, head_dim) if self_attn else None
+        self.n2 = nn.RMSNorm(width) if cross else None
+        self.cross = Attention(width, n_heads, head_dim, kv_width=kv_width, rope=False) if cross else None
+        self.n3 = nn.RMSNorm(width)
+        self.mlp = MLP(width, mlp_ratio)
+
+    def forward(self, x: torch.Tensor, *, pos: torch.Tensor | None = None, mem: torch.Tensor | None = None,
+                mem_kv: tuple | None = None, cache: KVCache | None = None,
+                self_causal: bool = True) -> torch.Tensor:
+        if self.attn is not None:
+            if self_causal:
+                x = x + self.attn(self.n1(x), pos=pos, cache=cache)
+            else:  # encoder self-attention: bidirectional, no positions
+                h = self.n1(x)
+                x = x + self.attn(h, mem=h)
+        if self.cross is not None:
+            x = x + self.cross(self.n2(x), mem=mem, mem_kv=mem_kv)
+        return x + self.mlp(self.n3(x))
+
+
+# ---------------------------------------------------------------------------------- point encoder
+
+
+def farthest_point_sample(x: torch.Tensor, m: int) -> torch.Tensor:
+    """Farthest-point sampling, deterministic start at index 0. x : (B, N, 3) -> (B, m) int64."""
+    b, n, _ = x.shape
+    idx = torch.zeros(b, m, dtype=torch.long, device=x.device)
+    dist = torch.full((b, n), float("inf"), device=x.device, dtype=torch.float32)
+    far = torch.zeros(b, dtype=torch.long, device=x.device)
+    ar = torch.arange(b, device=x.device)
+    xf = x.float()
+    for i in range(m):
+        idx[:, i] = far
+        d = ((xf - xf[ar, far][:, None, :]) ** 2).sum(-1)
+        dist = torch.minimum(dist, d)
+        far = dist.argmax(-1)
+    return idx
+
+
+def fourier(x: torch.Tensor, n_freqs: int) -> torch.Tensor:
+    """(..., C) -> (..., C * (1 + 2 n_freqs)): x, sin(2^i pi x), cos(2^i pi x)."""
+    if n_freqs == 0:
+        return x
+    f = (2.0 ** torch.arange(n_freqs, device=x.device, dtype=x.dtype)) * math.pi
+    a = (x[..., None] * f).flatten(-2)
+    return torch.cat([x, a.sin(), a.cos()], dim=-1)
+
+
+class PointEncoder(nn.Module):
+    """Points (B, N, 7) [xyz, normal, is_vertex] -> diagonal Gaussian over (B, n_latents, latent_dim).
+
+    Queries are the embeddings of input points picked by farthest-point sampling, vertex and edge
+    points in their own proportion; one cross-attention block to all points, then self-attention."""
+
+    def __init__(self, cfg: EncoderConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        d_in = 3 * (1 + 2 * cfg.n_freqs) + 3 + 1
+        self.embed = nn.Linear(d_in, cfg.width)
+        hd = cfg.width // cfg.n_heads
+        self.cross = Block(cfg.width, cfg.n_heads, hd, 4.0, self_attn=False, cross=True)
+        self.layers = nn.ModuleList(
+            Block(cfg.width, cfg.n_heads, hd, 4.0, self_attn=True, cross=False) for _ in range(cfg.n_self_layers)
+        )
+        self.norm = nn.RMSNorm(cfg.width)
+        self.moments = nn.Linear(cfg.width, 2 * cfg.latent_dim)
+
+    def query_indices(self, points: torch.Tensor) -> torch.Tensor:
+        """(B, N, 7) -> (B, n_latents) int64. Vertex points are expected first (the sampler's
+        layout); if a batch does not follow it, FPS runs over all points."""
+        xyz, flag = points[..., :3], points[..., 6] > 0.5
+        n, m = points.shape[1], self.cfg.n_latents
+        nv = int(flag[0].sum())
+        layout_ok = bool(flag[:, :nv].all()) and not bool(flag[:, nv:].any())
+        if not layout_ok or nv == 0 or nv == n:
+            return farthest_point_sample(xyz, m)
+        mv = min(nv, max(1, round(m * nv / n)))
+        mv = min(mv, m - 1) if n - nv > 0 else m
+        iv = farthest_point_sample(xyz[:, :nv], mv)
+        ie = farthest_point_sample(xyz[:, nv:], m - mv) + nv
+        return torch.cat([iv, ie], dim=1)
+
+    def forward(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        if points.ndim != 3 or points.shape[-1] != 7:
+            raise ValueError(f"points must be (B, N, 7), got {tuple(points.shape)}")
+        if points.shape[1] < self.cfg.n_latents:
+            raise ValueError(f"need at least {self.cfg.n_latents} points, got {points.shape[1]}")
+        feat = torch.cat([fourier(points[..., :3], self.cfg.n_freqs), points[..., 3:]], dim=-1)
+        h = self.embed(feat)  # (B, N, W)
+        with torch.no_grad():
+            qi = self.query_indices(points)
+        q = torch.gather(h, 1, qi[..., None].expand(-1, -1, h.shape[-1]))  # (B, M, W)
+        x = self.cross(q, mem=h)
+        for blk in self.layers:
+            x = blk(x, self_causal=False)
+        mean, logvar = self.moments(self.norm(x)).chunk(2, dim=-1)
+        return mean, logvar.clamp(-30.0, 20.0)
+
+
+# ---------------------------------------------------------------------------------------- decoder
+
+
+class LevelCache:
+    """Generation state of one hourglass level: KV caches of its layers, the last k inputs to the
+    shortening (the shift's zero pad at the start) and the upsampled output of the current group."""
+
+    def __init__(self, pre: list, post: list, hist: torch.Tensor | None, up: torch.Tensor | None) -> None:
+        self.pre, self.post, self.hist, self.up = pre, post, hist, up
+        self.pos = 0
+
+
+class DecoderCache:
+    """Per-level caches plus the cross-attention keys/values of the memory (computed once)."""
+
+    def __init__(self, levels: list[LevelCache], mid: list, mem_kv: dict) -> None:
+        self.levels, self.mid, self.mem_kv = levels, mid, mem_kv
+        self.t = 0
+
+
+class HourglassDecoder(nn.Module):
+    def __init__(self, cfg: DecoderConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        w = cfg.width
+
+        def blocks(n: int) -> nn.ModuleList:
+            return nn.ModuleList(Block(w, cfg.n_heads, cfg.head_dim, cfg.mlp_ratio) for _ in range(n))
+
+        self.embed = nn.Embedding(cfg.vocab_size, w)
+        self.pre = nn.ModuleList(blocks(n) for n in cfg.pre)
+        self.mid = blocks(cfg.mid)
+        self.post = nn.ModuleList(blocks(n) for n in cfg.post)
+        self.shorten = nn.ModuleList(nn.Linear(k * w, w) for k in cfg.shortening)
+        self.upsample = nn.ModuleList(nn.Linear(w, k * w) for k in cfg.shortening)
+        self.norm = nn.RMSNorm(w)
+        self.head = nn.Linear(w, cfg.vocab_size, bias=False)
+
+    # -- full (training) forward -------------------------------------------------------------
+    def forward(self, tokens: torch.Tensor, mem: torch.Tensor) -> torch.Tensor:
+        """tokens : (B, L) int64, mem : (B, M, W) -> logits (B, L, vocab)."""
+        if tokens.shape[1] > self.cfg.max_positions:
+            raise ValueError(f"sequence of {tokens.shape[1]} tokens exceeds max_positions {self.cfg.max_positions}")
+        x = self.embed(tokens)
+        return self.head(self.norm(self._level(0, x, mem)))
+
+    def _run(self, layers: nn.ModuleList, x: torch.Tensor, mem: torch.Tensor) -> torch.Tensor:
+        pos = torch.arange(x.shape[1], device=x.device)
+        for blk in layers:
+            x = blk(x, pos=pos, mem=mem)
+        return x
+
+    def _level(self, i: int, x: torch.Tensor, mem: torch.Tensor) -> torch.Tensor:
+        if i == len(self.cfg.shortening):
+            return self._run(self.mid, x, mem)
+        x = self._run(self.pre[i], x, mem)
+        b, length, w = x.shape
+        k = self.cfg.shortening[i]
+        n = -(-length // k)
+        # shift right by k-1 (zeros in front), so group g = positions g*k-k+1 .. g*k
+        shifted = torch.cat([x.new_zeros(b, k - 1, w), x], dim=1)[:, : n * k]
+        if shifted.shape[1] < n * k:
+            shifted = torch.cat([shifted, x.new_zeros(b, n * k - shifted.shape[1], w)], dim=1)
+        y = self._level(i + 1, self.shorten[i](shifted.reshape(b, n, k * w)), mem)  # (B, n, W)
+        x = x + self.upsample[i](y).reshape(b, n * k, w)[:, :length]
+        return self._run(self.post[i], x, mem)
+
+    # -- cached (generation) step ------------------------------------------------------------
+    def new_cache(self, mem: torch.Tensor, max_len: int) -> DecoderCache:
+        """Empty generation state for sequences of at most `max_len` tokens."""
+        b, dev, dt = mem.shape[0], mem.device, mem.dtype
+        c = self.cfg
+
+        def kv(n_layers: int, t_max: int) -> list:
+            return [KVCache(b, c.n_heads, t_max, c.head_dim, dev, dt) for _ in range(n_layers)]
+
+        levels, t_max = [], max_len
+        for i, k in enumerate(c.shortening):
+            hist = torch.zeros(b, k, c.width, device=dev, dtype=dt)
+            levels.append(LevelCache(kv(c.pre[i], t_max), kv(c.post[i], t_max), hist, None))
+            t_max = -(-t_max // k)
+        mem_kv = {}
+        for blk in self.modules():
+            if isinstance(blk, Block) and blk.cross is not None:
+                mem_kv[id(blk)] = blk.cross.kv_of(mem)
+        return DecoderCache(levels, kv(c.mid, t_max), mem_kv)
+
+    def step(self, token: torch.Tensor, cache: DecoderCache) -> torch.Tensor:
+        """Feed one token per sequence, token : (B,) int64 -> logits (B, vocab) of the next one.
+        A level advances only when its group of k positions below completes."""
+        x = self.embed(token[:, None])
+        x = self._step_level(0, x, cache)
+        cache.t += 1
+        return self.head(self.norm(x))[:, 0]
+
+    def _step_run(self, layers: nn.ModuleList, caches: list, x: torch.Tensor, p: int,
+                  cache: DecoderCache) -> torch.Tensor:
+        pos = torch.tensor([p], device=x.device)
+        for blk, kvc in zip(layers, caches):
+            x = blk(x, pos=pos, mem_kv=cache.mem_kv[id(blk)], cache=kvc)
+        return x
+
+    def _step_level(self, i: int, x: torch.Tensor, cache: DecoderCache) -> torch.Tensor:
+        if i == len(self.cfg.shortening):
+            p = cache.mid[0].length if cache.mid else 0
+            return self._step_run(self.mid, cache.mid, x, p, cache)
+        lv = cache.levels[i]
+        p = lv.pos
+        x = self._step_run(self.pre[i], lv.pre, x, p, cache)
+        k = self.cfg.shortening[i]
+        lv.hist = torch.cat([lv.hist[:, 1:], x], dim=1)  # level-i positions p-k+1 .. p
+        if p % k == 0:
+            b, _, w = x.shape
+            y = self._step_level(i + 1, self.shorten[i](lv.hist.reshape(b, 1, k * w)), cache)
+            lv.up = self.upsample[i](y).reshape(b, k, w)
+        x = x + lv.up[:, p % k : p % k + 1]
+        x = self._step_run(self.post[i], lv.post, x, p, cache)
+        lv.pos += 1
+        return x
+
+
+# ------------------------------------------------------------------------------------ full model
+
+
+class SeamGPT(nn.Module):
+    """Point condition + R -> memory; tokens + memory -> next-token logits."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        e, d = cfg.encoder, cfg.decoder
+        self.encoder = PointEncoder(e)
+        self.latent_proj = nn.Linear(e.latent_dim, d.width)
+        self.r_freqs = 8
+        self.r_embed = nn.Sequential(
+            nn.Linear(1 + 2 * self.r_freqs, d.width), nn.SiLU(), nn.Linear(d.width, d.width * d.n_r_tokens)
+        ) if d.n_r_tokens else None
+        self.decoder = HourglassDecoder(d)
+        self.apply(self._init)
+
+    @staticmethod
+    def _init(m: nn.Module) -> None:
+        if isinstance(m, nn.Linear):
+            nn.init.normal_(m.weight, std=0.02)
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+        elif isinstance(m, nn.Embedding):
+            nn.init.normal_(m.weight, std=0.02)
+
+    def memory(self, points: torch.Tensor, r: torch.Tensor, *, sample: bool) -> tuple[torch.Tensor, torch.Tensor]:
+        """points : (B, N, 7), r : (B,) -> memory (B, M, W), kl : () mean KL per latent channel.
+        `sample` draws the latent from the posterior (training); otherwise its mean."""
+        mean, logvar = self.encoder(points)
+        z = mean + torch.randn_like(mean) * (0.5 * logvar).exp() if sample else mean
+        kl = 0.5 * (mean.pow(2) + logvar.exp() - 1.0 - logvar).mean()
+        mem = self.latent_proj(z)
+        if self.r_embed is not None:
+            rf = fourier(r.to(mem.dtype)[:, None], self.r_freqs)  # (B, 1+2f)
+            rt = self.r_embed(rf).view(mem.shape[0], self.cfg.decoder.n_r_tokens, -1)
+            mem = torch.cat([mem, rt], dim=1)
+        return mem, kl
+
+    def forward(self, tokens: torch.Tensor, points: torch.Tensor, r: torch.Tensor, *,
+                sample: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+        """tokens : (B, L) int64, points : (B, N, 7) float32, r : (B,) -> (logits (B, L, V), kl)."""
+        mem, kl = self.memory(points, r, sample=sample)
+        return self.decoder(tokens, mem), kl
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())

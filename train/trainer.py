@@ -1,0 +1,220 @@
+"""The training loop: pretrain, resume, finetune; one process or DDP under torchrun.
+
+    seamgpt train --config tiny --data procedural --out runs/tiny --max-steps 300        # CPU smoke run, ~2 min
+    seamgpt train --config tiny --data procedural --out runs/tiny --max-steps 600 --resume
+    seamgpt train --config tiny --data procedural --out runs/ft --init-from runs/tiny --max-steps 100
+    torchrun --nproc-per-node 2 -m seamgpt train --config tiny --data procedural --out runs/ddp --max-steps 50
+
+Writes RUN_DIR/config.json, RUN_DIR/metrics.jsonl (one object per logged step: step, loss, ce, kl,
+lr, grad_norm, tokens_per_s; val_loss when evaluated), TensorBoard events under RUN_DIR/tb and
+checkpoints under RUN_DIR/checkpoints (see train/checkpoint.py).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from contextlib import nullcontext
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import torch.nn.functional as F
+
+from tokenizer import PAD
+from train.checkpoint import (
+    CheckpointError,
+    latest_checkpoint,
+    load_checkpoint,
+    load_weights,
+    restore_training_state,
+    save_checkpoint,
+)
+from train.config import RunConfig
+from train.data import BatchStream, SampleConfig, eval_batches, open_source
+from train.model import SeamGPT
+
+
+def _dist_env() -> tuple[int, int, int]:
+    """(rank, world size, local rank) from torchrun's environment; (0, 1, 0) otherwise."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    return int(os.environ.get("RANK", "0")), world, int(os.environ.get("LOCAL_RANK", "0"))
+
+
+def sample_config(cfg: RunConfig, *, augment: bool) -> SampleConfig:
+    t, e = cfg.train, cfg.model.encoder
+    return SampleConfig(e.n_vertex_points, e.n_edge_points, t.max_window, augment, t.scale_range, t.rotate,
+                        t.jitter, t.mask_prob, t.mask_max, t.seed)
+
+
+def token_loss(logits: torch.Tensor, targets: torch.Tensor) -> tuple[torch.Tensor, int]:
+    """Mean cross-entropy over non-PAD targets. logits (B, L, V), targets (B, L) -> (loss, n_tokens)."""
+    n = int((targets != PAD).sum())
+    ce = F.cross_entropy(logits.float().reshape(-1, logits.shape[-1]), targets.reshape(-1), ignore_index=PAD,
+                         reduction="sum")
+    return ce / max(n, 1), n
+
+
+def _step_seed(seed: int, step: int, rank: int) -> int:
+    # the KL noise of step s is a function of (seed, s, rank): resumed runs draw the same noise
+    return int(np.random.default_rng([seed, step, rank, 5]).integers(0, 2**62))
+
+
+@torch.no_grad()
+def evaluate(model, batches, device, amp) -> tuple[float, int]:
+    """(sum of token losses, token count) over the batches, posterior mean latents."""
+    total, count = 0.0, 0
+    model.eval()
+    for b in batches:
+        tok = b["tokens"].to(device)
+        with amp:
+            logits, _ = model(tok[:, :-1], b["points"].to(device), b["r"].to(device), sample=False)
+        loss, n = token_loss(logits, tok[:, 1:])
+        total, count = total + float(loss) * n, count + n
+    model.train()
+    return total, count
+
+
+def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_from: str | None = None,
+          device: str | None = None, progress: bool = True, stop_after: int | None = None) -> dict:
+    """Train per `cfg`; returns a summary. `stop_after` ends the process's loop early (tests use it
+    to simulate a kill right after a checkpoint) without changing anything else."""
+    t = cfg.train
+    rank, world, local = _dist_env()
+    if device is None:
+        device = f"cuda:{local}" if torch.cuda.is_available() else "cpu"
+    device = torch.device(device)
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    if device.type == "cuda":
+        torch.cuda.set_device(device)
+    out = Path(out)
+    main = rank == 0
+    if main:
+        out.mkdir(parents=True, exist_ok=True)
+
+    torch.manual_seed(t.seed)  # identical initial weights on every rank
+    model = SeamGPT(cfg.model).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=t.lr, betas=t.betas, weight_decay=0.0)
+    warmup = max(1, t.warmup_steps)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: min(1.0, (s + 1) / warmup))
+    start = 0
+    if resume and latest_checkpoint(out) is not None:
+        ck = load_checkpoint(latest_checkpoint(out))
+        if ck.config["model"] != cfg.model.to_dict():
+            raise CheckpointError(f"{ck.path}: model config differs from --config; resume with the run's config.json")
+        load_weights(model, ck)
+        restore_training_state(ck, optimizer, scheduler)
+        start = ck.step
+    elif init_from:
+        ck = load_checkpoint(Path(init_from), weights_only=True)
+        load_weights(model, ck)  # finetuning: weights only, a fresh optimizer and schedule
+    if main:
+        (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1))
+
+    amp = torch.autocast("cuda", dtype=torch.bfloat16) if device.type == "cuda" else nullcontext()
+    ddp = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None) \
+        if world > 1 else model
+
+    train_src = open_source(data, t.split, procedural_assets=t.procedural_assets, seed=t.seed)
+    stream = BatchStream(train_src, sample_config(cfg, augment=True), batch_size=t.batch_size,
+                         grad_accum=t.grad_accum, rank=rank, world=world)
+    val_src = open_source(data, t.val_split, procedural_assets=t.procedural_assets, seed=t.seed) if t.eval_samples else None
+    val_cfg = sample_config(cfg, augment=False)
+    loader = iter(torch.utils.data.DataLoader(stream, batch_size=None, sampler=range(start, t.max_steps),
+                                              num_workers=t.workers, persistent_workers=False))
+
+    metrics_path = out / "metrics.jsonl"
+    writer = None
+    if main:
+        # a resumed run rewrites the log up to its checkpoint: steps after it are replayed
+        kept = []
+        if start and metrics_path.is_file():
+            kept = [ln for ln in metrics_path.read_text().splitlines() if ln.strip() and json.loads(ln)["step"] <= start]
+        metrics_path.write_text("".join(ln + "\n" for ln in kept) if start else "")
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            writer = SummaryWriter(str(out / "tb"), purge_step=start + 1 if start else None)
+        except ImportError:  # tensorboard is a declared dependency; keep training without it
+            writer = None
+    from tqdm import tqdm
+
+    bar = tqdm(total=t.max_steps, initial=start, disable=not (main and progress), desc="train", dynamic_ncols=True)
+    last_val, t0, tokens_since, record = None, time.perf_counter(), 0, {}
+    model.train()
+    for step in range(start, t.max_steps):
+        torch.manual_seed(_step_seed(t.seed, step, rank))
+        micro = next(loader)
+        ce_sum = kl_sum = 0.0
+        for m, batch in enumerate(micro):
+            tok = batch["tokens"].to(device)
+            sync = ddp.no_sync() if (world > 1 and m < len(micro) - 1) else nullcontext()
+            with sync:
+                with amp:
+                    logits, kl = ddp(tok[:, :-1], batch["points"].to(device), batch["r"].to(device))
+                ce, n = token_loss(logits, tok[:, 1:])
+                loss = (ce + t.kl_weight * kl.float()) / len(micro)
+                loss.backward()
+            ce_sum, kl_sum, tokens_since = ce_sum + float(ce.detach()), kl_sum + float(kl.detach()), tokens_since + n
+        grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), t.grad_clip))
+        optimizer.step()
+        scheduler.step()
+        optimizer.zero_grad(set_to_none=True)
+        done = step + 1
+        ce_mean, kl_mean = ce_sum / len(micro), kl_sum / len(micro)
+        if world > 1:
+            red = torch.tensor([ce_mean, kl_mean, float(tokens_since)], dtype=torch.float64)
+            dist.all_reduce(red)
+            ce_mean, kl_mean = float(red[0]) / world, float(red[1]) / world
+        evaluating = val_src is not None and (done % t.eval_every == 0 or done == t.max_steps)
+        if evaluating:
+            total, count = evaluate(model, eval_batches(val_src, val_cfg, n_samples=t.eval_samples,
+                                                        batch_size=t.batch_size, rank=rank, world=world), device, amp)
+            if world > 1:
+                red = torch.tensor([total, float(count)], dtype=torch.float64)
+                dist.all_reduce(red)
+                total, count = float(red[0]), int(red[1])
+            last_val = total / max(count, 1)
+        if main and (done % t.log_every == 0 or evaluating or done == t.max_steps):
+            dt = time.perf_counter() - t0
+            record = {"step": done, "loss": ce_mean + t.kl_weight * kl_mean, "ce": ce_mean, "kl": kl_mean,
+                      "lr": scheduler.get_last_lr()[0], "grad_norm": grad_norm,
+                      "tokens_per_s": tokens_since * world / max(dt, 1e-9)}
+            if evaluating:
+                record["val_loss"] = last_val
+            with metrics_path.open("a") as fh:
+                fh.write(json.dumps(record) + "\n")
+            if writer is not None:
+                for k, v in record.items():
+                    if k != "step":
+                        writer.add_scalar(f"train/{k}" if k != "val_loss" else "val/loss", v, done)
+            t0, tokens_since = time.perf_counter(), 0
+            bar.set_postfix(loss=f"{record['loss']:.3f}", val=f"{last_val:.3f}" if last_val is not None else "-")
+        bar.update(1)
+        if main and (done % t.ckpt_every == 0 or done == t.max_steps):
+            save_checkpoint(out, step=done, config=cfg.to_dict(), model=model, optimizer=optimizer,
+                            scheduler=scheduler, data_position=stream.position(done), keep=t.keep_checkpoints)
+        if world > 1 and done % t.ckpt_every == 0:
+            dist.barrier()
+        if stop_after is not None and done >= stop_after:
+            break
+    bar.close()
+    if writer is not None:
+        writer.close()
+    summary = {"steps": t.max_steps if stop_after is None else min(t.max_steps, stop_after), "start": start,
+               "last": record, "val_loss": last_val, "world_size": world}
+    if world > 1:
+        # every rank's weights, so the DDP test can check they ended identical
+        digest = torch.tensor([float(p.detach().double().sum()) for p in model.parameters()], dtype=torch.float64)
+        gathered = [torch.zeros_like(digest) for _ in range(world)]
+        dist.all_gather(gathered, digest)
+        summary["ranks_identical"] = all(torch.equal(gathered[0], g) for g in gathered[1:])
+        if main:
+            (out / "ddp_check.json").write_text(json.dumps({"ranks_identical": summary["ranks_identical"],
+                                                            "world_size": world}))
+        dist.barrier()
+        dist.destroy_process_group()
+    return summary
