@@ -1,0 +1,130 @@
+"""`seamgpt infer`, `seamgpt eval`, `seamgpt partseg`.
+
+    seamgpt infer ../shared/meshes/fam/common3d/spot.obj --seams artist -o spot_uv.glb
+    seamgpt infer MESH --seams seams.ply -o out.glb [--flattener slim|arap|lscm|blender] [--margin 0.004]
+    seamgpt eval ../shared/meshes/fam --out eval_fam
+    seamgpt partseg MESH --labels partfield.npy --seams artist -o parts.ply
+    # CPU smoke run: seamgpt eval ../shared/meshes/fam --out /tmp/ev --max-faces 6000
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+
+def _unwrap_config(args):
+    from infer.flatten import FlattenConfig
+    from infer.pack import PackConfig
+    from infer.unwrap import UnwrapConfig
+
+    return UnwrapConfig(
+        flatten=FlattenConfig(method=args.flattener, iterations=args.iterations),
+        pack=PackConfig(packer=args.packer, margin=args.margin, resolution=args.resolution),
+    )
+
+
+def _add_unwrap_args(p) -> None:
+    p.add_argument("--flattener", default="slim", choices=("slim", "arap", "lscm", "blender"),
+                   help="per-chart flattener (blender needs the seamgpt[blender] extra)")
+    p.add_argument("--iterations", type=int, default=12, help="SLIM / ARAP iterations per chart")
+    p.add_argument("--packer", default="xatlas", choices=("xatlas", "shelf"))
+    p.add_argument("--margin", type=float, default=0.004, help="gap around charts, fraction of the atlas side")
+    p.add_argument("--resolution", type=int, default=1024, help="packing resolution in texels")
+
+
+def _load(path):
+    from seamgpt.cli import CLIError
+    from seam_extract.io import load_mesh
+
+    if not Path(path).is_file():
+        raise CLIError(f"{path}: no such file")
+    mesh = load_mesh(path)
+    if mesh.n_faces == 0:
+        raise CLIError(f"{path}: mesh has no faces")
+    return mesh
+
+
+def _infer(args) -> int:
+    from seamgpt.cli import CLIError
+    from infer.inference import InferConfig, infer_mesh
+
+    if args.seams == "model" and not args.ckpt:
+        raise CLIError("--seams model needs --ckpt CHECKPOINT")
+    if args.seams not in ("artist", "model") and not Path(args.seams).is_file():
+        raise CLIError(f"{args.seams}: seam file not found (use --seams artist, or a .ply/.obj seam file)")
+    mesh = _load(args.mesh)
+    cfg = InferConfig(seams=args.seams, ckpt=args.ckpt, unwrap=_unwrap_config(args), previews=not args.no_previews)
+    report = infer_mesh(mesh, args.output, cfg)
+    brief = {k: report[k] for k in ("charts", "seam_length", "extra_cuts", "distortion", "timings", "outputs")}
+    print(json.dumps(brief, indent=2) if args.json else
+          f"{args.output}: {report['charts']} charts, seam length {report['seam_length']:.4g}, "
+          f"distortion {report['distortion']['mean']:.4f}, flipped {report['distortion']['flipped_frac']:.4f}, "
+          f"{report['timings']['total']:.2f} s (report {report['outputs']['report']})")
+    return 0
+
+
+def _eval(args) -> int:
+    from infer.evaluate import DEFAULT_METHODS, EvalConfig, run_eval
+
+    methods = tuple(m.strip() for m in args.methods.split(",")) if args.methods else DEFAULT_METHODS
+    if args.seams_dir and "seams" not in methods:
+        methods = methods + ("seams",)
+    cfg = EvalConfig(methods=methods, max_faces=args.max_faces, limit=args.limit, seams_dir=args.seams_dir,
+                     unwrap=_unwrap_config(args))
+    rows = run_eval(args.bench_dir, args.out, cfg)
+    print(f"{args.out}/results.csv: {len(rows)} rows; table in {args.out}/table.md")
+    return 0
+
+
+def _partseg(args) -> int:
+    import numpy as np
+
+    from infer.partseg import load_labels, patch_majority, seam_patches, write_coloured
+    from infer.sources import seams_for
+
+    mesh = _load(args.mesh)
+    labels = load_labels(args.labels, mesh.n_faces)
+    seam_in = seams_for(mesh, args.seams)
+    patch = seam_patches(mesh, seam_in.cut)
+    out_labels = patch_majority(patch, labels)
+    out = Path(args.output)
+    if out.suffix.lower() not in (".ply", ".glb"):
+        raise ValueError(f"{out}: output must end in .ply or .glb")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_coloured(out, mesh, out_labels)
+    labels_path = out.with_suffix(".labels.npy")
+    np.save(labels_path, out_labels)
+    np.savetxt(out.with_suffix(".labels.txt"), out_labels, fmt="%d")
+    print(f"{out}: {int(patch.max()) + 1} patches, {len(np.unique(out_labels))} parts "
+          f"(input {len(np.unique(labels))} labels); per-face labels in {labels_path}")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("infer", help="unwrap one mesh: seams -> cut -> disk charts -> flatten -> pack")
+    p.add_argument("mesh")
+    p.add_argument("-o", "--output", required=True, help="OUT.glb or OUT.obj (both are written)")
+    p.add_argument("--seams", default="artist", help="artist | model | path to a seam file (.ply/.obj)")
+    p.add_argument("--ckpt", default=None, help="model checkpoint (with --seams model)")
+    p.add_argument("--no-previews", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the report summary as JSON")
+    _add_unwrap_args(p)
+    p.set_defaults(func=_infer)
+
+    p = sub.add_parser("eval", help="distortion benchmark: our back end beside xatlas / Blender")
+    p.add_argument("bench_dir")
+    p.add_argument("--out", required=True, help="output folder for results.csv and table.md")
+    p.add_argument("--methods", default=None, help="comma list of xatlas,smartuv,artist,xatlas-seams,disk-only,seams")
+    p.add_argument("--seams-dir", default=None, help="seam files <mesh stem>.ply to evaluate as a seam source")
+    p.add_argument("--max-faces", type=int, default=0, help="skip meshes with more faces (0: none skipped)")
+    p.add_argument("--limit", type=int, default=0, help="at most this many meshes")
+    _add_unwrap_args(p)
+    p.set_defaults(func=_eval)
+
+    p = sub.add_parser("partseg", help="seam-guided part segmentation (patch majority vote)")
+    p.add_argument("mesh")
+    p.add_argument("--labels", required=True, help="per-face labels: .npy (F,) or (F,1), or text, one per face")
+    p.add_argument("--seams", default="artist", help="artist | path to a seam file")
+    p.add_argument("-o", "--output", required=True, help="face-coloured .ply or .glb")
+    p.set_defaults(func=_partseg)

@@ -1,0 +1,125 @@
+"""`seamgpt infer`: one mesh in, a mesh with a packed UV atlas out, with seams, report, previews.
+
+    seamgpt infer ../shared/meshes/fam/common3d/spot.obj --seams artist -o spot_uv.glb
+    seamgpt infer mesh.glb --seams seams.ply -o out.glb --flattener lscm --margin 0.01
+    # CPU smoke run (a second): python -m infer.inference
+
+Writes OUT.glb and OUT.obj (mesh with UVs), OUT_seams.ply (the atlas seams as line
+geometry), OUT.json (charts, seam length, extra cuts, distortion, timings per stage),
+OUT_uv.png (the layout) and OUT_views.png (the mesh with its seams from four views).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from infer.export import write_json, write_uv_mesh
+from infer.snap import SnapConfig
+from infer.sources import seams_for
+from infer.unwrap import UnwrapConfig, unwrap
+from seam_extract.mesh import Mesh
+
+
+@dataclass(frozen=True)
+class InferConfig:
+    seams: str = "artist"  # artist | model | path to a seam file (.ply / .obj)
+    ckpt: str | None = None
+    unwrap: UnwrapConfig = field(default_factory=UnwrapConfig)
+    snap: SnapConfig = field(default_factory=SnapConfig)
+    previews: bool = True
+    weld_tol: float = 1e-7
+
+    def __post_init__(self) -> None:
+        if not self.seams:
+            raise ValueError("seams must be 'artist', 'model' or a seam file path")
+        if self.seams == "model" and not self.ckpt:
+            raise ValueError("--seams model needs --ckpt CHECKPOINT")
+        if not (0 <= self.weld_tol < 0.1):
+            raise ValueError(f"weld_tol must be in [0, 0.1), got {self.weld_tol}")
+
+
+def output_paths(out: str | Path) -> dict[str, Path]:
+    out = Path(out)
+    if out.suffix.lower() not in (".glb", ".obj"):
+        raise ValueError(f"{out}: output must end in .glb or .obj")
+    stem = out.with_suffix("")
+    other = ".obj" if out.suffix.lower() == ".glb" else ".glb"
+    return {
+        "mesh": out,
+        "mesh_other": stem.with_suffix(other),
+        "seams": stem.parent / (stem.name + "_seams.ply"),
+        "report": stem.with_suffix(".json"),
+        "uv_png": stem.parent / (stem.name + "_uv.png"),
+        "views_png": stem.parent / (stem.name + "_views.png"),
+    }
+
+
+def infer_mesh(mesh: Mesh, out: str | Path, config: InferConfig = InferConfig()) -> dict:
+    """Unwrap an already loaded mesh and write every output; returns the report dict."""
+    from seam_extract.segments import write_segments_ply
+
+    paths = output_paths(out)
+    paths["mesh"].parent.mkdir(parents=True, exist_ok=True)
+    if mesh.n_faces == 0:
+        raise ValueError(f"{mesh.source or 'mesh'}: mesh has no faces")
+    t0 = time.perf_counter()
+    seam_in = seams_for(mesh, config.seams, ckpt=config.ckpt, snap=config.snap)
+    result = unwrap(mesh, seam_in.cut, config.unwrap)
+    timings = {
+        "source": seam_in.info.get("seconds_source", 0.0),
+        "snap_and_paths": seam_in.info.get("seconds_snap", 0.0),
+        **result.timings,
+    }
+    t = time.perf_counter()
+    write_uv_mesh(paths["mesh"], result.vertices, result.faces, result.uv)
+    write_uv_mesh(paths["mesh_other"], result.vertices, result.faces, result.uv)
+    e = mesh.topology.edges[result.seams]
+    seam_seg = mesh.vertices[e]
+    write_segments_ply(paths["seams"], seam_seg)
+    timings["write"] = time.perf_counter() - t
+    if config.previews:
+        from infer.preview import mesh_views_png, uv_layout_png
+
+        t = time.perf_counter()
+        uv_layout_png(result.uv, result.faces, result.chart, paths["uv_png"])
+        mesh_views_png(mesh.vertices, mesh.faces, seam_seg, paths["views_png"])
+        timings["previews"] = time.perf_counter() - t
+    timings["total"] = time.perf_counter() - t0
+    report = {
+        "input": mesh.source,
+        "faces": mesh.n_faces,
+        "vertices_in": mesh.n_vertices,
+        "vertices_out": len(result.vertices),
+        "seams": config.seams,
+        "seam_source": {k: v for k, v in seam_in.info.items() if not k.startswith("seconds")},
+        "snap": seam_in.snap.to_dict(),
+        "charts": result.n_charts,
+        "seam_edges": int(result.seams.sum()),
+        "seam_length": result.seam_length,
+        "extra_cuts": result.extra_cuts,
+        "distortion": result.distortion.to_dict(),
+        "packer": result.packer,
+        "timings": {k: round(float(v), 4) for k, v in timings.items()},
+        "config": {
+            "flatten": config.unwrap.flatten.to_dict(),
+            "pack": config.unwrap.pack.to_dict(),
+            "snap": config.snap.__dict__,
+        },
+        "outputs": {k: str(v) for k, v in paths.items() if config.previews or not k.endswith("png")},
+    }
+    write_json(paths["report"], report)
+    return report
+
+
+if __name__ == "__main__":
+    import tempfile
+
+    from seam_extract.procedural import uv_torus
+
+    with tempfile.TemporaryDirectory() as d:
+        rep = infer_mesh(uv_torus(), Path(d) / "torus_uv.glb")
+        print({k: rep[k] for k in ("charts", "seam_length", "extra_cuts", "distortion", "timings")})
