@@ -215,10 +215,11 @@ def _primitive_arrays(doc: dict, buffers: list[bytes], prim: dict):
         uid = (ext.get("attributes") or {}).get("TEXCOORD_0")
         if uid is not None:
             att = dm.get_attribute_by_unique_id(uid)
-            if att is not None and att.get("data") is not None:
-                uv = np.asarray(att["data"], dtype=np.float64).reshape(-1, 2)
-        if uv is None and dm.tex_coord is not None and len(dm.tex_coord) == len(pos) and "TEXCOORD_0" in attrs:
-            uv = np.asarray(dm.tex_coord, dtype=np.float64).reshape(-1, 2)
+            data = None if att is None else att.get("data")
+            if data is not None and np.asarray(data).size == 2 * len(pos):
+                uv = np.asarray(data, dtype=np.float64).reshape(-1, 2)
+            elif dm.tex_coord is not None and np.asarray(dm.tex_coord).size == 2 * len(pos):
+                uv = np.asarray(dm.tex_coord, dtype=np.float64).reshape(-1, 2)
         # accessor normalisation (KHR_mesh_quantization with Draco) is undone by the decoder
         return pos, faces, uv, mode == 4
     if "POSITION" not in attrs:
