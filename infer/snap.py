@@ -22,8 +22,8 @@ from seam_extract.mesh import Mesh
 
 @dataclass(frozen=True)
 class SnapConfig:
-    # a seam point farther than this (fraction of the mesh's bbox diagonal) from every vertex
-    # does not belong to this mesh
+    # a seam point farther than this (fraction of the mesh's bbox diagonal, or one mean edge
+    # length on coarse meshes, whichever is larger) from every vertex does not belong to this mesh
     max_snap_dist: float = 0.02
     # more than this fraction of far points means the seam file does not fit the mesh
     max_far_frac: float = 0.05
@@ -91,15 +91,18 @@ def snap_segments(mesh: Mesh, segments: np.ndarray, config: SnapConfig = SnapCon
     if mesh.n_faces == 0:
         raise ValueError(f"{mesh.source or 'mesh'}: mesh has no faces to put seams on")
     diag = mesh.bbox_diagonal or 1.0
+    e = topo.edges
+    mean_edge = float(np.linalg.norm(mesh.vertices[e[:, 0]] - mesh.vertices[e[:, 1]], axis=1).mean()) if len(e) else 0.0
+    tol = max(config.max_snap_dist, mean_edge / diag)
     tree = cKDTree(mesh.vertices)
     dist, nearest = tree.query(seg.reshape(-1, 3))
     dist = dist / diag
-    far = dist > config.max_snap_dist
+    far = dist > tol
     n_far = int(far.sum())
     if n_far > config.max_far_frac * len(dist):
         raise ValueError(
             f"{name}: {n_far} of {len(dist)} seam points lie farther than "
-            f"{config.max_snap_dist:g} x the bbox diagonal from every vertex of "
+            f"{tol:.3g} x the bbox diagonal from every vertex of "
             f"{mesh.source or 'the mesh'} (largest {dist.max():.3g}): the seams do not fit this mesh"
         )
     ends = nearest.reshape(-1, 2).astype(np.int64)
@@ -114,10 +117,8 @@ def snap_segments(mesh: Mesh, segments: np.ndarray, config: SnapConfig = SnapCon
     todo = ends[eid < 0]
     n_paths = n_unreached = 0
     if len(todo):
-        e = topo.edges
         w = np.maximum(np.linalg.norm(mesh.vertices[e[:, 0]] - mesh.vertices[e[:, 1]], axis=1), 1e-12)
         graph = coo_matrix((w, (e[:, 0], e[:, 1])), shape=(n_v, n_v)).tocsr()
-        mean_edge = float(w.mean())
         euclid = np.linalg.norm(mesh.vertices[todo[:, 0]] - mesh.vertices[todo[:, 1]], axis=1)
         bound = config.path_stretch * euclid + 2 * mean_edge
         order = np.argsort(todo[:, 0], kind="stable")

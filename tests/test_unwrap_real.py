@@ -1,0 +1,36 @@
+"""Real meshes (../shared/meshes, skipped without it): spot's artist seams give its 13 islands."""
+
+import numpy as np
+import pytest
+
+from infer.flatten import signed_areas
+from infer.sources import seams_for
+from infer.unwrap import unwrap
+from seam_extract.io import load_mesh
+from seam_extract.seams import seam_edge_mask, uv_islands
+
+pytestmark = pytest.mark.shared
+
+
+def test_spot_artist_seams_give_13_charts(shared_meshes):
+    m = load_mesh(shared_meshes / "fam" / "common3d" / "spot.obj")
+    assert int(uv_islands(m).max()) + 1 == 13
+    s = seams_for(m, "artist")
+    assert np.array_equal(s.cut, seam_edge_mask(m))
+    r = unwrap(m, s.cut)
+    extra = sum(v["cuts"] for k, v in r.extra_cuts.items() if isinstance(v, dict))
+    assert r.n_charts == 13 + extra
+    assert (signed_areas(r.uv, r.faces) > 0).all() and np.isfinite(r.uv).all()
+    # each chart is exactly one artist island
+    isl = uv_islands(m)
+    for c in range(r.n_charts):
+        assert len(np.unique(isl[r.chart == c])) == 1
+
+
+@pytest.mark.parametrize("rel", ["artist/bevy/Fox.glb", "artist/trimesh/fuze.obj", "artist/raylib/greenman.glb"])
+def test_small_artist_meshes_unwrap_flip_free(shared_meshes, rel):
+    m = load_mesh(shared_meshes / rel)
+    r = unwrap(m, seams_for(m, "artist").cut)
+    assert (signed_areas(r.uv, r.faces) > 0).all()
+    assert r.n_charts >= int(uv_islands(m).max()) + 1 - 0  # charts never merge islands
+    assert r.distortion.flipped_frac == 0
