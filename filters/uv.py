@@ -195,7 +195,7 @@ def _raster_cells(tri: np.ndarray, res: int, max_samples: int) -> tuple[np.ndarr
 
 
 def uv_overlap_metrics(
-    corner_uv: np.ndarray, islands: np.ndarray, res: int = 256, max_samples: int = 4_000_000
+    corner_uv: np.ndarray, islands: np.ndarray, res: int = 128, max_samples: int = 1_000_000
 ) -> dict:
     """Coverage of the UV plane by the UV triangles, by rasterisation.
 
@@ -228,20 +228,25 @@ def uv_overlap_metrics(
     out["mirrored_islands"] = int((np.sign(isl_area) == -majority).sum())
     if not len(cell):
         return out
-    _, cover = np.unique(cell, return_counts=True)
-    n_cov = len(cover)
+    cover = np.bincount(cell)
+    n_cov = int((cover > 0).sum())
     out["uv_overlap_frac"] = float((cover > 1).sum() / n_cov)
-    isl = islands[t]
-    pair = np.stack([cell, isl], 1)
-    upair, pair_count = np.unique(pair, axis=0, return_counts=True)
-    cells_u, isl_per_cell = np.unique(upair[:, 0], return_counts=True)
-    out["uv_cross_overlap_frac"] = float((isl_per_cell > 1).sum() / n_cov)
-    out["uv_self_overlap_frac"] = float(len(np.unique(upair[pair_count > 1, 0])) / n_cov)
-    # islands mostly lying under some other island
-    shared_cell = np.isin(upair[:, 0], cells_u[isl_per_cell > 1])
+    # only cells covered more than once need the per-island breakdown (few, on good atlases)
+    multi = cover[cell] > 1
+    if not multi.any():
+        return out
     n_isl = int(islands.max()) + 1
-    own = np.bincount(upair[:, 1], minlength=n_isl)
-    shared = np.bincount(upair[shared_cell, 1], minlength=n_isl)
+    key = cell[multi] * n_isl + islands[t[multi]]
+    ukey, pair_count = np.unique(key, return_counts=True)
+    pc, pi = ukey // n_isl, ukey % n_isl
+    cells_u, isl_per_cell = np.unique(pc, return_counts=True)
+    out["uv_cross_overlap_frac"] = float((isl_per_cell > 1).sum() / n_cov)
+    out["uv_self_overlap_frac"] = float(len(np.unique(pc[pair_count > 1])) / n_cov)
+    # islands mostly lying under some other island
+    own = np.bincount(islands[t], minlength=n_isl)  # samples per island (cells, up to folds)
+    shared_cells = cells_u[isl_per_cell > 1]
+    in_shared = np.isin(pc, shared_cells)
+    shared = np.bincount(pi[in_shared], weights=pair_count[in_shared], minlength=n_isl)
     out["stacked_islands"] = int(((own > 0) & (shared > 0.5 * own)).sum())
     return out
 

@@ -1,0 +1,356 @@
+"""The build: spec -> manifest -> shards of samples and rejects, resumable.
+
+    seamgpt data build manifests/demo.toml -o data_out                 (local Ray, all CPUs)
+    seamgpt data build manifests/demo.toml -o data_out --workers 2
+    seamgpt data build manifest.parquet -o out --address auto          (a Ray cluster; OUT on shared storage)
+    seamgpt data build manifests/demo.toml -o /tmp/smoke --no-ray      (CPU smoke run, one process + its child)
+
+Layout of OUT:
+    spec.json              the spec (its content hash guards reruns into the same OUT)
+    manifest.parquet       the manifest this build runs over (sorted by asset_id)
+    demo_assets/           generated meshes, for sources of kind "demo"
+    shards/shard-NNNNN.parquet     accepted assets (pipeline.shards.SAMPLE_SCHEMA)
+    rejects/rejects-NNNNN.parquet  refused assets (REJECT_SCHEMA): asset_id, stage, reason, detail
+    _done/shard-NNNNN.json         completion marker: counts, stage timings, peak child memory
+    summary.json           totals of the last run
+
+Shard k holds manifest rows [k * shard_rows, (k + 1) * shard_rows) of the asset_id order, so
+names and contents depend only on the manifest and the spec. Files are written under a
+temporary name and renamed, the marker last: a build killed at any moment and rerun redoes
+exactly the shards without a marker and ends with the same files as a clean build.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pyarrow as pa
+
+from pipeline.manifest import (
+    MANIFEST_SCHEMA,
+    build_manifest,
+    read_manifest,
+    scan,
+    scan_folder,
+    write_table_atomic,
+)
+from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA, write_shard
+from pipeline.spec import BuildSpec, default_spec_for_manifest, load_spec
+
+
+class BuildError(ValueError):
+    """A build that cannot start or finish; the message names the file and the reason."""
+
+
+def shard_name(k: int) -> str:
+    return f"shard-{k:05d}"
+
+
+def read_spec_arg(spec_path: str | Path) -> BuildSpec:
+    """A TOML spec, or a manifest Parquet file (built with the default spec)."""
+    p = Path(spec_path)
+    if p.suffix.lower() == ".parquet":
+        if not p.is_file():
+            raise BuildError(f"{p}: no such file")
+        return default_spec_for_manifest(p)
+    return load_spec(p)
+
+
+def prepare_manifest(spec: BuildSpec, out: Path, log=print) -> pa.Table:
+    """Scan the spec's sources into OUT/manifest.parquet (reused when present)."""
+    mpath = out / "manifest.parquet"
+    if mpath.is_file():
+        return read_manifest(mpath)
+    candidates, tables, notes = [], [], {}
+    for s in spec.sources:
+        if s.kind == "demo":
+            from pipeline.demo import make_demo_assets
+
+            folder = out / "demo_assets"
+            make_demo_assets(folder, s.n_assets, s.seed)
+            c, info = scan_folder(folder, source=s.name)
+        elif s.kind == "manifest":
+            tables.append(read_manifest(s.root))
+            continue
+        else:
+            c, info = scan(s.kind, s.root, source=s.name)
+        if s.kind != "folder" and s.name != s.kind:
+            for x in c:
+                x.source = s.name
+        candidates.extend(c)
+        if info:
+            notes[s.name] = info
+    table, counts = build_manifest(candidates)
+    if tables:
+        merged = pa.concat_tables([table] + [t.select(MANIFEST_SCHEMA.names).cast(MANIFEST_SCHEMA) for t in tables])
+        seen, keep = set(), []
+        for i, a in enumerate(merged.column("asset_id").to_pylist()):
+            if a not in seen:
+                seen.add(a)
+                keep.append(i)
+        table = merged.take(pa.array(keep, pa.int64())).sort_by("asset_id")
+    log(f"manifest: {table.num_rows} assets ({counts['duplicates']} duplicates collapsed, {counts['unreadable']} unreadable){' ' + json.dumps(notes) if notes else ''}")
+    write_table_atomic(table, mpath)
+    return table
+
+
+@dataclass
+class ShardTask:
+    shard: int
+    name: str
+    rows: list[dict] = field(repr=False)
+
+
+def plan_shards(manifest: pa.Table, shard_rows: int) -> list[ShardTask]:
+    rows = manifest.to_pylist()
+    return [
+        ShardTask(k, shard_name(k), rows[i : i + shard_rows])
+        for k, i in enumerate(range(0, len(rows), shard_rows))
+    ]
+
+
+def shard_done(out: Path, name: str) -> bool:
+    marker = out / "_done" / f"{name}.json"
+    if not marker.is_file():
+        return False
+    try:
+        m = json.loads(marker.read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    for key, sub, prefix in (("shard_bytes", "shards", "shard"), ("reject_bytes", "rejects", "rejects")):
+        f = out / sub / f"{name.replace('shard', prefix, 1)}.parquet"
+        if not f.is_file() or f.stat().st_size != m.get(key):
+            return False
+    return True
+
+
+class ShardBuilder:
+    """Builds one shard at a time (a Ray actor, or called in-process). Its isolated child
+    process starts once and is reused across shards (STYLE.md 9: heavy state in __init__)."""
+
+    def __init__(self, spec_dict: dict, out: str):
+        from pipeline.isolate import IsolatedRunner
+
+        self.spec = BuildSpec.from_dict(spec_dict)
+        self.out = Path(out)
+        b = self.spec.build
+        self.runner = IsolatedRunner(spec_dict, b.asset_timeout_s, b.asset_memory_mb)
+
+    def __call__(self, task: dict) -> dict:
+        t0 = time.perf_counter()
+        name = task["name"]
+        samples, rejects = [], []
+        timing: Counter = Counter()
+        for row in task["rows"]:
+            kind, payload, tm = self.runner.run(row)
+            timing.update(tm)
+            (samples if kind == "sample" else rejects).append(payload)
+        t_write = time.perf_counter()
+        b = self.spec.build
+        shard_bytes = write_shard(samples, self.out / "shards" / f"{name}.parquet", SAMPLE_SCHEMA, b.row_group_rows)
+        reject_bytes = write_shard(rejects, self.out / "rejects" / f"{name.replace('shard', 'rejects', 1)}.parquet", REJECT_SCHEMA, b.row_group_rows)
+        timing["write"] += time.perf_counter() - t_write
+        summary = {
+            "shard": name,
+            "rows": len(task["rows"]),
+            "samples": len(samples),
+            "rejects": len(rejects),
+            "reasons": dict(Counter(r["reason"] for r in rejects)),
+            "shard_bytes": shard_bytes,
+            "reject_bytes": reject_bytes,
+            "timing_s": {k: round(v, 6) for k, v in timing.items()},
+            "wall_s": round(time.perf_counter() - t0, 6),
+            "child_peak_rss_mb": round(self.runner.peak_rss_kb / 1024, 1),
+            "child_restarts": self.runner.restarts,
+            "pid": os.getpid(),
+        }
+        marker = self.out / "_done" / f"{name}.json"
+        marker.parent.mkdir(parents=True, exist_ok=True)
+        tmp = marker.with_name(f".{marker.name}.tmp-{os.getpid()}")
+        tmp.write_text(json.dumps(summary, indent=1, sort_keys=True))
+        os.replace(tmp, marker)
+        return summary
+
+    def close(self) -> None:
+        self.runner.close()
+
+
+def _check_out(spec: BuildSpec, out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    sp = out / "spec.json"
+    record = {"content_hash": spec.content_hash, "spec": spec.to_dict(), "spec_path": spec.spec_path}
+    if sp.is_file():
+        try:
+            old = json.loads(sp.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise BuildError(f"{sp}: unreadable ({exc}); remove OUT or pick another") from None
+        if old.get("content_hash") != spec.content_hash:
+            raise BuildError(f"{out}: built with another spec (hash {old.get('content_hash')} != {spec.content_hash}); use a new OUT")
+    tmp = sp.with_name(f".spec.json.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(record, indent=1, sort_keys=True))
+    os.replace(tmp, sp)
+
+
+def _progress(total: int, done: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=done, unit="asset", disable=not enabled, dynamic_ncols=True, file=sys.stderr, smoothing=0.1)
+
+
+def run_build(
+    spec: BuildSpec,
+    out: str | Path,
+    *,
+    workers: int | None = None,
+    use_ray: bool = True,
+    address: str | None = None,
+    progress: bool = True,
+    log=print,
+) -> dict:
+    """Build every shard of `spec` into `out` that has no completion marker; returns the summary."""
+    out = Path(out).resolve()
+    t_start = time.perf_counter()
+    _check_out(spec, out)
+    manifest = prepare_manifest(spec, out, log=log)
+    tasks = plan_shards(manifest, spec.build.shard_rows)
+    todo = [t for t in tasks if not shard_done(out, t.name)]
+    n_workers = workers if workers is not None else spec.build.workers
+    n_workers = n_workers or os.cpu_count() or 1
+    n_workers = max(1, min(n_workers, len(todo) or 1))
+    done_rows = sum(len(t.rows) for t in tasks) - sum(len(t.rows) for t in todo)
+    log(f"build {spec.name}: {manifest.num_rows} assets in {len(tasks)} shards, {len(tasks) - len(todo)} already done, {n_workers} worker(s){' (Ray)' if use_ray and todo else ''}")
+    bar = _progress(manifest.num_rows, done_rows, progress)
+    reasons: Counter = Counter()
+    failures: list[str] = []
+    results = []
+    t_run = time.perf_counter()
+
+    def account(summary):
+        results.append(summary)
+        reasons.update(summary["reasons"])
+        bar.update(summary["rows"])
+        bar.set_postfix(rejects=sum(reasons.values()), refresh=False)
+
+    spec_dict = spec.to_dict()
+    if todo and not use_ray:
+        builder = ShardBuilder(spec_dict, str(out))
+        try:
+            for t in todo:
+                account(builder({"name": t.name, "rows": t.rows}))
+        finally:
+            builder.close()
+    elif todo:
+        import ray
+
+        addr = address or os.environ.get("RAY_ADDRESS")
+        started = False
+        if not ray.is_initialized():
+            if addr:
+                ray.init(address=addr, include_dashboard=False, log_to_driver=False)
+            else:
+                ray.init(num_cpus=n_workers, include_dashboard=False, log_to_driver=False, configure_logging=False)
+            started = True
+        try:
+            Actor = ray.remote(num_cpus=1, max_restarts=1)(ShardBuilder)
+            actors = [Actor.remote(spec_dict, str(out)) for _ in range(n_workers)]
+            queue = list(todo)
+            inflight = {}
+
+            def submit(actor):
+                if queue:
+                    t = queue.pop(0)
+                    inflight[actor.__call__.remote({"name": t.name, "rows": t.rows})] = (actor, t)
+
+            for a in actors:
+                submit(a)
+            while inflight:
+                ready, _ = ray.wait(list(inflight), num_returns=1)
+                ref = ready[0]
+                actor, t = inflight.pop(ref)
+                try:
+                    account(ray.get(ref))
+                except Exception as exc:  # an actor lost mid-shard: the rerun redoes this shard
+                    failures.append(f"{t.name}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
+                    bar.update(len(t.rows))
+                submit(actor)
+            for a in actors:
+                try:
+                    ray.get(a.close.remote(), timeout=30)
+                except Exception:
+                    pass
+        finally:
+            if started:
+                ray.shutdown()
+    bar.close()
+    wall_run = time.perf_counter() - t_run
+    summary = summarize(out, len(tasks), manifest.num_rows)
+    summary.update(
+        this_run={
+            "shards_built": len(results),
+            "assets": sum(r["rows"] for r in results),
+            "wall_s": round(wall_run, 3),
+            "assets_per_s": round(sum(r["rows"] for r in results) / wall_run, 3) if results and wall_run > 0 else 0.0,
+            "workers": n_workers,
+            "ray": bool(use_ray and todo),
+            "failed_shards": failures,
+            "total_wall_s": round(time.perf_counter() - t_start, 3),
+        }
+    )
+    tmp = out / f".summary.json.tmp-{os.getpid()}"
+    tmp.write_text(json.dumps(summary, indent=1, sort_keys=True))
+    os.replace(tmp, out / "summary.json")
+    return summary
+
+
+def summarize(out: Path, n_shards: int, n_manifest: int) -> dict:
+    """Totals over all completion markers of OUT."""
+    samples = rejects = rows = done = 0
+    reasons: Counter = Counter()
+    timing: Counter = Counter()
+    peak = 0.0
+    for m in sorted((out / "_done").glob("shard-*.json")):
+        d = json.loads(m.read_text())
+        done += 1
+        rows += d["rows"]
+        samples += d["samples"]
+        rejects += d["rejects"]
+        reasons.update(d["reasons"])
+        timing.update(d["timing_s"])
+        peak = max(peak, d.get("child_peak_rss_mb", 0.0))
+    total_t = sum(timing.values()) or 1.0
+    return {
+        "manifest_rows": n_manifest,
+        "shards": n_shards,
+        "shards_done": done,
+        "samples": samples,
+        "rejects": rejects,
+        "accounted": samples + rejects == n_manifest and done == n_shards,
+        "reject_reasons": dict(sorted(reasons.items(), key=lambda kv: -kv[1])),
+        "stage_time_share": {k: round(v / total_t, 4) for k, v in sorted(timing.items())},
+        "stage_time_s": {k: round(v, 3) for k, v in sorted(timing.items())},
+        "child_peak_rss_mb": peak,
+    }
+
+
+def format_summary(s: dict) -> str:
+    r = s.get("this_run", {})
+    lines = [
+        f"assets {s['manifest_rows']}: {s['samples']} in shards, {s['rejects']} rejected "
+        f"({'every manifest row accounted for' if s['accounted'] else 'NOT all accounted for: rerun to finish'})",
+        f"this run: {r.get('shards_built', 0)} shard(s), {r.get('assets', 0)} assets in {r.get('wall_s', 0)} s "
+        f"({r.get('assets_per_s', 0)} assets/s, {r.get('workers', 1)} worker(s))",
+    ]
+    if s["reject_reasons"]:
+        lines.append("rejects: " + ", ".join(f"{k} {v}" for k, v in s["reject_reasons"].items()))
+    if s["stage_time_share"]:
+        lines.append("stage time share: " + ", ".join(f"{k} {v:.0%}" for k, v in s["stage_time_share"].items()))
+    lines.append(f"peak child memory: {s['child_peak_rss_mb']} MB")
+    for f in r.get("failed_shards", []):
+        lines.append(f"FAILED shard {f}")
+    return "\n".join(lines)

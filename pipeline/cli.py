@@ -1,0 +1,127 @@
+"""`seamgpt data ...`: manifests, builds, the index, SQL and statistics.
+
+    seamgpt data build manifests/demo.toml -o data_out && seamgpt data index data_out
+    seamgpt data sql data_out "SELECT split, count(*) AS n FROM splits GROUP BY split"
+    seamgpt data stats data_out
+    seamgpt data manifest folder ../shared/meshes -o /tmp/shared_manifest.parquet
+    seamgpt data demo-assets /tmp/demo_assets --n 50
+    seamgpt data build manifests/demo.toml -o /tmp/smoke --no-ray --workers 1   (CPU smoke run)
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def _cli_error(msg: str):
+    from seamgpt.cli import CLIError
+
+    return CLIError(msg)
+
+
+def _manifest(args) -> int:
+    from pipeline.manifest import build_manifest, scan, write_table_atomic
+
+    cands, info = scan(args.kind, args.root)
+    table, counts = build_manifest(cands, threads=args.threads)
+    write_table_atomic(table, Path(args.output))
+    extra = f", {json.dumps(info)}" if info else ""
+    print(f"{args.output}: {counts['assets']} assets from {counts['candidates']} files ({counts['duplicates']} duplicates collapsed, {counts['unreadable']} unreadable{extra})")
+    return 0
+
+
+def _build(args) -> int:
+    from pipeline.build import format_summary, read_spec_arg, run_build
+
+    spec = read_spec_arg(args.spec)
+    if args.workers is not None and args.workers < 1:
+        raise _cli_error("--workers must be >= 1")
+    summary = run_build(
+        spec,
+        args.output,
+        workers=args.workers,
+        use_ray=not args.no_ray,
+        address=args.address,
+        progress=not args.quiet and sys.stderr.isatty() or args.progress,
+    )
+    print(format_summary(summary))
+    if summary["this_run"]["failed_shards"] or not summary["accounted"]:
+        return 1
+    return 0
+
+
+def _index(args) -> int:
+    from pipeline.index import build_index
+
+    build_index(args.out)
+    return 0
+
+
+def _sql(args) -> int:
+    from pipeline.index import run_sql
+
+    text = run_sql(args.out, args.query, args.format, args.max_rows)
+    if text:
+        print(text)
+    return 0
+
+
+def _stats(args) -> int:
+    from pipeline.index import stats_text
+
+    print(stats_text(args.out))
+    return 0
+
+
+def _demo_assets(args) -> int:
+    from pipeline.demo import make_demo_assets
+
+    paths = make_demo_assets(args.dir, args.n, args.seed)
+    print(f"{args.dir}: {len(paths)} demo assets (+ INVENTORY.csv)")
+    return 0
+
+
+def register(sub) -> None:
+    data = sub.add_parser("data", help="data engine: manifest, build, index, sql, stats", description=__doc__.splitlines()[0])
+    dsub = data.add_subparsers(dest="data_command", metavar="DATA_COMMAND")
+    data.set_defaults(func=lambda args: (data.print_help(), 2)[1])
+
+    p = dsub.add_parser("manifest", help="walk an offline dataset layout into a manifest Parquet")
+    p.add_argument("kind", choices=["objaverse", "objaverse-xl", "3d-future", "folder"])
+    p.add_argument("root", help="root folder of the layout")
+    p.add_argument("-o", "--output", required=True, help="manifest .parquet to write")
+    p.add_argument("--threads", type=int, default=4, help="hashing threads")
+    p.set_defaults(func=_manifest)
+
+    p = dsub.add_parser("build", help="build shards from a spec (manifests/*.toml) or a manifest .parquet")
+    p.add_argument("spec", help="TOML build spec, or a manifest .parquet (default spec)")
+    p.add_argument("-o", "--output", required=True, help="output folder (rerun to resume)")
+    p.add_argument("--workers", type=int, default=None, help="parallel workers (default: spec build.workers, 0 = all CPUs)")
+    p.add_argument("--address", default=None, help="Ray cluster address (default: $RAY_ADDRESS, else a local Ray)")
+    p.add_argument("--no-ray", action="store_true", help="run in this process (still with the isolated child)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--progress", action="store_true", help="progress bar even when stderr is not a terminal")
+    p.set_defaults(func=_build)
+
+    p = dsub.add_parser("index", help="write OUT/index.duckdb (samples view, assets, rejects, splits)")
+    p.add_argument("out")
+    p.set_defaults(func=_index)
+
+    p = dsub.add_parser("sql", help="run a read-only SQL query on OUT/index.duckdb")
+    p.add_argument("out")
+    p.add_argument("query")
+    p.add_argument("--format", choices=["table", "csv", "json"], default="table")
+    p.add_argument("--max-rows", type=int, default=200, help="rows shown in table format")
+    p.set_defaults(func=_sql)
+
+    p = dsub.add_parser("stats", help="counts per split and source, reject reasons, histograms")
+    p.add_argument("out")
+    p.set_defaults(func=_stats)
+
+    p = dsub.add_parser("demo-assets", help="write the procedural demo meshes (OBJ/GLB) into DIR")
+    p.add_argument("dir")
+    p.add_argument("--n", type=int, default=400)
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_demo_assets)

@@ -1,0 +1,264 @@
+"""The DuckDB index of a build, its splits, and the read-only SQL/stats commands.
+
+    seamgpt data index data_out
+    seamgpt data sql data_out "SELECT split, count(*) FROM splits GROUP BY ALL" --format table
+    seamgpt data stats data_out
+
+OUT/index.duckdb holds:
+    samples   a view over the finished shard files (absolute paths: move OUT, re-index)
+    assets    the manifest (one row per asset, accepted or not)
+    rejects   every reject row: asset_id, stage, reason, detail, ...
+    splits    (asset_id, split): pretrain = every accepted asset not held out; finetune = those of
+              them passing the spec's `finetune_where`; val / test by a stable hash of asset_id,
+              disjoint from pretrain and finetune
+    build     (key, value): the spec and the build summary
+It is written by one writer into a new file, then renamed over the old one; readers open it
+read-only.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import os
+from pathlib import Path
+
+import duckdb
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA
+from pipeline.spec import SplitConfig
+
+SPLITS = ("pretrain", "finetune", "val", "test")
+
+
+class IndexError_(ValueError):
+    """An OUT that cannot be indexed or queried; the message names the path and the reason."""
+
+
+def split_hash(asset_id: str, salt: str) -> float:
+    """Stable uniform [0, 1) of an asset id (independent of the build, the order, the machine)."""
+    return int(hashlib.sha256(f"{salt}:{asset_id}".encode()).hexdigest()[:16], 16) / 2.0**64
+
+
+def holdout_split(asset_id: str, cfg: SplitConfig) -> str | None:
+    h = split_hash(asset_id, cfg.salt)
+    if h < cfg.val_fraction:
+        return "val"
+    if h < cfg.val_fraction + cfg.test_fraction:
+        return "test"
+    return None
+
+
+def _sql_str(s: str) -> str:
+    return "'" + str(s).replace("'", "''") + "'"
+
+
+def _done_shards(out: Path) -> list[str]:
+    names = sorted(p.stem for p in (out / "_done").glob("shard-*.json"))
+    return [n for n in names if (out / "shards" / f"{n}.parquet").is_file()]
+
+
+def build_index(out: str | Path, log=print) -> Path:
+    out = Path(out).resolve()
+    spec_file = out / "spec.json"
+    if not spec_file.is_file():
+        raise IndexError_(f"{out}: not a build output (no spec.json); run `seamgpt data build` first")
+    try:
+        spec = json.loads(spec_file.read_text())["spec"]
+        splits_cfg = SplitConfig(**spec.get("splits", {}))
+    except (OSError, KeyError, TypeError, ValueError) as exc:
+        raise IndexError_(f"{spec_file}: unreadable spec ({exc})") from None
+    names = _done_shards(out)
+    manifest = out / "manifest.parquet"
+    if not manifest.is_file():
+        raise IndexError_(f"{manifest}: missing; the build did not get past its manifest")
+    tmp = out / f".index.duckdb.tmp-{os.getpid()}"
+    for p in (tmp, Path(str(tmp) + ".wal")):
+        if p.exists():
+            p.unlink()
+    con = duckdb.connect(str(tmp))
+    try:
+        shard_files = [str(out / "shards" / f"{n}.parquet") for n in names]
+        reject_files = [str(out / "rejects" / f"{n.replace('shard', 'rejects', 1)}.parquet") for n in names]
+        if shard_files:
+            lst = ", ".join(_sql_str(f) for f in shard_files)
+            con.execute(f"CREATE VIEW samples AS SELECT * FROM read_parquet([{lst}])")
+        else:
+            con.register("empty_samples", SAMPLE_SCHEMA.empty_table())
+            con.execute("CREATE TABLE samples AS SELECT * FROM empty_samples")
+            con.unregister("empty_samples")
+        con.execute(f"CREATE TABLE assets AS SELECT * FROM read_parquet({_sql_str(str(manifest))}) ORDER BY asset_id")
+        rej = [f for f in reject_files if Path(f).is_file()]
+        if rej:
+            lst = ", ".join(_sql_str(f) for f in rej)
+            con.execute(f"CREATE TABLE rejects AS SELECT * FROM read_parquet([{lst}]) ORDER BY asset_id")
+        else:
+            con.register("empty_rejects", REJECT_SCHEMA.empty_table())
+            con.execute("CREATE TABLE rejects AS SELECT * FROM empty_rejects")
+            con.unregister("empty_rejects")
+        ids = [r[0] for r in con.execute("SELECT asset_id FROM samples ORDER BY asset_id").fetchall()]
+        try:
+            fine = {r[0] for r in con.execute(f"SELECT asset_id FROM samples WHERE ({splits_cfg.finetune_where})").fetchall()}
+        except duckdb.Error as exc:
+            raise IndexError_(f"{spec_file}: splits.finetune_where {splits_cfg.finetune_where!r} is not a valid condition over samples ({str(exc).splitlines()[0]})") from None
+        rows_id, rows_split = [], []
+        for a in ids:
+            hold = holdout_split(a, splits_cfg)
+            if hold:
+                rows_id.append(a)
+                rows_split.append(hold)
+                continue
+            rows_id.append(a)
+            rows_split.append("pretrain")
+            if a in fine:
+                rows_id.append(a)
+                rows_split.append("finetune")
+        splits_tbl = pa.table({"asset_id": pa.array(rows_id, pa.string()), "split": pa.array(rows_split, pa.string())})
+        con.register("splits_in", splits_tbl)
+        con.execute("CREATE TABLE splits AS SELECT * FROM splits_in ORDER BY split, asset_id")
+        con.unregister("splits_in")
+        summary = (out / "summary.json").read_text() if (out / "summary.json").is_file() else "{}"
+        con.execute("CREATE TABLE build (key VARCHAR, value VARCHAR)")
+        con.execute("INSERT INTO build VALUES ('spec', ?), ('summary', ?), ('out', ?)", [json.dumps(spec), summary, str(out)])
+        counts = dict(con.execute("SELECT split, count(*) FROM splits GROUP BY split").fetchall())
+        n_rej = con.execute("SELECT count(*) FROM rejects").fetchone()[0]
+        n_assets = con.execute("SELECT count(*) FROM assets").fetchone()[0]
+        con.execute("CHECKPOINT")
+    finally:
+        con.close()
+    final = out / "index.duckdb"
+    os.replace(tmp, final)
+    log(
+        f"index {final}: {len(ids)} samples in {len(names)} shards, {n_rej} rejects, {n_assets} assets; "
+        + ", ".join(f"{s} {counts.get(s, 0)}" for s in SPLITS)
+    )
+    return final
+
+
+def connect_ro(out: str | Path) -> duckdb.DuckDBPyConnection:
+    path = Path(out) / "index.duckdb" if Path(out).is_dir() else Path(out)
+    if not path.is_file():
+        raise IndexError_(f"{path}: no index; run `seamgpt data index {out}` first")
+    try:
+        return duckdb.connect(str(path), read_only=True)
+    except duckdb.Error as exc:
+        raise IndexError_(f"{path}: cannot open ({str(exc).splitlines()[0]})") from None
+
+
+def _cell(v, width: int = 48) -> str:
+    if isinstance(v, (list, tuple, np.ndarray)):
+        items = list(v)
+        shown = ", ".join(_cell(x, 12) for x in items[:6])
+        s = f"[{shown}{', ...' if len(items) > 6 else ''}] ({len(items)})" if len(items) > 6 else f"[{shown}]"
+    elif isinstance(v, float):
+        s = f"{v:.6g}" if math.isfinite(v) else str(v)
+    elif v is None:
+        s = "NULL"
+    else:
+        s = str(v)
+    return s if len(s) <= width else s[: width - 3] + "..."
+
+
+def format_rows(columns: list[str], rows: list[tuple], fmt: str = "table", max_rows: int = 200) -> str:
+    if fmt == "json":
+        def conv(v):
+            if isinstance(v, (np.ndarray,)):
+                return v.tolist()
+            if isinstance(v, (bytes, bytearray)):
+                return v.hex()
+            if isinstance(v, float) and not math.isfinite(v):
+                return None
+            return v
+        return json.dumps([{c: conv(v) for c, v in zip(columns, r)} for r in rows], default=str, indent=1)
+    if fmt == "csv":
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(columns)
+        for r in rows:
+            w.writerow([json.dumps(v) if isinstance(v, (list, dict)) else ("" if v is None else v) for v in r])
+        return buf.getvalue().rstrip("\n")
+    shown = rows[:max_rows]
+    cells = [[_cell(v) for v in r] for r in shown]
+    widths = [max([len(c)] + [len(r[i]) for r in cells]) for i, c in enumerate(columns)]
+    line = "  ".join(c.ljust(w) for c, w in zip(columns, widths))
+    out = [line, "  ".join("-" * w for w in widths)]
+    for r in cells:
+        out.append("  ".join(c.ljust(w) for c, w in zip(r, widths)))
+    out.append(f"({len(rows)} row{'s' if len(rows) != 1 else ''}{f', first {max_rows} shown' if len(rows) > max_rows else ''})")
+    return "\n".join(out)
+
+
+def run_sql(out: str | Path, sql: str, fmt: str = "table", max_rows: int = 200) -> str:
+    con = connect_ro(out)
+    try:
+        try:
+            cur = con.execute(sql)
+        except duckdb.Error as exc:
+            raise IndexError_(f"{Path(out) / 'index.duckdb'}: query failed: {str(exc).splitlines()[0]}") from None
+        if cur.description is None:
+            return ""
+        cols = [d[0] for d in cur.description]
+        rows = cur.fetchall()
+    finally:
+        con.close()
+    return format_rows(cols, rows, fmt, max_rows)
+
+
+def _histogram(values: np.ndarray, title: str, log_bins: bool, n_bins: int = 10, width: int = 40) -> list[str]:
+    values = np.asarray([v for v in values if v is not None and math.isfinite(v)], np.float64)
+    if not len(values):
+        return [f"{title}: (no data)"]
+    lo, hi = float(values.min()), float(values.max())
+    if log_bins and lo > 0 and hi / lo > 20:
+        edges = np.geomspace(lo, hi, n_bins + 1)
+    else:
+        edges = np.linspace(lo, hi if hi > lo else lo + 1, n_bins + 1)
+    counts, _ = np.histogram(values, edges)
+    top = max(1, int(counts.max()))
+    lines = [f"{title} (n={len(values)}, min {lo:.4g}, median {float(np.median(values)):.4g}, max {hi:.4g})"]
+    for c, a, b in zip(counts, edges[:-1], edges[1:]):
+        lines.append(f"  {a:>10.4g} - {b:<10.4g} {'#' * int(round(width * c / top)):<{width}} {c}")
+    return lines
+
+
+def stats_text(out: str | Path) -> str:
+    con = connect_ro(out)
+    try:
+        lines = []
+        n_assets = con.execute("SELECT count(*) FROM assets").fetchone()[0]
+        n_samples = con.execute("SELECT count(*) FROM samples").fetchone()[0]
+        n_rej = con.execute("SELECT count(*) FROM rejects").fetchone()[0]
+        lines.append(f"assets {n_assets}: {n_samples} samples, {n_rej} rejects" + ("" if n_samples + n_rej == n_assets else "  (build unfinished: not every asset accounted for)"))
+        lines.append("")
+        lines.append("per split and source:")
+        rows = con.execute(
+            "SELECT sp.split, s.source, count(*) AS n, sum(s.n_tokens) AS tokens FROM splits sp JOIN samples s USING (asset_id) "
+            "GROUP BY sp.split, s.source ORDER BY array_position(['pretrain','finetune','val','test'], sp.split), s.source"
+        ).fetchall()
+        lines.append(format_rows(["split", "source", "assets", "tokens"], rows))
+        lines.append("")
+        lines.append("rejects by stage and reason:")
+        rows = con.execute("SELECT stage, reason, count(*) AS n FROM rejects GROUP BY ALL ORDER BY n DESC, stage, reason").fetchall()
+        lines.append(format_rows(["stage", "reason", "assets"], rows))
+        lines.append("")
+        cols = con.execute("SELECT n_faces_orig, n_faces, islands, R, n_tokens FROM samples").fetchall()
+        if cols:
+            arr = list(zip(*cols))
+            for title, vals, lg in (
+                ("faces (input)", arr[0], True),
+                ("faces (after remesh)", arr[1], True),
+                ("islands", arr[2], True),
+                ("R = seam segments / vertices", arr[3], False),
+                ("tokens", arr[4], True),
+            ):
+                lines.extend(_histogram(np.asarray(vals, np.float64), title, lg))
+                lines.append("")
+        return "\n".join(lines).rstrip()
+    finally:
+        con.close()

@@ -1,0 +1,205 @@
+"""Build specs: the TOML files of `manifests/` parsed into one validated dataclass.
+
+    python -c "from pipeline.spec import load_spec; print(load_spec('manifests/demo.toml').to_dict())"
+
+The schema is documented in manifests/SCHEMA.md; `BuildSpec.to_dict()` is saved beside every
+build as OUT/spec.json, and its hash guards resumption (a rerun into the same OUT with another
+spec is refused).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tomllib
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+from filters.base import FilterConfig
+from seam_extract.remesh import RemeshConfig
+
+SOURCE_SPEC_KINDS = ("objaverse", "objaverse-xl", "3d-future", "folder", "demo", "manifest")
+
+
+class SpecError(ValueError):
+    """A build spec that cannot be used; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class SourceSpec:
+    """One `[[sources]]` entry. `root` is resolved relative to the spec file's folder;
+    kind "demo" generates `n_assets` procedural assets into OUT/demo_assets (no root)."""
+
+    kind: str
+    root: str = ""
+    name: str = ""  # the `source` column; defaults to kind
+    n_assets: int = 0  # demo only
+    seed: int = 0  # demo only
+
+    def __post_init__(self) -> None:
+        if self.kind not in SOURCE_SPEC_KINDS:
+            raise ValueError(f"sources.kind must be one of {SOURCE_SPEC_KINDS}, got {self.kind!r}")
+        if self.kind == "demo":
+            if not isinstance(self.n_assets, int) or not 1 <= self.n_assets <= 100_000:
+                raise ValueError(f"sources.n_assets must be in [1, 100000] for kind 'demo', got {self.n_assets!r}")
+        elif not self.root:
+            raise ValueError(f"sources.root is required for kind {self.kind!r}")
+        if not self.name:
+            object.__setattr__(self, "name", self.kind)
+
+
+@dataclass(frozen=True)
+class BuildConfig:
+    """The `[build]` table: sharding, parallelism and per-asset isolation."""
+
+    shard_rows: int = 512  # assets per shard (the unit of work, resume and output file)
+    row_group_rows: int = 128  # Parquet row group: hundreds of rows for a trainer's random access
+    workers: int = 0  # Ray workers (0: one per available CPU)
+    asset_timeout_s: float = 120.0  # per asset, load to tokens, in the isolated child
+    asset_memory_mb: int = 8192  # address-space limit of the isolated child (0: none)
+    max_tokens: int = 0  # reject seam sequences longer than this (0: no limit)
+    min_segments: int = 1  # reject meshes with fewer seam segments (nothing to learn)
+    max_file_mb: int = 512  # refuse main files larger than this before reading them
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "asset_timeout_s":
+                if not isinstance(v, (int, float)) or not math.isfinite(v) or not 0 < v <= 86400:
+                    raise ValueError(f"build.asset_timeout_s must be in (0, 86400], got {v!r}")
+                continue
+            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+                raise ValueError(f"build.{f.name} must be a non-negative integer, got {v!r}")
+        if not 1 <= self.shard_rows <= 1_000_000:
+            raise ValueError(f"build.shard_rows must be in [1, 1000000], got {self.shard_rows}")
+        if not 1 <= self.row_group_rows <= self.shard_rows:
+            raise ValueError(f"build.row_group_rows must be in [1, shard_rows={self.shard_rows}], got {self.row_group_rows}")
+        if self.workers > 1024:
+            raise ValueError(f"build.workers must be <= 1024, got {self.workers}")
+        if self.max_file_mb < 1:
+            raise ValueError("build.max_file_mb must be >= 1")
+
+
+@dataclass(frozen=True)
+class SplitConfig:
+    """The `[splits]` table. val/test: a stable hash of asset_id (disjoint from training);
+    pretrain: every other accepted asset; finetune: those of them passing `finetune_where`, a
+    DuckDB boolean expression over the `samples` columns."""
+
+    val_fraction: float = 0.02
+    test_fraction: float = 0.02
+    finetune_where: str = "quality >= 0.6"
+    salt: str = "seamgpt-split-v1"
+
+    def __post_init__(self) -> None:
+        for name in ("val_fraction", "test_fraction"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not 0.0 <= v < 1.0:
+                raise ValueError(f"splits.{name} must be in [0, 1), got {v!r}")
+        if self.val_fraction + self.test_fraction >= 1.0:
+            raise ValueError("splits.val_fraction + test_fraction must be < 1")
+        if not isinstance(self.finetune_where, str) or not self.finetune_where.strip():
+            raise ValueError("splits.finetune_where must be a non-empty SQL boolean expression")
+        if ";" in self.finetune_where:
+            raise ValueError("splits.finetune_where must be one expression (no ';')")
+
+
+@dataclass(frozen=True)
+class BuildSpec:
+    name: str
+    sources: tuple[SourceSpec, ...]
+    filters: FilterConfig = field(default_factory=FilterConfig)
+    remesh: RemeshConfig = field(default_factory=RemeshConfig)
+    build: BuildConfig = field(default_factory=BuildConfig)
+    splits: SplitConfig = field(default_factory=SplitConfig)
+    spec_path: str = ""  # where it was read from (not part of the hash)
+
+    def __post_init__(self) -> None:
+        if not self.name or not all(c.isalnum() or c in "-_." for c in self.name):
+            raise ValueError(f"name must be non-empty [A-Za-z0-9-_.], got {self.name!r}")
+        if not self.sources:
+            raise ValueError("at least one [[sources]] entry is needed")
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "sources": [asdict(s) for s in self.sources],
+            "filters": self.filters.to_dict(),
+            "remesh": asdict(self.remesh),
+            "build": asdict(self.build),
+            "splits": asdict(self.splits),
+        }
+
+    @property
+    def content_hash(self) -> str:
+        """Hash of everything that changes shard contents (not workers, timeouts or splits)."""
+        d = self.to_dict()
+        for k in ("workers", "asset_timeout_s", "asset_memory_mb"):
+            d["build"].pop(k)
+        d.pop("splits")
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+    @classmethod
+    def from_dict(cls, d: dict, base_dir: Path | None = None, spec_path: str = "") -> "BuildSpec":
+        d = dict(d)
+        known = {"name", "sources", "filters", "remesh", "build", "splits"}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown top-level key(s) {unknown}; known: {sorted(known)}")
+        srcs = []
+        for i, s in enumerate(d.get("sources") or []):
+            if not isinstance(s, dict):
+                raise ValueError(f"sources[{i}] must be a table")
+            allowed = {f.name for f in fields(SourceSpec)}
+            bad = sorted(set(s) - allowed)
+            if bad:
+                raise ValueError(f"sources[{i}]: unknown key(s) {bad}; known: {sorted(allowed)}")
+            s = dict(s)
+            if s.get("root") and base_dir is not None and not os.path.isabs(s["root"]):
+                s["root"] = str((base_dir / s["root"]).resolve())
+            srcs.append(SourceSpec(**s))
+
+        def table(key, klass):
+            t = d.get(key) or {}
+            if not isinstance(t, dict):
+                raise ValueError(f"[{key}] must be a table")
+            allowed = {f.name for f in fields(klass)}
+            bad = sorted(set(t) - allowed)
+            if bad:
+                raise ValueError(f"[{key}]: unknown key(s) {bad}; known: {sorted(allowed)}")
+            return klass(**t)
+
+        return cls(
+            name=str(d.get("name") or "build"),
+            sources=tuple(srcs),
+            filters=FilterConfig.from_dict(d.get("filters")),
+            remesh=RemeshConfig.from_dict(d.get("remesh")),
+            build=table("build", BuildConfig),
+            splits=table("splits", SplitConfig),
+            spec_path=spec_path,
+        )
+
+
+def load_spec(path: str | Path) -> BuildSpec:
+    """Read and validate a TOML build spec; errors name the file and the reason."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SpecError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError(f"{path}: unreadable ({exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{path}: invalid TOML ({exc})") from None
+    try:
+        return BuildSpec.from_dict(raw, base_dir=path.resolve().parent, spec_path=str(path.resolve()))
+    except (TypeError, ValueError) as exc:
+        raise SpecError(f"{path}: {exc}") from None
+
+
+def default_spec_for_manifest(manifest_path: str | Path) -> BuildSpec:
+    """The spec a bare manifest Parquet builds with: default thresholds, one 'manifest' source."""
+    p = Path(manifest_path).resolve()
+    return BuildSpec(name=p.stem.replace(" ", "_") or "manifest", sources=(SourceSpec(kind="manifest", root=str(p)),), spec_path=str(p))
