@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from infer.cut import chart_labels, seam_mask_from_split
-from infer.metrics import distortion
+from infer.metrics import distortion, folded_fraction
 from infer.snap import SnapConfig, snap_segments
 from infer.unwrap import UnwrapConfig, unwrap
 from seam_extract.mesh import Mesh
@@ -36,7 +36,9 @@ from seam_extract.mesh import Mesh
 MESH_SUFFIXES = (".glb", ".gltf", ".obj", ".ply", ".off", ".stl")
 METHODS = ("xatlas", "smartuv", "artist", "xatlas-seams", "disk-only", "seams")
 DEFAULT_METHODS = ("xatlas", "smartuv", "artist", "xatlas-seams")
-COLUMNS = ("mesh", "method", "faces", "mean", "median", "p95", "flipped_frac", "charts", "seam_length", "seconds")
+# folded_frac (beyond the columns): faces flipped against their own chart's majority;
+# flipped_frac also counts charts mirrored as a whole, which xatlas produces
+COLUMNS = ("mesh", "method", "faces", "mean", "median", "p95", "flipped_frac", "charts", "seam_length", "seconds", "folded_frac")
 
 
 @dataclass(frozen=True)
@@ -96,8 +98,10 @@ def run_xatlas(mesh: Mesh) -> tuple[dict, np.ndarray]:
     idx = idx.astype(np.int64)
     uv = uv.astype(np.float64) * np.array([atlas.width, atlas.height])
     seams = seam_mask_from_split(mesh.topology, idx)
-    st = distortion(mesh.vertices[vmap.astype(np.int64)], idx, uv[idx])
-    row = dict(stats=st, charts=int(atlas.chart_count), seam_length=_seam_length(mesh, seams), seconds=seconds)
+    v = mesh.vertices[vmap.astype(np.int64)]
+    st = distortion(v, idx, uv[idx])
+    folded = folded_fraction(v, idx, uv[idx], chart_labels(mesh.faces, mesh.topology, seams))
+    row = dict(stats=st, charts=int(atlas.chart_count), seam_length=_seam_length(mesh, seams), seconds=seconds, folded=folded)
     return row, seams
 
 
@@ -106,7 +110,7 @@ def run_ours(mesh: Mesh, cut: np.ndarray, config: UnwrapConfig, seconds_before: 
     r = unwrap(mesh, cut, config)
     return dict(
         stats=r.distortion, charts=r.n_charts, seam_length=r.seam_length,
-        seconds=seconds_before + time.perf_counter() - t,
+        seconds=seconds_before + time.perf_counter() - t, folded=folded_fraction(r.vertices, r.faces, r.corner_uv, r.chart),
     )
 
 
@@ -124,6 +128,7 @@ def run_smartuv(mesh: Mesh) -> dict:
     return dict(
         stats=distortion(mesh.vertices, mesh.faces, corner_uv), charts=int(labels.max()) + 1,
         seam_length=_seam_length(mesh, seams), seconds=seconds,
+        folded=folded_fraction(mesh.vertices, mesh.faces, corner_uv, labels),
     )
 
 
@@ -134,6 +139,7 @@ def _row(name: str, method: str, mesh: Mesh, r: dict) -> dict:
         "mean": round(st.mean, 6), "median": round(st.median, 6), "p95": round(st.p95, 6),
         "flipped_frac": round(st.flipped_frac, 6), "charts": r["charts"],
         "seam_length": round(r["seam_length"], 6), "seconds": round(r["seconds"], 4),
+        "folded_frac": round(r["folded"], 6),
     }
 
 
@@ -213,6 +219,10 @@ def write_tables(out_dir: Path, rows: list[dict], bench: str) -> None:
         "",
         markdown_table(rows, "flipped_frac", "{:.4f}"),
         "",
+        "## Folded faces (fraction flipped against their own chart; a chart mirrored as a whole is not folded)",
+        "",
+        markdown_table(rows, "folded_frac", "{:.4f}"),
+        "",
         "## Charts",
         "",
         markdown_table(rows, "charts", "{:.0f}"),
@@ -252,7 +262,7 @@ def run_eval(bench_dir: str | Path, out_dir: str | Path, config: EvalConfig = Ev
         rows += r
         errors += e
         for x in r:
-            log(f"{name:28s} {x['method']:13s} faces={x['faces']:7d} mean={x['mean']:.4f} flipped={x['flipped_frac']:.4f} charts={x['charts']:5d} s={x['seconds']:.2f}")
+            log(f"{name:28s} {x['method']:13s} faces={x['faces']:7d} mean={x['mean']:.4f} flipped={x['flipped_frac']:.4f} folded={x['folded_frac']:.4f} charts={x['charts']:5d} s={x['seconds']:.2f}")
         for x in e:
             log(f"{name}: {x['method']} failed: {x['error']}")
         _write_csv(out_dir / "results.csv", COLUMNS, rows)  # after every mesh: a killed run keeps its rows

@@ -102,6 +102,24 @@ def face_distortion(
     return energy, flipped, measured
 
 
+def folded_fraction(vertices: np.ndarray, faces: np.ndarray, corner_uv: np.ndarray, chart: np.ndarray) -> float:
+    """Fraction of measured faces whose orientation disagrees with the (area-weighted) majority
+    of their chart: fold-overs, as opposed to a chart that is mirrored as a whole.
+
+    chart : (F,) int64 chart id per face
+    """
+    _, _, det, area3d = jacobian_singular_values(vertices, faces, corner_uv)
+    measured = (area3d > 0) & np.isfinite(np.asarray(corner_uv, np.float64)).all(axis=(1, 2))
+    if not measured.any():
+        return float("nan")
+    chart = np.asarray(chart, np.int64)
+    signed = np.zeros(int(chart.max()) + 1)
+    np.add.at(signed, chart[measured], (det * area3d)[measured])
+    major = np.sign(signed)[chart]
+    folded = measured & (np.sign(det) != major)
+    return float(folded[measured].mean())
+
+
 def distortion(
     vertices: np.ndarray, faces: np.ndarray, corner_uv: np.ndarray, *, normalize: bool = True
 ) -> DistortionStats:

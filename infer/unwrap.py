@@ -111,6 +111,7 @@ def _flatten_all(charts: list[Chart], vertices: np.ndarray, config: UnwrapConfig
         fallback = FlattenConfig()
         for i in bad:
             uvs[i] = flatten_chart(vertices[charts[i].parent], charts[i].faces, fallback)
+        extra["blender_fallback"] = len(bad)
     else:
         uvs = [flatten_chart(vertices[c.parent], c.faces, config.flatten) for c in charts]
     good_c, good_u = [], []
