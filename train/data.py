@@ -131,11 +131,13 @@ class ShardSource:
         try:
             con = duckdb.connect(str(index), read_only=True)
             try:
-                table = con.execute(
+                rel = con.sql(
                     f"SELECT {cols} FROM read_parquet([{files}]) AS s "
                     "JOIN splits AS p ON s.asset_id = p.asset_id WHERE p.split = ? ORDER BY s.asset_id",
-                    [split],
-                ).fetch_arrow_table()
+                    params=[split],
+                )
+                # duckdb 2 names it to_arrow_table; 1.x has arrow()
+                table = rel.to_arrow_table() if hasattr(rel, "to_arrow_table") else rel.arrow()
             finally:
                 con.close()
         except duckdb.Error as exc:
@@ -279,18 +281,19 @@ class BatchStream(torch.utils.data.Dataset):
     def __len__(self) -> int:
         return 2**62  # unbounded: the sampler picks the steps
 
+    def sample_ids(self, step: int) -> list[int]:
+        """Stream positions k of this rank's samples of `step`, micro-batch by micro-batch."""
+        return [((step * self.accum + m) * self.world + self.rank) * self.bs + j
+                for m in range(self.accum) for j in range(self.bs)]
+
     def __getitem__(self, step: int) -> list[dict]:
         n = len(self.source)
-        out = []
-        for m in range(self.accum):
-            samples = []
-            for j in range(self.bs):
-                k = ((step * self.accum + m) * self.world + self.rank) * self.bs + j
-                epoch = k // n
-                idx = int(self._perm(epoch)[k % n])
-                samples.append(make_sample(self.source[idx], self.cfg, epoch, idx))
-            out.append(collate(samples))
-        return out
+        samples = []
+        for k in self.sample_ids(step):
+            epoch = k // n
+            idx = int(self._perm(epoch)[k % n])
+            samples.append(make_sample(self.source[idx], self.cfg, epoch, idx))
+        return [collate(samples[m * self.bs : (m + 1) * self.bs]) for m in range(self.accum)]
 
 
 def eval_batches(source, cfg: SampleConfig, *, n_samples: int, batch_size: int, rank: int = 0,

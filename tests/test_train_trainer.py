@@ -1,0 +1,213 @@
+"""Trainer invariants: exact resume, finetune init, data stream sharding, shard reader, CLI errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from tokenizer import BOS, EOS, canonical_segments, decode
+from train.config import load_run_config, named_run_config
+from train.data import BatchStream, ProceduralSource, SampleConfig, ShardSource, make_sample, procedural_records
+from train.trainer import train
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _tiny(**over):
+    cfg = named_run_config("tiny")
+    t = cfg.train
+    # short windows and few samples: these tests check bookkeeping, not learning
+    t.max_steps, t.ckpt_every, t.log_every, t.eval_every, t.eval_samples = 6, 3, 1, 3, 2
+    t.batch_size, t.procedural_assets, t.max_window = 2, 16, 60
+    for k, v in over.items():
+        setattr(t, k, v)
+    return cfg
+
+
+def _losses(run: Path) -> list[tuple[int, float, float | None]]:
+    rows = [json.loads(ln) for ln in (run / "metrics.jsonl").read_text().splitlines()]
+    return [(r["step"], r["loss"], r.get("val_loss")) for r in rows]
+
+
+def test_stop_and_resume_reproduces_the_uninterrupted_curve(tmp_path):
+    cfg = _tiny(grad_accum=2)
+    train(cfg, "procedural", tmp_path / "a", progress=False)
+    train(cfg, "procedural", tmp_path / "b", progress=False, stop_after=5)  # stops 2 steps past a checkpoint
+    assert [s for s, _, _ in _losses(tmp_path / "b")] == list(range(1, 6))
+    summary = train(cfg, "procedural", tmp_path / "b", progress=False, resume=True)
+    assert summary["start"] == 3
+    assert _losses(tmp_path / "a") == _losses(tmp_path / "b")  # bit-identical, log rewritten after step 4
+    from train.checkpoint import load_checkpoint
+
+    ca, cb = load_checkpoint(tmp_path / "a"), load_checkpoint(tmp_path / "b")
+    assert ca.step == cb.step == 6
+    for k in ca.model_state:
+        assert torch.equal(ca.model_state[k], cb.model_state[k]), k
+
+
+def test_killed_cli_run_resumes_to_the_same_curve(tmp_path):
+    """SIGKILL a real `seamgpt train` process after a checkpoint, resume, compare with a clean run."""
+    common = [sys.executable, "-m", "seamgpt", "train", "--config", "tiny", "--data", "procedural:16",
+              "--max-steps", "10", "--ckpt-every", "3", "--log-every", "1", "--eval-every", "100",
+              "--batch-size", "2", "--max-window", "60", "--no-progress", "--set", "eval_samples=0"]
+    env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
+    subprocess.run(common + ["--out", str(tmp_path / "clean")], check=True, env=env, cwd=REPO,
+                   capture_output=True, timeout=300)
+    proc = subprocess.Popen(common + ["--out", str(tmp_path / "killed")], env=env, cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ck = tmp_path / "killed" / "checkpoints"
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        if list(ck.glob("step_00000006")):
+            proc.send_signal(signal.SIGKILL)
+            break
+        time.sleep(0.02)
+    proc.wait(timeout=60)
+    if proc.returncode == 0:
+        pytest.skip("the run finished before it could be killed (machine too fast to race)")
+    subprocess.run(common + ["--out", str(tmp_path / "killed"), "--resume"], check=True, env=env, cwd=REPO,
+                   capture_output=True, timeout=300)
+    assert _losses(tmp_path / "clean") == _losses(tmp_path / "killed")
+
+
+def test_init_from_loads_pretrained_weights_and_uses_the_finetune_split(tmp_path):
+    from train.checkpoint import load_checkpoint
+
+    train(_tiny(max_steps=3, ckpt_every=3), "procedural", tmp_path / "pre", progress=False)
+    # one step at a negligible lr: the finetune run's weights are the pretrained ones, not a fresh init
+    ft = _tiny(max_steps=1, ckpt_every=1, eval_every=1, lr=1e-12, warmup_steps=1, seed=5)
+    train(ft, "procedural", tmp_path / "ft", progress=False, init_from=str(tmp_path / "pre"))
+    fresh = _tiny(max_steps=1, ckpt_every=1, eval_every=1, lr=1e-12, warmup_steps=1, seed=5)
+    train(fresh, "procedural", tmp_path / "fresh", progress=False)
+    pre, got, new = (load_checkpoint(tmp_path / d).model_state for d in ("pre", "ft", "fresh"))
+    for k in pre:
+        assert torch.allclose(pre[k], got[k], atol=1e-8), k
+    assert any(not torch.allclose(pre[k], new[k], atol=1e-3) for k in pre)
+    ck = load_checkpoint(tmp_path / "ft")
+    assert ck.step == 1 and ck.state["scheduler"]["last_epoch"] == 1  # a fresh schedule, not step 4
+
+
+def test_cli_init_from_defaults_to_the_finetune_split(tmp_path):
+    train(_tiny(max_steps=1, ckpt_every=1), "procedural", tmp_path / "pre", progress=False)
+    r = _cli("--data", "procedural:16", "--out", str(tmp_path / "ft"), "--init-from", str(tmp_path / "pre"),
+             "--max-steps", "1", "--no-progress", "--set", "eval_samples=0", "--batch-size", "2",
+             "--max-window", "60")
+    assert r.returncode == 0, r.stderr
+    saved = json.loads((tmp_path / "ft" / "config.json").read_text())
+    assert saved["train"]["split"] == "finetune"
+
+
+def test_resume_with_another_model_config_is_refused(tmp_path):
+    train(_tiny(max_steps=2, ckpt_every=2), "procedural", tmp_path / "r", progress=False)
+    other = named_run_config("flat-tiny")
+    other.train.max_steps = 4
+    with pytest.raises(ValueError, match="model config differs"):
+        train(other, "procedural", tmp_path / "r", progress=False, resume=True)
+
+
+def test_ranks_take_disjoint_slices_of_every_global_batch():
+    src = ProceduralSource("pretrain", 24)
+    cfg = SampleConfig(16, 16, 64, augment=False)
+    world, bs, accum = 3, 2, 2
+    streams = [BatchStream(src, cfg, batch_size=bs, grad_accum=accum, rank=r, world=world) for r in range(world)]
+    n = len(src)
+    for step in range(4):
+        ks = [k for s in streams for k in s.sample_ids(step)]
+        assert len(ks) == len(set(ks)) == world * bs * accum
+        assert sorted(ks) == list(range(step * world * bs * accum, (step + 1) * world * bs * accum))
+    # every record appears exactly once per epoch
+    epoch0 = [streams[0]._perm(0)[k % n] for k in range(n)]
+    assert sorted(epoch0) == list(range(n))
+
+
+def test_augmented_samples_stay_canonical_and_in_frame():
+    rec, _ = procedural_records(3)[1]
+    cfg = SampleConfig(64, 64, 48, augment=True, jitter=0.0)
+    for epoch in range(4):
+        s = make_sample(rec, cfg, epoch, 0)
+        tok = s["tokens"]
+        assert s["start"] % 6 == 0 and len(tok) <= 48
+        assert tok[0] == BOS or s["start"] > 0
+        q = decode(np.concatenate([[BOS], tok[1:]]))  # token 0 is BOS or the previous segment's last
+        assert len(q) > 0
+        assert np.array_equal(canonical_segments(q)[0], q)  # still sorted, lower endpoint first
+        assert np.all(np.abs(s["points"][:, :3]) <= 1.0 + 1e-5)
+    # fresh points every epoch, same points for the same epoch
+    a, b, c = (make_sample(rec, cfg, e, 0)["points"] for e in (0, 0, 1))
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def _write_fake_out(root: Path, records) -> None:
+    """A data-engine OUT folder in the agreed schema: shards/*.parquet + index.duckdb splits."""
+    import duckdb
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    (root / "shards").mkdir(parents=True)
+    rows = [r for r, _ in records]
+    table = pa.table({
+        "asset_id": [r.asset_id for r in rows],
+        "tokens": pa.array([r.tokens.astype(np.uint16) for r in rows], type=pa.list_(pa.uint16())),
+        "n_tokens": [len(r.tokens) for r in rows],
+        "vertices": pa.array([r.vertices.reshape(-1) for r in rows], type=pa.list_(pa.float32())),
+        "faces": pa.array([r.faces.reshape(-1).astype(np.int32) for r in rows], type=pa.list_(pa.int32())),
+        "R": [r.r for r in rows],
+    })
+    half = len(rows) // 2
+    pq.write_table(table.slice(0, half), root / "shards" / "shard-00000.parquet")
+    pq.write_table(table.slice(half), root / "shards" / "shard-00001.parquet")
+    con = duckdb.connect(str(root / "index.duckdb"))
+    con.execute("CREATE TABLE splits (asset_id VARCHAR, split VARCHAR)")
+    con.executemany("INSERT INTO splits VALUES (?, ?)", [(r.asset_id, s) for r, ss in records for s in ss])
+    con.close()
+
+
+def test_shard_source_reads_a_split_joined_on_asset_id(tmp_path):
+    records = procedural_records(16)
+    _write_fake_out(tmp_path, records)
+    for split in ("pretrain", "finetune", "val"):
+        src = ShardSource(tmp_path, split)
+        want = sorted(r.asset_id for r, ss in records if split in ss)
+        assert [src[i].asset_id for i in range(len(src))] == want
+    src = ShardSource(tmp_path, "val")
+    by_id = {r.asset_id: r for r, _ in records}
+    got = src[0]
+    ref = by_id[got.asset_id]
+    assert np.array_equal(got.tokens, ref.tokens) and np.array_equal(got.faces, ref.faces)
+    assert got.tokens[0] == BOS and got.tokens[-1] == EOS
+    cfg = _tiny(max_steps=2, ckpt_every=2, eval_every=2)
+    summary = train(cfg, str(tmp_path), tmp_path / "run", progress=False)
+    assert np.isfinite(summary["val_loss"])
+
+
+def _cli(*args, cwd=REPO):
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    return subprocess.run([sys.executable, "-m", "seamgpt", "train", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_cli_errors_name_the_file_and_reason(tmp_path):
+    r = _cli("--data", str(tmp_path), "--out", str(tmp_path / "run"), "--max-steps", "1")
+    assert r.returncode == 2 and "index.duckdb" in r.stderr and str(tmp_path) in r.stderr
+    bad = tmp_path / "cfg.json"
+    bad.write_text('{"model": "tiny", "train": {"lr": -1}}')
+    r = _cli("--config", str(bad), "--out", str(tmp_path / "run"))
+    assert r.returncode == 2 and "cfg.json" in r.stderr and "lr" in r.stderr
+    r = _cli("--out", str(tmp_path / "run"), "--set", "nope=1")
+    assert r.returncode == 2 and "nope" in r.stderr
+
+
+def test_config_file_with_base_and_overrides(tmp_path):
+    p = tmp_path / "c.json"
+    p.write_text(json.dumps({"base": "tiny", "model": {"decoder": {"mid": 3}}, "train": {"lr": 0.01}}))
+    cfg = load_run_config(str(p))
+    assert cfg.model.decoder.mid == 3 and cfg.train.lr == 0.01 and cfg.model.decoder.width == 64
