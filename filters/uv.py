@@ -86,7 +86,8 @@ def palette_uv(mesh: Mesh, cfg: FilterConfig, facts: MeshFacts | None = None) ->
     """Reject palette/colormap UVs: most UV triangles have zero area (each face samples one texel)."""
     facts = facts or MeshFacts(mesh)
     valid = facts.uv_valid
-    frac = float(facts.uv_zero_area[valid].mean()) if valid.any() else 1.0
+    # without UVs there is nothing to judge here (no_uv's domain)
+    frac = float(facts.uv_zero_area[valid].mean()) if valid.any() else 0.0
     uv = mesh.corner_uv[valid] if mesh.has_uv else np.zeros((0, 3, 2), np.float32)
     outside = float((((uv < -1e-4) | (uv > 1 + 1e-4)).any(axis=(1, 2))).mean()) if len(uv) else 0.0
     m = {"uv_zero_area_frac": frac, "uv_outside_unit_frac": outside}

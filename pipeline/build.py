@@ -197,6 +197,18 @@ def _check_out(spec: BuildSpec, out: Path) -> None:
     os.replace(tmp, sp)
 
 
+def _remove_stale_temps(out: Path) -> None:
+    """Temporary files of a killed run (never read: only renamed files count)."""
+    for sub in ("", "shards", "rejects", "_done", "demo_assets"):
+        d = out / sub
+        if d.is_dir():
+            for p in d.glob(".*.tmp*"):
+                try:
+                    p.unlink()
+                except OSError:
+                    pass
+
+
 def _progress(total: int, done: int, enabled: bool):
     from tqdm import tqdm
 
@@ -217,6 +229,7 @@ def run_build(
     out = Path(out).resolve()
     t_start = time.perf_counter()
     _check_out(spec, out)
+    _remove_stale_temps(out)
     manifest = prepare_manifest(spec, out, log=log)
     tasks = plan_shards(manifest, spec.build.shard_rows)
     todo = [t for t in tasks if not shard_done(out, t.name)]

@@ -15,7 +15,7 @@ Layouts understood (all offline, files already on disk):
   license, fileType, sha256, metadata) anywhere under ROOT; the file of a row is its
   ``local_path`` column when present (relative to ROOT or absolute), else
   ``ROOT/<source>/<sha256>.<fileType>``, else the only file under ``ROOT/<source>/`` named like
-  the basename of fileIdentifier.
+  the basename of fileIdentifier (or that basename + ``.<fileType>``, as Sketchfab uids are saved).
 - ``3d-future``: ``<model_id>/raw_model.obj`` (companions: its mtllib and textures) and
   ``model_info.json`` (a list of {model_id, super-category, category, style, ...}).
 - ``folder``: every mesh file (.glb .gltf .obj .ply .off .stl) under ROOT; glTF buffers/images
@@ -23,7 +23,8 @@ Layouts understood (all offline, files already on disk):
   columns supplies licenses.
 
 ``asset_id`` is the sha256 of the main file; rows with the same asset_id collapse into the
-first (sources in the order given, then path), the others are listed in ``duplicates``.
+first (sources in the order given, then path), the others are listed in ``duplicates`` (and
+lend their license when the first has none).
 """
 
 from __future__ import annotations
@@ -202,7 +203,8 @@ def scan_objaverse_xl(root: Path) -> tuple[list[Candidate], dict]:
             elif sha and (root / src / f"{sha}.{ftype}").is_file():
                 p = root / src / f"{sha}.{ftype}"
             else:
-                hits = by_name.get((src, Path(fid).name), [])
+                base = Path(fid).name
+                hits = by_name.get((src, base), []) or by_name.get((src, f"{base}.{ftype}"), [])
                 p = hits[0] if len(hits) == 1 else None
             if p is None or not p.is_file():
                 missing += 1
@@ -277,7 +279,10 @@ def build_manifest(candidates: list[Candidate], threads: int = 4) -> tuple[pa.Ta
             unreadable += 1
             continue
         if digest in rows:
-            rows[digest]["duplicates"].append(f"{c.source}:{c.source_uid}")
+            kept = rows[digest]
+            kept["duplicates"].append(f"{c.source}:{c.source_uid}")
+            if kept["license"] is None and c.license is not None:
+                kept["license"] = c.license  # a copy without provenance must not hide the license
             continue
         rows[digest] = {
             "asset_id": digest,
