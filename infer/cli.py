@@ -19,7 +19,7 @@ def _unwrap_config(args):
     from infer.unwrap import UnwrapConfig
 
     return UnwrapConfig(
-        flatten=FlattenConfig(method=args.flattener, iterations=args.iterations),
+        flatten=FlattenConfig(method=args.flattener, iterations=args.iterations, init=args.init),
         pack=PackConfig(packer=args.packer, margin=args.margin, resolution=args.resolution),
     )
 
@@ -27,10 +27,11 @@ def _unwrap_config(args):
 def _add_unwrap_args(p) -> None:
     p.add_argument("--flattener", default="slim", choices=("slim", "arap", "lscm", "blender"),
                    help="per-chart flattener (blender needs the seamgpt[blender] extra)")
-    p.add_argument("--iterations", type=int, default=12, help="SLIM / ARAP iterations per chart")
+    p.add_argument("--iterations", type=int, default=5, help="SLIM / ARAP iterations per chart")
+    p.add_argument("--init", default="lscm", choices=("lscm", "harmonic"), help="start of the SLIM / ARAP solve")
     p.add_argument("--packer", default="xatlas", choices=("xatlas", "shelf"))
     p.add_argument("--margin", type=float, default=0.004, help="gap around charts, fraction of the atlas side")
-    p.add_argument("--resolution", type=int, default=1024, help="packing resolution in texels")
+    p.add_argument("--resolution", type=int, default=512, help="packing resolution in texels")
 
 
 def _load(path):

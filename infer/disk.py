@@ -41,6 +41,7 @@ class Chart:
     face_ids: np.ndarray
     faces: np.ndarray
     parent: np.ndarray
+    is_disk: bool | None = None  # known from a batch check (`disk_flags`), None: not checked
 
 
 @dataclass(frozen=True)
@@ -103,6 +104,7 @@ def charts_from_cut(
     parent = np.arange(int(faces.max()) + 1 if len(faces) else 0) if parent is None else parent
     new_faces, new_parent = cut_faces(faces, topology, cut)
     labels = chart_labels(faces, topology, cut)
+    disk = disk_flags(new_faces, labels)
     order = np.argsort(labels, kind="stable")
     bounds = np.flatnonzero(np.diff(labels[order])) + 1
     charts = []
@@ -111,8 +113,42 @@ def charts_from_cut(
             continue
         f = new_faces[group]
         used, local = np.unique(f, return_inverse=True)
-        charts.append(Chart(face_ids[group], local.reshape(-1, 3).astype(np.int64), parent[new_parent[used]]))
+        charts.append(Chart(face_ids[group], local.reshape(-1, 3).astype(np.int64), parent[new_parent[used]],
+                            bool(disk[labels[group[0]]])))
     return charts
+
+
+def disk_flags(faces: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """(C,) bool per chart label: is it a disk? All charts at once, without a per-chart loop.
+
+    faces  : (F, 3) int64 of a cut mesh (charts share no vertex)
+    labels : (F,) int64 chart id per face, 0..C-1
+    """
+    n_c = int(labels.max()) + 1 if len(labels) else 0
+    topo = edge_topology(faces)
+    n_v = int(faces.max()) + 1 if len(faces) else 0
+    v_chart = np.full(n_v, -1, np.int64)
+    v_chart[faces.reshape(-1)] = np.repeat(labels, 3)
+    used = v_chart >= 0
+    nv = np.bincount(v_chart[used], minlength=n_c)
+    e_chart = labels[topo.edge_face_idx[topo.edge_face_ptr[:-1]]]
+    ne = np.bincount(e_chart, minlength=n_c)
+    nf = np.bincount(labels, minlength=n_c)
+    be = topo.edges[topo.boundary]
+    if len(be):
+        g = coo_matrix((np.ones(len(be), np.int8), (be[:, 0], be[:, 1])), shape=(n_v, n_v))
+        _, comp = connected_components(g, directed=False)
+        bverts = np.unique(be)
+        loop_ids = np.unique(comp[bverts])
+        # a loop's chart: the chart of any of its vertices
+        first = np.zeros(comp.max() + 1, np.int64)
+        first[comp[bverts]] = bverts
+        loops = np.bincount(v_chart[first[loop_ids]], minlength=n_c)
+    else:
+        loops = np.zeros(n_c, np.int64)
+    # non-manifold leftovers (an edge with > 2 faces inside a chart) are never called disks
+    bad = np.bincount(e_chart[topo.face_count > 2], minlength=n_c) > 0
+    return (nv - ne + nf == 1) & (loops == 1) & ~bad
 
 
 def _edge_graph(vertices: np.ndarray, edges: np.ndarray, n: int):
@@ -196,6 +232,9 @@ def ensure_disks(charts: list[Chart], vertices: np.ndarray, max_rounds: int = 6)
     for round_ in range(max_rounds + 1):
         nxt: list[Chart] = []
         for ch in work:
+            if ch.is_disk:
+                done.append(ch)
+                continue
             topo = edge_topology(ch.faces)
             info = chart_topology(ch.faces, len(ch.parent), topo)
             if info.is_disk:

@@ -1,14 +1,16 @@
 """Flattening one disk chart into the plane, without flips.
 
 Methods (`FlattenConfig.method`):
-    slim    symmetric Dirichlet energy minimised by libigl's SLIM, from a harmonic start
-            (cotangent weights, boundary on a circle by arc length); the default
+    slim    symmetric Dirichlet energy minimised by libigl's SLIM, from an LSCM start (or a
+            harmonic one: cotangent weights, boundary on a circle by arc length); the default
     arap    SLIM with the ARAP energy, same start
     lscm    libigl's least-squares conformal map (two boundary vertices pinned)
     blender Blender's MINIMUM_STRETCH unwrap, see `infer.blender` (whole mesh, separate process)
 
-Whatever the method, a result with a NaN or a flipped face is replaced by the next start in
-the chain (harmonic -> Tutte, which is injective on a disk with a convex boundary); if even
+A planar chart is laid into its plane directly (an isometry: nothing to optimise), and SLIM
+is skipped when the start is already within `skip_below` of distortion-free. Whatever the
+method, a result with a NaN or a flipped face is replaced by the next start in the chain
+(LSCM -> harmonic -> Tutte, which is injective on a disk with a convex boundary); if even
 that flips, `flatten_chart` returns None and the caller splits the chart.
 
     python -c "from infer.flatten import *; from seam_extract.procedural import uv_sphere; \
@@ -23,14 +25,19 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
+from infer.metrics import cross
+
 METHODS = ("slim", "arap", "lscm", "blender")
 
 
 @dataclass(frozen=True)
 class FlattenConfig:
     method: str = "slim"
-    iterations: int = 12  # SLIM iterations; 10-20 is where the energy stops moving on typical charts
-    init: str = "harmonic"  # harmonic | lscm
+    # SLIM iterations: from an LSCM start the energy has mostly settled after 5 (spot, Duck:
+    # within 3% of 12 iterations from a harmonic start, at less than half the time)
+    iterations: int = 5
+    init: str = "lscm"  # lscm | harmonic
+    skip_below: float = 0.01  # mean distortion of the start under which SLIM is not run
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -39,6 +46,8 @@ class FlattenConfig:
             raise ValueError(f"init must be harmonic or lscm, got {self.init!r}")
         if not (0 <= self.iterations <= 1000):
             raise ValueError(f"iterations must be in [0, 1000], got {self.iterations}")
+        if not (self.skip_below >= 0):
+            raise ValueError(f"skip_below must be >= 0, got {self.skip_below}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -64,7 +73,7 @@ def _orient_and_scale(uv: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -
         uv = uv * np.array([-1.0, 1.0])
         a = -a
     tri = vertices[faces]
-    area3 = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
+    area3 = 0.5 * np.linalg.norm(cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
     total = np.abs(a).sum()
     if total > 0 and area3 > 0:
         uv = (uv - uv.mean(0)) * np.sqrt(area3 / total)
@@ -72,9 +81,50 @@ def _orient_and_scale(uv: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -
 
 
 def _boundary_loop(faces: np.ndarray) -> np.ndarray:
-    import igl
+    """(b,) int64 the boundary loop of a disk, in the faces' winding direction."""
+    he = np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2)  # (3F, 2) a -> b
+    n = int(faces.max()) + 1
+    key = he[:, 0] * n + he[:, 1]
+    rev = he[:, 1] * n + he[:, 0]
+    # a half-edge is on the boundary when its twin b -> a does not exist
+    skey = np.sort(key)
+    pos = np.minimum(np.searchsorted(skey, rev), len(skey) - 1)
+    bnd = he[skey[pos] != rev]
+    if not len(bnd):
+        return np.zeros(0, np.int64)
+    nxt = np.full(n, -1, np.int64)
+    nxt[bnd[:, 0]] = bnd[:, 1]
+    loop = [int(bnd[0, 0])]
+    for _ in range(len(bnd)):
+        v = int(nxt[loop[-1]])
+        if v == loop[0] or v < 0:
+            break
+        loop.append(v)
+    return np.asarray(loop, np.int64)
 
-    return np.asarray(igl.boundary_loop(np.ascontiguousarray(faces, np.int64)), np.int64)
+
+def _planar(vertices: np.ndarray, faces: np.ndarray, tol: float = 1e-6) -> np.ndarray | None:
+    """The chart laid into its own plane when all its faces are coplanar, else None."""
+    tri = vertices[faces]
+    n = cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    mean = n.sum(0)
+    norm = np.linalg.norm(mean)
+    if norm == 0:
+        return None
+    mean /= norm
+    unit = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    if (unit @ mean).min() < 1 - tol:
+        return None
+    # coplanar too, not just parallel: distance of every vertex to the mean plane
+    d = (vertices - vertices.mean(0)) @ mean
+    if np.abs(d).max() > tol * max(float(np.ptp(vertices, axis=0).max()), 1e-300):
+        return None
+    x = np.cross(mean, [1.0, 0.0, 0.0])
+    if np.linalg.norm(x) < 0.1:
+        x = np.cross(mean, [0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(mean, x)
+    return np.stack([vertices @ x, vertices @ y], axis=1)
 
 
 def _circle(vertices: np.ndarray, loop: np.ndarray) -> np.ndarray:
@@ -168,6 +218,11 @@ def flatten_chart(vertices: np.ndarray, faces: np.ndarray, config: FlattenConfig
         uv = np.zeros((len(vertices), 2))
         uv[faces[0]] = _single_triangle(vertices[faces[0]])
         return uv if is_valid(uv, faces) else None
+    flat = _planar(vertices, faces)
+    if flat is not None:
+        flat = _orient_and_scale(flat, vertices, faces)
+        if is_valid(flat, faces):
+            return flat
     loop = _boundary_loop(faces)
     bc = _circle(vertices, loop)
     starts = []
@@ -187,6 +242,11 @@ def flatten_chart(vertices: np.ndarray, faces: np.ndarray, config: FlattenConfig
             continue
         if config.method == "lscm" or config.iterations == 0:
             return uv0
+        if config.skip_below > 0:
+            from infer.metrics import mean_distortion
+
+            if mean_distortion(vertices, faces, uv0[faces]) < config.skip_below:
+                return uv0
         energy = "ARAP" if config.method == "arap" else "SYMMETRIC_DIRICHLET"
         try:
             uv = _slim(vertices, faces, uv0, config.iterations, energy)
@@ -196,3 +256,138 @@ def flatten_chart(vertices: np.ndarray, faces: np.ndarray, config: FlattenConfig
             return _orient_and_scale(uv, vertices, faces)
         return uv0
     return None
+
+
+def _group_ok(values_ok: np.ndarray, group: np.ndarray, n: int) -> np.ndarray:
+    """(n,) bool: every element of each group is ok."""
+    bad = np.bincount(group[~values_ok], minlength=n)
+    return bad == 0
+
+
+def flatten_charts(charts: list[tuple[np.ndarray, np.ndarray]], config: FlattenConfig = FlattenConfig()) -> list[np.ndarray | None]:
+    """`flatten_chart` for many charts at once, same contract per chart.
+
+    charts : list of (vertices (n_i, 3) float64, faces (m_i, 3) int64 local)
+    Charts are disjoint, so one LSCM solve and one SLIM solve over their union equal the
+    per-chart solves; doing them together removes the per-call cost that dominates on meshes
+    with thousands of small charts. A chart the batch cannot flatten flip-free goes through
+    the per-chart chain.
+    """
+    n_c = len(charts)
+    out: list[np.ndarray | None] = [None] * n_c
+    if n_c == 0:
+        return out
+    if config.init != "lscm" and config.method != "lscm":
+        return [flatten_chart(v, f, config) for v, f in charts]
+    nv = np.array([len(v) for v, _ in charts])
+    nf = np.array([len(f) for _, f in charts])
+    voff = np.concatenate([[0], np.cumsum(nv)])
+    foff = np.concatenate([[0], np.cumsum(nf)])
+    V = np.concatenate([np.asarray(v, np.float64) for v, _ in charts])
+    F = np.concatenate([np.asarray(f, np.int64) + o for (_, f), o in zip(charts, voff[:-1])])
+    fc = np.repeat(np.arange(n_c), nf)  # chart of each face
+    vc = np.repeat(np.arange(n_c), nv)  # chart of each vertex
+    tri = V[F]
+    n = cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area3 = 0.5 * np.linalg.norm(n, axis=1)
+    chart_area3 = np.bincount(fc, area3, minlength=n_c)
+
+    def orient_scale(uv: np.ndarray) -> np.ndarray:
+        a = signed_areas(uv, F)
+        total = np.bincount(fc, a, minlength=n_c)
+        sign = np.where(total < 0, -1.0, 1.0)
+        uv = uv.copy()
+        uv[:, 0] *= sign[vc]
+        absa = np.bincount(fc, np.abs(a), minlength=n_c)
+        k = np.sqrt(np.divide(chart_area3, absa, out=np.ones(n_c), where=absa > 0))
+        centre = np.stack([np.bincount(vc, uv[:, 0], minlength=n_c), np.bincount(vc, uv[:, 1], minlength=n_c)], 1) / nv[:, None]
+        return (uv - centre[vc]) * k[vc, None]
+
+    def valid(uv: np.ndarray) -> np.ndarray:
+        ok_f = signed_areas(uv, F) > 0
+        ok_v = np.isfinite(uv).all(axis=1)
+        return _group_ok(ok_f, fc, n_c) & _group_ok(ok_v, vc, n_c)
+
+    def take(uv: np.ndarray, which: np.ndarray) -> None:
+        for i in np.flatnonzero(which):
+            if out[i] is None:
+                out[i] = uv[voff[i] : voff[i + 1]].copy()
+
+    # planar charts: lay each into its own plane (single triangles included)
+    mean_n = np.stack([np.bincount(fc, n[:, k], minlength=n_c) for k in range(3)], 1)
+    mnorm = np.linalg.norm(mean_n, axis=1)
+    mean_n = mean_n / np.maximum(mnorm, 1e-300)[:, None]
+    unit = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    parallel = _group_ok(np.einsum("ij,ij->i", unit, mean_n[fc]) >= 1 - 1e-6, fc, n_c) & (mnorm > 0)
+    cen = np.stack([np.bincount(vc, V[:, k], minlength=n_c) for k in range(3)], 1) / nv[:, None]
+    dist = np.abs(np.einsum("ij,ij->i", V - cen[vc], mean_n[vc]))
+    ext = np.maximum(np.maximum.reduceat(np.abs(V - cen[vc]).max(1), voff[:-1]), 1e-300)  # chart radius
+    coplanar = parallel & _group_ok(dist <= 1e-6 * ext[vc], vc, n_c)
+    if coplanar.any():
+        ax = np.where(np.abs(mean_n[:, [0]]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
+        x = cross(mean_n, ax)
+        x /= np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-300)
+        y = cross(mean_n, x)
+        flat = np.stack([np.einsum("ij,ij->i", V, x[vc]), np.einsum("ij,ij->i", V, y[vc])], 1)
+        flat = orient_scale(flat)
+        take(flat, coplanar & valid(flat))
+    todo = np.array([o is None for o in out])
+    if todo.any():
+        # one LSCM over the union of the remaining charts, two pins per chart
+        sel_f = todo[fc]
+        sel_v = todo[vc]
+        idx = np.full(len(V), -1, np.int64)
+        idx[sel_v] = np.arange(int(sel_v.sum()))
+        Vs, Fs, vcs = V[sel_v], idx[F[sel_f]], vc[sel_v]
+        charts_s = np.flatnonzero(todo)
+        first = np.searchsorted(vcs, charts_s)  # first vertex of each chart (vertices are grouped)
+        d = np.linalg.norm(Vs - Vs[first[np.searchsorted(charts_s, vcs)]], axis=1)
+        order = np.lexsort((-d, vcs))
+        far = order[np.searchsorted(vcs[order], charts_s)]
+        b = np.stack([first, far], 1).reshape(-1)
+        bc = np.zeros((len(b), 2))
+        bc[1::2, 0] = np.maximum(d[far], 1e-9)
+        lscm_uv = None
+        try:
+            import igl
+
+            res, _ = igl.lscm(np.ascontiguousarray(Vs), np.ascontiguousarray(Fs), b.astype(np.int64), bc)
+            lscm_uv = np.asarray(res, np.float64)
+        except Exception:  # a singular union: every chart goes the per-chart way
+            lscm_uv = None
+        if lscm_uv is not None and lscm_uv.shape == (len(Vs), 2):
+            full = np.zeros((len(V), 2))
+            full[sel_v] = lscm_uv
+            full = orient_scale(full)
+            ok = todo & valid(full)
+            if config.method == "lscm" or config.iterations == 0:
+                take(full, ok)
+            else:
+                from infer.metrics import face_distortion
+
+                e, _, meas = face_distortion(V, F, full[F])
+                e = np.where(meas & np.isfinite(e), e, 0.0)
+                chart_e = np.bincount(fc, e, minlength=n_c) / np.maximum(nf, 1)
+                done_now = ok & (chart_e < config.skip_below)
+                take(full, done_now)
+                need = ok & ~done_now
+                if need.any():
+                    nsel_v = need[vc]
+                    nidx = np.full(len(V), -1, np.int64)
+                    nidx[nsel_v] = np.arange(int(nsel_v.sum()))
+                    Vn, Fn = V[nsel_v], nidx[F[need[fc]]]
+                    energy = "ARAP" if config.method == "arap" else "SYMMETRIC_DIRICHLET"
+                    try:
+                        sl = _slim(Vn, Fn, full[nsel_v], config.iterations, energy)
+                    except Exception:
+                        sl = None
+                    if sl is not None and np.isfinite(sl).all():
+                        opt = full.copy()
+                        opt[nsel_v] = sl
+                        opt = orient_scale(opt)
+                        take(opt, need & valid(opt))
+                    take(full, need)  # SLIM failed for these: keep the flip-free start
+    for i in range(n_c):
+        if out[i] is None:
+            out[i] = flatten_chart(charts[i][0], charts[i][1], FlattenConfig(method=config.method if config.method != "blender" else "slim", iterations=config.iterations, init="harmonic", skip_below=config.skip_below))
+    return out

@@ -33,6 +33,15 @@ class DistortionStats:
         return asdict(self)
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (N, 3) arrays (np.cross costs ~40 us a call on small inputs,
+    which dominates when thousands of tiny charts are measured one by one)."""
+    return np.stack(
+        [a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2], a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]],
+        axis=1,
+    )
+
+
 def jacobian_singular_values(
     vertices: np.ndarray, faces: np.ndarray, corner_uv: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -48,12 +57,12 @@ def jacobian_singular_values(
     e1 = tri[:, 1] - tri[:, 0]
     e2 = tri[:, 2] - tri[:, 0]
     l1 = np.linalg.norm(e1, axis=1)
-    n = np.cross(e1, e2)
+    n = cross(e1, e2)
     area2 = np.linalg.norm(n, axis=1)  # twice the 3D area
     ok = (l1 > 0) & (area2 > 0)
     # Face-local orthonormal frame: x along e1, y in the face plane, so P is upper triangular.
     x = np.divide(e1, l1[:, None], out=np.zeros_like(e1), where=l1[:, None] > 0)
-    y = np.cross(np.divide(n, area2[:, None], out=np.zeros_like(n), where=area2[:, None] > 0), x)
+    y = cross(np.divide(n, area2[:, None], out=np.zeros_like(n), where=area2[:, None] > 0), x)
     p11, p12, p22 = l1, np.einsum("ij,ij->i", e2, x), np.einsum("ij,ij->i", e2, y)
     q1 = uv[:, 1] - uv[:, 0]  # (F, 2)
     q2 = uv[:, 2] - uv[:, 0]
@@ -118,6 +127,12 @@ def folded_fraction(vertices: np.ndarray, faces: np.ndarray, corner_uv: np.ndarr
     major = np.sign(signed)[chart]
     folded = measured & (np.sign(det) != major)
     return float(folded[measured].mean())
+
+
+def mean_distortion(vertices: np.ndarray, faces: np.ndarray, corner_uv: np.ndarray) -> float:
+    """Just the mean of `distortion` (area-normalised), without the percentiles."""
+    energy, _, measured = face_distortion(vertices, faces, corner_uv)
+    return float(energy[measured].mean()) if measured.any() else float("nan")
 
 
 def distortion(

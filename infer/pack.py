@@ -24,7 +24,9 @@ from infer.flatten import signed_areas
 class PackConfig:
     packer: str = "xatlas"  # xatlas | shelf
     margin: float = 0.004  # gap around each chart, as a fraction of the atlas side
-    resolution: int = 1024  # xatlas atlas size in texels: margin in texels = margin * resolution
+    # xatlas atlas size in texels (margin in texels = margin * resolution); 512 packs about 3x
+    # faster than 1024 and fills the square within a few percent of it (spot, Duck, barracks)
+    resolution: int = 512
     rotate: bool = True
     brute_force: bool = False
 
@@ -104,18 +106,47 @@ def xatlas_pack(positions: list[np.ndarray], uvs: list[np.ndarray], faces: list[
         return None
     out = []
     for i, f in enumerate(faces):
-        p = packed[offs[i] : offs[i + 1]].copy()
-        a = signed_areas(p, f)
-        if (a < 0).all():
-            # xatlas mirrors some charts (its winding test disagrees with ours); mirroring back
-            # inside the chart's own bounding box keeps the packing overlap-free
-            lo, hi = p[:, 0].min(), p[:, 0].max()
-            p[:, 0] = lo + hi - p[:, 0]
-            a = -a
-        if not (a > 0).all():
+        q = packed[offs[i] : offs[i + 1]]
+        p = uvs[i]
+        # xatlas's placement is a similarity up to its texel rounding and a small aspect error
+        # in its normalisation; fitting the similarity (p -> q, least squares, complex numbers)
+        # and applying it to our own UVs keeps each chart's shape exact
+        mirrored = signed_areas(q, f).sum() < 0  # xatlas mirrors some charts; we undo that below
+        zp = (p[:, 0] - p[:, 0].mean()) + 1j * (p[:, 1] - p[:, 1].mean())
+        zq = (q[:, 0] - q[:, 0].mean()) + 1j * (q[:, 1] - q[:, 1].mean())
+        if mirrored:
+            zp = np.conj(zp)
+        denom = float(np.vdot(zp, zp).real)
+        a = np.vdot(zp, zq) / denom if denom > 0 else 1.0
+        z = a * zp
+        r = np.stack([z.real + q[:, 0].mean(), z.imag + q[:, 1].mean()], axis=1)
+        if mirrored:
+            # mirror back inside the chart's own bounding box: stays overlap-free
+            r[:, 0] = r[:, 0].min() + r[:, 0].max() - r[:, 0]
+        if not (signed_areas(r, f) > 0).all():
             return None
-        out.append(p)
-    return out
+        out.append(r)
+    # xatlas rounds each chart's scale to its texel grid (0.1-0.2% apart at 512 texels): shrink
+    # every chart about its own centre to the smallest common scale, which keeps the charts'
+    # relative sizes exact and cannot create an overlap
+    scale = np.array([np.sqrt(signed_areas(p, f).sum() / max(signed_areas(u, f).sum(), 1e-300)) for p, u, f in zip(out, uvs, faces)])
+    target = scale.min()
+    for i, p in enumerate(out):
+        c = (p.min(0) + p.max(0)) / 2
+        out[i] = c + (p - c) * (target / scale[i])
+    return _into_unit_square(out)
+
+
+def _into_unit_square(uvs: list[np.ndarray]) -> list[np.ndarray]:
+    """One uniform shift and scale of the whole atlas so that it lies in [0, 1]^2."""
+    allp = np.concatenate(uvs)
+    lo, hi = allp.min(0), allp.max(0)
+    if lo.min() >= 0 and hi.max() <= 1:
+        return uvs
+    shift = np.minimum(lo, 0)
+    span = max(float((hi - shift).max()), 1e-300)
+    k = min(1.0, 1.0 / span)
+    return [(u - shift) * k for u in uvs]
 
 
 def pack_charts(positions: list[np.ndarray], uvs: list[np.ndarray], faces: list[np.ndarray], config: PackConfig = PackConfig()) -> tuple[list[np.ndarray], str]:

@@ -20,7 +20,7 @@ from scipy.sparse.csgraph import breadth_first_order
 
 from infer.cut import cut_faces, orientation_cuts, seam_mask_from_split
 from infer.disk import KINDS, Chart, charts_from_cut, chart_topology, ensure_disks
-from infer.flatten import FlattenConfig, flatten_chart, is_valid, signed_areas
+from infer.flatten import FlattenConfig, flatten_chart, flatten_charts, is_valid, signed_areas
 from infer.metrics import DistortionStats, distortion
 from infer.pack import PackConfig, pack_charts
 from seam_extract.mesh import Mesh, edge_topology
@@ -113,7 +113,7 @@ def _flatten_all(charts: list[Chart], vertices: np.ndarray, config: UnwrapConfig
             uvs[i] = flatten_chart(vertices[charts[i].parent], charts[i].faces, fallback)
         extra["blender_fallback"] = len(bad)
     else:
-        uvs = [flatten_chart(vertices[c.parent], c.faces, config.flatten) for c in charts]
+        uvs = flatten_charts([(vertices[c.parent], c.faces) for c in charts], config.flatten)
     good_c, good_u = [], []
     failed = []
     for c, u in zip(charts, uvs):
@@ -134,8 +134,8 @@ def _flatten_all(charts: list[Chart], vertices: np.ndarray, config: UnwrapConfig
             extra[k]["cuts"] += v["cuts"]
             extra[k]["edges"] += v["edges"]
         failed = []
-        for c in disks:
-            u = flatten_chart(vertices[c.parent], c.faces, config.flatten if config.flatten.method != "blender" else FlattenConfig())
+        cfg = config.flatten if config.flatten.method != "blender" else FlattenConfig()
+        for c, u in zip(disks, flatten_charts([(vertices[c.parent], c.faces) for c in disks], cfg)):
             if u is None:
                 failed.append(c)
             else:

@@ -121,3 +121,20 @@ def test_inconsistent_winding_is_cut():
     bad = orientation_cuts(faces, edge_topology(faces))
     assert bad.any()
     assert not orientation_cuts(m.faces, m.topology).any()
+
+
+def test_batch_disk_flags_match_per_chart_topology():
+    from infer.disk import chart_topology, disk_flags
+
+    m = uv_torus(16, 8)
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        cut = (rng.random(len(m.topology.edges)) < 0.15) & m.topology.interior
+        faces, _ = cut_faces(m.faces, m.topology, cut)
+        labels = chart_labels(m.faces, m.topology, cut)
+        flags = disk_flags(faces, labels)
+        for c in range(int(labels.max()) + 1):
+            sub = faces[labels == c]
+            used, local = np.unique(sub, return_inverse=True)
+            local = local.reshape(-1, 3)
+            assert flags[c] == chart_topology(local, len(used)).is_disk == (_euler_and_loops(local) == (1, 1))
