@@ -37,7 +37,7 @@ from pipeline.spec import SplitConfig
 SPLITS = ("pretrain", "finetune", "val", "test")
 
 
-class IndexError_(ValueError):
+class DataIndexError(ValueError):
     """An OUT that cannot be indexed or queried; the message names the path and the reason."""
 
 
@@ -68,16 +68,16 @@ def build_index(out: str | Path, log=print) -> Path:
     out = Path(out).resolve()
     spec_file = out / "spec.json"
     if not spec_file.is_file():
-        raise IndexError_(f"{out}: not a build output (no spec.json); run `seamgpt data build` first")
+        raise DataIndexError(f"{out}: not a build output (no spec.json); run `seamgpt data build` first")
     try:
         spec = json.loads(spec_file.read_text())["spec"]
         splits_cfg = SplitConfig(**spec.get("splits", {}))
     except (OSError, KeyError, TypeError, ValueError) as exc:
-        raise IndexError_(f"{spec_file}: unreadable spec ({exc})") from None
+        raise DataIndexError(f"{spec_file}: unreadable spec ({exc})") from None
     names = _done_shards(out)
     manifest = out / "manifest.parquet"
     if not manifest.is_file():
-        raise IndexError_(f"{manifest}: missing; the build did not get past its manifest")
+        raise DataIndexError(f"{manifest}: missing; the build did not get past its manifest")
     tmp = out / f".index.duckdb.tmp-{os.getpid()}"
     for p in (tmp, Path(str(tmp) + ".wal")):
         if p.exists():
@@ -106,7 +106,7 @@ def build_index(out: str | Path, log=print) -> Path:
         try:
             fine = {r[0] for r in con.execute(f"SELECT asset_id FROM samples WHERE ({splits_cfg.finetune_where})").fetchall()}
         except duckdb.Error as exc:
-            raise IndexError_(f"{spec_file}: splits.finetune_where {splits_cfg.finetune_where!r} is not a valid condition over samples ({str(exc).splitlines()[0]})") from None
+            raise DataIndexError(f"{spec_file}: splits.finetune_where {splits_cfg.finetune_where!r} is not a valid condition over samples ({str(exc).splitlines()[0]})") from None
         rows_id, rows_split = [], []
         for a in ids:
             hold = holdout_split(a, splits_cfg)
@@ -144,11 +144,11 @@ def build_index(out: str | Path, log=print) -> Path:
 def connect_ro(out: str | Path) -> duckdb.DuckDBPyConnection:
     path = Path(out) / "index.duckdb" if Path(out).is_dir() else Path(out)
     if not path.is_file():
-        raise IndexError_(f"{path}: no index; run `seamgpt data index {out}` first")
+        raise DataIndexError(f"{path}: no index; run `seamgpt data index {out}` first")
     try:
         return duckdb.connect(str(path), read_only=True)
     except duckdb.Error as exc:
-        raise IndexError_(f"{path}: cannot open ({str(exc).splitlines()[0]})") from None
+        raise DataIndexError(f"{path}: cannot open ({str(exc).splitlines()[0]})") from None
 
 
 def _cell(v, width: int = 48) -> str:
@@ -200,7 +200,7 @@ def run_sql(out: str | Path, sql: str, fmt: str = "table", max_rows: int = 200) 
         try:
             cur = con.execute(sql)
         except duckdb.Error as exc:
-            raise IndexError_(f"{Path(out) / 'index.duckdb'}: query failed: {str(exc).splitlines()[0]}") from None
+            raise DataIndexError(f"{Path(out) / 'index.duckdb'}: query failed: {str(exc).splitlines()[0]}") from None
         if cur.description is None:
             return ""
         cols = [d[0] for d in cur.description]

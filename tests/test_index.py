@@ -1,0 +1,125 @@
+"""The DuckDB index: views and tables agree with the shards, splits are disjoint and stable,
+queries are read-only."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from pipeline.build import run_build
+from pipeline.demo import make_demo_assets
+from pipeline.index import DataIndexError, build_index, connect_ro, holdout_split, run_sql, stats_text
+from pipeline.spec import SplitConfig, load_spec
+from seamgpt.cli import main
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory) -> Path:
+    tmp = tmp_path_factory.mktemp("idx")
+    make_demo_assets(tmp / "assets", 60, seed=5)
+    spec = tmp / "spec.toml"
+    spec.write_text(
+        f"name = 'idx'\n[[sources]]\nkind = 'folder'\nroot = '{tmp / 'assets'}'\n"
+        "[build]\nshard_rows = 16\nrow_group_rows = 16\n"
+        "[splits]\nval_fraction = 0.15\ntest_fraction = 0.15\nfinetune_where = \"quality >= 0.8 AND R BETWEEN 0.02 AND 0.5\"\n"
+    )
+    out = tmp / "out"
+    run_build(load_spec(spec), out, use_ray=False, progress=False, log=lambda *a: None)
+    build_index(out, log=lambda *a: None)
+    return out
+
+
+def q(out, sql):
+    con = connect_ro(out)
+    try:
+        return con.execute(sql).fetchall()
+    finally:
+        con.close()
+
+
+def test_tables_agree_with_the_shards(built):
+    shards = pq.read_table(built / "shards")
+    rejects = pq.read_table(built / "rejects")
+    manifest = pq.read_table(built / "manifest.parquet")
+    assert q(built, "SELECT count(*) FROM samples")[0][0] == shards.num_rows
+    assert q(built, "SELECT count(*) FROM rejects")[0][0] == rejects.num_rows
+    assert q(built, "SELECT count(*) FROM assets")[0][0] == manifest.num_rows
+    # every asset is in exactly one of samples / rejects
+    rows = q(built, "SELECT a.asset_id, (s.asset_id IS NOT NULL)::INT + (r.asset_id IS NOT NULL)::INT AS n FROM assets a "
+                    "LEFT JOIN samples s USING (asset_id) LEFT JOIN rejects r USING (asset_id)")
+    assert rows and all(n == 1 for _, n in rows)
+    # the view reads the shard files by absolute path
+    sql = q(built, "SELECT sql FROM duckdb_views() WHERE view_name = 'samples'")[0][0]
+    assert str(built / "shards") in sql
+
+
+def test_splits_are_disjoint_and_follow_the_rules(built):
+    sets = {s: {a for (a,) in q(built, f"SELECT asset_id FROM splits WHERE split = '{s}'")} for s in ("pretrain", "finetune", "val", "test")}
+    samples = {a for (a,) in q(built, "SELECT asset_id FROM samples")}
+    train = sets["pretrain"] | sets["finetune"]
+    assert not (sets["val"] & train) and not (sets["test"] & train) and not (sets["val"] & sets["test"])
+    assert sets["pretrain"] | sets["val"] | sets["test"] == samples
+    assert sets["finetune"] <= sets["pretrain"]
+    rule = {a for (a,) in q(built, "SELECT asset_id FROM samples WHERE quality >= 0.8 AND R BETWEEN 0.02 AND 0.5")}
+    assert sets["finetune"] == rule & sets["pretrain"]
+    assert sets["val"] and sets["test"] and sets["finetune"] and sets["finetune"] != sets["pretrain"]
+    # the hold-out depends on the asset id alone
+    cfg = SplitConfig(val_fraction=0.15, test_fraction=0.15)
+    assert all(holdout_split(a, cfg) == "val" for a in sets["val"])
+    assert all(holdout_split(a, cfg) is None for a in sets["pretrain"])
+
+
+def test_holdout_hash_is_stable_and_uniform():
+    cfg = SplitConfig(val_fraction=0.05, test_fraction=0.1)
+    ids = [f"{i:064x}" for i in np.random.default_rng(0).integers(0, 2**62, 20000)]
+    got = [holdout_split(a, cfg) for a in ids]
+    assert got == [holdout_split(a, cfg) for a in reversed(ids)][::-1]
+    assert abs(got.count("val") / len(ids) - 0.05) < 0.01
+    assert abs(got.count("test") / len(ids) - 0.10) < 0.01
+    # growing val only moves assets out of training, never between val and test
+    bigger = SplitConfig(val_fraction=0.08, test_fraction=0.07)
+    assert all(holdout_split(a, bigger) == "val" for a, s in zip(ids, got) if s == "val")
+
+
+def test_reindex_replaces_the_file_atomically(built):
+    first = (built / "index.duckdb").stat().st_ino
+    build_index(built, log=lambda *a: None)
+    assert (built / "index.duckdb").stat().st_ino != first
+    assert not list(built.glob(".index.duckdb.tmp*"))
+
+
+def test_sql_is_read_only_and_formats(built, capsys):
+    with pytest.raises(DataIndexError):
+        run_sql(built, "INSERT INTO splits VALUES ('x', 'val')")
+    n = q(built, "SELECT count(*) FROM samples")[0][0]
+    rows = list(csv.DictReader(io.StringIO(run_sql(built, "SELECT asset_id, n_tokens, R FROM samples", "csv"))))
+    assert len(rows) == n and all(int(r["n_tokens"]) > 2 for r in rows)
+    js = json.loads(run_sql(built, "SELECT asset_id, tokens FROM samples LIMIT 3", "json"))
+    assert len(js) == 3 and all(t[0] == 1024 and t[-1] == 1025 for t in (r["tokens"] for r in js))
+    assert "(3 rows)" in run_sql(built, "SELECT * FROM samples LIMIT 3", "table")
+    assert main(["data", "sql", str(built), "SELECT split, count(*) FROM splits GROUP BY split", "--format", "csv"]) == 0
+    assert "pretrain" in capsys.readouterr().out
+    assert main(["data", "sql", str(built), "SELEC nonsense"]) == 2
+    assert "query failed" in capsys.readouterr().err
+
+
+def test_stats_mentions_splits_reasons_and_histograms(built):
+    text = stats_text(built)
+    for word in ("pretrain", "finetune", "val", "test", "rejects by stage and reason", "islands", "R = seam", "tokens"):
+        assert word in text
+    for (reason,) in q(built, "SELECT DISTINCT reason FROM rejects"):
+        assert reason in text
+
+
+def test_errors_name_the_path(tmp_path):
+    with pytest.raises(DataIndexError, match=str(tmp_path)):
+        build_index(tmp_path)
+    with pytest.raises(DataIndexError, match="index.duckdb"):
+        connect_ro(tmp_path)
+    assert main(["data", "stats", str(tmp_path)]) == 2
