@@ -104,37 +104,45 @@ def xatlas_pack(positions: list[np.ndarray], uvs: list[np.ndarray], faces: list[
     packed[vmap.astype(np.int64)] = out_uv
     if not np.isfinite(packed).all():
         return None
-    out = []
-    for i, f in enumerate(faces):
-        q = packed[offs[i] : offs[i + 1]]
-        p = uvs[i]
-        # xatlas's placement is a similarity up to its texel rounding and a small aspect error
-        # in its normalisation; fitting the similarity (p -> q, least squares, complex numbers)
-        # and applying it to our own UVs keeps each chart's shape exact
-        mirrored = signed_areas(q, f).sum() < 0  # xatlas mirrors some charts; we undo that below
-        zp = (p[:, 0] - p[:, 0].mean()) + 1j * (p[:, 1] - p[:, 1].mean())
-        zq = (q[:, 0] - q[:, 0].mean()) + 1j * (q[:, 1] - q[:, 1].mean())
-        if mirrored:
-            zp = np.conj(zp)
-        denom = float(np.vdot(zp, zp).real)
-        a = np.vdot(zp, zq) / denom if denom > 0 else 1.0
-        z = a * zp
-        r = np.stack([z.real + q[:, 0].mean(), z.imag + q[:, 1].mean()], axis=1)
-        if mirrored:
-            # mirror back inside the chart's own bounding box: stays overlap-free
-            r[:, 0] = r[:, 0].min() + r[:, 0].max() - r[:, 0]
-        if not (signed_areas(r, f) > 0).all():
-            return None
-        out.append(r)
+    # xatlas's placement is a similarity up to its texel rounding and a small aspect error in
+    # its normalisation; fitting the similarity p -> q per chart (least squares, as complex
+    # numbers) and applying it to our own UVs keeps each chart's shape exact. All charts at
+    # once: vertices of chart i are offs[i]:offs[i+1], so per-chart sums are bincounts.
+    n_c = len(uvs)
+    vc = np.repeat(np.arange(n_c), np.diff(offs))
+    fc = np.repeat(np.arange(n_c), [len(f) for f in faces])
+    allf = idx.astype(np.int64)
+    count = np.diff(offs).astype(np.float64)
+
+    def per_chart(x):
+        return np.bincount(vc, x, minlength=n_c)
+
+    mirrored = np.bincount(fc, signed_areas(packed, allf), minlength=n_c) < 0  # xatlas mirrors some
+    pc = np.stack([per_chart(uv[:, 0]), per_chart(uv[:, 1])], 1) / count[:, None]
+    qc = np.stack([per_chart(packed[:, 0]), per_chart(packed[:, 1])], 1) / count[:, None]
+    zp = (uv[:, 0] - pc[vc, 0]) + 1j * (uv[:, 1] - pc[vc, 1])
+    zq = (packed[:, 0] - qc[vc, 0]) + 1j * (packed[:, 1] - qc[vc, 1])
+    zp = np.where(mirrored[vc], np.conj(zp), zp)
+    num = np.conj(zp) * zq
+    a = (per_chart(num.real) + 1j * per_chart(num.imag)) / np.maximum(per_chart(np.abs(zp) ** 2), 1e-300)
+    z = a[vc] * zp
+    r = np.stack([z.real + qc[vc, 0], z.imag + qc[vc, 1]], axis=1)
+    starts = offs[:-1]
+    lo = np.minimum.reduceat(r, starts, axis=0)
+    hi = np.maximum.reduceat(r, starts, axis=0)
+    # undo xatlas's mirror inside the chart's own bounding box: stays overlap-free
+    r[:, 0] = np.where(mirrored[vc], lo[vc, 0] + hi[vc, 0] - r[:, 0], r[:, 0])
+    area_r = signed_areas(r, allf)
+    if not (area_r > 0).all():
+        return None
     # xatlas rounds each chart's scale to its texel grid (0.1-0.2% apart at 512 texels): shrink
     # every chart about its own centre to the smallest common scale, which keeps the charts'
     # relative sizes exact and cannot create an overlap
-    scale = np.array([np.sqrt(signed_areas(p, f).sum() / max(signed_areas(u, f).sum(), 1e-300)) for p, u, f in zip(out, uvs, faces)])
-    target = scale.min()
-    for i, p in enumerate(out):
-        c = (p.min(0) + p.max(0)) / 2
-        out[i] = c + (p - c) * (target / scale[i])
-    return _into_unit_square(out)
+    scale = np.sqrt(np.bincount(fc, area_r, minlength=n_c) / np.maximum(np.bincount(fc, signed_areas(uv, allf), minlength=n_c), 1e-300))
+    k = scale.min() / scale
+    c = (lo + hi) / 2
+    r = c[vc] + (r - c[vc]) * k[vc, None]
+    return _into_unit_square([r[offs[i] : offs[i + 1]] for i in range(n_c)])
 
 
 def _into_unit_square(uvs: list[np.ndarray]) -> list[np.ndarray]:
