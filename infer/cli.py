@@ -55,7 +55,9 @@ def _infer(args) -> int:
     if args.seams not in ("artist", "model") and not Path(args.seams).is_file():
         raise CLIError(f"{args.seams}: seam file not found (use --seams artist, or a .ply/.obj seam file)")
     mesh = _load(args.mesh)
-    cfg = InferConfig(seams=args.seams, ckpt=args.ckpt, unwrap=_unwrap_config(args), previews=not args.no_previews)
+    gen = {"r": args.r, "temperature": args.temperature, "n_samples": args.samples, "seed": args.seed}
+    cfg = InferConfig(seams=args.seams, ckpt=args.ckpt, unwrap=_unwrap_config(args), previews=not args.no_previews,
+                      generate=gen)
     report = infer_mesh(mesh, args.output, cfg)
     brief = {k: report[k] for k in ("charts", "seam_length", "extra_cuts", "distortion", "timings", "outputs")}
     print(json.dumps(brief, indent=2) if args.json else
@@ -108,6 +110,10 @@ def register(sub) -> None:
     p.add_argument("-o", "--output", required=True, help="OUT.glb or OUT.obj (both are written)")
     p.add_argument("--seams", default="artist", help="artist | model | path to a seam file (.ply/.obj)")
     p.add_argument("--ckpt", default=None, help="model checkpoint (with --seams model)")
+    p.add_argument("--r", type=float, default=None, help="model: seam length control R (segments / vertices)")
+    p.add_argument("--temperature", type=float, default=0.0, help="model: sampling temperature (0: greedy)")
+    p.add_argument("--samples", type=int, default=1, help="model: samples drawn, the one closest to R kept")
+    p.add_argument("--seed", type=int, default=0, help="model: point sampling and sampling seed")
     p.add_argument("--no-previews", action="store_true")
     p.add_argument("--json", action="store_true", help="print the report summary as JSON")
     _add_unwrap_args(p)

@@ -2,6 +2,7 @@
 
     seamgpt infer ../shared/meshes/fam/common3d/spot.obj --seams artist -o spot_uv.glb
     seamgpt infer mesh.glb --seams seams.ply -o out.glb --flattener lscm --margin 0.01
+    seamgpt infer mesh.glb --seams model --ckpt runs/ckpt -o out.glb --r 0.2 --samples 4
     # CPU smoke run (a second): python -m infer.inference
 
 Writes OUT.glb and OUT.obj (mesh with UVs), OUT_seams.ply (the atlas seams as line
@@ -32,6 +33,8 @@ class InferConfig:
     snap: SnapConfig = field(default_factory=SnapConfig)
     previews: bool = True
     weld_tol: float = 1e-7
+    remesh_faces: int = 20000  # the model source runs on a decimated copy above this
+    generate: dict = field(default_factory=dict)  # keyword arguments of infer.generate.generate_seams
 
     def __post_init__(self) -> None:
         if not self.seams:
@@ -40,6 +43,8 @@ class InferConfig:
             raise ValueError("--seams model needs --ckpt CHECKPOINT")
         if not (0 <= self.weld_tol < 0.1):
             raise ValueError(f"weld_tol must be in [0, 0.1), got {self.weld_tol}")
+        if self.remesh_faces < 100:
+            raise ValueError(f"remesh_faces must be >= 100, got {self.remesh_faces}")
 
 
 def output_paths(out: str | Path) -> dict[str, Path]:
@@ -67,7 +72,8 @@ def infer_mesh(mesh: Mesh, out: str | Path, config: InferConfig = InferConfig())
     if mesh.n_faces == 0:
         raise ValueError(f"{mesh.source or 'mesh'}: mesh has no faces")
     t0 = time.perf_counter()
-    seam_in = seams_for(mesh, config.seams, ckpt=config.ckpt, snap=config.snap)
+    gen = dict(config.generate, remesh_faces=config.remesh_faces) if config.seams == "model" else {}
+    seam_in = seams_for(mesh, config.seams, ckpt=config.ckpt, snap=config.snap, **gen)
     result = unwrap(mesh, seam_in.cut, config.unwrap)
     timings = {
         "source": seam_in.info.get("seconds_source", 0.0),

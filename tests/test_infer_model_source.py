@@ -1,0 +1,57 @@
+"""The model seam source's plumbing: big inputs are remeshed for the model, and the seams it
+finds there are carried back onto the original mesh by snapping + shortest paths.
+
+The model itself is replaced by a stand-in that returns the remeshed copy's own artist seams,
+so the test checks our part (remesh, carry back, unwrap) without a checkpoint."""
+
+import json
+
+import numpy as np
+import pytest
+
+import infer.generate
+from infer.inference import InferConfig, infer_mesh
+from infer.sources import seams_for
+from seam_extract.procedural import uv_cylinder
+from seam_extract.seams import seam_edge_mask, seam_segments, uv_islands
+
+
+@pytest.fixture
+def fake_model(monkeypatch):
+    seen = {}
+
+    def fake_generate_seams(mesh, ckpt_path, **kw):
+        seen["faces"] = mesh.n_faces
+        seen["kw"] = kw
+        return seam_segments(mesh), {"R": 0.0, "stand_in": True}
+
+    monkeypatch.setattr(infer.generate, "generate_seams", fake_generate_seams)
+    return seen
+
+
+def test_big_mesh_is_remeshed_and_seams_carried_back(fake_model):
+    m = uv_cylinder(48, 12)  # 1248 faces
+    s = seams_for(m, "model", ckpt="unused", remesh_faces=400, r=0.2)
+    assert fake_model["faces"] <= 400 and fake_model["kw"]["r"] == 0.2
+    assert s.info["remeshed"] and s.info["stand_in"]
+    # carried back onto the original: the cut set lives on the original's edges and separates
+    # the same islands as the original's own seams
+    assert s.cut.shape == (len(m.topology.edges),)
+    from infer.cut import chart_labels
+
+    labels = chart_labels(m.faces, m.topology, s.cut)
+    assert labels.max() + 1 == uv_islands(m).max() + 1
+    assert (s.cut & seam_edge_mask(m)).sum() >= 0.9 * seam_edge_mask(m).sum()
+
+
+def test_small_mesh_goes_to_the_model_as_is(fake_model, tmp_path):
+    m = uv_cylinder()
+    rep = infer_mesh(m, tmp_path / "o.glb", InferConfig(seams="model", ckpt="unused", previews=False))
+    assert fake_model["faces"] == m.n_faces
+    assert rep["seam_source"]["remeshed"] is False and rep["charts"] == 3
+    assert json.loads((tmp_path / "o.json").read_text())["distortion"]["flipped_frac"] == 0
+
+
+def test_model_source_without_ckpt_is_refused():
+    with pytest.raises(ValueError, match="--ckpt"):
+        seams_for(uv_cylinder(), "model")
