@@ -130,6 +130,12 @@ def shard_done(out: Path, name: str) -> bool:
     return True
 
 
+def _self_peak_rss_kb() -> int:
+    import resource
+
+    return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+
+
 class ShardBuilder:
     """Builds one shard at a time (a Ray actor, or called in-process). Its isolated child
     process starts once and is reused across shards (STYLE.md 9: heavy state in __init__)."""
@@ -141,9 +147,11 @@ class ShardBuilder:
         self.out = Path(out)
         b = self.spec.build
         self.runner = IsolatedRunner(spec_dict, b.asset_timeout_s, b.asset_memory_mb)
+        self.runner._start()  # the child's imports overlap with the other workers' start-up
 
     def __call__(self, task: dict) -> dict:
         t0 = time.perf_counter()
+        cpu0, child_cpu0 = time.process_time(), self.runner.cpu_s
         name = task["name"]
         samples, rejects = [], []
         timing: Counter = Counter()
@@ -166,7 +174,10 @@ class ShardBuilder:
             "reject_bytes": reject_bytes,
             "timing_s": {k: round(v, 6) for k, v in timing.items()},
             "wall_s": round(time.perf_counter() - t0, 6),
+            "child_cpu_s": round(self.runner.cpu_s - child_cpu0, 6),
+            "worker_cpu_s": round(time.process_time() - cpu0, 6),
             "child_peak_rss_mb": round(self.runner.peak_rss_kb / 1024, 1),
+            "worker_peak_rss_mb": round(_self_peak_rss_kb() / 1024, 1),
             "child_restarts": self.runner.restarts,
             "pid": os.getpid(),
         }
@@ -326,7 +337,7 @@ def summarize(out: Path, n_shards: int, n_manifest: int) -> dict:
     samples = rejects = rows = done = 0
     reasons: Counter = Counter()
     timing: Counter = Counter()
-    peak = 0.0
+    peak = peak_worker = cpu = 0.0
     for m in sorted((out / "_done").glob("shard-*.json")):
         d = json.loads(m.read_text())
         done += 1
@@ -336,6 +347,8 @@ def summarize(out: Path, n_shards: int, n_manifest: int) -> dict:
         reasons.update(d["reasons"])
         timing.update(d["timing_s"])
         peak = max(peak, d.get("child_peak_rss_mb", 0.0))
+        peak_worker = max(peak_worker, d.get("worker_peak_rss_mb", 0.0))
+        cpu += d.get("child_cpu_s", 0.0) + d.get("worker_cpu_s", 0.0)
     total_t = sum(timing.values()) or 1.0
     return {
         "manifest_rows": n_manifest,
@@ -348,6 +361,9 @@ def summarize(out: Path, n_shards: int, n_manifest: int) -> dict:
         "stage_time_share": {k: round(v / total_t, 4) for k, v in sorted(timing.items())},
         "stage_time_s": {k: round(v, 3) for k, v in sorted(timing.items())},
         "child_peak_rss_mb": peak,
+        "worker_peak_rss_mb": peak_worker,
+        "cpu_s": round(cpu, 3),
+        "assets_per_cpu_s": round(rows / cpu, 3) if cpu > 0 else 0.0,
     }
 
 
@@ -363,7 +379,8 @@ def format_summary(s: dict) -> str:
         lines.append("rejects: " + ", ".join(f"{k} {v}" for k, v in s["reject_reasons"].items()))
     if s["stage_time_share"]:
         lines.append("stage time share: " + ", ".join(f"{k} {v:.0%}" for k, v in s["stage_time_share"].items()))
-    lines.append(f"peak child memory: {s['child_peak_rss_mb']} MB")
+    lines.append(f"CPU: {s['cpu_s']} s in workers and children ({s['assets_per_cpu_s']} assets per CPU-second)")
+    lines.append(f"peak memory: isolated child {s['child_peak_rss_mb']} MB, worker {s['worker_peak_rss_mb']} MB")
     for f in r.get("failed_shards", []):
         lines.append(f"FAILED shard {f}")
     return "\n".join(lines)

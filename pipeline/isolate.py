@@ -76,6 +76,8 @@ class IsolatedRunner:
         self.proc: subprocess.Popen | None = None
         self.restarts = 0
         self.peak_rss_kb = 0
+        self.cpu_s = 0.0  # CPU seconds the children spent (user + system), imports included
+        self._child_cpu = 0.0
 
     def _start(self) -> None:
         env = dict(os.environ)
@@ -91,6 +93,7 @@ class IsolatedRunner:
             cwd=_REPO,
             close_fds=True,
         )
+        self._child_cpu = 0.0
         _send(self.proc.stdin.fileno(), ("init", self.spec_dict, self.memory_mb))
 
     def close(self) -> None:
@@ -143,8 +146,10 @@ class IsolatedRunner:
                 if msg[0] == "stage":
                     stage = msg[1]
                 elif msg[0] == "result":
-                    _, kind, payload, timing, rss = msg
+                    _, kind, payload, timing, rss, cpu = msg
                     self.peak_rss_kb = max(self.peak_rss_kb, rss)
+                    self.cpu_s += cpu - self._child_cpu
+                    self._child_cpu = cpu
                     return kind, payload, timing
         except TimeoutError:
             self._kill()
@@ -192,8 +197,8 @@ def _child_main() -> None:
                 elif hook.startswith("hang:"):
                     time.sleep(3600)
             kind, payload, timing = pipeline(row, on_stage=lambda s: _send(out_fd, ("stage", s)))
-            rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-            _send(out_fd, ("result", kind, payload, timing, rss))
+            ru = resource.getrusage(resource.RUSAGE_SELF)
+            _send(out_fd, ("result", kind, payload, timing, ru.ru_maxrss, ru.ru_utime + ru.ru_stime))
 
 
 if __name__ == "__main__":

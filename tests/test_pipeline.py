@@ -225,3 +225,21 @@ def test_rerun_with_another_spec_is_refused(assets, tmp_path):
     other = spec_for(assets, tmp_path, shard_rows=7, row_group_rows=7)
     with pytest.raises(ValueError, match="another spec"):
         run_build(other, out, use_ray=False, progress=False, log=lambda *a: None)
+
+
+def test_cli_builds_a_bare_manifest_with_the_default_spec(assets, tmp_path, capsys):
+    from pipeline.manifest import write_table_atomic
+    from seamgpt.cli import main
+
+    cands, _ = scan_folder(assets)
+    table, _ = build_manifest(cands[:6])
+    write_table_atomic(table, tmp_path / "m.parquet")
+    out = tmp_path / "out"
+    assert main(["data", "build", str(tmp_path / "m.parquet"), "-o", str(out), "--no-ray", "--quiet"]) == 0
+    assert "every manifest row accounted for" in capsys.readouterr().out
+    spec = json.loads((out / "spec.json").read_text())
+    assert spec["spec"]["remesh"]["max_faces"] == 20000 and spec["spec"]["sources"][0]["kind"] == "manifest"
+    n = pq.read_table(out / "shards").num_rows + pq.read_table(out / "rejects").num_rows
+    assert n == 6
+    assert main(["data", "build", str(tmp_path / "nope.toml"), "-o", str(out)]) == 2
+    assert "nope.toml" in capsys.readouterr().err
