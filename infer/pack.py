@@ -1,11 +1,11 @@
 """Packing flattened charts into [0, 1]^2.
 
 xatlas is used as a packer only: the charts arrive with their UVs (`use_input_mesh_uvs`), so
-xatlas neither re-cuts nor re-flattens them, it rotates, translates and scales them into one
-atlas. Its output UVs are normalised by atlas width and height separately; we undo that and
-scale both axes by the larger side, so a chart keeps its aspect ratio. If xatlas does not give
-one rigid placement per chart (it found a different chart count, or a face flipped), a simple
-shelf packer of our own places the charts instead.
+xatlas neither re-cuts nor re-flattens them, it translates and scales them into one atlas
+(we rotate them beforehand: xatlas's own rotation can mirror a chart). Its output UVs are
+normalised by atlas width and height separately; we undo that and scale both axes by the
+larger side, so a chart keeps its aspect ratio. If xatlas does not keep our charts (a
+different chart count, a flipped face), a simple shelf packer of our own places them instead.
 
     python -c "from infer.pack import *; import numpy as np; \
 print(shelf_pack([np.array([[0,0],[1,0],[0,1.]])], [np.array([[0,1,2]])], 0.01)[0])"
@@ -27,7 +27,7 @@ class PackConfig:
     # xatlas atlas size in texels (margin in texels = margin * resolution); 512 packs about 3x
     # faster than 1024 and fills the square within a few percent of it (spot, Duck, barracks)
     resolution: int = 512
-    rotate: bool = True
+    rotate: bool = True  # pre-rotate charts to their minimum-area rectangle before packing
     brute_force: bool = False
 
     def __post_init__(self) -> None:
@@ -72,10 +72,83 @@ def shelf_pack(uvs: list[np.ndarray], faces: list[np.ndarray], margin: float) ->
     return [(u - l + p) / side for u, l, p in zip(uvs, lo, pos)]
 
 
+def _min_area_rotation(uv: np.ndarray) -> np.ndarray:
+    """The chart rotated (never mirrored) so its minimum-area bounding rectangle is axis-aligned,
+    long side along u: xatlas then packs it without rotating it itself."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    c = uv - uv.mean(0)
+    try:
+        hull = c[ConvexHull(c).vertices]
+    except (QhullError, ValueError):
+        return c
+    e = np.roll(hull, -1, axis=0) - hull
+    angles = np.unique(np.mod(np.arctan2(e[:, 1], e[:, 0]), np.pi / 2))
+    cos, sin = np.cos(angles), np.sin(angles)
+    # hull in every candidate frame at once: (A, H)
+    x = hull[:, 0][None] * cos[:, None] + hull[:, 1][None] * sin[:, None]
+    y = -hull[:, 0][None] * sin[:, None] + hull[:, 1][None] * cos[:, None]
+    w, h = np.ptp(x, axis=1), np.ptp(y, axis=1)
+    k = int(np.argmin(w * h))
+    rot = np.array([[cos[k], sin[k]], [-sin[k], cos[k]]])
+    r = c @ rot.T
+    if h[k] > w[k]:
+        r = np.stack([-r[:, 1], r[:, 0]], axis=1)  # a quarter turn
+    return r
+
+
+def _rotate_small(uvs: list[np.ndarray], k: int) -> list[np.ndarray]:
+    """`_min_area_rotation` for many charts of <= k vertices in one array computation: the
+    candidate directions are all vertex pairs (a superset of the hull edges)."""
+    n = np.array([len(u) for u in uvs])
+    flat = np.concatenate(uvs)
+    start = np.concatenate([[0], np.cumsum(n)[:-1]])
+    # pad each chart to k points by repeating its first vertex (extents do not change)
+    slot = np.arange(k)[None, :]
+    c = flat[np.where(slot < n[:, None], start[:, None] + slot, start[:, None])]  # (C, k, 2)
+    c = c - c.mean(axis=1, keepdims=True)
+    i, j = np.triu_indices(k, 1)
+    d = c[:, j] - c[:, i]  # (C, P, 2)
+    ang = np.mod(np.arctan2(d[..., 1], d[..., 0]), np.pi / 2)
+    cos, sin = np.cos(ang), np.sin(ang)
+    x = c[:, None, :, 0] * cos[..., None] + c[:, None, :, 1] * sin[..., None]  # (C, P, k)
+    y = -c[:, None, :, 0] * sin[..., None] + c[:, None, :, 1] * cos[..., None]
+    w, h = np.ptp(x, axis=2), np.ptp(y, axis=2)
+    best = np.argmin(w * h, axis=1)
+    rows = np.arange(len(uvs))
+    cb, sb = cos[rows, best], sin[rows, best]
+    # rotate every vertex by its chart's best angle (plus a quarter turn where the box is tall)
+    ch = np.repeat(rows, n)
+    v = flat - np.repeat(flat[start], n, axis=0)
+    x = v[:, 0] * cb[ch] + v[:, 1] * sb[ch]
+    y = -v[:, 0] * sb[ch] + v[:, 1] * cb[ch]
+    tall = (h[rows, best] > w[rows, best])[ch]
+    r = np.stack([np.where(tall, -y, x), np.where(tall, x, y)], axis=1)
+    return np.split(r, np.cumsum(n)[:-1])
+
+
+def _rotate_all(uvs: list[np.ndarray], small: int = 8) -> list[np.ndarray]:
+    out: list[np.ndarray | None] = [None] * len(uvs)
+    few = [i for i, u in enumerate(uvs) if len(u) <= small]
+    if few:
+        for i, r in zip(few, _rotate_small([uvs[i] for i in few], small)):
+            out[i] = r
+    for i, u in enumerate(uvs):
+        if out[i] is None:
+            out[i] = _min_area_rotation(u)
+    return out
+
+
 def xatlas_pack(positions: list[np.ndarray], uvs: list[np.ndarray], faces: list[np.ndarray], config: PackConfig) -> list[np.ndarray] | None:
-    """Pack with xatlas; None when xatlas did not keep our charts as they are."""
+    """Pack with xatlas; None when xatlas did not keep our charts as they are.
+
+    xatlas's own chart rotation may transpose a chart (a mirror image: every face flipped), so
+    charts are pre-rotated here (minimum-area rectangle) and xatlas only translates and scales.
+    """
     import xatlas
 
+    if config.rotate:
+        uvs = _rotate_all(uvs)
     offs = np.cumsum([0] + [len(u) for u in uvs])
     pos = np.concatenate(positions).astype(np.float32)
     uv = np.concatenate(uvs)
@@ -88,8 +161,10 @@ def xatlas_pack(positions: list[np.ndarray], uvs: list[np.ndarray], faces: list[
     co.use_input_mesh_uvs = True
     po = xatlas.PackOptions()
     po.resolution = config.resolution
-    po.padding = int(round(config.margin * config.resolution))
-    po.rotate_charts = config.rotate
+    padding = int(round(config.margin * config.resolution))
+    po.padding = padding
+    po.rotate_charts = False
+    po.rotate_charts_to_axis = False
     po.bruteForce = config.brute_force
     atlas.generate(co, po)
     if atlas.atlas_count != 1 or atlas.chart_count != len(uvs):
@@ -100,49 +175,31 @@ def xatlas_pack(positions: list[np.ndarray], uvs: list[np.ndarray], faces: list[
     side = float(max(atlas.width, atlas.height))
     out_uv = out_uv.astype(np.float64) * np.array([atlas.width, atlas.height]) / side
     # per original vertex: every copy xatlas made carries the same UV inside one chart
-    packed = np.zeros_like(uv)
-    packed[vmap.astype(np.int64)] = out_uv
-    if not np.isfinite(packed).all():
-        return None
-    # xatlas's placement is a similarity up to its texel rounding and a small aspect error in
-    # its normalisation; fitting the similarity p -> q per chart (least squares, as complex
-    # numbers) and applying it to our own UVs keeps each chart's shape exact. All charts at
-    # once: vertices of chart i are offs[i]:offs[i+1], so per-chart sums are bincounts.
-    n_c = len(uvs)
-    vc = np.repeat(np.arange(n_c), np.diff(offs))
-    fc = np.repeat(np.arange(n_c), [len(f) for f in faces])
+    q = np.zeros_like(uv)
+    q[vmap.astype(np.int64)] = out_uv
     allf = idx.astype(np.int64)
-    count = np.diff(offs).astype(np.float64)
-
-    def per_chart(x):
-        return np.bincount(vc, x, minlength=n_c)
-
-    mirrored = np.bincount(fc, signed_areas(packed, allf), minlength=n_c) < 0  # xatlas mirrors some
-    pc = np.stack([per_chart(uv[:, 0]), per_chart(uv[:, 1])], 1) / count[:, None]
-    qc = np.stack([per_chart(packed[:, 0]), per_chart(packed[:, 1])], 1) / count[:, None]
-    zp = (uv[:, 0] - pc[vc, 0]) + 1j * (uv[:, 1] - pc[vc, 1])
-    zq = (packed[:, 0] - qc[vc, 0]) + 1j * (packed[:, 1] - qc[vc, 1])
-    zp = np.where(mirrored[vc], np.conj(zp), zp)
-    num = np.conj(zp) * zq
-    a = (per_chart(num.real) + 1j * per_chart(num.imag)) / np.maximum(per_chart(np.abs(zp) ** 2), 1e-300)
-    z = a[vc] * zp
-    r = np.stack([z.real + qc[vc, 0], z.imag + qc[vc, 1]], axis=1)
-    starts = offs[:-1]
-    lo = np.minimum.reduceat(r, starts, axis=0)
-    hi = np.maximum.reduceat(r, starts, axis=0)
-    # undo xatlas's mirror inside the chart's own bounding box: stays overlap-free
-    r[:, 0] = np.where(mirrored[vc], lo[vc, 0] + hi[vc, 0] - r[:, 0], r[:, 0])
-    area_r = signed_areas(r, allf)
-    if not (area_r > 0).all():
+    if not np.isfinite(q).all() or not (signed_areas(q, allf) > 0).all():
         return None
-    # xatlas rounds each chart's scale to its texel grid (0.1-0.2% apart at 512 texels): shrink
-    # every chart about its own centre to the smallest common scale, which keeps the charts'
-    # relative sizes exact and cannot create an overlap
-    scale = np.sqrt(np.bincount(fc, area_r, minlength=n_c) / np.maximum(np.bincount(fc, signed_areas(uv, allf), minlength=n_c), 1e-300))
-    k = scale.min() / scale
-    c = (lo + hi) / 2
-    r = c[vc] + (r - c[vc]) * k[vc, None]
-    return _into_unit_square([r[offs[i] : offs[i + 1]] for i in range(n_c)])
+    # xatlas scales each chart by its own texel-rounded factor per axis (up to ~1.5% apart at
+    # 512 texels on small charts). Put every chart back to one common, isotropic scale about
+    # its box centre: that moves a point by at most about one texel, so it is done only where
+    # the move stays under half the padding (no chart can reach a neighbour).
+    n_c = len(uvs)
+    starts = offs[:-1]
+    plo, phi = np.minimum.reduceat(uv, starts, axis=0), np.maximum.reduceat(uv, starts, axis=0)
+    qlo, qhi = np.minimum.reduceat(q, starts, axis=0), np.maximum.reduceat(q, starts, axis=0)
+    span = phi - plo
+    scale = np.where(span > 0, (qhi - qlo) / np.maximum(span, 1e-300), np.inf)
+    s = scale.min(axis=1)
+    s_common = float(np.median(s[np.isfinite(s)])) if np.isfinite(s).any() else 1.0
+    s_common = min(s_common, float(s[np.isfinite(s)].min())) if np.isfinite(s).any() else 1.0
+    vc = np.repeat(np.arange(n_c), np.diff(offs))
+    pc, qc = (plo + phi) / 2, (qlo + qhi) / 2
+    r = qc[vc] + (uv - pc[vc]) * s_common
+    move = np.maximum.reduceat(np.linalg.norm(r - q, axis=1), starts) * side  # texels
+    keep = (move <= 0.5 * padding)[vc]
+    out = np.where(keep[:, None], r, q)
+    return _into_unit_square([out[offs[i] : offs[i + 1]] for i in range(n_c)])
 
 
 def _into_unit_square(uvs: list[np.ndarray]) -> list[np.ndarray]:

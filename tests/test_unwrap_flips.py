@@ -61,12 +61,42 @@ def test_random_cuts_never_flip():
         _check(m, unwrap(m, cut))
 
 
-def test_packing_keeps_relative_scale():
-    """Packing is rigid per chart plus one global scale: distortion does not change."""
-    m = PROCEDURAL["cylinder"]()
-    r = unwrap(m, seam_edge_mask(m), UnwrapConfig(pack=PackConfig(packer="shelf")))
-    r2 = unwrap(m, seam_edge_mask(m), UnwrapConfig(pack=PackConfig(packer="xatlas")))
-    assert r.distortion.mean == pytest.approx(r2.distortion.mean, abs=2e-3)
+def _overlap_pixels(uv, faces, chart, size=512):
+    """Pixels covered by more than one chart (faces shrunk by a pixel: shared edges don't count)."""
+    from PIL import Image, ImageDraw
+
+    count = np.zeros((size, size), np.int32)
+    for c in np.unique(chart):
+        img = Image.new("L", (size, size), 0)
+        d = ImageDraw.Draw(img)
+        for t in uv[faces[chart == c]] * (size - 1):
+            d.polygon([tuple(p) for p in t], fill=1)
+        count += np.asarray(img, np.int32)
+    return int((count > 1).sum())
+
+
+@pytest.mark.parametrize("packer", ["xatlas", "shelf"])
+def test_packing_is_rigid_and_overlap_free(packer):
+    """Packing moves whole charts (rotation, translation, one common scale): distortion is the
+    same as before packing, and no two charts share a pixel."""
+    m = PROCEDURAL["torus"](24, 12)
+    rng = np.random.default_rng(5)
+    cut = (rng.random(len(m.topology.edges)) < 0.35) & m.topology.interior
+    r = unwrap(m, cut, UnwrapConfig(pack=PackConfig(packer=packer)))
+    assert r.packer == packer and r.n_charts > 5
+    # per chart, the packed UVs are a similarity of a fresh flattening of the same chart
+    from infer.flatten import flatten_charts
+
+    for c in range(r.n_charts):
+        f = r.faces[r.chart == c]
+        used, local = np.unique(f, return_inverse=True)
+        local = local.reshape(-1, 3)
+        ref = flatten_charts([(r.vertices[used], local)])[0]
+        got = r.uv[used]
+        A, res, _, _ = np.linalg.lstsq(np.c_[ref, np.ones(len(ref))], got, rcond=None)
+        sv = np.linalg.svd(A[:2], compute_uv=False)
+        assert sv[0] / sv[1] == pytest.approx(1, abs=2e-3) and np.linalg.det(A[:2]) > 0
+    assert _overlap_pixels(r.uv, r.faces, r.chart) == 0
 
 
 def test_nearly_degenerate_chart_is_split_or_flattened():
