@@ -71,8 +71,9 @@ def generate_tokens(model, points: np.ndarray, r, cfg: GenerateConfig, *, keys: 
     b = cfg.n_samples
     max_len = min(cfg.max_tokens or model.cfg.decoder.max_positions, model.cfg.decoder.max_positions)
     amp = torch.autocast("cuda", dtype=torch.bfloat16) if device.type == "cuda" else nullcontext()
-    pts = torch.as_tensor(np.asarray(points, dtype=np.float32), device=device)[None].expand(b, -1, -1)
-    rr = torch.as_tensor(np.broadcast_to(np.asarray(r, dtype=np.float32), (b,)).copy(), device=device)
+    dtype = next(model.parameters()).dtype  # fp32 weights (bf16 comes from autocast), fp64 in tests
+    pts = torch.as_tensor(np.asarray(points), dtype=dtype, device=device)[None].expand(b, -1, -1)
+    rr = torch.as_tensor(np.broadcast_to(np.asarray(r, dtype=np.float64), (b,)).copy(), dtype=dtype, device=device)
     gen = torch.Generator().manual_seed(int(cfg.seed))
     con = SeamConstraint(b, keys if cfg.on_mesh else None, order=cfg.order_mask)
     t0 = time.perf_counter()

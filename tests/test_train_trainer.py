@@ -19,6 +19,15 @@ from train.config import load_run_config, named_run_config
 from train.data import BatchStream, ProceduralSource, SampleConfig, ShardSource, make_sample, procedural_records
 from train.trainer import train
 
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    # 2 cores shared by parallel jobs: tiny ops lose far more to thread hand-offs than they gain
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -96,12 +105,12 @@ def test_init_from_loads_pretrained_weights_and_uses_the_finetune_split(tmp_path
     assert ck.step == 1 and ck.state["scheduler"]["last_epoch"] == 1  # a fresh schedule, not step 4
 
 
-def test_cli_init_from_defaults_to_the_finetune_split(tmp_path):
+def test_cli_init_from_defaults_to_the_finetune_split(tmp_path, capsys):
     train(_tiny(max_steps=1, ckpt_every=1), "procedural", tmp_path / "pre", progress=False)
-    r = _cli("--data", "procedural:16", "--out", str(tmp_path / "ft"), "--init-from", str(tmp_path / "pre"),
-             "--max-steps", "1", "--no-progress", "--set", "eval_samples=0", "--batch-size", "2",
-             "--max-window", "60")
-    assert r.returncode == 0, r.stderr
+    rc, err = _cli(capsys, "--data", "procedural:16", "--out", str(tmp_path / "ft"), "--init-from",
+                   str(tmp_path / "pre"), "--max-steps", "1", "--no-progress", "--set", "eval_samples=0",
+                   "--batch-size", "2", "--max-window", "60")
+    assert rc == 0, err
     saved = json.loads((tmp_path / "ft" / "config.json").read_text())
     assert saved["train"]["split"] == "finetune"
 
@@ -189,21 +198,26 @@ def test_shard_source_reads_a_split_joined_on_asset_id(tmp_path):
     assert np.isfinite(summary["val_loss"])
 
 
-def _cli(*args, cwd=REPO):
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    return subprocess.run([sys.executable, "-m", "seamgpt", "train", *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=120)
+def _cli(capsys, *args):
+    """`seamgpt train ARGS` in this process: (exit status, stderr)."""
+    from seamgpt.cli import main
+
+    rc = main(["train", *args])
+    return rc, capsys.readouterr().err
 
 
-def test_cli_errors_name_the_file_and_reason(tmp_path):
-    r = _cli("--data", str(tmp_path), "--out", str(tmp_path / "run"), "--max-steps", "1")
-    assert r.returncode == 2 and "index.duckdb" in r.stderr and str(tmp_path) in r.stderr
+def test_cli_errors_name_the_file_and_reason(tmp_path, capsys):
+    rc, err = _cli(capsys, "--data", str(tmp_path), "--out", str(tmp_path / "run"), "--max-steps", "1")
+    assert rc == 2 and "index.duckdb" in err and str(tmp_path) in err
     bad = tmp_path / "cfg.json"
     bad.write_text('{"model": "tiny", "train": {"lr": -1}}')
-    r = _cli("--config", str(bad), "--out", str(tmp_path / "run"))
-    assert r.returncode == 2 and "cfg.json" in r.stderr and "lr" in r.stderr
-    r = _cli("--out", str(tmp_path / "run"), "--set", "nope=1")
-    assert r.returncode == 2 and "nope" in r.stderr
+    rc, err = _cli(capsys, "--config", str(bad), "--out", str(tmp_path / "run"))
+    assert rc == 2 and "cfg.json" in err and "lr" in err
+    rc, err = _cli(capsys, "--out", str(tmp_path / "run"), "--set", "nope=1")
+    assert rc == 2 and "nope" in err
+    bad.write_text("{oops")
+    rc, err = _cli(capsys, "--config", str(bad), "--out", str(tmp_path / "run"))
+    assert rc == 2 and "cfg.json" in err and "JSON" in err
 
 
 def test_config_file_with_base_and_overrides(tmp_path):
