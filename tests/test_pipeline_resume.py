@@ -28,10 +28,10 @@ def _markers(out: Path) -> dict[str, int]:
     return {p.name: p.stat().st_mtime_ns for p in (out / "_done").glob("shard-*.json")} if (out / "_done").is_dir() else {}
 
 
-def _start(spec: Path, out: Path) -> subprocess.Popen:
+def _start(spec: Path, out: Path, executor: list[str]) -> subprocess.Popen:
     # its own session, so the kill takes the isolated child along, as a machine failure would
     return subprocess.Popen(
-        [sys.executable, "-m", "seamgpt", "data", "build", str(spec), "-o", str(out), "--no-ray", "--quiet"],
+        [sys.executable, "-m", "seamgpt", "data", "build", str(spec), "-o", str(out), "--quiet", *executor],
         cwd=REPO, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )
 
@@ -50,7 +50,11 @@ def _kill_when(proc: subprocess.Popen, out: Path, n_markers: int | None, delay: 
     proc.wait(timeout=30)
 
 
-def test_sigkill_at_any_moment_then_rerun_equals_clean_build(tmp_path):
+@pytest.mark.parametrize(
+    "executor",
+    [pytest.param(["--no-ray"], id="in-process"), pytest.param(["--workers", "2"], id="ray", marks=pytest.mark.slow)],
+)
+def test_sigkill_at_any_moment_then_rerun_equals_clean_build(tmp_path, executor):
     assets = tmp_path / "assets"
     make_demo_assets(assets, 48, seed=11)
     spec_file = tmp_path / "spec.toml"
@@ -67,7 +71,8 @@ def test_sigkill_at_any_moment_then_rerun_equals_clean_build(tmp_path):
     out = tmp_path / "killed"
     # 1: during start-up (manifest, first shard); 2, 3: between and inside later shards
     for n_markers, delay in ((None, 1.0), (2, 0.05), (5, 0.3)):
-        _kill_when(_start(spec_file, out), out, n_markers, delay)
+        _kill_when(_start(spec_file, out, executor), out, n_markers, delay)
+    time.sleep(1.0 if "--no-ray" in executor else 5.0)  # Ray workers of a killed driver wind down
     done_before = _markers(out)
     assert 0 < len(done_before) < n_shards, "the kills must land mid-build"
     run_build(spec, out, use_ray=False, progress=False, log=lambda *a: None)
