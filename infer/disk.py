@@ -193,8 +193,15 @@ def disk_cuts(vertices: np.ndarray, faces: np.ndarray, topology: EdgeTopology, i
         a = int(np.argmax(np.where(np.isfinite(d0), d0, -1)))
         da, pred = dijkstra(graph, directed=False, indices=a, return_predecessors=True)
         b = int(np.argmax(np.where(np.isfinite(da), da, -1)))
-        added = _mark(topology, n, _path_edges(pred, b), cut)
-        if not added:  # a two-face closed chart (or worse): any edge opens it
+        path = _path_edges(pred, b)
+        if len(path) < 2:
+            # a one-edge slit cannot open (no vertex to split): go one edge further from b
+            e = topology.edges
+            nb = np.concatenate([e[e[:, 0] == b, 1], e[e[:, 1] == b, 0]])
+            nb = nb[nb != a]
+            if len(nb):
+                path = [(a, b), (b, int(nb[0]))] if a != b else [(b, int(nb[0]))]
+        if not _mark(topology, n, path, cut):
             cut[0] = True
         return cut, "closed", 1
     if info.genus2 != 0:
@@ -254,4 +261,9 @@ def ensure_disks(charts: list[Chart], vertices: np.ndarray, max_rounds: int = 6)
         work = nxt
         if not work:
             break
+    # the last round cut the stragglers into triangles: those are disks
+    for ch in work:
+        for i in range(len(ch.faces)):
+            used, local = np.unique(ch.faces[i], return_inverse=True)
+            done.append(Chart(ch.face_ids[i : i + 1], local.reshape(1, 3).astype(np.int64), ch.parent[used], True))
     return done, extra

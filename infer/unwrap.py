@@ -196,6 +196,8 @@ def unwrap(mesh: Mesh, cut: np.ndarray | None = None, config: UnwrapConfig = Unw
     timings["pack"] = time.perf_counter() - t
 
     # assemble: faces keep their input order, each chart's vertices become output vertices
+    covered = np.concatenate([c.face_ids for c in charts])
+    assert len(covered) == mesh.n_faces and len(np.unique(covered)) == mesh.n_faces, "a face was lost or duplicated"
     offs = np.cumsum([0] + [len(c.parent) for c in charts])
     faces = np.zeros_like(mesh.faces)
     chart = np.zeros(mesh.n_faces, np.int64)

@@ -27,6 +27,14 @@ def _open_tube(n_around=16, n_height=4):
     return Mesh(m.vertices[used], f.reshape(-1, 3), source="tube")
 
 
+def _box():
+    """A closed cube of 12 triangles: its longest shortest path is a single edge."""
+    v = np.array([[x, y, z] for x in (0.0, 1.0) for y in (0.0, 1.0) for z in (0.0, 1.0)])
+    f = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    return Mesh(v, f, source="box")
+
+
 def _no_cut(m):
     return np.zeros(len(m.topology.edges), bool)
 
@@ -42,7 +50,7 @@ def _check_disks(mesh, disks):
 
 @pytest.mark.parametrize(
     "make, kind",
-    [(uv_sphere, "closed"), (lambda: uv_sphere(24, 12), "closed"), (uv_torus, "genus"), (_open_tube, "loops"), (uv_cube, "closed")],
+    [(uv_sphere, "closed"), (lambda: uv_sphere(24, 12), "closed"), (uv_torus, "genus"), (_open_tube, "loops"), (uv_cube, "closed"), (_box, "closed")],
 )
 def test_disk_guarantee_on_uncut_meshes(make, kind):
     m = make()
@@ -103,6 +111,14 @@ def test_cut_splits_vertices_only_along_the_cut():
     assert len(new_topo.edges) == len(m.topology.edges) + int(opened.sum())
     labels = chart_labels(m.faces, m.topology, cut)
     assert labels.max() + 1 == chart_labels(faces, new_topo, np.zeros(len(new_topo.edges), bool)).max() + 1
+
+
+def test_every_face_survives_the_fallback():
+    """Charts that need the last-resort cut into triangles are kept, not dropped."""
+    m = uv_torus(8, 4)
+    disks, extra = ensure_disks(charts_from_cut(m.vertices, m.faces, _no_cut(m)), m.vertices, max_rounds=0)
+    _check_disks(m, disks)
+    assert extra["fallback"]["cuts"] == 1 and len(disks) == m.n_faces
 
 
 def test_disk_guarantee_on_random_cuts():
