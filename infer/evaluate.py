@@ -207,13 +207,50 @@ def markdown_table(rows: list[dict], value: str = "mean", fmt: str = "{:.3f}", a
     return "\n".join(lines)
 
 
+def common_average(rows: list[dict], value: str = "mean") -> tuple[dict[str, float], int]:
+    """Average per method over the meshes that every method in `rows` has (a fair comparison)."""
+    methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
+    by_mesh: dict[str, dict[str, float]] = {}
+    for r in rows:
+        by_mesh.setdefault(r["mesh"], {})[r["method"]] = float(r[value])
+    common = [m for m, d in by_mesh.items() if all(k in d for k in methods)]
+    return {k: float(np.mean([by_mesh[m][k] for m in common])) for k in methods} if common else {}, len(common)
+
+
+def rows_table(rows: list[dict]) -> str:
+    """One row per mesh, one column per method: 'mean distortion (charts)'."""
+    methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
+    meshes = list(dict.fromkeys(r["mesh"] for r in rows))
+    cell = {(r["mesh"], r["method"]): r for r in rows}
+    faces = {r["mesh"]: r["faces"] for r in rows}
+    lines = ["| mesh | faces | " + " | ".join(methods) + " |", "|---" * (len(methods) + 2) + "|"]
+    for mesh in meshes:
+        cells = []
+        for m in methods:
+            r = cell.get((mesh, m))
+            cells.append(f"{float(r['mean']):.3f} ({r['charts']})" if r else "-")
+        lines.append(f"| {mesh} | {faces[mesh]} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def write_tables(out_dir: Path, rows: list[dict], bench: str) -> None:
+    avg, n_common = common_average(rows)
+    avg_charts, _ = common_average(rows, "charts")
+    summary = [
+        f"Average over the {n_common} meshes every method has (mean distortion / charts): "
+        + ", ".join(f"{k} {v:.3f} / {avg_charts[k]:.0f}" for k, v in avg.items())
+    ] if avg else []
     text = [
         f"# Distortion on {bench}",
         "",
         "Mean per-face distortion |log s1| + |log s2| after rescaling UV area to 3D area (lower is better).",
+        "A method's Average is over the meshes it has; " + (summary[0] if summary else ""),
         "",
         markdown_table(rows, "mean"),
+        "",
+        "## Per mesh: mean distortion (charts)",
+        "",
+        rows_table(rows),
         "",
         "## Flipped faces (fraction)",
         "",
