@@ -72,7 +72,7 @@ def benchmark_meshes(bench_dir: str | Path) -> list[tuple[str, Path]]:
                 rel = Path(row["primary_file"])
                 # the mapping names files relative to the folder that holds it
                 p = (mapping.parent / rel).resolve()
-                if not str(p).startswith(str(mapping.parent.resolve())):
+                if not p.is_relative_to(mapping.parent.resolve()):
                     raise ValueError(f"{mapping}: {rel} escapes the benchmark folder")
                 out.append((row["benchmark_name"], p))
         return out
