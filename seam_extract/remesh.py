@@ -170,10 +170,18 @@ def decimate(mesh: Mesh, target_faces: int, cfg: RemeshConfig | None = None) -> 
         out.discard(x)
         return out
 
+    # quadrics as 10 upper-triangle coefficients per vertex: python floats beat tiny numpy calls
+    Q = q[:, [0, 0, 0, 0, 1, 1, 1, 2, 2, 3], [0, 1, 2, 3, 1, 2, 3, 2, 3, 3]].tolist()
+
     def cost(b, a):
-        pa = np.array(P[a] + [1.0])
-        d2 = (P[a][0] - P[b][0]) ** 2 + (P[a][1] - P[b][1]) ** 2 + (P[a][2] - P[b][2]) ** 2
-        return float(pa @ (q[a] + q[b]) @ pa) + LENGTH_WEIGHT * d2 * d2
+        x, y, z = P[a]
+        qa, qb = Q[a], Q[b]
+        c = [qa[i] + qb[i] for i in range(10)]
+        e = (c[0] * x * x + 2 * c[1] * x * y + 2 * c[2] * x * z + 2 * c[3] * x
+             + c[4] * y * y + 2 * c[5] * y * z + 2 * c[6] * y + c[7] * z * z + 2 * c[8] * z + c[9])
+        pb = P[b]
+        d2 = (x - pb[0]) ** 2 + (y - pb[1]) ** 2 + (z - pb[2]) ** 2
+        return e + LENGTH_WEIGHT * d2 * d2
 
     def candidate(b, a) -> bool:
         cb = vclass[b]
@@ -306,7 +314,7 @@ def decimate(mesh: Mesh, target_faces: int, cfg: RemeshConfig | None = None) -> 
                     feat.add(ekey(a, x))
         vf[b] = set()
         vclass[b] = -1
-        q[a] += q[b]
+        Q[a] = [qa + qb for qa, qb in zip(Q[a], Q[b])]
         stamp[a] += 1
         for x in neighbours(a):
             for bb, aa in ((x, a), (a, x)):
