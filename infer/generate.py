@@ -168,18 +168,19 @@ def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 
                          max_tokens=max_tokens, on_mesh=on_mesh)
     seqs, gen_info = generate_tokens(model, pts, r_target, cfg, keys=mesh_keys(norm.apply(mesh.vertices)),
                                      device=device)
+    # info stays JSON-ready (the infer report embeds it): plain ints / floats / lists
     samples = []
     for s in seqs:
         q = decode(s)
-        samples.append({"tokens": s, "n_tokens": int(len(s)), "n_segments": int(len(q)),
-                        "r": len(q) / max(1, mesh.n_vertices), "ended": bool(len(s) and s[-1] == EOS),
-                        "segments": detokenize(s, norm),
-                        "endpoint_on_vertex_fraction": endpoint_on_vertex_fraction(q, vq)})
+        frac = endpoint_on_vertex_fraction(q, vq)
+        samples.append({"n_tokens": int(len(s)), "n_segments": int(len(q)), "r": len(q) / max(1, mesh.n_vertices),
+                        "ended": bool(len(s) and s[-1] == EOS),
+                        "endpoint_on_vertex_fraction": None if np.isnan(frac) else frac})
     best = int(np.argmin([abs(s["r"] - r_target) for s in samples]))
     chosen = samples[best]
-    info = {**gen_info, "r_target": r_target, "sample": best, "tokens": chosen["tokens"],
+    info = {**gen_info, "r_target": r_target, "sample": best, "tokens": [int(x) for x in seqs[best]],
             "n_tokens": chosen["n_tokens"], "n_segments": chosen["n_segments"], "r_generated": chosen["r"],
             "endpoint_on_vertex_fraction": chosen["endpoint_on_vertex_fraction"], "on_mesh": on_mesh,
             "temperature": temperature, "top_p": top_p, "seed": seed, "device": str(device),
             "samples": samples, "n_bins": N_BINS}
-    return chosen["segments"], info
+    return detokenize(seqs[best], norm), info

@@ -155,7 +155,7 @@ def test_augmented_samples_stay_canonical_and_in_frame():
     assert np.array_equal(a, b) and not np.array_equal(a, c)
 
 
-def _write_fake_out(root: Path, records) -> None:
+def _write_fake_out(root: Path, records, *, view: bool = False) -> None:
     """A data-engine OUT folder in the agreed schema: shards/*.parquet + index.duckdb splits."""
     import duckdb
     import pyarrow as pa
@@ -177,16 +177,21 @@ def _write_fake_out(root: Path, records) -> None:
     con = duckdb.connect(str(root / "index.duckdb"))
     con.execute("CREATE TABLE splits (asset_id VARCHAR, split VARCHAR)")
     con.executemany("INSERT INTO splits VALUES (?, ?)", [(r.asset_id, s) for r, ss in records for s in ss])
+    if view:  # as `seamgpt data index` writes it: a view over the completed shards, absolute paths
+        files = ", ".join(f"'{p}'" for p in sorted((root / "shards").resolve().glob("*.parquet")))
+        con.execute(f"CREATE VIEW samples AS SELECT * FROM read_parquet([{files}])")
     con.close()
 
 
 def test_shard_source_reads_a_split_joined_on_asset_id(tmp_path):
     records = procedural_records(16)
     _write_fake_out(tmp_path, records)
+    _write_fake_out(tmp_path / "with_view", records, view=True)
     for split in ("pretrain", "finetune", "val"):
-        src = ShardSource(tmp_path, split)
         want = sorted(r.asset_id for r, ss in records if split in ss)
-        assert [src[i].asset_id for i in range(len(src))] == want
+        for root in (tmp_path, tmp_path / "with_view"):
+            src = ShardSource(root, split)
+            assert [src[i].asset_id for i in range(len(src))] == want
     src = ShardSource(tmp_path, "val")
     by_id = {r.asset_id: r for r, _ in records}
     got = src[0]

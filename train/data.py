@@ -123,25 +123,35 @@ class ShardSource:
             raise ValueError(f"{root}: no index.duckdb here (run `seamgpt data index`, or use --data procedural)")
         if split not in SPLITS:
             raise ValueError(f"unknown split {split!r} (one of {', '.join(SPLITS)})")
+        # the index's `samples` view names the shards that count (absolute paths); an index
+        # without it (older builds, hand-made folders) falls back to every shard file
         shards = sorted(glob.glob(str(root / "shards" / "*.parquet")))
-        if not shards:
-            raise ValueError(f"{root / 'shards'}: no *.parquet shards")
         files = ", ".join("'" + s.replace("'", "''") + "'" for s in shards)
         cols = ", ".join(f"s.{c}" for c in self.COLUMNS)
+        where = "JOIN splits AS p ON s.asset_id = p.asset_id WHERE p.split = ? ORDER BY s.asset_id"
         try:
             con = duckdb.connect(str(index), read_only=True)
-            try:
-                rel = con.sql(
-                    f"SELECT {cols} FROM read_parquet([{files}]) AS s "
-                    "JOIN splits AS p ON s.asset_id = p.asset_id WHERE p.split = ? ORDER BY s.asset_id",
-                    params=[split],
-                )
+        except duckdb.Error as exc:
+            raise ValueError(f"{index}: cannot open ({exc})".replace("\n", " ")) from None
+        try:
+            if "samples" in {r[0] for r in con.execute("SHOW TABLES").fetchall()}:  # tables and views
+                try:
+                    rel = con.sql(f"SELECT {cols} FROM samples AS s {where}", params=[split])
+                    table = rel.to_arrow_table() if hasattr(rel, "to_arrow_table") else rel.arrow()
+                except duckdb.Error:
+                    table = None  # e.g. the view's shard paths moved with the folder
+            else:
+                table = None
+            if table is None:
+                if not shards:
+                    raise ValueError(f"{root / 'shards'}: no *.parquet shards")
+                rel = con.sql(f"SELECT {cols} FROM read_parquet([{files}]) AS s {where}", params=[split])
                 # duckdb 2 names it to_arrow_table; 1.x has arrow()
                 table = rel.to_arrow_table() if hasattr(rel, "to_arrow_table") else rel.arrow()
-            finally:
-                con.close()
         except duckdb.Error as exc:
             raise ValueError(f"{index}: cannot read split {split!r} ({exc})".replace("\n", " ")) from None
+        finally:
+            con.close()
         self.table = table
         self.name = f"{root}[{split}]"
         self._cols = {c: table.column(c) for c in self.COLUMNS}
