@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from seam_extract.mesh import Mesh
+from seam_extract.mesh import Mesh, edge_topology
 from seam_extract.seams import seam_edge_mask, uv_islands
 
 
@@ -37,6 +37,12 @@ from seam_extract.seams import seam_edge_mask, uv_islands
 # quadric, length^4) makes short edges go first there, and a valence cap keeps fans bounded.
 LENGTH_WEIGHT = 1e-2
 MAX_VALENCE = 14
+# Reductions by more than PARALLEL_START x go through vectorised rounds down to
+# PARALLEL_STOP x target before the (exact, slower) heap pass finishes the job.
+PARALLEL_START = 3.0
+PARALLEL_STOP = 2.0
+PARALLEL_QUANTILE = 0.7  # share of the cheapest candidates a round may pick from
+PARALLEL_MIN_ISLAND = 64  # islands with fewer faces are left to the exact heap pass
 
 
 @dataclass(frozen=True)
@@ -102,34 +108,19 @@ def _quadrics(v: np.ndarray, f: np.ndarray, topo, feature: np.ndarray, weight: f
     return q
 
 
-def decimate(mesh: Mesh, target_faces: int, cfg: RemeshConfig | None = None) -> Mesh:
-    """Decimate `mesh` to about `target_faces` faces keeping its UV seams.
-
-    Returns a new Mesh (vertices a subset of the input's, corner UVs carried over) with
-    stats: remesh_faces_before, remesh_faces_after, remesh_vertices_before,
-    birth_face ((F',) int64 index of the input face each output face descends from).
-    Stops early (above target) when no admissible collapse is left.
-    """
-    cfg = cfg or RemeshConfig(max_faces=max(target_faces, 1), target_faces=max(target_faces, 1))
-    if target_faces < 1:
-        raise ValueError(f"{mesh.source or 'mesh'}: target_faces must be >= 1, got {target_faces}")
-    n_f0 = mesh.n_faces
-    stats = dict(mesh.stats)
-    stats.update(remesh_faces_before=n_f0, remesh_vertices_before=mesh.n_vertices)
-    if n_f0 <= target_faces:
-        stats.update(remesh_faces_after=n_f0, birth_face=np.arange(n_f0, dtype=np.int64))
-        return mesh.with_(stats=stats)
-
-    v = mesh.vertices
-    f = mesh.faces
+def _features(mesh: Mesh) -> np.ndarray:
+    """(E,) bool feature edges: seams, open boundaries, non-manifold edges."""
     topo = mesh.topology
-    has_uv = mesh.corner_uv is not None
-    seam = seam_edge_mask(mesh) if has_uv else np.zeros(len(topo.edges), bool)
-    feature = seam | (topo.face_count != 2)
-    island = uv_islands(mesh)
-    q = _quadrics(v, f, topo, feature, cfg.feature_weight)
+    seam = seam_edge_mask(mesh) if mesh.corner_uv is not None else np.zeros(len(topo.edges), bool)
+    return seam | (topo.face_count != 2)
 
-    n_v = len(v)
+
+FREE, CHAIN, LOCKED = 0, 1, 2
+
+
+def _classify(mesh: Mesh, feature: np.ndarray) -> np.ndarray:
+    """(V,) int8 vertex class: FREE (no feature edge), CHAIN (two, slides along them), LOCKED."""
+    topo, f, n_v = mesh.topology, mesh.faces, mesh.n_vertices
     fdeg = np.bincount(topo.edges[feature].reshape(-1), minlength=n_v)
     nm_vertex = np.zeros(n_v, bool)
     nm_vertex[topo.edges[topo.face_count > 2].reshape(-1)] = True
@@ -140,11 +131,56 @@ def decimate(mesh: Mesh, target_faces: int, cfg: RemeshConfig | None = None) -> 
     on_boundary = np.zeros(n_v, bool)
     on_boundary[topo.edges[topo.boundary].reshape(-1)] = True
     fan_ok = np.where(on_boundary, vf_count == nb_count - 1, vf_count == nb_count)
-    FREE, CHAIN, LOCKED = 0, 1, 2
     vclass = np.full(n_v, LOCKED, np.int8)
     vclass[(fdeg == 0) & fan_ok & ~nm_vertex] = FREE
     vclass[(fdeg == 2) & fan_ok & ~nm_vertex] = CHAIN
-    vclass = vclass.tolist()
+    return vclass
+
+
+def decimate(mesh: Mesh, target_faces: int, cfg: RemeshConfig | None = None) -> Mesh:
+    """Decimate `mesh` to about `target_faces` faces keeping its UV seams.
+
+    Returns a new Mesh (vertices a subset of the input's, corner UVs carried over) with
+    stats: remesh_faces_before, remesh_faces_after, remesh_vertices_before,
+    birth_face ((F',) int64 index of the input face each output face descends from).
+    Stops early (above target) when no admissible collapse is left.
+
+    Large reductions first run vectorised rounds of independent collapses of free vertices
+    (`_parallel_rounds`) down to PARALLEL_STOP x target, then the exact greedy heap pass
+    (`_heap_pass`), which also simplifies seam and boundary polylines.
+    """
+    cfg = cfg or RemeshConfig(max_faces=max(target_faces, 1), target_faces=max(target_faces, 1))
+    if target_faces < 1:
+        raise ValueError(f"{mesh.source or 'mesh'}: target_faces must be >= 1, got {target_faces}")
+    n_f0 = mesh.n_faces
+    stats = dict(mesh.stats)
+    stats.update(remesh_faces_before=n_f0, remesh_vertices_before=mesh.n_vertices)
+    if n_f0 <= target_faces:
+        stats.update(remesh_faces_after=n_f0, birth_face=np.arange(n_f0, dtype=np.int64))
+        return mesh.with_(stats=stats)
+    q = None
+    birth = np.arange(n_f0, dtype=np.int64)
+    work = mesh
+    if n_f0 > PARALLEL_START * target_faces:
+        work, q, birth = _parallel_rounds(mesh, target_faces, cfg)
+    out, keep = _heap_pass(work, q, target_faces, cfg)
+    stats.update(remesh_faces_after=out.n_faces, birth_face=birth[keep])
+    return out.with_(stats=stats)
+
+
+def _heap_pass(mesh: Mesh, q: np.ndarray | None, target_faces: int, cfg: RemeshConfig) -> tuple[Mesh, np.ndarray]:
+    """Greedy half-edge collapses by quadric cost (a heap); returns (mesh, kept face indices)."""
+    v = mesh.vertices
+    f = mesh.faces
+    topo = mesh.topology
+    n_f0 = mesh.n_faces
+    has_uv = mesh.corner_uv is not None
+    feature = _features(mesh)
+    island = uv_islands(mesh)
+    if q is None:
+        q = _quadrics(v, f, topo, feature, cfg.feature_weight)
+    n_v = len(v)
+    vclass = _classify(mesh, feature).tolist()
 
     P = v.tolist()
     F = f.tolist()
@@ -326,8 +362,157 @@ def decimate(mesh: Mesh, target_faces: int, cfg: RemeshConfig | None = None) -> 
     used, inv = np.unique(nf.reshape(-1), return_inverse=True)
     new_faces = inv.reshape(-1, 3).astype(np.int64)
     new_uv = np.asarray(UV, dtype=np.float32)[keep] if UV is not None else None
-    stats.update(remesh_faces_after=len(keep), birth_face=keep.astype(np.int64))
-    return Mesh(vertices=v[used], faces=new_faces, corner_uv=new_uv, source=mesh.source, stats=stats)
+    return Mesh(vertices=v[used], faces=new_faces, corner_uv=new_uv, source=mesh.source, stats=dict(mesh.stats)), keep.astype(np.int64)
+
+
+def _quadric_cost(q: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """q (N, 4, 4), p (N, 3) -> (N,) p^T q p in homogeneous coordinates."""
+    h = np.concatenate([p, np.ones((len(p), 1))], 1)
+    return np.einsum("ni,nij,nj->n", h, q, h)
+
+
+def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig) -> tuple[Mesh, np.ndarray, np.ndarray]:
+    """Vectorised rounds of half-edge collapses of FREE vertices (no seam, boundary or
+    non-manifold edge), each round an independent set: among the cheaper half of the
+    candidates, b collapses onto its cheapest neighbour a when b wins a random priority against
+    its neighbours and a touches no other selected vertex, so each collapse sees the mesh
+    exactly as the checks did (link condition, normal
+    turn, UV orientation, valence, island survival, as in the heap pass). Seams are untouched
+    here: the heap pass simplifies them. Returns (mesh, quadrics, birth face per face)."""
+    v = mesh.vertices
+    n_v = len(v)
+    faces = mesh.faces.copy()
+    uv = mesh.corner_uv.astype(np.float64) if mesh.corner_uv is not None else None
+    feature = _features(mesh)
+    free = _classify(mesh, feature) == FREE
+    q = _quadrics(v, faces, mesh.topology, feature, cfg.feature_weight)
+    island = uv_islands(mesh)
+    birth = np.arange(len(faces), dtype=np.int64)
+    stop = int(PARALLEL_STOP * target_faces)
+    cos_limit = math.cos(math.radians(cfg.max_normal_turn_deg))
+    rng = np.random.default_rng(0)  # fixed: the same mesh always decimates the same way
+    from scipy.sparse import csr_matrix
+
+    while len(faces) > stop:
+        topo = edge_topology(faces)
+        e = topo.edges
+        cb = np.concatenate([e[:, 0], e[:, 1]])
+        ca = np.concatenate([e[:, 1], e[:, 0]])
+        ok = free[cb]
+        cb, ca = cb[ok], ca[ok]
+        if not len(cb):
+            break
+        d2 = ((v[ca] - v[cb]) ** 2).sum(1)
+        cost = _quadric_cost(q[ca] + q[cb], v[ca]) + LENGTH_WEIGHT * d2 * d2
+        order = np.lexsort((ca, cost, cb))  # per b: cheapest target first
+        first = np.ones(len(order), bool)
+        first[1:] = cb[order][1:] != cb[order][:-1]
+        bb, aa, cc = cb[order][first], ca[order][first], cost[order][first]
+        # the cheapest part of the candidates, thinned to an independent set by a random
+        # priority (Luby): local minima of the cost alone would be few on smooth cost fields
+        eligible = cc <= np.quantile(cc, PARALLEL_QUANTILE)
+        prio = rng.permutation(n_v).astype(np.float64)
+        score = np.full(n_v, np.inf)
+        score[bb[eligible]] = prio[bb[eligible]]
+        m1 = score.copy()
+        np.minimum.at(m1, e[:, 0], score[e[:, 1]])
+        np.minimum.at(m1, e[:, 1], score[e[:, 0]])
+        sel_b = np.flatnonzero(np.isfinite(score) & (score == m1))  # no two selected are adjacent
+        if not len(sel_b):
+            break
+        k_n = len(sel_b)
+        is_sel = np.zeros(n_v, np.int64)
+        is_sel[sel_b] = 1
+        slot = np.full(n_v, -1, np.int64)
+        slot[sel_b] = np.arange(k_n)
+        # every candidate target of every selected b is checked; b takes the cheapest valid one
+        jm = is_sel[cb] == 1
+        jb, ja, jcost = slot[cb[jm]], ca[jm], cost[jm]
+        n_j = len(jb)
+        # a target next to a second selected vertex would see its neighbourhood change under
+        # the checks' feet: such collapses wait for a later round
+        sel_nb = np.zeros(n_v, np.int64)
+        np.add.at(sel_nb, e[:, 0], is_sel[e[:, 1]])
+        np.add.at(sel_nb, e[:, 1], is_sel[e[:, 0]])
+        deg = np.bincount(e.reshape(-1), minlength=n_v)
+        adj = csr_matrix((np.ones(2 * len(e), np.int8), (np.concatenate([e[:, 0], e[:, 1]]), np.concatenate([e[:, 1], e[:, 0]]))), shape=(n_v, n_v))
+        vb = sel_b[jb]
+        common = np.asarray(adj[ja].multiply(adj[vb]).sum(1)).reshape(-1)
+        valid = (common == 2) & (deg[ja] + deg[vb] - common - 2 <= MAX_VALENCE) & (sel_nb[ja] == 1)
+        # (candidate, face of its b, corner of b in that face) triples
+        fs = slot[faces]
+        fi, corner = np.nonzero(fs >= 0)
+        fk = fs[fi, corner]
+        o = np.argsort(fk, kind="stable")
+        fi, corner, fk = fi[o], corner[o], fk[o]
+        n_f = np.bincount(fk, minlength=k_n)
+        ptr = np.zeros(k_n + 1, np.int64)
+        np.cumsum(n_f, out=ptr[1:])
+        rep = n_f[jb]
+        J = np.repeat(np.arange(n_j), rep)
+        within = np.arange(len(J)) - np.repeat(np.cumsum(rep) - rep, rep)
+        T = fi[ptr[jb[J]] + within]
+        C = corner[ptr[jb[J]] + within]
+        has_a = (faces[T] == ja[J][:, None]).any(1)
+        sJ, sT = J[has_a], T[has_a]
+        valid &= np.bincount(sJ, minlength=n_j) == 2
+        isl_count = np.bincount(island)
+        valid[sJ[isl_count[island[sT]] < PARALLEL_MIN_ISLAND]] = False  # small islands: heap pass
+        mJ, mT, mC = J[~has_a], T[~has_a], C[~has_a]
+        p_old = v[faces[mT]]
+        p_new = p_old.copy()
+        p_new[np.arange(len(mT)), mC] = v[ja[mJ]]
+        n_old = np.cross(p_old[:, 1] - p_old[:, 0], p_old[:, 2] - p_old[:, 0])
+        n_new = np.cross(p_new[:, 1] - p_new[:, 0], p_new[:, 2] - p_new[:, 0])
+        lo, ln = np.linalg.norm(n_old, axis=1), np.linalg.norm(n_new, axis=1)
+        bad = (lo == 0) | (ln <= 1e-14 * lo) | (np.einsum("ij,ij->i", n_old, n_new) < cos_limit * lo * ln)
+        uv_a = None
+        if uv is not None:
+            corner_a = np.argmax(faces[sT] == ja[sJ][:, None], axis=1)
+            uv_a = np.zeros((n_j, 2))
+            uv_a[sJ] = uv[sT, corner_a]  # both removed faces agree: (a, b) is not a seam
+            t_old = uv[mT]
+            t_new = t_old.copy()
+            t_new[np.arange(len(mT)), mC] = uv_a[mJ]
+
+            def area(t):
+                return (t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1]) - (t[:, 1, 1] - t[:, 0, 1]) * (t[:, 2, 0] - t[:, 0, 0])
+
+            ao, an = area(t_old), area(t_new)
+            bad |= (ao * an <= 0) | (np.abs(an) < 1e-14)
+        valid[mJ[bad]] = False
+        # per selected b the cheapest valid candidate
+        vj = np.flatnonzero(valid)
+        vj = vj[np.lexsort((ja[vj], jcost[vj], jb[vj]))]
+        firstj = np.ones(len(vj), bool)
+        firstj[1:] = jb[vj][1:] != jb[vj][:-1]
+        chosen = vj[firstj]
+        budget = (len(faces) - target_faces) // 2
+        if len(chosen) > budget:
+            chosen = chosen[np.argsort(jcost[chosen], kind="stable")[:budget]]
+        if len(chosen) < max(1, 0.001 * len(faces)):
+            break  # stalled: leave the rest to the heap pass
+        applied = np.zeros(n_j, bool)
+        applied[chosen] = True
+        keep = np.ones(len(faces), bool)
+        keep[sT[applied[sJ]]] = False
+        mv = applied[mJ]
+        faces[mT[mv], mC[mv]] = ja[mJ[mv]]
+        if uv is not None:
+            uv[mT[mv], mC[mv]] = uv_a[mJ[mv]]
+        np.add.at(q, ja[chosen], q[vb[chosen]])
+        faces, birth, island = faces[keep], birth[keep], island[keep]
+        if uv is not None:
+            uv = uv[keep]
+    used, inv = np.unique(faces.reshape(-1), return_inverse=True)
+    out = Mesh(
+        vertices=v[used],
+        faces=inv.reshape(-1, 3).astype(np.int64),
+        corner_uv=uv.astype(np.float32) if uv is not None else None,
+        source=mesh.source,
+        stats=dict(mesh.stats),
+    )
+    return out, q[used], birth
 
 
 def remesh_if_needed(mesh: Mesh, cfg: RemeshConfig) -> tuple[Mesh, dict]:

@@ -132,3 +132,16 @@ def test_large_real_meshes_to_20k(shared_meshes, rel):
     out = decimate(mesh, 20_000)
     assert out.n_faces <= 20_000
     check_seams_survive(mesh, out)
+
+
+def test_vectorised_rounds_alone_keep_the_invariants():
+    from seam_extract.remesh import PARALLEL_STOP, _parallel_rounds
+
+    mesh = uv_cylinder(120, 60)  # 14.6K faces, 3 islands
+    mid, q, birth = _parallel_rounds(mesh, 1000, RemeshConfig(max_faces=1000, target_faces=1000))
+    assert mid.n_faces <= 0.5 * mesh.n_faces  # the rounds did the bulk of the work
+    assert mid.n_faces >= 1000 and len(q) == mid.n_vertices and len(birth) == mid.n_faces
+    check_seams_survive(mesh, mid.with_(stats={"birth_face": birth}))
+    # free vertices only: every seam edge of the input is still there, unsimplified
+    assert seam_stats(mid).seam_edges == seam_stats(mesh).seam_edges
+    assert mid.n_faces <= PARALLEL_STOP * 1000 * 1.2 or mid.n_faces < 0.5 * mesh.n_faces
