@@ -168,3 +168,18 @@ def test_sequence_longer_than_max_positions_is_refused():
     tok = torch.zeros(1, model.cfg.decoder.max_positions + 1, dtype=torch.long)
     with pytest.raises(ValueError, match="max_positions"):
         model.decoder(tok, torch.zeros(1, 2, model.cfg.decoder.width, dtype=torch.float64))
+
+
+def test_bf16_autocast_runs_the_full_and_cached_paths():
+    """The CUDA path uses bf16 autocast; CPU autocast exercises the same dtype plumbing here."""
+    torch.manual_seed(0)
+    model = SeamGPT(named_model_config("tiny")).eval()
+    tok, pts, r = _inputs(model, 2, 20)
+    pts, r = pts.float(), r.float()
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        mem, kl = model.memory(pts, r, sample=False)
+        full = model.decoder(tok, mem).float()
+        cache = model.decoder.new_cache(mem, tok.shape[1])
+        steps = torch.stack([model.decoder.step(tok[:, i], cache) for i in range(tok.shape[1])], 1).float()
+    assert kl.dtype == torch.float32 and torch.isfinite(full).all()
+    assert (steps - full).abs().max() < 0.05 * full.abs().max()

@@ -115,6 +115,12 @@ def test_cli_init_from_defaults_to_the_finetune_split(tmp_path, capsys):
     assert saved["train"]["split"] == "finetune"
 
 
+def test_loader_workers_change_nothing(tmp_path):
+    train(_tiny(max_steps=3, ckpt_every=3), "procedural", tmp_path / "w0", progress=False)
+    train(_tiny(max_steps=3, ckpt_every=3, workers=2), "procedural", tmp_path / "w2", progress=False)
+    assert _losses(tmp_path / "w0") == _losses(tmp_path / "w2")
+
+
 def test_resume_with_another_model_config_is_refused(tmp_path):
     train(_tiny(max_steps=2, ckpt_every=2), "procedural", tmp_path / "r", progress=False)
     other = named_run_config("flat-tiny")

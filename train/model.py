@@ -164,12 +164,18 @@ def named_model_config(name: str) -> ModelConfig:
 # ------------------------------------------------------------------------------ building blocks
 
 
-def rotary(x: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
-    """Rotary positions. x : (B, H, T, dh), pos : (T,) int64."""
+def rope_table(pos: torch.Tensor, head_dim: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(cos, sin), each (T, head_dim/2) float32, for positions pos : (T,) int64. Computed once
+    per level and shared by its layers (they all see the same positions)."""
+    inv = 1.0 / (10000.0 ** (torch.arange(0, head_dim, 2, device=pos.device, dtype=torch.float32) / head_dim))
+    ang = pos.to(torch.float32)[:, None] * inv[None, :]
+    return ang.cos(), ang.sin()
+
+
+def rotary(x: torch.Tensor, rope: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+    """Rotary positions. x : (B, H, T, dh), rope from `rope_table`."""
     dh = x.shape[-1]
-    inv = 1.0 / (10000.0 ** (torch.arange(0, dh, 2, device=x.device, dtype=torch.float32) / dh))
-    ang = pos.to(torch.float32)[:, None] * inv[None, :]  # (T, dh/2)
-    cos, sin = ang.cos().to(x.dtype), ang.sin().to(x.dtype)
+    cos, sin = rope[0].to(x.dtype), rope[1].to(x.dtype)
     x1, x2 = x[..., : dh // 2], x[..., dh // 2 :]
     return torch.cat([x1 * cos - x2 * sin, x1 * sin + x2 * cos], dim=-1)
 
@@ -212,7 +218,7 @@ class Attention(nn.Module):
         k, v = self.kv(mem).chunk(2, dim=-1)
         return self._heads(k), self._heads(v)
 
-    def forward(self, x: torch.Tensor, *, pos: torch.Tensor | None = None, mem: torch.Tensor | None = None,
+    def forward(self, x: torch.Tensor, *, rope: tuple | None = None, mem: torch.Tensor | None = None,
                 mem_kv: tuple | None = None, cache: KVCache | None = None) -> torch.Tensor:
         """Self-attention (causal, rotary) when mem is None and mem_kv is None, else cross-attention.
         With `cache`, x holds only the new positions and attends to everything cached before."""
@@ -220,7 +226,7 @@ class Attention(nn.Module):
         if mem is None and mem_kv is None:
             k, v = self.kv_of(x)
             if self.rope:
-                q, k = rotary(q, pos), rotary(k, pos)
+                q, k = rotary(q, rope), rotary(k, rope)
             if cache is not None:
                 if q.shape[2] != 1:
                     raise ValueError("cached attention steps one position at a time")
@@ -260,12 +266,12 @@ class Block(nn.Module):
         self.n3 = nn.RMSNorm(width)
         self.mlp = MLP(width, mlp_ratio)
 
-    def forward(self, x: torch.Tensor, *, pos: torch.Tensor | None = None, mem: torch.Tensor | None = None,
+    def forward(self, x: torch.Tensor, *, rope: tuple | None = None, mem: torch.Tensor | None = None,
                 mem_kv: tuple | None = None, cache: KVCache | None = None,
                 self_causal: bool = True) -> torch.Tensor:
         if self.attn is not None:
             if self_causal:
-                x = x + self.attn(self.n1(x), pos=pos, cache=cache)
+                x = x + self.attn(self.n1(x), rope=rope, cache=cache)
             else:  # encoder self-attention: bidirectional, no positions
                 h = self.n1(x)
                 x = x + self.attn(h, mem=h)
@@ -346,6 +352,7 @@ class PointEncoder(nn.Module):
         with torch.no_grad():
             qi = self.query_indices(points)
         q = torch.gather(h, 1, qi[..., None].expand(-1, -1, h.shape[-1]))  # (B, M, W)
+        q = q.to(self.embed.weight.dtype)  # residual stream in the weights' dtype under autocast
         x = self.cross(q, mem=h)
         for blk in self.layers:
             x = blk(x, self_causal=False)
@@ -400,9 +407,11 @@ class HourglassDecoder(nn.Module):
         return self.head(self.norm(self._level(0, x, mem)))
 
     def _run(self, layers: nn.ModuleList, x: torch.Tensor, mem: torch.Tensor) -> torch.Tensor:
-        pos = torch.arange(x.shape[1], device=x.device)
+        if len(layers) == 0:
+            return x
+        rope = rope_table(torch.arange(x.shape[1], device=x.device), self.cfg.head_dim)
         for blk in layers:
-            x = blk(x, pos=pos, mem=mem)
+            x = blk(x, rope=rope, mem=mem)
         return x
 
     def _level(self, i: int, x: torch.Tensor, mem: torch.Tensor) -> torch.Tensor:
@@ -431,7 +440,8 @@ class HourglassDecoder(nn.Module):
 
         levels, t_max = [], max_len
         for i, k in enumerate(c.shortening):
-            hist = torch.zeros(b, k, c.width, device=dev, dtype=dt)
+            # the residual stream stays in the weights' dtype under autocast (fp32 + bf16 -> fp32)
+            hist = torch.zeros(b, k, c.width, device=dev, dtype=self.embed.weight.dtype)
             levels.append(LevelCache(kv(c.pre[i], t_max), kv(c.post[i], t_max), hist, None))
             t_max = -(-t_max // k)
         mem_kv = {}
@@ -450,9 +460,11 @@ class HourglassDecoder(nn.Module):
 
     def _step_run(self, layers: nn.ModuleList, caches: list, x: torch.Tensor, p: int,
                   cache: DecoderCache) -> torch.Tensor:
-        pos = torch.tensor([p], device=x.device)
+        if len(layers) == 0:
+            return x
+        rope = rope_table(torch.tensor([p], device=x.device), self.cfg.head_dim)
         for blk, kvc in zip(layers, caches):
-            x = blk(x, pos=pos, mem_kv=cache.mem_kv[id(blk)], cache=kvc)
+            x = blk(x, rope=rope, mem_kv=cache.mem_kv[id(blk)], cache=kvc)
         return x
 
     def _step_level(self, i: int, x: torch.Tensor, cache: DecoderCache) -> torch.Tensor:
@@ -463,7 +475,7 @@ class HourglassDecoder(nn.Module):
         p = lv.pos
         x = self._step_run(self.pre[i], lv.pre, x, p, cache)
         k = self.cfg.shortening[i]
-        lv.hist = torch.cat([lv.hist[:, 1:], x], dim=1)  # level-i positions p-k+1 .. p
+        lv.hist = torch.cat([lv.hist[:, 1:], x.to(lv.hist.dtype)], dim=1)  # level-i positions p-k+1 .. p
         if p % k == 0:
             b, _, w = x.shape
             y = self._step_level(i + 1, self.shorten[i](lv.hist.reshape(b, 1, k * w)), cache)
@@ -507,7 +519,8 @@ class SeamGPT(nn.Module):
         `sample` draws the latent from the posterior (training); otherwise its mean."""
         mean, logvar = self.encoder(points)
         z = mean + torch.randn_like(mean) * (0.5 * logvar).exp() if sample else mean
-        kl = 0.5 * (mean.pow(2) + logvar.exp() - 1.0 - logvar).mean()
+        m32, lv32 = mean.float(), logvar.float()  # the KL in fp32 also under bf16 autocast
+        kl = 0.5 * (m32.pow(2) + lv32.exp() - 1.0 - lv32).mean()
         mem = self.latent_proj(z)
         if self.r_embed is not None:
             rf = fourier(r.to(mem.dtype)[:, None], self.r_freqs)  # (B, 1+2f)
