@@ -2,12 +2,14 @@
 
     python bench/bench_train.py --smoke                          # CPU smoke run, tiny config, < 1 min
     python bench/bench_train.py                                  # CPU, small config, 1K / 4K / 16K tokens
+    python bench/bench_train.py --decoder-only --lengths 1024 4096   # decoders alone (fixed memory)
     python bench/bench_train.py --config paper --device cuda --lengths 4096 16384 --steps 5   # GPU, bf16
 
 Each (decoder, length) runs in a fresh subprocess so its peak memory is its own: peak RSS growth
 over the process right after `import torch` on CPU (model, optimizer, activations), torch.cuda.max_memory_allocated on CUDA.
 A step is one full training step (encoder, decoder, loss, backward, Adam) on one sequence of the
-given length. The figure is the ratio hourglass / flat tokens/s measured in the same run.
+given length; with --decoder-only the encoder's memory is fixed and only the decoder trains, which
+isolates the hourglass-vs-flat difference from the (shared) encoder cost. The figure is the ratio hourglass / flat tokens/s measured in the same run.
 Writes bench/results/bench_train.json (or --out).
 """
 
@@ -69,9 +71,18 @@ def _worker(conf: dict, q) -> None:
     r = torch.full((1,), 0.2, device=dev)
     amp = torch.autocast("cuda", dtype=torch.bfloat16) if dev.type == "cuda" else torch.autocast("cpu", enabled=False)
 
+    if conf.get("decoder_only"):
+        # the decoders alone: the encoder's memory is computed once and held fixed
+        with torch.no_grad(), amp:
+            mem_fixed, _ = model.memory(pts, r, sample=False)
+        opt = torch.optim.Adam(model.decoder.parameters(), lr=1e-4)
+
     def step():
         with amp:
-            logits, kl = model(tok[:, :-1], pts, r)
+            if conf.get("decoder_only"):
+                logits, kl = model.decoder(tok[:, :-1], mem_fixed), torch.zeros((), device=dev)
+            else:
+                logits, kl = model(tok[:, :-1], pts, r)
         loss = torch.nn.functional.cross_entropy(logits.float().flatten(0, 1), tok[:, 1:].flatten()) + 1e-3 * kl
         loss.backward()
         opt.step()
@@ -94,7 +105,8 @@ def _worker(conf: dict, q) -> None:
         # ru_maxrss is a high-water mark: the warm-up step already set it, so report the peak itself
         peak = (max(rss0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) - rss_import) / 1024
     n_mem = e.n_latents + cfg.decoder.n_r_tokens
-    out = {"config": conf["config"], "length": conf["length"], "seconds_per_step": dt,
+    out = {"config": conf["config"], "length": conf["length"], "decoder_only": bool(conf.get("decoder_only")),
+           "seconds_per_step": dt,
            "tokens_per_s": conf["length"] / dt, "peak_mib": peak,
            "decoder_tflop_per_step": decoder_flops_per_step(cfg.decoder, conf["length"], n_mem) / 1e12}
     if dev.type == "cuda":
@@ -124,6 +136,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, nargs="+", default=None, help="timed steps per length (default 3/2/1)")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch default)")
+    ap.add_argument("--decoder-only", action="store_true",
+                    help="time the decoder's training step alone (fixed encoder memory)")
     ap.add_argument("--smoke", action="store_true", help="tiny config, 256 and 512 tokens")
     ap.add_argument("--out", default=str(REPO / "bench" / "results" / "bench_train.json"))
     args = ap.parse_args(argv)
@@ -137,7 +151,7 @@ def main(argv=None) -> int:
         pair = {}
         for name in (args.config, f"flat-{args.config}"):
             res = run_one({"config": name, "length": length, "steps": n_steps, "device": args.device,
-                           "threads": args.threads})
+                           "threads": args.threads, "decoder_only": args.decoder_only})
             rows.append(res)
             pair[name] = res
             print(json.dumps(res), flush=True)

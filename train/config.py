@@ -102,7 +102,7 @@ class RunConfig:
 
 _TRAIN_PRESETS = {
     # tiny learns the procedural meshes on a CPU in minutes: larger lr, short warm-up
-    "tiny": dict(lr=2e-3, warmup_steps=20, batch_size=8, max_steps=300, max_window=1024, eval_every=50,
+    "tiny": dict(lr=2e-3, warmup_steps=20, batch_size=4, max_steps=300, max_window=384, eval_every=50,
                  eval_samples=16, log_every=10, ckpt_every=100),
     "small": dict(lr=3e-4, warmup_steps=200, batch_size=4, max_steps=5000, max_window=16384, eval_every=250,
                   eval_samples=32, ckpt_every=500),
