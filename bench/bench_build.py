@@ -1,7 +1,7 @@
 """Build throughput: assets/s per core with 1 and 2 workers, scaling, memory, stage shares.
 
     python bench/bench_build.py                       # over ../shared/meshes (all files, and those <= 20K faces)
-    python bench/bench_build.py --smoke               # CPU smoke run: 40 generated demo assets, ~1 min
+    python bench/bench_build.py --smoke --repeat 1    # CPU smoke run: 40 generated demo assets, ~1 min
     python bench/bench_build.py --out bench/results/bench_build.json
 
 Each configuration builds into a fresh folder (nothing reused), through the real path: local
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import json
 import os
 import shutil
@@ -33,12 +34,23 @@ from pipeline.manifest import build_manifest, scan_folder, write_table_atomic  #
 from pipeline.spec import BuildConfig, BuildSpec, SourceSpec  # noqa: E402
 
 
-def subset_manifest(root: Path, dest: Path, max_faces: int | None) -> Path:
+def subset_manifest(root: Path, dest: Path, max_faces: int | None, repeat: int = 1) -> Path:
+    """A manifest of the folder (optionally only files of <= max_faces faces by its
+    INVENTORY.csv), each file listed `repeat` times under distinct ids: the fixed start-up cost
+    of workers and their children then weighs like it does in a long build."""
+    import pyarrow as pa
+
     cands, _ = scan_folder(root)
     if max_faces is not None:
         inv = {r["path"]: int(r["n_faces"] or 0) for r in csv.DictReader((root / "INVENTORY.csv").open())}
         cands = [c for c in cands if inv.get(c.source_uid, 0) <= max_faces]
     table, _ = build_manifest(cands)
+    if repeat > 1:
+        rows = []
+        for r in table.to_pylist():
+            for k in range(repeat):
+                rows.append({**r, "asset_id": hashlib.sha256(f"{r['asset_id']}:{k}".encode()).hexdigest(), "source_uid": f"{r['source_uid']}#{k}"})
+        table = pa.Table.from_pylist(rows, schema=table.schema).sort_by("asset_id")
     write_table_atomic(table, dest)
     return dest
 
@@ -91,6 +103,7 @@ def main() -> int:
     ap.add_argument("--root", default=str(REPO.parent / "shared" / "meshes"))
     ap.add_argument("--smoke", action="store_true", help="40 generated demo assets instead of the real meshes")
     ap.add_argument("--shard-rows", type=int, default=8)
+    ap.add_argument("--repeat", type=int, default=3, help="list every file this many times (distinct ids)")
     ap.add_argument("--out", default=str(REPO / "bench" / "results" / "bench_build.json"))
     args = ap.parse_args()
 
@@ -100,14 +113,14 @@ def main() -> int:
         from pipeline.demo import make_demo_assets
 
         make_demo_assets(work / "assets", 40)
-        sets["demo40"] = subset_manifest(work / "assets", work / "demo.parquet", None)
+        sets["demo40"] = subset_manifest(work / "assets", work / "demo.parquet", None, args.repeat)
     else:
         root = Path(args.root)
         if not (root / "INVENTORY.csv").is_file():
             print(f"{root}: no INVENTORY.csv (../shared/meshes absent?); use --smoke", file=sys.stderr)
             return 2
-        sets["le20k_faces"] = subset_manifest(root, work / "le20k.parquet", 20_000)
-        sets["all"] = subset_manifest(root, work / "all.parquet", None)
+        sets["le20k_faces"] = subset_manifest(root, work / "le20k.parquet", 20_000, args.repeat)
+        sets["all"] = subset_manifest(root, work / "all.parquet", None, args.repeat)
     results = {"load_avg_start": os.getloadavg(), "cpus": os.cpu_count(), "sets": {}}
     for name, manifest in sets.items():
         runs = {}
