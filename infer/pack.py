@@ -42,33 +42,39 @@ class PackConfig:
         return asdict(self)
 
 
-def shelf_pack(uvs: list[np.ndarray], faces: list[np.ndarray], margin: float) -> list[np.ndarray]:
+def shelf_pack(uvs: list[np.ndarray], faces: list[np.ndarray] | None, margin: float) -> list[np.ndarray]:
     """Place each chart's bounding box on shelves in a square; returns the moved UVs in [0, 1]^2.
 
-    uvs : list of (n_i, 2) float64; faces : list of (m_i, 3) int64 (unused, kept for symmetry)
+    uvs : list of (n_i, 2) float64; faces : unused (kept for the packers' common signature)
+    margin : gap around each chart as a fraction of the final side
     """
     if not uvs:
         return []
-    lo = [u.min(0) for u in uvs]
-    size = np.array([u.max(0) - l for u, l in zip(uvs, lo)])  # (C, 2)
-    size = np.maximum(size, 1e-12)
-    total = float((size + 0).prod(axis=1).sum())
-    gap = margin * np.sqrt(total) * 1.2  # margin is relative to the final side, estimate it
-    width = max(np.sqrt(total) * 1.15, float(size[:, 0].max()) + 2 * gap)
+    lo = np.array([u.min(0) for u in uvs])
+    size = np.maximum(np.array([u.max(0) for u in uvs]) - lo, 1e-12)  # (C, 2)
     order = np.argsort(-size[:, 1], kind="stable")
-    pos = np.zeros((len(uvs), 2))
-    x = y = gap
-    shelf_h = 0.0
-    for i in order:
-        w, h = size[i]
-        if x + w + gap > width and x > gap:
-            x = gap
-            y += shelf_h + gap
-            shelf_h = 0.0
-        pos[i] = (x, y)
-        x += w + gap
-        shelf_h = max(shelf_h, h)
-    side = max(width, y + shelf_h + gap)
+    side = float(np.sqrt(size.prod(axis=1).sum())) * 1.1
+    for _ in range(3):  # the gap depends on the side it produces: settle it in a few passes
+        gap = margin * side
+        width = max(side, float(size[:, 0].max()) + 2 * gap)
+        pos = np.zeros((len(uvs), 2))
+        x = y = gap
+        shelf_h = 0.0
+        for i in order:
+            w, h = size[i]
+            if x + w + gap > width and x > gap:
+                x = gap
+                y += shelf_h + gap
+                shelf_h = 0.0
+            pos[i] = (x, y)
+            x += w + gap
+            shelf_h = max(shelf_h, h)
+        new_side = max(width, y + shelf_h + gap)
+        if abs(new_side - side) <= 0.01 * side:
+            side = new_side
+            break
+        side = new_side
+    side = max(side, float((pos + size).max()) + gap)
     return [(u - l + p) / side for u, l, p in zip(uvs, lo, pos)]
 
 
@@ -152,15 +158,24 @@ def xatlas_pack(positions: list[np.ndarray], uvs: list[np.ndarray], faces: list[
     offs = np.cumsum([0] + [len(u) for u in uvs])
     pos = np.concatenate(positions).astype(np.float32)
     uv = np.concatenate(uvs)
-    # xatlas works in float32: shift each chart near the origin first to keep precision
-    uv32 = np.concatenate([u - u.min(0) for u in uvs]).astype(np.float32)
+    # the charts go in already apart (a shelf layout, scaled back to their own units): xatlas
+    # merges charts whose corners coincide in position and UV, which happens when many tiny
+    # charts all start at the origin (chair_model.obj: 12747 one-face charts came back as 12696)
+    spread = shelf_pack(uvs, faces, 0.2 / np.sqrt(len(uvs) + 1))  # apart, never touching
+    side = max(float(np.sqrt(sum(np.ptp(u, axis=0).prod() for u in uvs))), 1e-12) * 2
+    uv32 = (np.concatenate(spread) * side).astype(np.float32)
     idx = np.concatenate([f + o for f, o in zip(faces, offs[:-1])]).astype(np.uint32)
     atlas = xatlas.Atlas()
     atlas.add_mesh(pos, idx, uvs=uv32)
     co = xatlas.ChartOptions()
     co.use_input_mesh_uvs = True
     po = xatlas.PackOptions()
-    po.resolution = config.resolution
+    # resolution 0 asks xatlas for exactly one atlas (with a resolution it opens a second one
+    # when the charts do not fit, e.g. thousands of one-face charts); texels per unit are set
+    # so that the charts fill about 60% of a resolution x resolution square
+    po.resolution = 0
+    total = float(sum(np.abs(signed_areas(u, f)).sum() for u, f in zip(uvs, faces)))
+    po.texels_per_unit = float(config.resolution * np.sqrt(0.6 / max(total, 1e-300)))
     padding = int(round(config.margin * config.resolution))
     po.padding = padding
     po.rotate_charts = False
