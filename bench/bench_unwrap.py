@@ -5,6 +5,7 @@ same run. Distortion and chart count beside each timing; timings as ratios to xa
     python bench/bench_unwrap.py                        # every mesh <= 20K faces with UVs in ../shared/meshes
     python bench/bench_unwrap.py --smoke                # CPU smoke run: procedural meshes + spot, seconds
     python bench/bench_unwrap.py --meshes a.glb b.obj --repeat 3 --out bench/results/unwrap.json
+    python bench/bench_unwrap.py --flattener lscm --out bench/results/bench_unwrap_lscm.json
 
 Writes bench/results/bench_unwrap.json (git-ignored) and prints one line per mesh and method.
 """
@@ -94,6 +95,7 @@ def main(argv=None) -> int:
     ap.add_argument("--max-faces", type=int, default=20000)
     ap.add_argument("--repeat", type=int, default=2, help="best of N timings per method")
     ap.add_argument("--smoke", action="store_true")
+    ap.add_argument("--flattener", default="slim", choices=("slim", "arap", "lscm"), help="our back end's flattener")
     ap.add_argument("--out", default=str(REPO / "bench" / "results" / "bench_unwrap.json"))
     args = ap.parse_args(argv)
 
@@ -118,7 +120,9 @@ def main(argv=None) -> int:
             if m.has_uv and 0 < m.n_faces <= args.max_faces:
                 name = str(p.relative_to(SHARED)) if str(p).startswith(str(SHARED)) else str(p)
                 items.append((name, m))
-    config = UnwrapConfig()
+    from infer.flatten import FlattenConfig
+
+    config = UnwrapConfig(flatten=FlattenConfig(method=args.flattener))
     results = []
     for name, mesh in items:
         rec = {"mesh": name, "faces": mesh.n_faces, "islands": int(uv_islands(mesh).max()) + 1}
@@ -157,7 +161,8 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"machine": platform.platform(), "python": platform.python_version(),
-                               "repeat": args.repeat, "summary": summary, "results": results}, indent=2))
+                               "repeat": args.repeat, "flattener": args.flattener, "summary": summary,
+                               "results": results}, indent=2))
     print(f"wrote {out}")
     return 0
 
