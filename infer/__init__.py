@@ -15,7 +15,13 @@ extra cut   a cut the back end adds on top of the given seams so that a chart be
             winding) or so that a chart that cannot be flattened without flips is split.
 
 Modules: `metrics` (distortion), `snap` (segments -> cut set), `cut` (vertex splitting,
-charts), `disk` (disk guarantee), `flatten` (SLIM / LSCM / ARAP / Blender per chart),
-`pack` (xatlas packer of given charts), `unwrap` (the whole back end), `sources` (where seams
-come from), `export`, `preview`, `evaluate`, `partseg`, `cli`.
+charts), `disk` (disk guarantee), `flatten` (SLIM / LSCM / ARAP per chart, batched),
+`blender` (+ `_blender_worker`: Smart UV Project and MINIMUM_STRETCH in a separate process),
+`pack` (xatlas as a packer of given charts), `unwrap` (the whole back end), `sources` (where
+seams come from: artist, file, model), `inference` (`seamgpt infer`), `export`, `preview`,
+`evaluate` (`seamgpt eval`), `partseg` (`seamgpt partseg`), `cli`; `generate` / `decoding`
+(model sampling) belong to the trainer.
+
+    seamgpt infer ../shared/meshes/fam/common3d/spot.obj --seams artist -o spot_uv.glb
+    python -m infer.unwrap          # CPU smoke run on the procedural meshes
 """
