@@ -89,3 +89,15 @@ def test_partseg_cli(tmp_path, capsys):
     np.save(tmp_path / "short.npy", labels[:-1])
     assert main(["partseg", str(src), "--labels", str(tmp_path / "short.npy"), "-o", str(out)]) == 2
     assert "short.npy" in capsys.readouterr().err
+
+
+@pytest.mark.shared
+def test_partseg_on_spot_patches_are_its_13_islands(shared_meshes):
+    from seam_extract.io import load_mesh
+    from infer.sources import seams_for
+
+    m = load_mesh(shared_meshes / "fam" / "common3d" / "spot.obj")
+    patch = seam_patches(m, seams_for(m, "artist").cut)
+    assert int(patch.max()) + 1 == 13
+    labels, values = _noisy_labels(patch, 2, noise=0.25)
+    assert np.array_equal(patch_majority(patch, labels), values[patch])
