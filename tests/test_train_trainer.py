@@ -236,3 +236,12 @@ def test_config_file_with_base_and_overrides(tmp_path):
     p.write_text(json.dumps({"base": "tiny", "model": {"decoder": {"mid": 3}}, "train": {"lr": 0.01}}))
     cfg = load_run_config(str(p))
     assert cfg.model.decoder.mid == 3 and cfg.train.lr == 0.01 and cfg.model.decoder.width == 64
+
+
+@pytest.mark.parametrize("name", ["tiny", "small", "paper", "flat-tiny", "flat-small", "flat-paper"])
+def test_named_configs_are_valid_and_round_trip(name):
+    from train.config import RunConfig
+
+    cfg = named_run_config(name)
+    assert RunConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))).to_dict() == cfg.to_dict()
+    assert cfg.train.max_window <= cfg.model.decoder.max_positions

@@ -79,6 +79,7 @@ class DecoderConfig:
     mlp_ratio: float = 4.0
     vocab_size: int = VOCAB_SIZE
     n_r_tokens: int = 1
+    n_slots: int = 6  # learned embedding of the coordinate slot (head/tail x y/z/x); 0 disables
 
     def __post_init__(self) -> None:
         self.shortening = tuple(int(k) for k in self.shortening)
@@ -95,8 +96,8 @@ class DecoderConfig:
                 raise ValueError(f"DecoderConfig.{name} must be > 0")
         if self.head_dim % 2:
             raise ValueError("DecoderConfig.head_dim must be even (rotary positions)")
-        if self.n_r_tokens < 0 or self.mlp_ratio <= 0:
-            raise ValueError("DecoderConfig: n_r_tokens >= 0, mlp_ratio > 0")
+        if self.n_r_tokens < 0 or self.mlp_ratio <= 0 or self.n_slots < 0:
+            raise ValueError("DecoderConfig: n_r_tokens >= 0, mlp_ratio > 0, n_slots >= 0")
 
     @property
     def n_layers(self) -> int:
@@ -390,6 +391,11 @@ class HourglassDecoder(nn.Module):
             return nn.ModuleList(Block(w, cfg.n_heads, cfg.head_dim, cfg.mlp_ratio) for _ in range(n))
 
         self.embed = nn.Embedding(cfg.vocab_size, w)
+        # Which coordinate a token is (head y/z/x, tail y/z/x) is a function of its position alone,
+        # because sequences and windows start one token before a segment: slot = (p - 1) mod 6.
+        # Rotary positions are relative, so the model gets the slot explicitly (as MeshGPT-style
+        # decoders do); it depends on the position only, so causality is untouched.
+        self.slot = nn.Embedding(cfg.n_slots, w) if cfg.n_slots else None
         self.pre = nn.ModuleList(blocks(n) for n in cfg.pre)
         self.mid = blocks(cfg.mid)
         self.post = nn.ModuleList(blocks(n) for n in cfg.post)
@@ -403,8 +409,14 @@ class HourglassDecoder(nn.Module):
         """tokens : (B, L) int64, mem : (B, M, W) -> logits (B, L, vocab)."""
         if tokens.shape[1] > self.cfg.max_positions:
             raise ValueError(f"sequence of {tokens.shape[1]} tokens exceeds max_positions {self.cfg.max_positions}")
-        x = self.embed(tokens)
+        x = self._embed(tokens, torch.arange(tokens.shape[1], device=tokens.device))
         return self.head(self.norm(self._level(0, x, mem)))
+
+    def _embed(self, tokens: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
+        x = self.embed(tokens)
+        if self.slot is not None:
+            x = x + self.slot((pos - 1) % self.cfg.n_slots)
+        return x
 
     def _run(self, layers: nn.ModuleList, x: torch.Tensor, mem: torch.Tensor) -> torch.Tensor:
         if len(layers) == 0:
@@ -453,7 +465,7 @@ class HourglassDecoder(nn.Module):
     def step(self, token: torch.Tensor, cache: DecoderCache) -> torch.Tensor:
         """Feed one token per sequence, token : (B,) int64 -> logits (B, vocab) of the next one.
         A level advances only when its group of k positions below completes."""
-        x = self.embed(token[:, None])
+        x = self._embed(token[:, None], torch.tensor([cache.t], device=token.device))
         x = self._step_level(0, x, cache)
         cache.t += 1
         return self.head(self.norm(x))[:, 0]

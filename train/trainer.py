@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 from contextlib import nullcontext
 from pathlib import Path
@@ -101,6 +102,8 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
     warmup = max(1, t.warmup_steps)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: min(1.0, (s + 1) / warmup))
     start = 0
+    if resume and latest_checkpoint(out) is None and main:
+        print(f"seamgpt train: no checkpoint in {out}; starting from step 0", file=sys.stderr)
     if resume and latest_checkpoint(out) is not None:
         ck = load_checkpoint(latest_checkpoint(out))
         if ck.config["model"] != cfg.model.to_dict():
