@@ -152,19 +152,29 @@ class ShardSource:
             raise ValueError(f"{index}: cannot read split {split!r} ({exc})".replace("\n", " ")) from None
         finally:
             con.close()
-        self.table = table
         self.name = f"{root}[{split}]"
-        self._cols = {c: table.column(c) for c in self.COLUMNS}
+        # flatten each list column once into (values, offsets) numpy arrays: per-sample access is
+        # then plain slicing (Arrow scalar access costs ~10 ms per row on a busy machine) and the
+        # source pickles cheaply into DataLoader workers
+        self.asset_ids = table.column("asset_id").to_pylist()
+        self.r = table.column("R").to_numpy().astype(np.float64)
+        self._lists = {}
+        for c in ("tokens", "vertices", "faces"):
+            arr = table.column(c).combine_chunks()
+            self._lists[c] = (arr.values.to_numpy(zero_copy_only=False), arr.offsets.to_numpy().astype(np.int64))
 
     def __len__(self) -> int:
-        return self.table.num_rows
+        return len(self.asset_ids)
+
+    def _row(self, c: str, i: int) -> np.ndarray:
+        values, off = self._lists[c]
+        return values[off[i] : off[i + 1]]
 
     def __getitem__(self, i: int) -> Record:
-        c = self._cols
-        aid = c["asset_id"][i].as_py()
-        tokens = np.asarray(c["tokens"][i].values, dtype=np.int64)
-        v = np.asarray(c["vertices"][i].values, dtype=np.float32)
-        f = np.asarray(c["faces"][i].values, dtype=np.int64)
+        aid = self.asset_ids[i]
+        tokens = self._row("tokens", i).astype(np.int64)
+        v = self._row("vertices", i).astype(np.float32)
+        f = self._row("faces", i).astype(np.int64)
         where = f"{self.name} asset {aid}"
         if len(v) % 3 or len(f) % 3 or len(f) == 0:
             raise ValueError(f"{where}: vertices/faces are not flattened (V*3)/(F*3) arrays")
@@ -173,7 +183,7 @@ class ShardSource:
             raise ValueError(f"{where}: non-finite vertices")
         if f.min() < 0 or f.max() >= len(v):
             raise ValueError(f"{where}: face index out of range")
-        return Record(aid, tokens, v, f, float(c["R"][i].as_py()))
+        return Record(aid, tokens, v, f, float(self.r[i]))
 
 
 def open_source(data: str, split: str, *, procedural_assets: int = 64, seed: int = 0):
