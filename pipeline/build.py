@@ -100,19 +100,25 @@ def prepare_manifest(spec: BuildSpec, out: Path, log=print) -> pa.Table:
     return table
 
 
+# Manifest columns the per-asset work reads (raw metadata stays in the manifest and the index).
+ROW_COLUMNS = ("asset_id", "source", "source_uid", "path", "file_type", "license")
+
+
 @dataclass
 class ShardTask:
     shard: int
     name: str
-    rows: list[dict] = field(repr=False)
+    offset: int  # first manifest row (asset_id order)
+    length: int
+
+    def rows(self, manifest: pa.Table) -> list[dict]:
+        # materialised per shard: a 1.9M-row manifest never becomes one list of dicts
+        return manifest.slice(self.offset, self.length).select(list(ROW_COLUMNS)).to_pylist()
 
 
 def plan_shards(manifest: pa.Table, shard_rows: int) -> list[ShardTask]:
-    rows = manifest.to_pylist()
-    return [
-        ShardTask(k, shard_name(k), rows[i : i + shard_rows])
-        for k, i in enumerate(range(0, len(rows), shard_rows))
-    ]
+    n = manifest.num_rows
+    return [ShardTask(k, shard_name(k), i, min(shard_rows, n - i)) for k, i in enumerate(range(0, n, shard_rows))]
 
 
 def shard_done(out: Path, name: str) -> bool:
@@ -247,7 +253,7 @@ def run_build(
     n_workers = workers if workers is not None else spec.build.workers
     n_workers = n_workers or os.cpu_count() or 1
     n_workers = max(1, min(n_workers, len(todo) or 1))
-    done_rows = sum(len(t.rows) for t in tasks) - sum(len(t.rows) for t in todo)
+    done_rows = manifest.num_rows - sum(t.length for t in todo)
     log(f"build {spec.name}: {manifest.num_rows} assets in {len(tasks)} shards, {len(tasks) - len(todo)} already done, {n_workers} worker(s){' (Ray)' if use_ray and todo else ''}")
     bar = _progress(manifest.num_rows, done_rows, progress)
     reasons: Counter = Counter()
@@ -266,7 +272,7 @@ def run_build(
         builder = ShardBuilder(spec_dict, str(out))
         try:
             for t in todo:
-                account(builder({"name": t.name, "rows": t.rows}))
+                account(builder({"name": t.name, "rows": t.rows(manifest)}))
         finally:
             builder.close()
     elif todo:
@@ -289,7 +295,7 @@ def run_build(
             def submit(actor):
                 if queue:
                     t = queue.pop(0)
-                    inflight[actor.__call__.remote({"name": t.name, "rows": t.rows})] = (actor, t)
+                    inflight[actor.__call__.remote({"name": t.name, "rows": t.rows(manifest)})] = (actor, t)
 
             for a in actors:
                 submit(a)
@@ -301,7 +307,7 @@ def run_build(
                     account(ray.get(ref))
                 except Exception as exc:  # an actor lost mid-shard: the rerun redoes this shard
                     failures.append(f"{t.name}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
-                    bar.update(len(t.rows))
+                    bar.update(t.length)
                 submit(actor)
             for a in actors:
                 try:
