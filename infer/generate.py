@@ -164,6 +164,9 @@ def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 
     norm = fit_normalization(mesh.vertices)
     pts = sample_point_condition(mesh, enc.n_vertex_points, enc.n_edge_points, seed, norm).as_array()
     vq = quantize(norm.apply(mesh.vertices))
+    if max_tokens is None:
+        # room for 3x the segments R asks for: a model that never says EOS stops in bounded time
+        max_tokens = int(min(model.cfg.decoder.max_positions, 6 * np.ceil(3 * r_target * mesh.n_vertices) + 8))
     cfg = GenerateConfig(temperature=temperature, top_p=top_p, n_samples=n_samples, seed=seed,
                          max_tokens=max_tokens, on_mesh=on_mesh)
     seqs, gen_info = generate_tokens(model, pts, r_target, cfg, keys=mesh_keys(norm.apply(mesh.vertices)),
@@ -178,7 +181,7 @@ def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 
                         "endpoint_on_vertex_fraction": None if np.isnan(frac) else frac})
     best = int(np.argmin([abs(s["r"] - r_target) for s in samples]))
     chosen = samples[best]
-    info = {**gen_info, "r_target": r_target, "sample": best, "tokens": [int(x) for x in seqs[best]],
+    info = {**gen_info, "r_target": r_target, "max_tokens": max_tokens, "sample": best, "tokens": [int(x) for x in seqs[best]],
             "n_tokens": chosen["n_tokens"], "n_segments": chosen["n_segments"], "r_generated": chosen["r"],
             "endpoint_on_vertex_fraction": chosen["endpoint_on_vertex_fraction"], "on_mesh": on_mesh,
             "temperature": temperature, "top_p": top_p, "seed": seed, "device": str(device),
