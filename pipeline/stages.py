@@ -13,6 +13,7 @@ turned into reject records by the parent.
 from __future__ import annotations
 
 import json
+import os
 import time
 import traceback
 
@@ -53,8 +54,6 @@ class LoadStage:
         self.max_bytes = spec.build.max_file_mb * 1024 * 1024
 
     def __call__(self, row: dict) -> dict:
-        import os
-
         path = row["path"]
         try:
             size = os.stat(path).st_size

@@ -243,3 +243,26 @@ def test_cli_builds_a_bare_manifest_with_the_default_spec(assets, tmp_path, caps
     assert n == 6
     assert main(["data", "build", str(tmp_path / "nope.toml"), "-o", str(out)]) == 2
     assert "nope.toml" in capsys.readouterr().err
+
+
+def test_demo_source_variants_end_where_they_should(tmp_path):
+    import re
+
+    spec_file = tmp_path / "demo.toml"
+    spec_file.write_text(
+        "name = 'demo-small'\n[[sources]]\nkind = 'demo'\nn_assets = 80\nseed = 2\n"
+        "[remesh]\nmax_faces = 6000\ntarget_faces = 4000\n[build]\nshard_rows = 20\nrow_group_rows = 20\n"
+    )
+    out = tmp_path / "out"
+    s = run_build(load_spec(spec_file), out, use_ray=False, progress=False, log=lambda *a: None)
+    assert s["accounted"]
+    expected = {"good": None, "stacked": "overlapping_uv", "mirrored": "overlapping_uv", "random_atlas": "random_uv",
+                "palette": "palette_uv", "no_uv": "no_uv", "corrupt": "load_error"}
+    rejects = {r["asset_id"]: r["reason"] for r in pq.read_table(out / "rejects").to_pylist()}
+    seen = set()
+    for row in pq.read_table(out / "manifest.parquet").to_pylist():
+        variant = re.search(r"_(good|stacked|mirrored|random_atlas|palette|no_uv|corrupt)\.(obj|glb)$", row["path"]).group(1)
+        seen.add(variant)
+        assert rejects.get(row["asset_id"]) == expected[variant], (row["path"], rejects.get(row["asset_id"]))
+        assert row["source"] == "demo" and Path(row["path"]).parent == out / "demo_assets"
+    assert {"good", "palette", "stacked"} <= seen
