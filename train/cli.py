@@ -58,6 +58,10 @@ def run_train(args) -> int:
     if args.config is None:
         args.config = "tiny"
     cfg = build_config(args)
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)  # shared CPU boxes: fewer threads can be faster
     summary = train(cfg, args.data, out, resume=args.resume, init_from=args.init_from, device=args.device,
                     progress=not args.no_progress)
     if summary.get("world_size", 1) == 1 or int(__import__("os").environ.get("RANK", "0")) == 0:
@@ -89,6 +93,7 @@ def register(sub) -> None:
     p.add_argument("--log-every", type=int)
     p.add_argument("--seed", type=int)
     p.add_argument("--workers", type=int, help="data loader worker processes")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice)")
     p.add_argument("--device", default=None, help="cpu | cuda | cuda:N (default: cuda when present)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="any other train config field")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
