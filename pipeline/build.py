@@ -146,9 +146,10 @@ class ShardBuilder:
     """Builds one shard at a time (a Ray actor, or called in-process). Its isolated child
     process starts once and is reused across shards (STYLE.md 9: heavy state in __init__)."""
 
-    def __init__(self, spec_dict: dict, out: str):
+    def __init__(self, spec_dict: dict, out: str, on_asset=None):
         from pipeline.isolate import IsolatedRunner
 
+        self.on_asset = on_asset  # in-process builds: per-asset progress (kind, reason)
         self.spec = BuildSpec.from_dict(spec_dict)
         self.out = Path(out)
         b = self.spec.build
@@ -164,6 +165,8 @@ class ShardBuilder:
         for row in task["rows"]:
             kind, payload, tm = self.runner.run(row)
             timing.update(tm)
+            if self.on_asset is not None:
+                self.on_asset(kind, payload.get("reason") if kind == "reject" else None)
             (samples if kind == "sample" else rejects).append(payload)
         t_write = time.perf_counter()
         b = self.spec.build
@@ -252,7 +255,7 @@ def run_build(
     todo = [t for t in tasks if not shard_done(out, t.name)]
     n_workers = workers if workers is not None else spec.build.workers
     n_workers = n_workers or os.cpu_count() or 1
-    n_workers = max(1, min(n_workers, len(todo) or 1))
+    n_workers = max(1, min(n_workers, len(todo) or 1)) if use_ray else 1
     done_rows = manifest.num_rows - sum(t.length for t in todo)
     log(f"build {spec.name}: {manifest.num_rows} assets in {len(tasks)} shards, {len(tasks) - len(todo)} already done, {n_workers} worker(s){' (Ray)' if use_ray and todo else ''}")
     bar = _progress(manifest.num_rows, done_rows, progress)
@@ -261,15 +264,26 @@ def run_build(
     results = []
     t_run = time.perf_counter()
 
+    live = Counter()  # per-asset progress of the in-process executor
+
+    def on_asset(kind, reason):
+        live["assets"] += 1
+        live["rejects"] += kind == "reject"
+        bar.update(1)
+        bar.set_postfix(rejects=sum(reasons.values()) + live["rejects"], refresh=False)
+
     def account(summary):
         results.append(summary)
         reasons.update(summary["reasons"])
-        bar.update(summary["rows"])
-        bar.set_postfix(rejects=sum(reasons.values()), refresh=False)
+        if live:  # already counted asset by asset
+            live["rejects"] -= summary["rejects"]
+        else:
+            bar.update(summary["rows"])
+        bar.set_postfix(rejects=sum(reasons.values()) + live["rejects"], refresh=False)
 
     spec_dict = spec.to_dict()
     if todo and not use_ray:
-        builder = ShardBuilder(spec_dict, str(out))
+        builder = ShardBuilder(spec_dict, str(out), on_asset=on_asset)
         try:
             for t in todo:
                 account(builder({"name": t.name, "rows": t.rows(manifest)}))

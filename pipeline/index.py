@@ -215,13 +215,21 @@ def _histogram(values: np.ndarray, title: str, log_bins: bool, n_bins: int = 10,
     if not len(values):
         return [f"{title}: (no data)"]
     lo, hi = float(values.min()), float(values.max())
+    lines = [f"{title} (n={len(values)}, min {lo:.4g}, median {float(np.median(values)):.4g}, max {hi:.4g})"]
+    uniq = np.unique(values)
+    if len(uniq) <= n_bins + 2 and np.all(uniq == np.round(uniq)):
+        # few integer values (islands of simple meshes): one bar per value
+        counts = [(float(u), int((values == u).sum())) for u in uniq]
+        top = max(c for _, c in counts)
+        for u, c in counts:
+            lines.append(f"  {u:>23.0f} {'#' * int(round(width * c / top)):<{width}} {c}")
+        return lines
     if log_bins and lo > 0 and hi / lo > 20:
         edges = np.geomspace(lo, hi, n_bins + 1)
     else:
         edges = np.linspace(lo, hi if hi > lo else lo + 1, n_bins + 1)
     counts, _ = np.histogram(values, edges)
     top = max(1, int(counts.max()))
-    lines = [f"{title} (n={len(values)}, min {lo:.4g}, median {float(np.median(values)):.4g}, max {hi:.4g})"]
     for c, a, b in zip(counts, edges[:-1], edges[1:]):
         lines.append(f"  {a:>10.4g} - {b:<10.4g} {'#' * int(round(width * c / top)):<{width}} {c}")
     return lines
