@@ -67,7 +67,7 @@ class FilterConfig:
     # overlapping UVs (rasterised coverage in the UV plane, no wrapping of tiling UVs)
     max_overlap_frac: float = 0.05  # texels covered more than once / texels covered
     overlap_resolution: int = 128  # raster cells along the longer side of the UV bbox
-    overlap_max_samples: int = 1_000_000  # candidate (triangle, cell) tests before coarsening
+    overlap_max_samples: int = 250_000  # candidate (triangle, cell) tests before coarsening
     # random UVs (fragmentation, R band, seam structure)
     max_islands_per_face: float = 0.4
     max_single_tri_island_frac: float = 0.5  # islands of one triangle / islands

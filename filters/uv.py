@@ -196,7 +196,7 @@ def _raster_cells(tri: np.ndarray, res: int, max_samples: int) -> tuple[np.ndarr
 
 
 def uv_overlap_metrics(
-    corner_uv: np.ndarray, islands: np.ndarray, res: int = 128, max_samples: int = 1_000_000
+    corner_uv: np.ndarray, islands: np.ndarray, res: int = 128, max_samples: int = 250_000
 ) -> dict:
     """Coverage of the UV plane by the UV triangles, by rasterisation.
 
