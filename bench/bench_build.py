@@ -3,6 +3,7 @@
     python bench/bench_build.py                       # over ../shared/meshes (all files, and those <= 20K faces)
     python bench/bench_build.py --smoke --repeat 1    # CPU smoke run: 40 generated demo assets, ~1 min
     python bench/bench_build.py --out bench/results/bench_build.json
+    python bench/bench_build.py --remesh-only         # seam-preserving decimation of the large real meshes to 20K
 
 Each configuration builds into a fresh folder (nothing reused), through the real path: local
 Ray with N single-CPU actors, each with its isolated child process. Figures are ratios against
@@ -98,6 +99,48 @@ def one_build(manifest: Path, workers: int, shard_rows: int, use_ray: bool = Tru
     }
 
 
+REMESH_MESHES = (
+    "artist/bevy/FlightHelmet/FlightHelmet.gltf",
+    "artist/bevy/MixedLightingExample/MixedLightingExample.gltf",
+    "artist/odedstein/pizza.obj",
+    "artist/odedstein/boat.obj",
+)
+
+
+def bench_remesh(root: Path, target: int = 20_000) -> dict:
+    """Decimate the large textured shared meshes (and a 200K-face procedural sphere) to `target`
+    faces; the seams must still separate the same islands, one to one."""
+    import numpy as np
+
+    from seam_extract.io import load_mesh
+    from seam_extract.procedural import uv_sphere
+    from seam_extract.remesh import decimate
+    from seam_extract.seams import seam_stats, uv_islands
+
+    meshes = [(rel, lambda rel=rel: load_mesh(root / rel)) for rel in REMESH_MESHES if (root / rel).is_file()]
+    meshes.append(("procedural:uv_sphere(400,250)", lambda: uv_sphere(400, 250)))
+    out = {}
+    for name, make in meshes:
+        mesh = make()
+        t0 = time.perf_counter()
+        dec = decimate(mesh, target)
+        dt = time.perf_counter() - t0
+        before, after = uv_islands(mesh), uv_islands(dec)
+        pairs = len(np.unique(np.stack([after, before[dec.stats["birth_face"]]], 1), axis=0))
+        r = {
+            "faces": [mesh.n_faces, dec.n_faces],
+            "islands": [int(before.max() + 1), int(after.max() + 1)],
+            "island_pairs": pairs,
+            "seam_edges": [seam_stats(mesh, chains=False).seam_edges, seam_stats(dec, chains=False).seam_edges],
+            "seconds": round(dt, 2),
+            "islands_one_to_one": pairs == after.max() + 1 == before.max() + 1,
+        }
+        out[name] = r
+        print(f"  {name:60s} faces {r['faces'][0]:>7} -> {r['faces'][1]:<6} islands {r['islands'][0]} -> {r['islands'][1]} "
+              f"(one-to-one: {r['islands_one_to_one']})  seam edges {r['seam_edges'][0]} -> {r['seam_edges'][1]}  {dt:.1f} s")
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--root", default=str(REPO.parent / "shared" / "meshes"))
@@ -105,7 +148,16 @@ def main() -> int:
     ap.add_argument("--shard-rows", type=int, default=8)
     ap.add_argument("--repeat", type=int, default=3, help="list every file this many times (distinct ids)")
     ap.add_argument("--out", default=str(REPO / "bench" / "results" / "bench_build.json"))
+    ap.add_argument("--remesh-only", action="store_true", help="only the decimation figures")
     args = ap.parse_args()
+    if args.remesh_only:
+        print("seam-preserving decimation to 20K faces:")
+        res = {"load_avg_start": os.getloadavg(), "remesh": bench_remesh(Path(args.root))}
+        out = Path(args.out).with_name("bench_remesh.json")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(res, indent=1))
+        print(f"wrote {out}")
+        return 0
 
     work = Path(tempfile.mkdtemp(prefix="bench_manifest_"))
     sets = {}

@@ -57,7 +57,7 @@ class BuildConfig:
     shard_rows: int = 512  # assets per shard (the unit of work, resume and output file)
     row_group_rows: int = 128  # Parquet row group: hundreds of rows for a trainer's random access
     workers: int = 0  # Ray workers (0: one per available CPU)
-    asset_timeout_s: float = 120.0  # per asset, load to tokens, in the isolated child
+    asset_timeout_s: float = 300.0  # per asset, load to tokens, in the isolated child
     asset_memory_mb: int = 8192  # address-space limit of the isolated child (0: none)
     max_tokens: int = 0  # reject seam sequences longer than this (0: no limit)
     min_segments: int = 1  # reject meshes with fewer seam segments (nothing to learn)

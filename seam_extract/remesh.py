@@ -365,10 +365,15 @@ def _heap_pass(mesh: Mesh, q: np.ndarray | None, target_faces: int, cfg: RemeshC
     return Mesh(vertices=v[used], faces=new_faces, corner_uv=new_uv, source=mesh.source, stats=dict(mesh.stats)), keep.astype(np.int64)
 
 
-def _quadric_cost(q: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """q (N, 4, 4), p (N, 3) -> (N,) p^T q p in homogeneous coordinates."""
-    h = np.concatenate([p, np.ones((len(p), 1))], 1)
-    return np.einsum("ni,nij,nj->n", h, q, h)
+_SYM_I = np.array([0, 0, 0, 0, 1, 1, 1, 2, 2, 3])
+_SYM_J = np.array([0, 1, 2, 3, 1, 2, 3, 2, 3, 3])
+
+
+def _sym_eval(c: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """c (N, 10) upper-triangle quadric coefficients, p (N, 3) -> (N,) [p 1]^T Q [p 1]."""
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    return (c[:, 0] * x * x + 2 * c[:, 1] * x * y + 2 * c[:, 2] * x * z + 2 * c[:, 3] * x
+            + c[:, 4] * y * y + 2 * c[:, 5] * y * z + 2 * c[:, 6] * y + c[:, 7] * z * z + 2 * c[:, 8] * z + c[:, 9])
 
 
 def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig) -> tuple[Mesh, np.ndarray, np.ndarray]:
@@ -386,6 +391,7 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig) -> tuple[
     feature = _features(mesh)
     free = _classify(mesh, feature) == FREE
     q = _quadrics(v, faces, mesh.topology, feature, cfg.feature_weight)
+    q10 = q[:, _SYM_I, _SYM_J]  # (V, 10) upper triangle, kept in step with q
     island = uv_islands(mesh)
     birth = np.arange(len(faces), dtype=np.int64)
     stop = int(PARALLEL_STOP * target_faces)
@@ -402,12 +408,15 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig) -> tuple[
         cb, ca = cb[ok], ca[ok]
         if not len(cb):
             break
-        d2 = ((v[ca] - v[cb]) ** 2).sum(1)
-        cost = _quadric_cost(q[ca] + q[cb], v[ca]) + LENGTH_WEIGHT * d2 * d2
-        order = np.lexsort((ca, cost, cb))  # per b: cheapest target first
-        first = np.ones(len(order), bool)
-        first[1:] = cb[order][1:] != cb[order][:-1]
-        bb, aa, cc = cb[order][first], ca[order][first], cost[order][first]
+        pa = v[ca]
+        d2 = ((pa - v[cb]) ** 2).sum(1)
+        # Q_a(a) is per vertex; only Q_b(a) needs evaluating per candidate (10 coefficients)
+        self_cost = _sym_eval(q10, v)
+        cost = self_cost[ca] + _sym_eval(q10[cb], pa) + LENGTH_WEIGHT * d2 * d2
+        order = np.argsort(cb, kind="stable")
+        cbs = cb[order]
+        starts = np.flatnonzero(np.concatenate([[True], cbs[1:] != cbs[:-1]]))
+        bb, cc = cbs[starts], np.minimum.reduceat(cost[order], starts)  # cheapest target per b
         # the cheapest part of the candidates, thinned to an independent set by a random
         # priority (Luby): local minima of the cost alone would be few on smooth cost fields
         eligible = cc <= np.quantile(cc, PARALLEL_QUANTILE)
@@ -501,6 +510,7 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig) -> tuple[
         if uv is not None:
             uv[mT[mv], mC[mv]] = uv_a[mJ[mv]]
         np.add.at(q, ja[chosen], q[vb[chosen]])
+        np.add.at(q10, ja[chosen], q10[vb[chosen]])
         faces, birth, island = faces[keep], birth[keep], island[keep]
         if uv is not None:
             uv = uv[keep]
