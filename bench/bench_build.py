@@ -133,7 +133,7 @@ def bench_remesh(root: Path, target: int = 20_000) -> dict:
             "island_pairs": pairs,
             "seam_edges": [seam_stats(mesh, chains=False).seam_edges, seam_stats(dec, chains=False).seam_edges],
             "seconds": round(dt, 2),
-            "islands_one_to_one": pairs == after.max() + 1 == before.max() + 1,
+            "islands_one_to_one": bool(pairs == after.max() + 1 == before.max() + 1),
         }
         out[name] = r
         print(f"  {name:60s} faces {r['faces'][0]:>7} -> {r['faces'][1]:<6} islands {r['islands'][0]} -> {r['islands'][1]} "
