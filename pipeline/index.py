@@ -29,7 +29,6 @@ from pathlib import Path
 import duckdb
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA
 from pipeline.spec import SplitConfig
