@@ -211,3 +211,24 @@ def test_shared_meshes_manifest(shared_meshes):
     assert len(cands) == len(inventory_rows())
     assert counts["assets"] + counts["duplicates"] == len(cands)
     assert all(r["license"] for r in table.to_pylist())
+
+
+def test_objaverse_xl_local_path_column(tmp_path):
+    f = _glb(tmp_path / "files" / "thing.glb", uv_sphere(10, 5))
+    pq.write_table(
+        pa.table({
+            "fileIdentifier": ["https://www.thingiverse.com/thing:1", "https://www.thingiverse.com/thing:2"],
+            "source": ["thingiverse", "thingiverse"],
+            "license": ["CC-BY", "CC-BY"],
+            "fileType": ["glb", "glb"],
+            "sha256": [sha(f), "0" * 64],
+            "metadata": ["{}", "{}"],
+            "local_path": ["files/thing.glb", str(tmp_path / "files" / "missing.glb")],
+        }),
+        tmp_path / "thingiverse.parquet",
+    )
+    cands, info = scan("objaverse-xl", tmp_path)
+    assert info["listed_not_on_disk"] == 1 and [c.path for c in cands] == [f.resolve()]
+    table, _ = build_manifest(cands)
+    check_manifest(table)
+    assert table.column("license").to_pylist() == ["CC-BY"]
