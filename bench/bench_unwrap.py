@@ -139,9 +139,11 @@ def main(argv=None) -> int:
             continue
         rec["time_ratio_ours_over_xatlas"] = rec["ours"]["seconds"] / max(rec["xatlas"]["seconds"], 1e-9)
         results.append(rec)
+        bl = rec.get("blender_min_stretch")
         print(f"{name:60s} F={mesh.n_faces:6d} ours {rec['ours']['seconds']:.3f}s d={rec['ours']['mean']:.4f} "
               f"charts={rec['ours']['charts']:4d} | xatlas {rec['xatlas']['seconds']:.3f}s d={rec['xatlas']['mean']:.4f} "
-              f"charts={rec['xatlas']['charts']:4d} | ratio {rec['time_ratio_ours_over_xatlas']:.2f}")
+              f"charts={rec['xatlas']['charts']:4d} | ratio {rec['time_ratio_ours_over_xatlas']:.2f}"
+              + (f" | blender {bl['seconds']:.3f}s d={bl['mean']:.4f}" if bl else ""))
     ok = [r for r in results if "error" not in r]
     summary = {}
     if ok:
@@ -157,6 +159,15 @@ def main(argv=None) -> int:
             "mean_distortion_ours": float(np.mean([r["ours"]["mean"] for r in ok])),
             "mean_distortion_xatlas": float(np.mean([r["xatlas"]["mean"] for r in ok])),
         }
+        bl = [r for r in ok if "blender_min_stretch" in r]
+        if bl:
+            summary.update({
+                "blender_meshes": len(bl),
+                "time_ratio_ours_over_blender_median": float(np.median(
+                    [r["ours"]["seconds"] / max(r["blender_min_stretch"]["seconds"], 1e-9) for r in bl])),
+                "mean_distortion_blender_min_stretch": float(np.mean([r["blender_min_stretch"]["mean"] for r in bl])),
+                "max_flipped_frac_blender_min_stretch": float(max(r["blender_min_stretch"]["flipped_frac"] for r in bl)),
+            })
         print(json.dumps(summary, indent=2))
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
