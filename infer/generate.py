@@ -37,6 +37,9 @@ class GenerateConfig:
     order_mask: bool = True
     on_mesh: bool = False
     use_cache: bool = True
+    # CPU intra-op threads while decoding. One-token steps are latency-bound: on a loaded 2-core
+    # box, 2 threads made the tiny model's steps 50x slower than 1 (spin/sync cost). 0: leave as is
+    threads: int = 1
 
     def __post_init__(self) -> None:
         if self.temperature < 0 or not (0 < self.top_p <= 1):
@@ -45,6 +48,8 @@ class GenerateConfig:
             raise ValueError(f"n_samples must be >= 1, got {self.n_samples}")
         if self.max_tokens is not None and self.max_tokens < 2:
             raise ValueError(f"max_tokens must be >= 2, got {self.max_tokens}")
+        if self.threads < 0:
+            raise ValueError(f"threads must be >= 0, got {self.threads}")
 
 
 def _sample(logits: torch.Tensor, temperature: float, top_p: float, gen: torch.Generator) -> torch.Tensor:
@@ -60,8 +65,20 @@ def _sample(logits: torch.Tensor, temperature: float, top_p: float, gen: torch.G
     return torch.multinomial(probs.cpu(), 1, generator=gen).squeeze(-1).to(logits.device)
 
 
+def generate_tokens(model, points, r, cfg: GenerateConfig, *, keys=None, device="cpu"):
+    """Sample `cfg.n_samples` sequences for one point condition (see `_generate`)."""
+    if torch.device(device).type != "cpu" or not cfg.threads:
+        return _generate(model, points, r, cfg, keys=keys, device=device)
+    before = torch.get_num_threads()
+    torch.set_num_threads(cfg.threads)
+    try:
+        return _generate(model, points, r, cfg, keys=keys, device=device)
+    finally:
+        torch.set_num_threads(before)
+
+
 @torch.no_grad()
-def generate_tokens(model, points: np.ndarray, r, cfg: GenerateConfig, *, keys: np.ndarray | None = None,
+def _generate(model, points: np.ndarray, r, cfg: GenerateConfig, *, keys: np.ndarray | None = None,
                     device: str | torch.device = "cpu") -> tuple[list[np.ndarray], dict]:
     """Sample `cfg.n_samples` sequences for one point condition.
 
@@ -147,7 +164,7 @@ def _load(ckpt_path, device):
 
 def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 1, temperature: float = 0.0,
                    top_p: float = 0.95, seed: int = 0, on_mesh: bool = False, max_tokens: int | None = None,
-                   device: str | None = None, model=None) -> tuple[np.ndarray, dict]:
+                   device: str | None = None, model=None, threads: int = 1) -> tuple[np.ndarray, dict]:
     """Model-generated seams of `mesh` (a seam_extract.Mesh).
 
     Returns (segments (S, 2, 3) float64 in the mesh's input frame, info). With several samples,
@@ -168,7 +185,7 @@ def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 
         # room for 3x the segments R asks for: a model that never says EOS stops in bounded time
         max_tokens = int(min(model.cfg.decoder.max_positions, 6 * np.ceil(3 * r_target * mesh.n_vertices) + 8))
     cfg = GenerateConfig(temperature=temperature, top_p=top_p, n_samples=n_samples, seed=seed,
-                         max_tokens=max_tokens, on_mesh=on_mesh)
+                         max_tokens=max_tokens, on_mesh=on_mesh, threads=threads)
     seqs, gen_info = generate_tokens(model, pts, r_target, cfg, keys=mesh_keys(norm.apply(mesh.vertices)),
                                      device=device)
     # info stays JSON-ready (the infer report embeds it): plain ints / floats / lists
@@ -181,7 +198,7 @@ def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 
                         "endpoint_on_vertex_fraction": None if np.isnan(frac) else frac})
     best = int(np.argmin([abs(s["r"] - r_target) for s in samples]))
     chosen = samples[best]
-    info = {**gen_info, "r_target": r_target, "max_tokens": max_tokens, "sample": best, "tokens": [int(x) for x in seqs[best]],
+    info = {**gen_info, "generation_seconds": gen_info["seconds"], "r_target": r_target, "max_tokens": max_tokens, "sample": best, "tokens": [int(x) for x in seqs[best]],
             "n_tokens": chosen["n_tokens"], "n_segments": chosen["n_segments"], "r_generated": chosen["r"],
             "endpoint_on_vertex_fraction": chosen["endpoint_on_vertex_fraction"], "on_mesh": on_mesh,
             "temperature": temperature, "top_p": top_p, "seed": seed, "device": str(device),
