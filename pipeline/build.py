@@ -44,6 +44,9 @@ from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA, write_shard
 from pipeline.spec import BuildSpec, default_spec_for_manifest, load_spec
 
 
+SHARD_RETRIES = 1  # a shard whose worker died is retried this many times in the same run
+
+
 class BuildError(ValueError):
     """A build that cannot start or finish; the message names the file and the reason."""
 
@@ -301,10 +304,11 @@ def run_build(
                 ray.init(num_cpus=n_workers, include_dashboard=False, log_to_driver=False, configure_logging=False)
             started = True
         try:
-            Actor = ray.remote(num_cpus=1, max_restarts=1)(ShardBuilder)
+            Actor = ray.remote(num_cpus=1)(ShardBuilder)
             actors = [Actor.remote(spec_dict, str(out)) for _ in range(n_workers)]
             queue = list(todo)
             inflight = {}
+            attempts: dict[str, int] = {}
 
             def submit(actor):
                 if queue:
@@ -319,9 +323,20 @@ def run_build(
                 actor, t = inflight.pop(ref)
                 try:
                     account(ray.get(ref))
-                except Exception as exc:  # an actor lost mid-shard: the rerun redoes this shard
-                    failures.append(f"{t.name}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
-                    bar.update(t.length)
+                except Exception as exc:  # a worker lost mid-shard: replace it, retry the shard
+                    try:
+                        ray.kill(actor, no_restart=True)
+                    except Exception:
+                        pass
+                    fresh = Actor.remote(spec_dict, str(out))
+                    actors[actors.index(actor)] = fresh
+                    actor = fresh
+                    attempts[t.name] = attempts.get(t.name, 0) + 1
+                    if attempts[t.name] <= SHARD_RETRIES:
+                        queue.insert(0, t)
+                    else:  # left without a marker: the next run redoes it
+                        failures.append(f"{t.name}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
+                        bar.update(t.length)
                 submit(actor)
             for a in actors:
                 try:

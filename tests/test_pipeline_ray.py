@@ -71,3 +71,42 @@ def test_build_over_shared_meshes_accounts_for_every_file(ray_local, shared_mesh
     assert samples, "some shared meshes must be accepted"
     # every reject names its stage and reason
     assert all(r["stage"] and r["reason"] for r in rejects.to_pylist())
+
+
+def test_a_worker_killed_mid_build_is_replaced_and_its_shard_redone(ray_local, tmp_path):
+    import os
+    import signal
+    import threading
+    import time
+
+    root = tmp_path / "assets"
+    make_demo_assets(root, 40, seed=9)
+    spec = _spec(tmp_path, root, shard_rows=4, row_group_rows=4)
+    out = tmp_path / "ray"
+    killed = []
+
+    def kill_one_worker():
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 120:
+            done = list((out / "_done").glob("*.json")) if (out / "_done").is_dir() else []
+            if len(done) >= 2:
+                # one of this build's own workers (its pid is in the marker), now on its next shard
+                pid = json.loads(sorted(done)[0].read_text())["pid"]
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+                return
+            time.sleep(0.05)
+
+    th = threading.Thread(target=kill_one_worker)
+    th.start()
+    s = run_build(spec, out, workers=2, use_ray=True, progress=False, log=lambda *x: None)
+    th.join()
+    assert killed, "no worker was busy to kill"
+    assert s["accounted"] and not s["this_run"]["failed_shards"]
+    ref = run_build(spec, tmp_path / "local", use_ray=False, progress=False, log=lambda *x: None)
+    assert ref["samples"] == s["samples"]
+    ca, cb = _contents(out), _contents(tmp_path / "local")
+    for sub in ca:
+        assert ca[sub].keys() == cb[sub].keys()
+        for name in ca[sub]:
+            assert ca[sub][name].equals(cb[sub][name]), (sub, name)
