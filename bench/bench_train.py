@@ -135,6 +135,7 @@ def main(argv=None) -> int:
     ap.add_argument("--lengths", type=int, nargs="+", default=[1024, 4096, 16384])
     ap.add_argument("--steps", type=int, nargs="+", default=None, help="timed steps per length (default 3/2/1)")
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--repeats", type=int, default=1, help="alternate hourglass/flat runs this often, keep the fastest")
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch default)")
     ap.add_argument("--decoder-only", action="store_true",
                     help="time the decoder's training step alone (fixed encoder memory)")
@@ -149,15 +150,20 @@ def main(argv=None) -> int:
     rows = []
     for length, n_steps in zip(args.lengths, steps):
         pair = {}
-        for name in (args.config, f"flat-{args.config}"):
-            res = run_one({"config": name, "length": length, "steps": n_steps, "device": args.device,
-                           "threads": args.threads, "decoder_only": args.decoder_only})
-            rows.append(res)
-            pair[name] = res
-            print(json.dumps(res), flush=True)
+        # A B A B ...: the box is shared, so alternate and keep each config's fastest run
+        for rep in range(args.repeats):
+            for name in (args.config, f"flat-{args.config}"):
+                res = run_one({"config": name, "length": length, "steps": n_steps, "device": args.device,
+                               "threads": args.threads, "decoder_only": args.decoder_only})
+                res["repeat"] = rep
+                rows.append(res)
+                print(json.dumps(res), flush=True)
+                best = pair.get(name)
+                if "error" in res or best is None or res["seconds_per_step"] < best["seconds_per_step"]:
+                    pair[name] = res if best is None or "error" not in res else best
         hg, flat = pair[args.config], pair[f"flat-{args.config}"]
         if "error" not in hg and "error" not in flat:
-            ratio = {"length": length, "hourglass_over_flat_tokens_per_s": hg["tokens_per_s"] / flat["tokens_per_s"],
+            ratio = {"length": length, "repeats": args.repeats, "hourglass_over_flat_tokens_per_s": hg["tokens_per_s"] / flat["tokens_per_s"],
                      "hourglass_over_flat_peak_memory": hg["peak_mib"] / flat["peak_mib"]}
             rows.append(ratio)
             print(json.dumps(ratio), flush=True)
