@@ -437,7 +437,8 @@ class HourglassDecoder(nn.Module):
         shifted = torch.cat([x.new_zeros(b, k - 1, w), x], dim=1)[:, : n * k]
         if shifted.shape[1] < n * k:
             shifted = torch.cat([shifted, x.new_zeros(b, n * k - shifted.shape[1], w)], dim=1)
-        y = self._level(i + 1, self.shorten[i](shifted.reshape(b, n, k * w)), mem)  # (B, n, W)
+        short = self.shorten[i](shifted.reshape(b, n, k * w)).to(x.dtype)  # fp32 residual under autocast
+        y = self._level(i + 1, short, mem)  # (B, n, W)
         x = x + self.upsample[i](y).reshape(b, n * k, w)[:, :length]
         return self._run(self.post[i], x, mem)
 
@@ -490,7 +491,8 @@ class HourglassDecoder(nn.Module):
         lv.hist = torch.cat([lv.hist[:, 1:], x.to(lv.hist.dtype)], dim=1)  # level-i positions p-k+1 .. p
         if p % k == 0:
             b, _, w = x.shape
-            y = self._step_level(i + 1, self.shorten[i](lv.hist.reshape(b, 1, k * w)), cache)
+            short = self.shorten[i](lv.hist.reshape(b, 1, k * w)).to(lv.hist.dtype)
+            y = self._step_level(i + 1, short, cache)
             lv.up = self.upsample[i](y).reshape(b, k, w)
         x = x + lv.up[:, p % k : p % k + 1]
         x = self._step_run(self.post[i], lv.post, x, p, cache)
