@@ -2,7 +2,8 @@
 
     seamgpt infer ../shared/meshes/fam/common3d/spot.obj --seams artist -o spot_uv.glb
     seamgpt infer MESH --seams seams.ply -o out.glb [--flattener slim|arap|lscm|blender] [--margin 0.004]
-    seamgpt eval ../shared/meshes/fam --out eval_fam
+    seamgpt infer MESH --ckpt runs/demo -o out.glb --on-mesh --r 0.2     # model seams
+    seamgpt eval ../shared/meshes/fam --out eval_fam [--ckpt runs/demo --on-mesh]
     seamgpt partseg MESH --labels partfield.npy --seams artist -o parts.ply
     # CPU smoke run: seamgpt eval ../shared/meshes/fam --out /tmp/ev --max-faces 6000
 """
@@ -46,18 +47,37 @@ def _load(path):
     return mesh
 
 
+def _generate_kwargs(args) -> dict:
+    """Keyword arguments of infer.generate.generate_seams from the model options."""
+    return {"r": args.r, "temperature": args.temperature, "top_p": args.top_p, "n_samples": args.samples,
+            "seed": args.seed, "on_mesh": args.on_mesh, "max_tokens": args.max_tokens, "device": args.device}
+
+
+def _add_model_args(p) -> None:
+    p.add_argument("--ckpt", default=None, help="model checkpoint (run folder, checkpoint folder or model.safetensors)")
+    p.add_argument("--r", type=float, default=None, help="model: seam length control R (segments / vertices)")
+    p.add_argument("--temperature", type=float, default=0.0, help="model: sampling temperature (0: greedy)")
+    p.add_argument("--top-p", type=float, default=1.0, help="model: nucleus sampling mass")
+    p.add_argument("--samples", type=int, default=1, help="model: samples drawn, the one closest to R kept")
+    p.add_argument("--seed", type=int, default=0, help="model: point sampling and sampling seed")
+    p.add_argument("--on-mesh", action="store_true", help="model: every endpoint on a quantised mesh vertex")
+    p.add_argument("--max-tokens", type=int, default=None, help="model: generation length limit")
+    p.add_argument("--device", default=None, help="model: cpu | cuda (default: cuda when present)")
+
+
 def _infer(args) -> int:
     from seamgpt.cli import CLIError
     from infer.inference import InferConfig, infer_mesh
 
+    if args.seams is None:  # the model is the default source when a checkpoint is given
+        args.seams = "model" if args.ckpt else "artist"
     if args.seams == "model" and not args.ckpt:
         raise CLIError("--seams model needs --ckpt CHECKPOINT")
     if args.seams not in ("artist", "model") and not Path(args.seams).is_file():
         raise CLIError(f"{args.seams}: seam file not found (use --seams artist, or a .ply/.obj seam file)")
     mesh = _load(args.mesh)
-    gen = {"r": args.r, "temperature": args.temperature, "n_samples": args.samples, "seed": args.seed}
     cfg = InferConfig(seams=args.seams, ckpt=args.ckpt, unwrap=_unwrap_config(args), previews=not args.no_previews,
-                      generate=gen)
+                      generate=_generate_kwargs(args))
     report = infer_mesh(mesh, args.output, cfg)
     brief = {k: report[k] for k in ("charts", "seam_length", "extra_cuts", "distortion", "timings", "outputs")}
     print(json.dumps(brief, indent=2) if args.json else
@@ -73,8 +93,10 @@ def _eval(args) -> int:
     methods = tuple(m.strip() for m in args.methods.split(",")) if args.methods else DEFAULT_METHODS
     if args.seams_dir and "seams" not in methods:
         methods = methods + ("seams",)
+    if args.ckpt and "model" not in methods:
+        methods = methods + ("model",)
     cfg = EvalConfig(methods=methods, max_faces=args.max_faces, limit=args.limit, seams_dir=args.seams_dir,
-                     unwrap=_unwrap_config(args))
+                     unwrap=_unwrap_config(args), ckpt=args.ckpt, generate=_generate_kwargs(args))
     rows = run_eval(args.bench_dir, args.out, cfg)
     print(f"{args.out}/results.csv: {len(rows)} rows; table in {args.out}/table.md")
     return 0
@@ -108,12 +130,9 @@ def register(sub) -> None:
     p = sub.add_parser("infer", help="unwrap one mesh: seams -> cut -> disk charts -> flatten -> pack")
     p.add_argument("mesh")
     p.add_argument("-o", "--output", required=True, help="OUT.glb or OUT.obj (both are written)")
-    p.add_argument("--seams", default="artist", help="artist | model | path to a seam file (.ply/.obj)")
-    p.add_argument("--ckpt", default=None, help="model checkpoint (with --seams model)")
-    p.add_argument("--r", type=float, default=None, help="model: seam length control R (segments / vertices)")
-    p.add_argument("--temperature", type=float, default=0.0, help="model: sampling temperature (0: greedy)")
-    p.add_argument("--samples", type=int, default=1, help="model: samples drawn, the one closest to R kept")
-    p.add_argument("--seed", type=int, default=0, help="model: point sampling and sampling seed")
+    p.add_argument("--seams", default=None,
+                   help="artist | model | path to a seam file (.ply/.obj); default: model with --ckpt, else artist")
+    _add_model_args(p)
     p.add_argument("--no-previews", action="store_true")
     p.add_argument("--json", action="store_true", help="print the report summary as JSON")
     _add_unwrap_args(p)
@@ -126,6 +145,7 @@ def register(sub) -> None:
     p.add_argument("--seams-dir", default=None, help="seam files <mesh stem>.ply to evaluate as a seam source")
     p.add_argument("--max-faces", type=int, default=0, help="skip meshes with more faces (0: none skipped)")
     p.add_argument("--limit", type=int, default=0, help="at most this many meshes")
+    _add_model_args(p)  # --ckpt adds the model's row
     _add_unwrap_args(p)
     p.set_defaults(func=_eval)
 

@@ -55,3 +55,44 @@ def test_small_mesh_goes_to_the_model_as_is(fake_model, tmp_path):
 def test_model_source_without_ckpt_is_refused():
     with pytest.raises(ValueError, match="--ckpt"):
         seams_for(uv_cylinder(), "model")
+
+
+
+def test_eval_adds_the_model_row(fake_model, tmp_path):
+    """`seamgpt eval --ckpt` puts the model's seams through our back end beside the others."""
+    import trimesh
+
+    from infer.evaluate import EvalConfig, run_eval
+
+    bench = tmp_path / "bench"
+    bench.mkdir()
+    m = uv_cylinder()
+    tm = trimesh.Trimesh(m.vertices[m.faces].reshape(-1, 3), np.arange(3 * m.n_faces).reshape(-1, 3),
+                         visual=trimesh.visual.TextureVisuals(uv=m.corner_uv.reshape(-1, 2)), process=False)
+    (bench / "cyl.obj").write_text(trimesh.exchange.obj.export_obj(tm, include_texture=True, write_texture=False))
+    cfg = EvalConfig(methods=("artist", "model"), ckpt="unused", generate={"r": 0.3})
+    rows = run_eval(bench, tmp_path / "out", cfg, log=lambda *a: None)
+    by = {r["method"]: r for r in rows}
+    assert set(by) == {"artist", "model"}
+    assert fake_model["kw"]["r"] == 0.3
+    # the stand-in returns the artist seams, so both rows cut the same charts
+    assert by["model"]["charts"] == by["artist"]["charts"] == 3
+    assert "model" in (tmp_path / "out" / "table.md").read_text()
+    with pytest.raises(ValueError, match="checkpoint"):
+        EvalConfig(methods=("model",))
+
+
+def test_infer_cli_defaults_to_the_model_with_a_checkpoint(fake_model, tmp_path, capsys):
+    import trimesh
+
+    from seamgpt.cli import main
+
+    m = uv_cylinder()
+    path = tmp_path / "c.ply"
+    trimesh.Trimesh(m.vertices, m.faces, process=False).export(path)
+    rc = main(["infer", str(path), "--ckpt", "unused", "-o", str(tmp_path / "o.glb"), "--no-previews",
+               "--on-mesh", "--top-p", "0.9", "--max-tokens", "600"])
+    assert rc == 0
+    assert fake_model["kw"]["on_mesh"] is True and fake_model["kw"]["top_p"] == 0.9
+    assert fake_model["kw"]["max_tokens"] == 600
+    assert json.loads((tmp_path / "o.json").read_text())["seams"] == "model"
