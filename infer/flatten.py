@@ -282,7 +282,6 @@ def flatten_charts(charts: list[tuple[np.ndarray, np.ndarray]], config: FlattenC
     nv = np.array([len(v) for v, _ in charts])
     nf = np.array([len(f) for _, f in charts])
     voff = np.concatenate([[0], np.cumsum(nv)])
-    foff = np.concatenate([[0], np.cumsum(nf)])
     V = np.concatenate([np.asarray(v, np.float64) for v, _ in charts])
     F = np.concatenate([np.asarray(f, np.int64) + o for (_, f), o in zip(charts, voff[:-1])])
     fc = np.repeat(np.arange(n_c), nf)  # chart of each face

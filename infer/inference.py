@@ -16,7 +16,6 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 
 from infer.export import write_json, write_uv_mesh
 from infer.snap import SnapConfig

@@ -18,8 +18,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import breadth_first_order
 
-from infer.cut import cut_faces, orientation_cuts, seam_mask_from_split
-from infer.disk import KINDS, Chart, charts_from_cut, chart_topology, ensure_disks
+from infer.cut import orientation_cuts, seam_mask_from_split
+from infer.disk import KINDS, Chart, charts_from_cut, ensure_disks
 from infer.flatten import FlattenConfig, flatten_chart, flatten_charts, is_valid, signed_areas
 from infer.metrics import DistortionStats, distortion
 from infer.pack import PackConfig, pack_charts

@@ -29,3 +29,15 @@ def inventory_rows() -> list[dict]:
         return []
     with path.open(newline="") as fh:
         return list(csv.DictReader(fh))
+
+
+@pytest.fixture
+def one_torch_thread():
+    """Run a test with one torch thread: on 2 cores shared by parallel jobs, tiny ops lose far
+    more to thread hand-offs than they gain."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

@@ -6,20 +6,13 @@ import itertools
 
 import numpy as np
 import pytest
-import torch
 
 from infer.decoding import SeamConstraint, mesh_keys, sequence_admitted, vertex_keys
 from tests.conftest import inventory_rows, shared_meshes_or_skip
 from tokenizer import BOS, EOS, N_BINS, PAD, VOCAB_SIZE, canonical_segments, decode, encode, tokenize_mesh
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    # 2 cores shared by parallel jobs: tiny ops lose far more to thread hand-offs than they gain
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _key_to_yzx(k: int) -> list[int]:

@@ -10,7 +10,6 @@ import json
 
 import numpy as np
 import pytest
-import torch
 
 from infer.generate import GenerateConfig, generate_tokens
 from seam_extract.procedural import uv_cube, uv_sphere, uv_torus
@@ -22,12 +21,7 @@ from train.data import Record
 from train.trainer import train
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.mark.slow

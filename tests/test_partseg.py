@@ -5,7 +5,7 @@ import pytest
 
 from infer.partseg import load_labels, patch_majority, seam_patches
 from seamgpt.cli import main
-from seam_extract.procedural import uv_cylinder, uv_torus
+from seam_extract.procedural import uv_cylinder
 from seam_extract.seams import seam_edge_mask, uv_islands
 
 

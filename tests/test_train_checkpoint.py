@@ -20,13 +20,7 @@ from train.config import RunConfig, named_run_config
 from train.model import SeamGPT
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    # 2 cores shared by parallel jobs: tiny ops lose far more to thread hand-offs than they gain
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _trained_state(seed: int = 0):

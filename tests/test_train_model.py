@@ -16,13 +16,7 @@ from train.model import (
 )
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    # 2 cores shared by parallel jobs: tiny ops lose far more to thread hand-offs than they gain
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _model(name: str, seed: int = 0) -> SeamGPT:
