@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
 import resource
 import sys
 import time
@@ -25,6 +24,9 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "bench"))
+
+from isolated import run_isolated  # noqa: E402
 
 
 def _worker(conf: dict, q) -> None:
@@ -98,14 +100,7 @@ def _worker(conf: dict, q) -> None:
 
 
 def run_one(conf: dict) -> dict:
-    ctx = mp.get_context("spawn")
-    q = ctx.Queue()
-    p = ctx.Process(target=_worker, args=(conf, q))
-    p.start()
-    p.join()
-    if p.exitcode != 0:
-        return {**conf, "error": f"worker exit {p.exitcode}"}
-    return q.get()
+    return run_isolated(_worker, conf)
 
 
 def main(argv=None) -> int:
