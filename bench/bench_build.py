@@ -146,7 +146,7 @@ def main() -> int:
     ap.add_argument("--root", default=str(REPO.parent / "shared" / "meshes"))
     ap.add_argument("--smoke", action="store_true", help="40 generated demo assets instead of the real meshes")
     ap.add_argument("--shard-rows", type=int, default=8)
-    ap.add_argument("--repeat", type=int, default=3, help="list every file this many times (distinct ids)")
+    ap.add_argument("--repeat", type=int, default=8, help="list every file this many times (distinct ids); 8 makes the build long enough (~15 s a worker) that start-up does not dominate the 2-vs-1 ratio")
     ap.add_argument("--out", default=str(REPO / "bench" / "results" / "bench_build.json"))
     ap.add_argument("--remesh-only", action="store_true", help="only the decimation figures")
     args = ap.parse_args()
