@@ -26,19 +26,16 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "bench"))
 
-from isolated import run_isolated  # noqa: E402
+from isolated import run_isolated, start_torch_worker  # noqa: E402
 
 
 def _worker(conf: dict, q) -> None:
-    rss_import = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    rss_import = start_torch_worker(conf)
     import torch
 
     from tokenizer import BOS, EOS, N_BINS
     from train.model import KVCache, SeamGPT, named_model_config
 
-    if conf.get("threads"):
-        torch.set_num_threads(conf["threads"])
-    rss_import = max(rss_import, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
     dev = torch.device(conf["device"])
     length = conf["length"]
     torch.manual_seed(0)

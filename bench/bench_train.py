@@ -26,7 +26,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "bench"))
 
-from isolated import run_isolated  # noqa: E402
+from isolated import run_isolated, start_torch_worker  # noqa: E402
 
 # dense bf16 peak of the GPUs this project may be lent (TFLOP/s), for model FLOP utilisation
 BF16_PEAK_TFLOPS = {"H100": 989.0, "H200": 989.0, "A100": 312.0}
@@ -50,12 +50,8 @@ def decoder_flops_per_step(dec, length: int, n_mem: int) -> float:
 
 
 def _worker(conf: dict, q) -> None:
-    rss_import = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    rss_import = start_torch_worker(conf)
     import torch
-
-    if conf.get("threads"):
-        torch.set_num_threads(conf["threads"])
-    rss_import = max(rss_import, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 
     from tokenizer import N_BINS
     from train.model import SeamGPT, named_model_config

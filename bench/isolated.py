@@ -16,3 +16,15 @@ def run_isolated(worker, conf: dict) -> dict:
     if p.exitcode != 0:
         return {**conf, "error": f"worker exit {p.exitcode}"}
     return q.get()
+
+
+def start_torch_worker(conf: dict) -> int:
+    """Import torch in a benchmark worker, apply conf["threads"]; return peak RSS (KiB) so far,
+    the baseline that the worker's own memory growth is measured from."""
+    import resource
+
+    import torch
+
+    if conf.get("threads"):
+        torch.set_num_threads(conf["threads"])
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss

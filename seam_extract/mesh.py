@@ -90,6 +90,17 @@ def edge_topology(faces: np.ndarray) -> EdgeTopology:
     )
 
 
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(V, 3) float64 area-weighted unit vertex normals of `vertices (V, 3)`, `faces (F, 3)`."""
+    tri = vertices[faces]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # length = 2 * area
+    acc = np.zeros_like(vertices, dtype=np.float64)
+    for c in range(3):
+        np.add.at(acc, faces[:, c], n)
+    norm = np.linalg.norm(acc, axis=1, keepdims=True)
+    return np.divide(acc, norm, out=np.zeros_like(acc), where=norm > 0)
+
+
 @dataclass(frozen=True, eq=False)
 class Mesh:
     """A welded triangle mesh with optional per-corner UVs.
@@ -165,13 +176,7 @@ class Mesh:
     @cached_property
     def vertex_normals(self) -> np.ndarray:
         """(V, 3) float64 area-weighted unit normals."""
-        tri = self.vertices[self.faces]
-        n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # area-weighted
-        acc = np.zeros_like(self.vertices)
-        for c in range(3):
-            np.add.at(acc, self.faces[:, c], n)
-        norm = np.linalg.norm(acc, axis=1, keepdims=True)
-        return np.divide(acc, norm, out=np.zeros_like(acc), where=norm > 0)
+        return vertex_normals(self.vertices, self.faces)
 
     @property
     def bbox_diagonal(self) -> float:

@@ -11,6 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from seam_extract.mesh import edge_topology
+from seam_extract.mesh import vertex_normals as _vertex_normals
+
 N_VERTEX_POINTS = 30_720
 N_EDGE_POINTS = 30_720
 
@@ -29,22 +32,6 @@ class PointCondition:
         return np.concatenate(
             [self.points, self.normals, self.is_vertex[:, None].astype(np.float32)], axis=1
         ).astype(np.float32)
-
-
-def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    tri = vertices[faces]
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    acc = np.zeros_like(vertices)
-    for c in range(3):
-        np.add.at(acc, faces[:, c], n)
-    norm = np.linalg.norm(acc, axis=1, keepdims=True)
-    return np.divide(acc, norm, out=np.zeros_like(acc), where=norm > 0)
-
-
-def _unique_edges(faces: np.ndarray) -> np.ndarray:
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    e.sort(axis=1)
-    return np.unique(e, axis=0) if len(e) else e.reshape(0, 2)
 
 
 def sample_points(
@@ -71,7 +58,7 @@ def sample_points(
         raise ValueError("cannot sample points on a mesh without faces")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     vn = _vertex_normals(v, f) if vertex_normals is None else np.asarray(vertex_normals, np.float64)
-    e = _unique_edges(f) if edges is None else np.asarray(edges, dtype=np.int64)
+    e = edge_topology(f).edges if edges is None else np.asarray(edges, dtype=np.int64)
 
     # vertices: every vertex at least once when there is room, then repeats
     if n_vertex >= len(v):
