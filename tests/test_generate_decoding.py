@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from infer.decoding import SeamConstraint, mesh_keys, sequence_admitted, vertex_keys
-from tests.conftest import inventory_rows, shared_meshes_or_skip
+from conftest import inventory_rows, shared_meshes_or_skip
 from tokenizer import BOS, EOS, N_BINS, PAD, VOCAB_SIZE, canonical_segments, decode, encode, tokenize_mesh
 
 

@@ -13,7 +13,7 @@ import pytest
 
 from infer.generate import GenerateConfig, generate_tokens
 from seam_extract.procedural import uv_cube, uv_sphere, uv_torus
-from tests.test_train_trainer import _write_fake_out
+from test_train_trainer import _write_fake_out
 from tokenizer import fit_normalization, sample_points, tokenize_mesh
 from train.checkpoint import load_model
 from train.config import named_run_config
