@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -58,27 +57,22 @@ def test_stop_and_resume_reproduces_the_uninterrupted_curve(tmp_path):
 
 
 def test_killed_cli_run_resumes_to_the_same_curve(tmp_path):
-    """SIGKILL a real `seamgpt train` process after a checkpoint, resume, compare with a clean run."""
+    """A real `seamgpt train` process SIGKILLed at a known step (one past a checkpoint, through the
+    trainer's test hook: no race with the machine's speed), resumed, compared with a clean run."""
     common = [sys.executable, "-m", "seamgpt", "train", "--config", "tiny", "--data", "procedural:16",
               "--max-steps", "10", "--ckpt-every", "3", "--log-every", "1", "--eval-every", "100",
               "--batch-size", "2", "--max-window", "60", "--no-progress", "--set", "eval_samples=0"]
     env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
     subprocess.run(common + ["--out", str(tmp_path / "clean")], check=True, env=env, cwd=REPO,
                    capture_output=True, timeout=300)
-    proc = subprocess.Popen(common + ["--out", str(tmp_path / "killed")], env=env, cwd=REPO,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    ck = tmp_path / "killed" / "checkpoints"
-    deadline = time.time() + 240
-    while time.time() < deadline and proc.poll() is None:
-        if list(ck.glob("step_00000006")):
-            proc.send_signal(signal.SIGKILL)
-            break
-        time.sleep(0.02)
-    proc.wait(timeout=60)
-    if proc.returncode == 0:
-        pytest.skip("the run finished before it could be killed (machine too fast to race)")
-    subprocess.run(common + ["--out", str(tmp_path / "killed"), "--resume"], check=True, env=env, cwd=REPO,
-                   capture_output=True, timeout=300)
+    killed = subprocess.run(common + ["--out", str(tmp_path / "killed")], cwd=REPO, capture_output=True,
+                            env={**env, "SEAMGPT_TRAIN_KILL_AFTER_STEP": "7"}, timeout=300)
+    assert killed.returncode == -signal.SIGKILL, killed.stderr[-2000:]
+    assert [s for s, _, _ in _losses(tmp_path / "killed")] == list(range(1, 8))  # steps 7 logged, 8 never ran
+    assert json.loads((tmp_path / "killed" / "checkpoints" / "latest").read_text())["step"] == 6
+    # resume names neither --data nor the config: the run folder records them
+    subprocess.run([sys.executable, "-m", "seamgpt", "train", "--out", str(tmp_path / "killed"), "--resume",
+                    "--no-progress"], check=True, env=env, cwd=REPO, capture_output=True, timeout=300)
     assert _losses(tmp_path / "clean") == _losses(tmp_path / "killed")
 
 
@@ -109,10 +103,21 @@ def test_cli_init_from_defaults_to_the_finetune_split(tmp_path, capsys):
     assert saved["train"]["split"] == "finetune"
 
 
-def test_loader_workers_change_nothing(tmp_path):
+def test_loader_workers_zero_and_one_read_the_same_lane(tmp_path):
     train(_tiny(max_steps=3, ckpt_every=3), "procedural", tmp_path / "w0", progress=False)
-    train(_tiny(max_steps=3, ckpt_every=3, workers=2), "procedural", tmp_path / "w2", progress=False)
-    assert _losses(tmp_path / "w0") == _losses(tmp_path / "w2")
+    train(_tiny(max_steps=3, ckpt_every=3, workers=1), "procedural", tmp_path / "w1", progress=False)
+    assert _losses(tmp_path / "w0") == _losses(tmp_path / "w1")
+
+
+def test_resume_with_two_loader_workers_and_a_token_budget_is_exact(tmp_path):
+    """Two worker processes own one lane each; the resumed loader (its first step on the other
+    worker) continues both lanes where the checkpoint's data position says."""
+    cfg = _tiny(max_steps=5, ckpt_every=2, workers=2, token_budget=150, batch_size=3)
+    train(cfg, "procedural", tmp_path / "a", progress=False)
+    train(cfg, "procedural", tmp_path / "b", progress=False, stop_after=3)
+    summary = train(cfg, "procedural", tmp_path / "b", progress=False, resume=True)
+    assert summary["start"] == 2
+    assert _losses(tmp_path / "a") == _losses(tmp_path / "b")
 
 
 def test_resume_with_another_model_config_is_refused(tmp_path):
@@ -123,19 +128,29 @@ def test_resume_with_another_model_config_is_refused(tmp_path):
         train(other, "procedural", tmp_path / "r", progress=False, resume=True)
 
 
-def test_ranks_take_disjoint_slices_of_every_global_batch():
-    src = ProceduralSource("pretrain", 24)
+def test_ranks_and_workers_take_disjoint_lanes_that_cover_every_record():
+    src = ProceduralSource("pretrain", 48)
     cfg = SampleConfig(16, 16, 64, augment=False)
-    world, bs, accum = 3, 2, 2
-    streams = [BatchStream(src, cfg, batch_size=bs, grad_accum=accum, rank=r, world=world) for r in range(world)]
-    n = len(src)
-    for step in range(4):
-        ks = [k for s in streams for k in s.sample_ids(step)]
-        assert len(ks) == len(set(ks)) == world * bs * accum
-        assert sorted(ks) == list(range(step * world * bs * accum, (step + 1) * world * bs * accum))
-    # every record appears exactly once per epoch
-    epoch0 = [streams[0]._perm(0)[k % n] for k in range(n)]
-    assert sorted(epoch0) == list(range(n))
+    world, workers, bs, accum = 3, 2, 2, 2
+    streams = [BatchStream(src, cfg, batch_size=bs, grad_accum=accum, rank=r, world=world, workers=workers,
+                           shuffle_buffer=4) for r in range(world)]
+    lanes = streams[0].lane_units
+    assert len(lanes) == world * workers
+    units = np.concatenate(lanes)
+    assert sorted(units) == list(range(len(src)))  # disjoint and complete
+    steps = 2 * max(len(x) for x in lanes)
+    seen: dict[int, list[int]] = {lane: [] for lane in range(world * workers)}
+    for r, st in enumerate(streams):
+        for step in range(steps):
+            lane = r * workers + step % workers
+            for micro in st.samples(step):
+                assert len(micro) == bs
+                seen[lane] += [g for _, g, _ in micro]
+    for lane, gids in seen.items():
+        assert set(gids) <= set(lanes[lane].tolist())  # a lane reads only its own units
+        n = len(lanes[lane])
+        for e in range(len(gids) // n):  # each epoch of a lane visits its records once
+            assert sorted(gids[e * n : (e + 1) * n]) == sorted(lanes[lane].tolist())
 
 
 def test_augmented_samples_stay_canonical_and_in_frame():
@@ -239,3 +254,128 @@ def test_named_configs_are_valid_and_round_trip(name):
     cfg = named_run_config(name)
     assert RunConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))).to_dict() == cfg.to_dict()
     assert cfg.train.max_window <= cfg.model.decoder.max_positions
+
+
+# ------------------------------------------------------------------ run record and resume guards
+
+_SMALL = ["--batch-size", "2", "--max-window", "60", "--no-progress", "--set", "eval_samples=0",
+          "--ckpt-every", "2", "--log-every", "1"]
+
+
+def test_resume_uses_the_recorded_data_and_refuses_contradicting_flags(tmp_path, capsys):
+    run = tmp_path / "run"
+    rc, err = _cli(capsys, "--data", "procedural:16", "--out", str(run), "--max-steps", "2", *_SMALL)
+    assert rc == 0, err
+    assert json.loads((run / "run.json").read_text())["data"] == "procedural:16"
+    rc, err = _cli(capsys, "--out", str(run), "--resume", "--data", "procedural:24", "--max-steps", "3")
+    assert rc == 2 and "procedural:24" in err and "procedural:16" in err and "Traceback" not in err
+    rc, err = _cli(capsys, "--out", str(run), "--resume", "--batch-size", "3", "--max-steps", "3")
+    assert rc == 2 and "train.batch_size=3" in err and "the run has 2" in err
+    rc, err = _cli(capsys, "--out", str(run), "--resume", "--set", "jitter=0.5", "--max-steps", "3")
+    assert rc == 2 and "train.jitter" in err
+    before = (run / "metrics.jsonl").read_text()
+    rc, err = _cli(capsys, "--out", str(run), "--resume", "--max-steps", "4", "--eval-every", "50")
+    assert rc == 0, err  # max_steps and eval cadence may change
+    assert json.loads((run / "config.json").read_text())["train"]["max_steps"] == 4
+    assert (run / "metrics.jsonl").read_text().startswith(before)
+    # the same four steps straight through, on the data the run recorded (not the default procedural)
+    rc, err = _cli(capsys, "--data", "procedural:16", "--out", str(tmp_path / "straight"), "--max-steps", "4",
+                   *_SMALL)
+    assert rc == 0, err
+    assert _losses(run) == _losses(tmp_path / "straight")
+
+
+def test_existing_run_folder_is_refused_without_resume_or_overwrite(tmp_path, capsys):
+    run = tmp_path / "run"
+    rc, err = _cli(capsys, "--data", "procedural:16", "--out", str(run), "--max-steps", "2", *_SMALL)
+    assert rc == 0, err
+    metrics = (run / "metrics.jsonl").read_text()
+    rc, err = _cli(capsys, "--data", "procedural:16", "--out", str(run), "--max-steps", "1", *_SMALL)
+    assert rc == 2 and "already holds a run" in err and "--resume" in err and "--overwrite" in err
+    assert (run / "metrics.jsonl").read_text() == metrics  # nothing truncated
+    assert json.loads((run / "checkpoints" / "latest").read_text())["step"] == 2
+    rc, err = _cli(capsys, "--data", "procedural:16", "--out", str(run), "--max-steps", "1", "--overwrite", *_SMALL)
+    assert rc == 0, err
+    assert [s for s, _, _ in _losses(run)] == [1]
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["latest", "step_00000001"]
+
+
+def test_device_cuda_on_a_cpu_torch_is_one_clear_line(tmp_path, capsys):
+    if torch.cuda.is_available():
+        pytest.skip("this torch sees a GPU")
+    rc, err = _cli(capsys, "--out", str(tmp_path / "run"), "--device", "cuda", "--max-steps", "1")
+    assert rc == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert "--device cuda" in err and ("CPU-only" in err or "sees no GPU" in err)
+    assert not (tmp_path / "run").exists()
+    rc, err = _cli(capsys, "--out", str(tmp_path / "run"), "--device", "gpu0", "--max-steps", "1")
+    assert rc == 2 and "not a torch device" in err
+
+
+def _run_with_checkpoint(tmp_path) -> tuple:
+    cfg = _tiny(max_steps=2, ckpt_every=2, eval_samples=0)
+    train(cfg, "procedural:16", tmp_path / "r", progress=False)
+    ck = tmp_path / "r" / "checkpoints" / "step_00000002"
+    return cfg, ck
+
+
+def test_data_position_is_restored_and_a_foreign_one_refused(tmp_path):
+    cfg, ck = _run_with_checkpoint(tmp_path)
+    state = json.loads((ck / "state.json").read_text())
+    pos = state["data_position"]
+    assert pos["step"] == 2 and pos["samples_seen"] == 4 and pos["lanes"] == [[4, 0, 4]]
+    cfg.train.max_steps = 3
+    for key, value in (("fingerprint", "0" * 16), ("lanes", [[4, 0, 4], [0, 0, 0]]), ("step", 1)):
+        bad = json.loads(json.dumps(state))
+        bad["data_position"][key] = value
+        (ck / "state.json").write_text(json.dumps(bad))
+        with pytest.raises(ValueError, match="data position"):
+            train(cfg, "procedural:16", tmp_path / "r", progress=False, resume=True)
+    # a position that sits one batch further on is honoured: the resumed step 3 reads samples 6..7,
+    # which an uninterrupted run reads at step 4
+    moved = json.loads(json.dumps(state))
+    moved["data_position"]["lanes"] = [[6, 0, 6]]
+    (ck / "state.json").write_text(json.dumps(moved))
+    from train.data import BatchStream, open_source
+    from train.trainer import sample_config
+
+    st = BatchStream(open_source("procedural:16", "pretrain"), sample_config(cfg, augment=True), batch_size=2,
+                     grad_accum=1)
+    want = [g for _, g, _ in st.samples(3)[0]]
+    st.restore(moved["data_position"])
+    assert [g for _, g, _ in st.samples(2)[0]] == want
+    train(cfg, "procedural:16", tmp_path / "r", progress=False, resume=True)  # accepted
+
+
+@pytest.mark.parametrize("edit", ["drop_rng", "drop_numpy_rng", "optimizer_string", "not_an_object",
+                                  "drop_torch_rng", "latest_outside"])
+def test_hand_edited_checkpoint_gives_one_clear_line(tmp_path, capsys, edit):
+    _, ck = _run_with_checkpoint(tmp_path)
+    sj = ck / "state.json"
+    state = json.loads(sj.read_text())
+    if edit == "drop_rng":
+        del state["rng"]
+    elif edit == "drop_numpy_rng":
+        del state["rng"]["numpy"]
+    elif edit == "optimizer_string":
+        state["optimizer"] = "adam"
+    elif edit == "not_an_object":
+        state = [1, 2]
+    sj.write_text(json.dumps(state))
+    if edit == "drop_torch_rng":
+        from safetensors.torch import load_file, save_file
+
+        tensors = load_file(str(ck / "state.safetensors"))
+        del tensors["rng/torch"]
+        save_file(tensors, str(ck / "state.safetensors"), metadata={"format": "seamgpt-checkpoint"})
+    if edit == "latest_outside":
+        outside = tmp_path / "elsewhere" / "step_00000002"
+        outside.parent.mkdir()
+        import shutil
+
+        shutil.copytree(ck, outside)
+        (ck.parent / "latest").write_text(json.dumps({"step": 2, "path": "../../elsewhere/step_00000002"}))
+    rc, err = _cli(capsys, "--out", str(tmp_path / "r"), "--resume", "--max-steps", "3", "--no-progress")
+    assert rc == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    want = {"drop_rng": "'rng'", "drop_numpy_rng": "rng.numpy", "optimizer_string": "'optimizer'",
+            "not_an_object": "JSON object", "drop_torch_rng": "rng/torch", "latest_outside": "outside the run folder"}
+    assert want[edit] in err, err

@@ -140,16 +140,26 @@ def _prune(root: Path, keep: int) -> None:
 
 
 def latest_checkpoint(run_dir: Path) -> Path | None:
-    """The newest complete checkpoint folder of a run, or None."""
+    """The newest complete checkpoint folder of a run, or None. A `latest` pointer that leads
+    outside RUN_DIR/checkpoints is refused (CheckpointError); an unreadable or stale one falls
+    back to scanning the complete checkpoints."""
     root = Path(run_dir) / "checkpoints"
     pointer = root / "latest"
     if pointer.is_file():
         try:
-            p = root / json.loads(pointer.read_text())["path"]
+            name = json.loads(pointer.read_text())["path"]
+        except (OSError, ValueError, KeyError, TypeError):
+            name = None  # fall back to scanning: the pointer is only a shortcut
+        if name is not None:
+            if not isinstance(name, str) or not name:
+                raise CheckpointError(f"{pointer}: 'path' must name a checkpoint folder, got {name!r}")
+            p = root / name
+            inside = p.resolve().parent == root.resolve() and Path(name).name == name
+            if not inside:
+                raise CheckpointError(f"{pointer}: points outside the run folder ({name}); refusing it "
+                                      f"(a pointer names a step_* folder beside it)")
             if (p / "state.json").is_file():
                 return p
-        except (OSError, ValueError, KeyError, TypeError):
-            pass  # fall back to scanning: the pointer is only a shortcut
     done = sorted(p for p in root.glob("step_*") if (p / "state.json").is_file())
     return done[-1] if done else None
 
@@ -195,7 +205,9 @@ def load_checkpoint(path: Path, *, weights_only: bool = False) -> Checkpoint:
             state_tensors = load_file(str(st))
         except (OSError, ValueError, SafetensorError) as exc:
             raise CheckpointError(f"{folder}: corrupt training state ({exc})") from None
-        if state.get("format") != FORMAT or int(state.get("step", -1)) != step:
+        if not isinstance(state, dict):
+            raise CheckpointError(f"{sj}: training state must be a JSON object")
+        if state.get("format") != FORMAT or state.get("step") != step:
             raise CheckpointError(f"{sj}: training state does not belong to {weights.name} (step mismatch)")
     return Checkpoint(Path(folder or weights), step, config, model_state, state, state_tensors)
 
@@ -220,45 +232,67 @@ def load_weights(model: torch.nn.Module, ck: Checkpoint) -> None:
 
 
 def restore_training_state(ck: Checkpoint, optimizer: torch.optim.Optimizer, scheduler=None) -> dict:
-    """Optimizer, scheduler and RNG state from `ck`; returns the data position."""
+    """Optimizer, scheduler and RNG state from `ck`; returns the data position. A state that is
+    incomplete or hand-edited (a missing RNG entry, a wrong type) is a CheckpointError naming the
+    file and the entry, never a traceback: resuming without it would not be exact."""
     if ck.state is None or ck.state_tensors is None:
         raise CheckpointError(f"{ck.path}: weights only; cannot resume training from it (use --init-from)")
+    sj, st = ck.path / "state.json", ck.path / "state.safetensors"
+    for key, kind in (("optimizer", (dict, type(None))), ("scheduler", (dict, type(None))), ("rng", dict),
+                      ("data_position", dict)):
+        if key not in ck.state:
+            raise CheckpointError(f"{sj}: no {key!r} entry; cannot resume exactly from this checkpoint")
+        if not isinstance(ck.state[key], kind):
+            raise CheckpointError(f"{sj}: {key!r} has the wrong type ({type(ck.state[key]).__name__})")
+    rng = ck.state["rng"]
+    for key in ("numpy", "python"):
+        if key not in rng:
+            raise CheckpointError(f"{sj}: no rng.{key} entry (RNG state); cannot resume exactly")
+    if "rng/torch" not in ck.state_tensors:
+        raise CheckpointError(f"{st}: no 'rng/torch' entry (RNG state); cannot resume exactly")
     opt = ck.state["optimizer"]
-    if opt is not None:
-        state = {}
-        for pid, entry in opt["state"].items():
-            s = dict(entry)
-            prefix = f"opt/{pid}/"
-            for name, t in ck.state_tensors.items():
-                if name.startswith(prefix):
-                    s[name[len(prefix):]] = t
-            state[int(pid)] = s
-        try:
+    try:
+        if opt is not None:
+            state = {}
+            for pid, entry in opt["state"].items():
+                s = dict(entry)
+                prefix = f"opt/{pid}/"
+                for name, t in ck.state_tensors.items():
+                    if name.startswith(prefix):
+                        s[name[len(prefix):]] = t
+                state[int(pid)] = s
             optimizer.load_state_dict({"state": state, "param_groups": opt["param_groups"]})
-        except (ValueError, KeyError, RuntimeError) as exc:
-            raise CheckpointError(f"{ck.path}: optimizer state does not match ({exc})") from None
-    if scheduler is not None and ck.state.get("scheduler"):
-        sd = scheduler.state_dict()
-        sd.update(ck.state["scheduler"])
-        scheduler.load_state_dict(sd)
-    torch.set_rng_state(ck.state_tensors["rng/torch"])
-    if "rng/cuda" in ck.state_tensors and torch.cuda.is_available():
-        torch.cuda.set_rng_state(ck.state_tensors["rng/cuda"])
-    rng = ck.state.get("rng", {})
-    if "numpy" in rng:
+    except (ValueError, KeyError, TypeError, AttributeError, RuntimeError) as exc:
+        raise CheckpointError(f"{sj}: optimizer state does not match ({type(exc).__name__}: {exc})") from None
+    try:
+        if scheduler is not None and ck.state.get("scheduler"):
+            sd = scheduler.state_dict()
+            sd.update(ck.state["scheduler"])
+            scheduler.load_state_dict(sd)
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise CheckpointError(f"{sj}: scheduler state is invalid ({type(exc).__name__}: {exc})") from None
+    try:
+        torch.set_rng_state(ck.state_tensors["rng/torch"])
+        if "rng/cuda" in ck.state_tensors and torch.cuda.is_available():
+            torch.cuda.set_rng_state(ck.state_tensors["rng/cuda"])
+    except (RuntimeError, TypeError) as exc:
+        raise CheckpointError(f"{st}: RNG state rng/torch is invalid ({exc})") from None
+    try:
         _set_np(rng["numpy"])
-    if "python" in rng:
         v, internal, gauss = rng["python"]
         random.setstate((v, tuple(internal), gauss))
-    return dict(ck.state.get("data_position", {}))
+    except (ValueError, KeyError, TypeError, AttributeError, OverflowError) as exc:
+        raise CheckpointError(f"{sj}: RNG state is invalid ({type(exc).__name__}: {exc})") from None
+    return dict(ck.state["data_position"])
 
 
 def _set_np(state: dict) -> None:
     bg = np.random.get_state(legacy=False)
-    if isinstance(state, dict) and state.get("bit_generator") == bg.get("bit_generator"):
-        inner = dict(state["state"])
-        inner["key"] = np.asarray(inner["key"], dtype=np.uint32)
-        np.random.set_state({**state, "state": inner})
+    if not isinstance(state, dict) or state.get("bit_generator") != bg.get("bit_generator"):
+        raise ValueError(f"rng.numpy is not a {bg.get('bit_generator')} state")
+    inner = dict(state["state"])
+    inner["key"] = np.asarray(inner["key"], dtype=np.uint32)
+    np.random.set_state({**state, "state": inner})
 
 
 def load_model(path: Path, device: str | torch.device = "cpu"):

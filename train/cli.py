@@ -1,7 +1,7 @@
 """`seamgpt train`: pretrain, resume or finetune the model.
 
     seamgpt train --config tiny --data procedural --out runs/tiny --max-steps 300      # CPU smoke run
-    seamgpt train --config tiny --data procedural --out runs/tiny --max-steps 600 --resume
+    seamgpt train --out runs/tiny --resume --max-steps 600        # the run's own config and data
     seamgpt train --config tiny --data OUT --out runs/ft --init-from runs/tiny          # finetune split
     torchrun --nproc-per-node 2 -m seamgpt train --config tiny --data procedural --out runs/ddp
 """
@@ -48,13 +48,26 @@ def build_config(args):
 
 def run_train(args) -> int:
     from seamgpt.cli import CLIError
-    from train.trainer import train
+    from train.trainer import read_run_record, resolve_device, train
 
     out = Path(args.out)
     if args.resume and args.init_from:
         raise CLIError("--resume and --init-from are exclusive")
-    if args.resume and (out / "config.json").is_file() and args.config is None:
-        args.config = str(out / "config.json")
+    if args.resume and args.overwrite:
+        raise CLIError("--resume and --overwrite are exclusive")
+    resolve_device(args.device)  # one clear line for a device this torch cannot serve, before any work
+    if args.resume:
+        # the run folder is the record: its config and data source, unless a flag names them (the
+        # trainer then refuses any run-shaping value that contradicts the checkpoint)
+        if args.config is None and (out / "config.json").is_file():
+            args.config = str(out / "config.json")
+        record = read_run_record(out)
+        if args.data is None:
+            if record is None and (out / "checkpoints").is_dir():
+                raise CLIError(f"{out}: no run.json records this run's data source (an older run); pass --data")
+            args.data = record["data"] if record else "procedural"
+    if args.data is None:
+        args.data = "procedural"
     if args.config is None:
         args.config = "tiny"
     cfg = build_config(args)
@@ -63,7 +76,7 @@ def run_train(args) -> int:
 
         torch.set_num_threads(args.threads)  # shared CPU boxes: fewer threads can be faster
     summary = train(cfg, args.data, out, resume=args.resume, init_from=args.init_from, device=args.device,
-                    progress=not args.no_progress)
+                    progress=not args.no_progress, overwrite=args.overwrite)
     if summary.get("world_size", 1) == 1 or int(__import__("os").environ.get("RANK", "0")) == 0:
         last = summary.get("last") or {}
         print(json.dumps({"out": str(out), "steps": summary["steps"], "loss": last.get("loss"),
@@ -76,9 +89,13 @@ def register(sub) -> None:
                        description=__doc__.splitlines()[0])
     p.add_argument("--config", default=None, help="tiny | small | paper | flat-* | FILE.json (default tiny, or "
                                                   "the run's config.json with --resume)")
-    p.add_argument("--data", default="procedural", help="OUT folder of the data engine, or 'procedural[:N]'")
+    p.add_argument("--data", default=None, help="OUT folder of the data engine, or 'procedural[:N]' (default "
+                                               "procedural; with --resume, the run's own)")
     p.add_argument("--out", required=True, help="run folder (checkpoints, metrics.jsonl, tb/)")
-    p.add_argument("--resume", action="store_true", help="continue from the run folder's latest checkpoint")
+    p.add_argument("--resume", action="store_true", help="continue from the run folder's latest checkpoint, with "
+                                                         "its recorded config and data")
+    p.add_argument("--overwrite", action="store_true", help="start again in a folder that holds a run (deletes "
+                                                            "its checkpoints, metrics and tb/)")
     p.add_argument("--init-from", default=None, metavar="CKPT", help="start from these weights (finetune)")
     p.add_argument("--split", default=None, help="training split (default pretrain; finetune with --init-from)")
     p.add_argument("--max-steps", type=int)

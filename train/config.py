@@ -43,6 +43,11 @@ class TrainConfig:
     mask_prob: float = 0.5  # probability that a sample gets part of its points masked
     mask_max: float = 0.2  # at most this fraction of points masked (replaced by copies of kept points)
     procedural_assets: int = 64  # size of the in-memory procedural data set (--data procedural)
+    # data stream (train/data.py BatchStream): shuffle within blocks of about this many samples;
+    # token_budget > 0 packs each micro-batch with up to batch_size samples while
+    # samples * longest window <= token_budget
+    shuffle_buffer: int = 256
+    token_budget: int = 0
 
     def __post_init__(self) -> None:
         self.betas = tuple(float(b) for b in self.betas)
@@ -55,6 +60,10 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.max_steps < 0 or self.warmup_steps < 0 or self.workers < 0 or self.eval_samples < 0:
             raise ValueError("TrainConfig: max_steps, warmup_steps, workers, eval_samples must be >= 0")
+        if self.shuffle_buffer < 1 or self.token_budget < 0:
+            raise ValueError("TrainConfig: shuffle_buffer must be >= 1 and token_budget >= 0")
+        if self.token_budget and self.token_budget < self.max_window:
+            raise ValueError(f"TrainConfig.token_budget {self.token_budget} must be 0 or >= max_window {self.max_window}")
         if self.max_window < 7:
             raise ValueError("TrainConfig.max_window must hold at least one segment (>= 7)")
         if len(self.betas) != 2 or not all(0 <= b < 1 for b in self.betas):

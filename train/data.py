@@ -1,4 +1,4 @@
-"""Training data: one split of the data engine's shards, or in-memory procedural meshes.
+"""Training data: one split of the data engine's shards, streamed, or in-memory procedural meshes.
 
     seamgpt train --config tiny --data procedural --out runs/tiny      # in-memory, no data engine
     seamgpt train --config small --data OUT --out runs/small           # OUT/index.duckdb + OUT/shards
@@ -6,18 +6,34 @@
 Shard layout read here (written by `seamgpt data build` / `seamgpt data index`):
     OUT/shards/*.parquet   asset_id string, tokens list<uint16>, n_tokens int, vertices list<float32>
                            (V*3, normalised frame), faces list<int32> (F*3), R float64
+    OUT/_done/*.json       completion markers: only marked shards count
     OUT/index.duckdb       table splits(asset_id, split), split in pretrain / finetune / val / test
 
-Every sample is rebuilt per (epoch, index): augmentation (scale, rotation about y) applied to the
-mesh and its seam segments together, re-normalised and re-tokenized; fresh points sampled every
-epoch; a random training window of at most `max_window` tokens starting on a segment boundary.
-The stream of samples is a pure function of (seed, step), so a resumed run sees exactly the
-batches the killed run would have seen, and each rank takes its own slice of every global batch.
+Streaming: `ShardSource` holds the split's membership only (which rows of which Parquet row
+groups; ~8 bytes per member) and reads samples a row group at a time. `BatchStream` splits the
+row groups disjointly over ranks and loader workers ("lanes"), shuffles within a bounded buffer,
+and makes every position a pure function of (seed, epoch), so a resumed run restarts at the
+checkpoint's saved data position exactly. Memory does not grow with the split.
+
+Every sample is rebuilt per (epoch, member): augmentation (scale, rotation about y) applied to
+the mesh and its seam segments together, re-normalised and re-tokenized; fresh points sampled
+every epoch; a random training window of at most `max_window` tokens starting on a segment
+boundary.
+
+Iterating a split's samples given a data folder (benchmarks, notebooks):
+
+    from train.data import SampleConfig, ShardSource, iter_samples
+    src = ShardSource("data_out", "pretrain")         # membership only: len(src) samples
+    for rec in src.iter_records(): ...                # Records in storage order, one row group held
+    cfg = SampleConfig(n_vertex_points=256, n_edge_points=256, max_window=384, augment=True)
+    for s in iter_samples(src, cfg):                  # training order: s["tokens"] (L,) int64 window,
+        ...                                           # s["points"] (N, 7) float32, s["asset_id"]
 """
 
 from __future__ import annotations
 
 import glob
+import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -100,22 +116,42 @@ class ProceduralSource:
         self.records = [r for r, splits in procedural_records(n_assets, seed) if split in splits]
         self.name = f"procedural[{split}]"
 
+        self.n_tokens = np.array([len(r.tokens) for r in self.records], np.int32)
+        self.fingerprint = hashlib.sha1(repr((n_assets, seed, split)).encode()).hexdigest()[:16]
+
     def __len__(self) -> int:
         return len(self.records)
 
     def __getitem__(self, i: int) -> Record:
         return self.records[i]
 
+    @property
+    def unit_sizes(self) -> np.ndarray:
+        return np.ones(len(self.records), np.int64)  # every record its own unit
+
+    def read_unit(self, u: int) -> list[Record]:
+        return [self.records[u]]
+
 
 class ShardSource:
-    """The rows of one split: asset ids from OUT/index.duckdb `splits`, joined with the shards.
+    """The members of one split, streamed from the shards by Parquet row group.
 
-    Columns are held as Arrow arrays (tokens stay uint16) and converted per sample."""
+    Only the membership is held: for every row group of the shards that has a member of the
+    split, its file and index and the members' row numbers in it, plus each member's stored
+    token count (for token-budget batching). That is about 8 bytes per member (16 MB at 2M
+    rows); samples are read a row group at a time. `read_unit(u)` returns row group u's members
+    as Records; `src[i]` is member i in storage order (file, row), through a one-row-group cache,
+    so a sequential pass reads every row group once.
+
+    Shards that count: those with a completion marker OUT/_done/shard-*.json when OUT/_done
+    exists (as `seamgpt data index` decides), else every OUT/shards/*.parquet."""
 
     COLUMNS = ("asset_id", "tokens", "vertices", "faces", "R")
 
     def __init__(self, root: Path, split: str) -> None:
         import duckdb
+        import pyarrow as pa
+        import pyarrow.parquet as pq
 
         root = Path(root)
         index = root / "index.duckdb"
@@ -123,67 +159,133 @@ class ShardSource:
             raise ValueError(f"{root}: no index.duckdb here (run `seamgpt data index`, or use --data procedural)")
         if split not in SPLITS:
             raise ValueError(f"unknown split {split!r} (one of {', '.join(SPLITS)})")
-        # the index's `samples` view names the shards that count (absolute paths); an index
-        # without it (older builds, hand-made folders) falls back to every shard file
         shards = sorted(glob.glob(str(root / "shards" / "*.parquet")))
-        files = ", ".join("'" + s.replace("'", "''") + "'" for s in shards)
-        cols = ", ".join(f"s.{c}" for c in self.COLUMNS)
-        where = "JOIN splits AS p ON s.asset_id = p.asset_id WHERE p.split = ? ORDER BY s.asset_id"
+        if (root / "_done").is_dir():
+            done = {p.stem for p in (root / "_done").glob("shard-*.json")}
+            shards = [s for s in shards if Path(s).stem in done]
+        if not shards:
+            raise ValueError(f"{root / 'shards'}: no finished *.parquet shards")
+        self.root, self.split, self.name = root, split, f"{root}[{split}]"
+        self.files = [str(Path(s).resolve()) for s in shards]
+        files_sql = ", ".join("'" + s.replace("'", "''") + "'" for s in self.files)
         try:
             con = duckdb.connect(str(index), read_only=True)
         except duckdb.Error as exc:
             raise ValueError(f"{index}: cannot open ({exc})".replace("\n", " ")) from None
         try:
-            if "samples" in {r[0] for r in con.execute("SHOW TABLES").fetchall()}:  # tables and views
-                try:
-                    rel = con.sql(f"SELECT {cols} FROM samples AS s {where}", params=[split])
-                    table = rel.to_arrow_table() if hasattr(rel, "to_arrow_table") else rel.arrow()
-                except duckdb.Error:
-                    table = None  # e.g. the view's shard paths moved with the folder
-            else:
-                table = None
-            if table is None:
-                if not shards:
-                    raise ValueError(f"{root / 'shards'}: no *.parquet shards")
-                rel = con.sql(f"SELECT {cols} FROM read_parquet([{files}]) AS s {where}", params=[split])
-                # duckdb 2 names it to_arrow_table; 1.x has arrow()
-                table = rel.to_arrow_table() if hasattr(rel, "to_arrow_table") else rel.arrow()
+            # one pass over the asset_id and n_tokens columns; a bounded hash join (it spills
+            # rather than grow past the limit), results as numpy arrays, never Python rows
+            con.execute("SET memory_limit = '192MB'")
+            con.execute("SET threads = 1")
+            con.execute("SET preserve_insertion_order = false")
+            con.register("_seamgpt_files", pa.table({"fidx": pa.array(range(len(self.files)), pa.int32()),
+                                                     "fname": pa.array(self.files, pa.string())}))
+            res = con.execute(
+                f"SELECT f.fidx, s.file_row_number::BIGINT AS row, s.n_tokens::INTEGER AS n_tokens "
+                f"FROM read_parquet([{files_sql}], filename = true, file_row_number = true) AS s "
+                f"JOIN _seamgpt_files AS f ON s.filename = f.fname "
+                f"SEMI JOIN (SELECT asset_id FROM splits WHERE split = ?) AS p ON s.asset_id = p.asset_id "
+                f"ORDER BY f.fidx, row", [split]).fetchnumpy()
         except duckdb.Error as exc:
             raise ValueError(f"{index}: cannot read split {split!r} ({exc})".replace("\n", " ")) from None
         finally:
             con.close()
-        self.name = f"{root}[{split}]"
-        # flatten each list column once into (values, offsets) numpy arrays: per-sample access is
-        # then plain slicing (Arrow scalar access costs ~10 ms per row on a busy machine) and the
-        # source pickles cheaply into DataLoader workers
-        self.asset_ids = table.column("asset_id").to_pylist()
-        self.r = table.column("R").to_numpy().astype(np.float64)
-        self._lists = {}
-        for c in ("tokens", "vertices", "faces"):
-            arr = table.column(c).combine_chunks()
-            self._lists[c] = (arr.values.to_numpy(zero_copy_only=False), arr.offsets.to_numpy().astype(np.int64))
+        fidx = np.asarray(res["fidx"], np.int32)
+        row = np.asarray(res["row"], np.int64)
+        self.n_tokens = np.asarray(res["n_tokens"], np.int32)  # (M,) stored token count per member
+        del res
+        # file row number -> (row group, row within it), from each file's footer
+        unit_file, unit_rg, unit_start, members = [], [], [0], []
+        for f in np.unique(fidx):
+            path = self.files[f]
+            try:
+                meta = pq.read_metadata(path)
+            except (OSError, pa.ArrowException) as exc:
+                raise ValueError(f"{path}: unreadable shard ({exc})") from None
+            bounds = np.cumsum([0] + [meta.row_group(g).num_rows for g in range(meta.num_row_groups)])
+            lo, hi = np.searchsorted(fidx, [f, f + 1])
+            rows = row[lo:hi]
+            if len(rows) and rows[-1] >= bounds[-1]:
+                raise ValueError(f"{path}: shard has {bounds[-1]} rows but the index names row {rows[-1]} "
+                                 f"(shard replaced after indexing? re-run `seamgpt data index`)")
+            rg = np.searchsorted(bounds, rows, side="right") - 1
+            for g in np.unique(rg):
+                sel = rows[rg == g] - bounds[g]
+                unit_file.append(f)
+                unit_rg.append(g)
+                members.append(sel.astype(np.int32))
+                unit_start.append(unit_start[-1] + len(sel))
+        self.unit_file = np.asarray(unit_file, np.int32)  # (G,) file index of row group u
+        self.unit_rg = np.asarray(unit_rg, np.int32)  # (G,) row group index within that file
+        self.unit_start = np.asarray(unit_start, np.int64)  # (G+1,) member prefix of each row group
+        self.members = np.concatenate(members) if members else np.zeros(0, np.int32)  # (M,) row in its group
+        h = hashlib.sha1()
+        for a in (self.unit_file, self.unit_rg, self.unit_start, self.members):
+            h.update(a.tobytes())
+        h.update("\n".join(Path(f).name for f in self.files).encode())
+        self.fingerprint = h.hexdigest()[:16]
+        self._cache: tuple[int, list] | None = None
 
     def __len__(self) -> int:
-        return len(self.asset_ids)
+        return int(self.unit_start[-1])
 
-    def _row(self, c: str, i: int) -> np.ndarray:
-        values, off = self._lists[c]
-        return values[off[i] : off[i + 1]]
+    @property
+    def unit_sizes(self) -> np.ndarray:
+        return np.diff(self.unit_start)
+
+    def read_unit(self, u: int) -> list[Record]:
+        """Records of row group u's members, in row order. Never holds more than this group."""
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        path = self.files[int(self.unit_file[u])]
+        rows = self.members[self.unit_start[u] : self.unit_start[u + 1]]
+        try:
+            table = pq.ParquetFile(path).read_row_group(int(self.unit_rg[u]), columns=list(self.COLUMNS))
+            table = table.take(pa.array(rows))
+        except (OSError, pa.ArrowException) as exc:
+            raise ValueError(f"{path}: cannot read row group {int(self.unit_rg[u])} ({exc})") from None
+        cols = {}
+        for c in ("tokens", "vertices", "faces"):
+            arr = table.column(c).combine_chunks()
+            cols[c] = (arr.values.to_numpy(zero_copy_only=False), arr.offsets.to_numpy().astype(np.int64))
+        ids = table.column("asset_id").to_pylist()
+        rs = table.column("R").to_numpy()
+        out = []
+        for i, aid in enumerate(ids):
+            def col(c):
+                values, off = cols[c]
+                return values[off[i] : off[i + 1]]
+            out.append(_checked_record(f"{Path(path).name} asset {aid}", aid, col("tokens"), col("vertices"),
+                                       col("faces"), float(rs[i])))
+        return out
 
     def __getitem__(self, i: int) -> Record:
-        aid = self.asset_ids[i]
-        tokens = self._row("tokens", i).astype(np.int64)
-        v = self._row("vertices", i).astype(np.float32)
-        f = self._row("faces", i).astype(np.int64)
-        where = f"{self.name} asset {aid}"
-        if len(v) % 3 or len(f) % 3 or len(f) == 0:
-            raise ValueError(f"{where}: vertices/faces are not flattened (V*3)/(F*3) arrays")
-        v, f = v.reshape(-1, 3), f.reshape(-1, 3)
-        if not np.all(np.isfinite(v)):
-            raise ValueError(f"{where}: non-finite vertices")
-        if f.min() < 0 or f.max() >= len(v):
-            raise ValueError(f"{where}: face index out of range")
-        return Record(aid, tokens, v, f, float(self.r[i]))
+        if not 0 <= i < len(self):
+            raise IndexError(i)
+        u = int(np.searchsorted(self.unit_start, i, side="right") - 1)
+        if self._cache is None or self._cache[0] != u:
+            self._cache = (u, self.read_unit(u))
+        return self._cache[1][i - int(self.unit_start[u])]
+
+    def iter_records(self):
+        """Every member once, in storage order, one row group in memory at a time."""
+        for u in range(len(self.unit_start) - 1):
+            yield from self.read_unit(u)
+
+
+def _checked_record(where: str, aid: str, tokens, v, f, r: float) -> Record:
+    tokens, v, f = tokens.astype(np.int64), v.astype(np.float32), f.astype(np.int64)
+    if len(v) % 3 or len(f) % 3 or len(f) == 0:
+        raise ValueError(f"{where}: vertices/faces are not flattened (V*3)/(F*3) arrays")
+    v, f = v.reshape(-1, 3), f.reshape(-1, 3)
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{where}: non-finite vertices")
+    if f.min() < 0 or f.max() >= len(v):
+        raise ValueError(f"{where}: face index out of range")
+    if len(tokens) < 2:
+        raise ValueError(f"{where}: token sequence shorter than BOS, EOS")
+    return Record(aid, tokens, v, f, r)
 
 
 def open_source(data: str, split: str, *, procedural_assets: int = 64, seed: int = 0):
@@ -276,44 +378,219 @@ def collate(samples: list[dict]) -> dict:
 class BatchStream(torch.utils.data.Dataset):
     """Map-style dataset whose item s is this rank's micro-batches of optimizer step s.
 
-    Global sample k of the stream is record perm_e[k mod n] of epoch e = k // n, the permutation a
-    function of (seed, e). Step s, micro-batch m, rank r, slot j take k = ((s*A + m)*W + r)*B + j.
-    DataLoader workers each load whole steps, so they shard the work without overlap."""
+    Lanes: the source's units (Parquet row groups; one record each for in-memory sources) are
+    split once, disjointly and balanced by member count, into world * max(1, workers) lanes;
+    rank r owns lanes r*W .. r*W+W-1 and step s of rank r reads lane r*W + s % W only. Under a
+    DataLoader with W workers the step -> worker dealing is round-robin, so each worker reads
+    one lane: row groups are disjoint across ranks and workers, and the number of workers shapes
+    the order (the run records it; resume keeps it).
+
+    Order within a lane: epoch e visits the lane's units in a permutation of (seed, e, lane);
+    consecutive units are grouped into blocks of about `shuffle_buffer` members, and a block's
+    members are permuted by (seed, e, lane, block). Only the current block of a lane is held in
+    memory (the bounded shuffle buffer). Every position is a pure function of (seed, epoch) and
+    the split's membership: a lane's consumed-sample count locates its (epoch, block, offset), so
+    a resumed run restarts exactly where the saved position says.
+
+    Micro-batches: `batch_size` samples, or with `token_budget` > 0 as many consecutive samples
+    (at most batch_size) as keep count * longest window <= token_budget (windows measured by the
+    stored token counts, min(n_tokens, max_window): an upper bound of the augmented windows)."""
 
     def __init__(self, source, cfg: SampleConfig, *, batch_size: int, grad_accum: int,
-                 rank: int = 0, world: int = 1) -> None:
+                 rank: int = 0, world: int = 1, workers: int = 0, shuffle_buffer: int = 256,
+                 token_budget: int = 0) -> None:
         if len(source) == 0:
             raise ValueError(f"{source.name}: the split is empty")
+        if shuffle_buffer < 1 or token_budget < 0:
+            raise ValueError("BatchStream: shuffle_buffer >= 1 and token_budget >= 0")
         self.source, self.cfg = source, cfg
         self.bs, self.accum, self.rank, self.world = batch_size, grad_accum, rank, world
-        self._perm_cache: dict[int, np.ndarray] = {}
+        self.per_rank = max(1, workers)
+        self.n_lanes = world * self.per_rank
+        self.buffer, self.budget = int(shuffle_buffer), int(token_budget)
+        sizes = np.asarray(source.unit_sizes, np.int64)
+        if len(sizes) < self.n_lanes:
+            raise ValueError(f"{source.name}: {len(sizes)} row groups cannot feed {self.n_lanes} loader lanes "
+                             f"(ranks x max(1, workers)); use fewer --workers or smaller row groups")
+        self._sizes = sizes
+        self._unit_start = np.concatenate([[0], np.cumsum(sizes)])
+        # balanced, disjoint, fixed for the run: units in a seeded order, each to the emptiest lane
+        load = np.zeros(self.n_lanes, np.int64)
+        lane_of = np.empty(len(sizes), np.int64)
+        for u in np.random.default_rng([cfg.seed, 17]).permutation(len(sizes)):
+            lane = int(np.argmin(load))
+            lane_of[u], load[lane] = lane, load[lane] + sizes[u]
+        self.lane_units = [np.flatnonzero(lane_of == lane) for lane in range(self.n_lanes)]
+        self.lane_len = load  # (n_lanes,) members per lane epoch
+        self._base_step = 0
+        self._base = np.zeros(self.n_lanes, np.int64)  # lane positions at _base_step
+        self._layout: dict[int, tuple] = {}  # lane -> (epoch, unit order, member prefix)
+        self._gid_cache: dict[int, tuple] = {}  # lane -> (epoch, block key, first offset, gids, units)
+        self._block: dict[int, tuple] = {}  # lane -> (epoch, block key, first offset, gids, records)
+        self._bounds: dict[int, list[int]] = {}  # token budget: lane -> lane-step start positions
 
-    def _perm(self, epoch: int) -> np.ndarray:
-        if epoch not in self._perm_cache:
-            self._perm_cache = {epoch: np.random.default_rng([self.cfg.seed, epoch, 3]).permutation(len(self.source))}
-        return self._perm_cache[epoch]
+    # ---------------------------------------------------------------------------- positions
+
+    def _lane(self, step: int) -> int:
+        return self.rank * self.per_rank + step % self.per_rank
+
+    def _lane_steps(self, lane: int, a: int, b: int) -> int:
+        """How many steps in [a, b) read `lane` (lane w of its rank reads steps s = w mod W)."""
+        w, W = lane % self.per_rank, self.per_rank
+
+        def upto(x: int) -> int:
+            return max(0, (x - w + W - 1) // W)
+
+        return upto(b) - upto(a)
+
+    def _epoch_layout(self, lane: int, epoch: int) -> tuple[np.ndarray, np.ndarray]:
+        got = self._layout.get(lane)
+        if got is None or got[0] != epoch:
+            units = self.lane_units[lane]
+            order = units[np.random.default_rng([self.cfg.seed, epoch, lane, 3]).permutation(len(units))]
+            got = (epoch, order, np.concatenate([[0], np.cumsum(self._sizes[order])]))
+            self._layout[lane] = got
+        return got[1], got[2]
+
+    def _block_of(self, lane: int, epoch: int, offset: int) -> tuple:
+        """(key, first offset, global member ids in shuffled order) of the block holding `offset`."""
+        got = self._gid_cache.get(lane)
+        if got is not None and got[0] == epoch and got[2] <= offset < got[2] + len(got[3]):
+            return got[1:]
+        order, cum = self._epoch_layout(lane, epoch)
+        keys = cum[:-1] // self.buffer  # block of each unit: where its first member falls
+        i = int(np.searchsorted(cum, offset, side="right") - 1)
+        key = keys[i]
+        lo, hi = np.searchsorted(keys, [key, key + 1])
+        gids = np.concatenate([np.arange(self._unit_start[u], self._unit_start[u + 1]) for u in order[lo:hi]])
+        perm = np.random.default_rng([self.cfg.seed, epoch, lane, int(key), 13]).permutation(len(gids))
+        got = (epoch, int(key), int(cum[lo]), gids[perm], (int(lo), int(hi)))
+        self._gid_cache[lane] = got
+        return got[1:]
+
+    def gids(self, lane: int, start: int, n: int) -> list[tuple[int, int]]:
+        """(epoch, global member id) of lane positions start .. start+n-1 (metadata only)."""
+        out = []
+        for p in range(start, start + n):
+            e, k = divmod(p, int(self.lane_len[lane]))
+            _, first, gids, _ = self._block_of(lane, e, k)
+            out.append((e, int(gids[k - first])))
+        return out
+
+    def _records(self, lane: int, start: int, n: int) -> list[tuple[int, int, Record]]:
+        out = []
+        for p in range(start, start + n):
+            e, k = divmod(p, int(self.lane_len[lane]))
+            blk = self._block.get(lane)
+            if blk is None or blk[0] != e or not (blk[2] <= k < blk[2] + len(blk[3])):
+                key, first, gids, (lo, hi) = self._block_of(lane, e, k)
+                order, _ = self._epoch_layout(lane, e)
+                recs = {}
+                for u in order[lo:hi]:  # read the block's row groups; keep only this block
+                    for j, rec in enumerate(self.source.read_unit(int(u))):
+                        recs[int(self._unit_start[u]) + j] = rec
+                blk = (e, key, first, gids, [recs[int(g)] for g in gids])
+                self._block[lane] = blk
+            out.append((e, int(blk[3][k - blk[2]]), blk[4][k - blk[2]]))
+        return out
+
+    def _micro_sizes(self, lane: int, start: int) -> list[int]:
+        """Samples per micro-batch of the lane-step that starts at lane position `start`."""
+        if not self.budget:
+            return [self.bs] * self.accum
+        sizes, p = [], start
+        cap = self.cfg.max_window
+        for _ in range(self.accum):
+            n, longest = 0, 0
+            while n < self.bs:
+                e, g = self.gids(lane, p + n, 1)[0]
+                cost = min(int(self.source.n_tokens[g]), cap)
+                if n and (n + 1) * max(longest, cost) > self.budget:
+                    break
+                n, longest = n + 1, max(longest, cost)
+            sizes.append(n)
+            p += n
+        return sizes
+
+    def _lane_pos(self, lane: int, step: int) -> int:
+        """Lane position before `step`: where the lane's next samples start."""
+        if step < self._base_step:
+            raise ValueError(f"step {step} is before the restored position (step {self._base_step})")
+        j = self._lane_steps(lane, self._base_step, step)  # lane-steps done since the base
+        if not self.budget:
+            return int(self._base[lane]) + j * self.bs * self.accum
+        bounds = self._bounds.setdefault(lane, [int(self._base[lane])])
+        while len(bounds) <= j:
+            bounds.append(bounds[-1] + sum(self._micro_sizes(lane, bounds[-1])))
+        return bounds[j]
+
+    _SHAPE = ("fingerprint", "n_samples", "world", "lanes_per_rank", "shuffle_buffer", "token_budget")
+
+    def _shape(self) -> dict:
+        return {"fingerprint": self.source.fingerprint, "n_samples": int(len(self.source)), "world": self.world,
+                "lanes_per_rank": self.per_rank, "shuffle_buffer": self.buffer, "token_budget": self.budget}
 
     def position(self, step: int) -> dict:
-        """Data position before optimizer step `step` (saved in checkpoints)."""
-        k = step * self.accum * self.world * self.bs
-        return {"samples_seen": int(k), "epoch": int(k // len(self.source)), "step": int(step)}
+        """Data position before optimizer step `step` (saved in checkpoints; `restore` takes it)."""
+        lanes = []
+        for lane in range(self.n_lanes):
+            p = self._lane_pos(lane, step)
+            lanes.append([int(p), int(p // self.lane_len[lane]), int(p % self.lane_len[lane])])  # samples, epoch, offset
+        return {"step": int(step), "samples_seen": int(sum(x[0] for x in lanes)),
+                "epoch": int(min(x[1] for x in lanes)), "lanes": lanes, "source": self.source.name, **self._shape()}
+
+    def restore(self, pos: dict) -> int:
+        """Continue from a saved position; returns its step. A position of another stream (other
+        data, split, lanes or batching) is refused, naming the field that differs."""
+        if not isinstance(pos, dict) or not pos:
+            raise ValueError("no data position saved")
+        for key, mine in self._shape().items():
+            if key not in pos:
+                raise ValueError(f"data position has no {key!r}")
+            if pos[key] != mine:
+                raise ValueError(f"data position is over {pos.get('source', '?')} with {key}={pos[key]!r}; "
+                                 f"this run reads {self.source.name} with {key}={mine!r}")
+        lanes, step = pos.get("lanes"), pos.get("step")
+        if (not isinstance(step, int) or step < 0 or not isinstance(lanes, list) or len(lanes) != self.n_lanes
+                or not all(isinstance(x, list) and x and isinstance(x[0], int) and x[0] >= 0 for x in lanes)):
+            raise ValueError(f"data position is malformed (step {step!r}, lanes {str(lanes)[:60]}; "
+                             f"expected {self.n_lanes} lanes)")
+        self._base_step = step
+        self._base = np.array([x[0] for x in lanes], np.int64)
+        self._bounds = {}
+        return step
+
+    # ------------------------------------------------------------------------------- items
 
     def __len__(self) -> int:
         return 2**62  # unbounded: the sampler picks the steps
 
-    def sample_ids(self, step: int) -> list[int]:
-        """Stream positions k of this rank's samples of `step`, micro-batch by micro-batch."""
-        return [((step * self.accum + m) * self.world + self.rank) * self.bs + j
-                for m in range(self.accum) for j in range(self.bs)]
+    def samples(self, step: int) -> list[list[tuple[int, int, Record]]]:
+        """(epoch, member id, record) of this rank's samples of `step`, micro-batch by micro-batch."""
+        lane = self._lane(step)
+        start = self._lane_pos(lane, step)
+        out = []
+        for n in self._micro_sizes(lane, start):
+            out.append(self._records(lane, start, n))
+            start += n
+        return out
 
     def __getitem__(self, step: int) -> list[dict]:
-        n = len(self.source)
-        samples = []
-        for k in self.sample_ids(step):
-            epoch = k // n
-            idx = int(self._perm(epoch)[k % n])
-            samples.append(make_sample(self.source[idx], self.cfg, epoch, idx))
-        return [collate(samples[m * self.bs : (m + 1) * self.bs]) for m in range(self.accum)]
+        return [collate([make_sample(rec, self.cfg, e, g) for e, g, rec in micro]) for micro in self.samples(step)]
+
+
+def iter_samples(source, cfg: SampleConfig, *, shuffle_buffer: int = 256, rank: int = 0, world: int = 1,
+                 steps: int | None = None):
+    """Training samples of one rank in stream order (one lane, batch 1): dicts of `make_sample`,
+    plus "asset_id". For benchmarks: `iter_samples(ShardSource(OUT, "pretrain"), cfg)`."""
+    stream = BatchStream(source, cfg, batch_size=1, grad_accum=1, rank=rank, world=world,
+                         shuffle_buffer=shuffle_buffer)
+    step = 0
+    while steps is None or step < steps:
+        for micro in stream.samples(step):
+            for e, g, rec in micro:
+                yield {**make_sample(rec, cfg, e, g), "asset_id": rec.asset_id}
+        step += 1
 
 
 def eval_batches(source, cfg: SampleConfig, *, n_samples: int, batch_size: int, rank: int = 0,

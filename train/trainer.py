@@ -5,15 +5,24 @@
     seamgpt train --config tiny --data procedural --out runs/ft --init-from runs/tiny --max-steps 100
     torchrun --nproc-per-node 2 -m seamgpt train --config tiny --data procedural --out runs/ddp --max-steps 50
 
-Writes RUN_DIR/config.json, RUN_DIR/metrics.jsonl (one object per logged step: step, loss, ce, kl,
-lr, grad_norm, tokens_per_s; val_loss when evaluated), TensorBoard events under RUN_DIR/tb and
-checkpoints under RUN_DIR/checkpoints (see train/checkpoint.py).
+Writes RUN_DIR/config.json (the run config: every option that shapes training),
+RUN_DIR/run.json (the data source, --init-from, world size), RUN_DIR/metrics.jsonl (one object
+per logged step: step, loss, ce, kl, lr, grad_norm, tokens_per_s; val_loss when evaluated),
+TensorBoard events under RUN_DIR/tb and checkpoints under RUN_DIR/checkpoints (see
+train/checkpoint.py; each holds the data position, which a resume restores). A folder that
+already holds a run is refused unless resumed (`resume=True`) or `overwrite=True`; a resume
+refuses a data source or a run-shaping option that contradicts the run's record.
+
+Test hook: SEAMGPT_TRAIN_KILL_AFTER_STEP=N makes the process SIGKILL itself right after step N
+(after its log line and any checkpoint), a kill at a known step for the kill-and-resume test.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
+import signal
 import sys
 import time
 from contextlib import nullcontext
@@ -58,6 +67,80 @@ def token_loss(logits: torch.Tensor, targets: torch.Tensor) -> tuple[torch.Tenso
     return ce / max(n, 1), n
 
 
+# options that may change on --resume: they decide what is logged, evaluated and kept, not the
+# weights (every other TrainConfig field, the model, the data and the world size shape the run)
+RESUME_MUTABLE = ("max_steps", "eval_every", "eval_samples", "log_every", "ckpt_every", "keep_checkpoints")
+
+_RUN_FILES = ("config.json", "run.json", "metrics.jsonl", "checkpoints", "tb", "ddp_check.json")
+
+
+def resolve_device(device: str | None, local_rank: int = 0) -> torch.device:
+    """The torch device to train on; a CUDA request that this torch cannot serve is one clear error."""
+    if device is None:
+        return torch.device(f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, ValueError):
+        raise ValueError(f"--device {device!r}: not a torch device (cpu, cuda, cuda:N)") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        if torch.version.cuda is None:
+            raise ValueError(f"--device {device}: this torch ({torch.__version__}) is a CPU-only build; install a "
+                             f"CUDA build of torch (README, 'Training on a GPU') or use --device cpu")
+        raise ValueError(f"--device {device}: torch {torch.__version__} has CUDA {torch.version.cuda} but sees no "
+                         f"GPU (driver, CUDA_VISIBLE_DEVICES)")
+    if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():
+        raise ValueError(f"--device {device}: only {torch.cuda.device_count()} CUDA device(s) visible")
+    return dev
+
+
+def existing_run(out: Path) -> list[str]:
+    """The run files already in `out` (empty for a new or empty folder)."""
+    return [n for n in _RUN_FILES if (out / n).exists()]
+
+
+def check_out_folder(out: Path, *, resume: bool, overwrite: bool) -> None:
+    if resume and overwrite:
+        raise ValueError("--resume and --overwrite are exclusive")
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out}: exists and is not a folder")
+    found = existing_run(out)
+    if found and not resume and not overwrite:
+        raise ValueError(f"{out}: already holds a run ({', '.join(found)}); continue it with --resume, or start "
+                         f"again with --overwrite (deletes its checkpoints, metrics and tb/)")
+
+
+def read_run_record(out: Path) -> dict | None:
+    """RUN_DIR/run.json ({"data", "init_from", "world_size"}), None when absent; clear error when unreadable."""
+    path = Path(out) / "run.json"
+    if not path.is_file():
+        return None
+    try:
+        rec = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: unreadable run record ({exc})") from None
+    if not isinstance(rec, dict) or not isinstance(rec.get("data"), str):
+        raise ValueError(f"{path}: run record must be a JSON object with a 'data' string")
+    return rec
+
+
+def data_key(data: str) -> str:
+    """A data source as compared on resume: procedural[:N] as written, folders by absolute path."""
+    return data if data == "procedural" or data.startswith("procedural:") else str(Path(data).resolve())
+
+
+def _contradictions(saved: dict, cfg: RunConfig) -> list[str]:
+    """Run-shaping train options where `cfg` differs from a checkpoint's saved config."""
+    from dataclasses import asdict
+
+    from train.config import TrainConfig
+
+    mine = cfg.to_dict()["train"]
+    defaults = json.loads(json.dumps(asdict(TrainConfig())))  # tuples as lists, as saved
+    theirs = {**defaults, **saved.get("train", {})}  # fields added since the run was saved: defaults
+    return [f"train.{k}={mine[k]!r} (the run has {theirs[k]!r})" for k in mine
+            if k not in RESUME_MUTABLE and mine[k] != theirs.get(k)]
+
+
 def _step_seed(seed: int, step: int, rank: int) -> int:
     # the KL noise of step s is a function of (seed, s, rank): resumed runs draw the same noise
     return int(np.random.default_rng([seed, step, rank, 5]).integers(0, 2**62))
@@ -79,21 +162,29 @@ def evaluate(model, batches, device, amp) -> tuple[float, int]:
 
 
 def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_from: str | None = None,
-          device: str | None = None, progress: bool = True, stop_after: int | None = None) -> dict:
+          device: str | None = None, progress: bool = True, stop_after: int | None = None,
+          overwrite: bool = False) -> dict:
     """Train per `cfg`; returns a summary. `stop_after` ends the process's loop early (tests use it
     to simulate a kill right after a checkpoint) without changing anything else."""
     t = cfg.train
     rank, world, local = _dist_env()
-    if device is None:
-        device = f"cuda:{local}" if torch.cuda.is_available() else "cpu"
-    device = torch.device(device)
+    device = resolve_device(device, local)
+    out = Path(out)
+    check_out_folder(out, resume=resume, overwrite=overwrite)
+    run_rec = read_run_record(out) if resume else None
+    if run_rec is not None and data_key(run_rec["data"]) != data_key(data):
+        raise ValueError(f"{out}: --data {data} contradicts the run's data source {run_rec['data']} "
+                         f"({out / 'run.json'}); drop --data to resume on the run's own data")
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+        dist.barrier()  # every rank has checked the folder before rank 0 writes into it
     if device.type == "cuda":
         torch.cuda.set_device(device)
-    out = Path(out)
     main = rank == 0
     if main:
+        if overwrite:
+            for name in existing_run(out):
+                (shutil.rmtree if (out / name).is_dir() else os.remove)(out / name)
         out.mkdir(parents=True, exist_ok=True)
 
     torch.manual_seed(t.seed)  # identical initial weights on every rank
@@ -101,29 +192,44 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
     optimizer = torch.optim.Adam(model.parameters(), lr=t.lr, betas=t.betas, weight_decay=0.0)
     warmup = max(1, t.warmup_steps)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: min(1.0, (s + 1) / warmup))
+
+    train_src = open_source(data, t.split, procedural_assets=t.procedural_assets, seed=t.seed)
+    stream = BatchStream(train_src, sample_config(cfg, augment=True), batch_size=t.batch_size,
+                         grad_accum=t.grad_accum, rank=rank, world=world, workers=t.workers,
+                         shuffle_buffer=t.shuffle_buffer, token_budget=t.token_budget)
     start = 0
-    if resume and latest_checkpoint(out) is None and main:
+    ck_path = latest_checkpoint(out) if resume else None
+    if resume and ck_path is None and main:
         print(f"seamgpt train: no checkpoint in {out}; starting from step 0", file=sys.stderr)
-    if resume and latest_checkpoint(out) is not None:
-        ck = load_checkpoint(latest_checkpoint(out))
-        if ck.config["model"] != cfg.model.to_dict():
+    if ck_path is not None:
+        ck = load_checkpoint(ck_path)
+        if ck.config.get("model") != cfg.model.to_dict():
             raise CheckpointError(f"{ck.path}: model config differs from --config; resume with the run's config.json")
+        bad = _contradictions(ck.config, cfg)
+        if bad:
+            raise CheckpointError(f"{ck.path}: resume contradicts the run: {'; '.join(bad)}; drop those options "
+                                  f"(only {', '.join(RESUME_MUTABLE)} may change) or start a new run")
         load_weights(model, ck)
-        restore_training_state(ck, optimizer, scheduler)
-        start = ck.step
+        position = restore_training_state(ck, optimizer, scheduler)
+        try:
+            start = stream.restore(position)
+        except ValueError as exc:
+            raise CheckpointError(f"{ck.path / 'state.json'}: {exc}") from None
+        if start != ck.step:
+            raise CheckpointError(f"{ck.path / 'state.json'}: data position is at step {start}, the checkpoint "
+                                  f"at step {ck.step}")
     elif init_from:
         ck = load_checkpoint(Path(init_from), weights_only=True)
         load_weights(model, ck)  # finetuning: weights only, a fresh optimizer and schedule
     if main:
         (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1))
+        run = {"data": data_key(data), "init_from": (run_rec or {}).get("init_from", init_from), "world_size": world}
+        (out / "run.json").write_text(json.dumps(run, indent=1))
 
     amp = torch.autocast("cuda", dtype=torch.bfloat16) if device.type == "cuda" else nullcontext()
     ddp = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None) \
         if world > 1 else model
 
-    train_src = open_source(data, t.split, procedural_assets=t.procedural_assets, seed=t.seed)
-    stream = BatchStream(train_src, sample_config(cfg, augment=True), batch_size=t.batch_size,
-                         grad_accum=t.grad_accum, rank=rank, world=world)
     val_src = open_source(data, t.val_split, procedural_assets=t.procedural_assets, seed=t.seed) if t.eval_samples else None
     val_cfg = sample_config(cfg, augment=False)
     loader = iter(torch.utils.data.DataLoader(stream, batch_size=None, sampler=range(start, t.max_steps),
@@ -146,6 +252,8 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
     from tqdm import tqdm
 
     bar = tqdm(total=t.max_steps, initial=start, disable=not (main and progress), desc="train", dynamic_ncols=True)
+    kill_after = os.environ.get("SEAMGPT_TRAIN_KILL_AFTER_STEP")
+    kill_after = int(kill_after) if kill_after else None
     last_val, t0, tokens_since, record = None, time.perf_counter(), 0, {}
     model.train()
     for step in range(start, t.max_steps):
@@ -202,6 +310,8 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
                             scheduler=scheduler, data_position=stream.position(done), keep=t.keep_checkpoints)
         if world > 1 and done % t.ckpt_every == 0:
             dist.barrier()
+        if kill_after is not None and done == kill_after:
+            os.kill(os.getpid(), signal.SIGKILL)  # test hook: a real kill, at a known step
         if stop_after is not None and done >= stop_after:
             break
     bar.close()
