@@ -76,7 +76,7 @@ def run_train(args) -> int:
 
         torch.set_num_threads(args.threads)  # shared CPU boxes: fewer threads can be faster
     summary = train(cfg, args.data, out, resume=args.resume, init_from=args.init_from, device=args.device,
-                    progress=not args.no_progress, overwrite=args.overwrite)
+                    progress=not args.no_progress, overwrite=args.overwrite, time_limit_s=args.time_limit)
     if summary.get("world_size", 1) == 1 or int(__import__("os").environ.get("RANK", "0")) == 0:
         last = summary.get("last") or {}
         print(json.dumps({"out": str(out), "steps": summary["steps"], "loss": last.get("loss"),
@@ -112,6 +112,8 @@ def register(sub) -> None:
     p.add_argument("--workers", type=int, help="data loader worker processes")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice)")
     p.add_argument("--device", default=None, help="cpu | cuda | cuda:N (default: cuda when present)")
+    p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                   help="end cleanly (log, eval, checkpoint) after the step that reaches this wall time")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="any other train config field")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_train)

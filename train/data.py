@@ -483,6 +483,7 @@ class BatchStream(torch.utils.data.Dataset):
             e, k = divmod(p, int(self.lane_len[lane]))
             blk = self._block.get(lane)
             if blk is None or blk[0] != e or not (blk[2] <= k < blk[2] + len(blk[3])):
+                self._block.pop(lane, None)  # one block per lane in memory, also while the next loads
                 key, first, gids, (lo, hi) = self._block_of(lane, e, k)
                 order, _ = self._epoch_layout(lane, e)
                 recs = {}
@@ -523,8 +524,6 @@ class BatchStream(torch.utils.data.Dataset):
         while len(bounds) <= j:
             bounds.append(bounds[-1] + sum(self._micro_sizes(lane, bounds[-1])))
         return bounds[j]
-
-    _SHAPE = ("fingerprint", "n_samples", "world", "lanes_per_rank", "shuffle_buffer", "token_budget")
 
     def _shape(self) -> dict:
         return {"fingerprint": self.source.fingerprint, "n_samples": int(len(self.source)), "world": self.world,

@@ -163,9 +163,10 @@ def evaluate(model, batches, device, amp) -> tuple[float, int]:
 
 def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_from: str | None = None,
           device: str | None = None, progress: bool = True, stop_after: int | None = None,
-          overwrite: bool = False) -> dict:
+          overwrite: bool = False, time_limit_s: float | None = None) -> dict:
     """Train per `cfg`; returns a summary. `stop_after` ends the process's loop early (tests use it
-    to simulate a kill right after a checkpoint) without changing anything else."""
+    to simulate a kill right after a checkpoint) without changing anything else. `time_limit_s`
+    ends the run cleanly (logged, evaluated, checkpointed) after the step that reaches it."""
     t = cfg.train
     rank, world, local = _dist_env()
     device = resolve_device(device, local)
@@ -255,6 +256,7 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
     kill_after = os.environ.get("SEAMGPT_TRAIN_KILL_AFTER_STEP")
     kill_after = int(kill_after) if kill_after else None
     last_val, t0, tokens_since, record = None, time.perf_counter(), 0, {}
+    t_start = t0
     model.train()
     for step in range(start, t.max_steps):
         torch.manual_seed(_step_seed(t.seed, step, rank))
@@ -280,7 +282,13 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
             red = torch.tensor([ce_mean, kl_mean, float(tokens_since)], dtype=torch.float64)
             dist.all_reduce(red)
             ce_mean, kl_mean = float(red[0]) / world, float(red[1]) / world
-        evaluating = val_src is not None and (done % t.eval_every == 0 or done == t.max_steps)
+        stopping = time_limit_s is not None and time.perf_counter() - t_start >= time_limit_s
+        if world > 1 and time_limit_s is not None:  # every rank stops at the same step
+            flag = torch.tensor([float(stopping)], dtype=torch.float64)
+            dist.all_reduce(flag, op=dist.ReduceOp.MAX)
+            stopping = bool(flag.item())
+        final = done == t.max_steps or stopping
+        evaluating = val_src is not None and (done % t.eval_every == 0 or final)
         if evaluating:
             total, count = evaluate(model, eval_batches(val_src, val_cfg, n_samples=t.eval_samples,
                                                         batch_size=t.batch_size, rank=rank, world=world), device, amp)
@@ -289,11 +297,12 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
                 dist.all_reduce(red)
                 total, count = float(red[0]), int(red[1])
             last_val = total / max(count, 1)
-        if main and (done % t.log_every == 0 or evaluating or done == t.max_steps):
+        if main and (done % t.log_every == 0 or evaluating or final):
             dt = time.perf_counter() - t0
             record = {"step": done, "loss": ce_mean + t.kl_weight * kl_mean, "ce": ce_mean, "kl": kl_mean,
                       "lr": scheduler.get_last_lr()[0], "grad_norm": grad_norm,
-                      "tokens_per_s": tokens_since * world / max(dt, 1e-9)}
+                      "tokens_per_s": tokens_since * world / max(dt, 1e-9),
+                      "elapsed_s": round(time.perf_counter() - t_start, 3)}
             if evaluating:
                 record["val_loss"] = last_val
             with metrics_path.open("a") as fh:
@@ -305,7 +314,7 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
             t0, tokens_since = time.perf_counter(), 0
             bar.set_postfix(loss=f"{record['loss']:.3f}", val=f"{last_val:.3f}" if last_val is not None else "-")
         bar.update(1)
-        if main and (done % t.ckpt_every == 0 or done == t.max_steps):
+        if main and (done % t.ckpt_every == 0 or final):
             save_checkpoint(out, step=done, config=cfg.to_dict(), model=model, optimizer=optimizer,
                             scheduler=scheduler, data_position=stream.position(done), keep=t.keep_checkpoints)
         if world > 1 and done % t.ckpt_every == 0:
@@ -314,10 +323,12 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
             os.kill(os.getpid(), signal.SIGKILL)  # test hook: a real kill, at a known step
         if stop_after is not None and done >= stop_after:
             break
+        if stopping:
+            break
     bar.close()
     if writer is not None:
         writer.close()
-    summary = {"steps": t.max_steps if stop_after is None else min(t.max_steps, stop_after), "start": start,
+    summary = {"steps": done if start < t.max_steps else start, "start": start,
                "last": record, "val_loss": last_val, "world_size": world}
     if world > 1:
         # every rank's weights, so the DDP test can check they ended identical
