@@ -175,7 +175,7 @@ class ShardSource:
         try:
             # one pass over the asset_id and n_tokens columns; a bounded hash join (it spills
             # rather than grow past the limit), results as numpy arrays, never Python rows
-            con.execute("SET memory_limit = '192MB'")
+            con.execute("SET memory_limit = '128MB'")
             con.execute("SET threads = 1")
             con.execute("SET preserve_insertion_order = false")
             con.register("_seamgpt_files", pa.table({"fidx": pa.array(range(len(self.files)), pa.int32()),
@@ -194,31 +194,35 @@ class ShardSource:
         row = np.asarray(res["row"], np.int64)
         self.n_tokens = np.asarray(res["n_tokens"], np.int32)  # (M,) stored token count per member
         del res
-        # file row number -> (row group, row within it), from each file's footer
-        unit_file, unit_rg, unit_start, members = [], [], [0], []
-        for f in np.unique(fidx):
-            path = self.files[f]
+        # file row number -> (row group, row within it), from each file's footer, vectorised over
+        # the members: rows are numbered globally (file offset + row) against every group's start
+        group_rows, file_first = [], np.zeros(len(self.files) + 1, np.int64)  # first global group per file
+        for f, path in enumerate(self.files):
             try:
                 meta = pq.read_metadata(path)
             except (OSError, pa.ArrowException) as exc:
                 raise ValueError(f"{path}: unreadable shard ({exc})") from None
-            bounds = np.cumsum([0] + [meta.row_group(g).num_rows for g in range(meta.num_row_groups)])
-            lo, hi = np.searchsorted(fidx, [f, f + 1])
-            rows = row[lo:hi]
-            if len(rows) and rows[-1] >= bounds[-1]:
-                raise ValueError(f"{path}: shard has {bounds[-1]} rows but the index names row {rows[-1]} "
-                                 f"(shard replaced after indexing? re-run `seamgpt data index`)")
-            rg = np.searchsorted(bounds, rows, side="right") - 1
-            for g in np.unique(rg):
-                sel = rows[rg == g] - bounds[g]
-                unit_file.append(f)
-                unit_rg.append(g)
-                members.append(sel.astype(np.int32))
-                unit_start.append(unit_start[-1] + len(sel))
-        self.unit_file = np.asarray(unit_file, np.int32)  # (G,) file index of row group u
-        self.unit_rg = np.asarray(unit_rg, np.int32)  # (G,) row group index within that file
-        self.unit_start = np.asarray(unit_start, np.int64)  # (G+1,) member prefix of each row group
-        self.members = np.concatenate(members) if members else np.zeros(0, np.int32)  # (M,) row in its group
+            group_rows += [meta.row_group(g).num_rows for g in range(meta.num_row_groups)]
+            file_first[f + 1] = len(group_rows)
+        group_start = np.concatenate([[0], np.cumsum(group_rows, dtype=np.int64)])  # (NG+1,) global rows
+        file_row0 = group_start[file_first]  # (F+1,) global row of each file's first row
+        if len(row):
+            n_rows = np.diff(file_row0)[fidx]
+            bad = np.flatnonzero(row >= n_rows)
+            if len(bad):
+                path = self.files[fidx[bad[0]]]
+                raise ValueError(f"{path}: shard has {n_rows[bad[0]]} rows but names row {row[bad[0]]} "
+                                 f"(shard replaced while reading? re-run `seamgpt data index`)")
+        grow = file_row0[fidx] + row  # (M,) global row of each member, ascending
+        del row
+        group = np.searchsorted(group_start, grow, side="right") - 1  # (M,) global group of each member
+        units, counts = np.unique(group, return_counts=True)
+        group_file = np.repeat(np.arange(len(self.files), dtype=np.int32), np.diff(file_first))
+        self.unit_file = group_file[units].astype(np.int32)  # (G,) file index of row group u
+        self.unit_rg = (units - file_first[self.unit_file]).astype(np.int32)  # (G,) row group within that file
+        self.unit_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)  # (G+1,) member prefix
+        self.members = (grow - group_start[group]).astype(np.int32)  # (M,) row within its group
+        del grow, group, fidx
         h = hashlib.sha1()
         for a in (self.unit_file, self.unit_rg, self.unit_start, self.members):
             h.update(a.tobytes())

@@ -176,11 +176,11 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
     if run_rec is not None and data_key(run_rec["data"]) != data_key(data):
         raise ValueError(f"{out}: --data {data} contradicts the run's data source {run_rec['data']} "
                          f"({out / 'run.json'}); drop --data to resume on the run's own data")
+    if device.type == "cuda":
+        torch.cuda.set_device(device)  # before NCCL starts: its barrier runs on the current device
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
         dist.barrier()  # every rank has checked the folder before rank 0 writes into it
-    if device.type == "cuda":
-        torch.cuda.set_device(device)
     main = rank == 0
     if main:
         if overwrite:
