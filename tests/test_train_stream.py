@@ -181,3 +181,16 @@ def test_iter_samples_yields_training_windows(out):
     got = [s for _, s in zip(range(10), iter_samples(src, CFG, shuffle_buffer=32))]
     assert all(len(s["tokens"]) <= CFG.max_window and s["points"].shape == (32, 7) for s in got)
     assert len({s["asset_id"] for s in got}) == 10
+
+
+def test_one_lane_whose_epoch_fits_the_buffer_keeps_the_in_memory_order():
+    """Small splits (the demo build, procedural data) read in the order of the stream before
+    streaming: the split permuted by (seed, epoch), global sample k at perm_e[k mod n]."""
+    from train.data import ProceduralSource
+
+    src = ProceduralSource("pretrain", 24)
+    st = BatchStream(src, CFG, batch_size=3, grad_accum=2)
+    n = len(src)
+    got = [g for s in range(10) for g in _gids(st, [s])[0]]
+    want = [int(np.random.default_rng([CFG.seed, k // n, 3]).permutation(n)[k % n]) for k in range(60)]
+    assert got == want

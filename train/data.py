@@ -34,6 +34,8 @@ from __future__ import annotations
 
 import glob
 import hashlib
+import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -175,7 +177,9 @@ class ShardSource:
         try:
             # one pass over the asset_id and n_tokens columns; a bounded hash join (it spills
             # rather than grow past the limit), results as numpy arrays, never Python rows
-            con.execute("SET memory_limit = '128MB'")
+            con.execute("SET memory_limit = '192MB'")
+            # a spill goes to the system temp folder: OUT may be read-only shared storage
+            con.execute(f"SET temp_directory = '{tempfile.gettempdir()}/seamgpt-duckdb-{os.getpid()}'")
             con.execute("SET threads = 1")
             con.execute("SET preserve_insertion_order = false")
             con.register("_seamgpt_files", pa.table({"fidx": pa.array(range(len(self.files)), pa.int32()),
@@ -391,7 +395,8 @@ class BatchStream(torch.utils.data.Dataset):
 
     Order within a lane: epoch e visits the lane's units in a permutation of (seed, e, lane);
     consecutive units are grouped into blocks of about `shuffle_buffer` members, and a block's
-    members are permuted by (seed, e, lane, block). Only the current block of a lane is held in
+    members are permuted by (seed, e, lane, block) (one lane whose epoch fits one block: the
+    whole split permuted by (seed, e), as before streaming). Only the current block of a lane is held in
     memory (the bounded shuffle buffer). Every position is a pure function of (seed, epoch) and
     the split's membership: a lane's consumed-sample count locates its (epoch, block, offset), so
     a resumed run restarts exactly where the saved position says.
@@ -467,7 +472,13 @@ class BatchStream(torch.utils.data.Dataset):
         key = keys[i]
         lo, hi = np.searchsorted(keys, [key, key + 1])
         gids = np.concatenate([np.arange(self._unit_start[u], self._unit_start[u + 1]) for u in order[lo:hi]])
-        perm = np.random.default_rng([self.cfg.seed, epoch, lane, int(key), 13]).permutation(len(gids))
+        if self.n_lanes == 1 and hi - lo == len(order):
+            # the buffer holds the whole epoch: a plain permutation of the split by (seed, epoch),
+            # the order of the in-memory stream before streaming, so small runs stay as they were
+            gids = np.sort(gids)
+            perm = np.random.default_rng([self.cfg.seed, epoch, 3]).permutation(len(gids))
+        else:
+            perm = np.random.default_rng([self.cfg.seed, epoch, lane, int(key), 13]).permutation(len(gids))
         got = (epoch, int(key), int(cum[lo]), gids[perm], (int(lo), int(hi)))
         self._gid_cache[lane] = got
         return got[1:]
