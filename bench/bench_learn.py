@@ -5,7 +5,7 @@ the same process, scored on the whole val split.
     python bench/bench_learn.py --config tiny --data data_out --steps 300     # the README's tiny run
     python bench/bench_learn.py --config tiny --data data_out --steps 300 --legacy   # the model before issue 9
     python bench/bench_learn.py --config tiny --data data_out --model-set decoder.pointer=false  # ablation
-    python bench/bench_learn.py --config small --data data_out --minutes 30 --steps 100000   # time budget
+    python bench/bench_learn.py --config small --data data_out --minutes 30 --steps 100000 --out runs/small
 
 The run is `train.trainer.train` itself (the loop `seamgpt train` runs), observed through two
 seams: every token count its loss sees (tokens seen) and every checkpoint it writes, where the
@@ -206,7 +206,7 @@ def run(args) -> dict:
         with tempfile.TemporaryDirectory() as tmp:
             t_train = time.perf_counter()
             try:
-                trainer.train(cfg, args.data, Path(tmp) / "run", progress=False)
+                trainer.train(cfg, args.data, args.out or Path(tmp) / "run", progress=False)
             except _Budget:
                 pass
             train_s = time.perf_counter() - t_train - state["eval_s"]
@@ -246,6 +246,7 @@ def main(argv=None) -> None:
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="TrainConfig override")
     p.add_argument("--model-set", action="append", default=[], metavar="encoder|decoder.FIELD=VALUE")
     p.add_argument("--legacy", action="store_true", help="the model before issue 9: " + " ".join(LEGACY))
+    p.add_argument("--out", type=Path, help="keep the run folder here (its last checkpoint: for infer / eval)")
     p.add_argument("--smoke", action="store_true", help="procedural data, 40 steps")
     p.add_argument("--json", type=Path, default=REPO / "bench" / "results" / "bench_learn.json")
     args = p.parse_args(argv)

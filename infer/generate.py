@@ -98,13 +98,14 @@ def _generate(model, points: np.ndarray, r, cfg: GenerateConfig, *, keys: np.nda
         mem, _ = model.memory(pts, rr, sample=False)
         seq = torch.full((b, max_len), PAD, dtype=torch.long, device=device)
         seq[:, 0] = BOS
-        cache = model.decoder.new_cache(mem, max_len) if cfg.use_cache else None
+        anchors = model.anchors(pts) if hasattr(model, "anchors") else None
+        cache = model.decoder.new_cache(mem, max_len, anchors) if cfg.use_cache else None
         length = 1
         for t in range(max_len - 1):
             if cache is not None:
                 logits = model.decoder.step(seq[:, t], cache)
             else:
-                logits = model.decoder(seq[:, : t + 1], mem)[:, -1]
+                logits = model.decoder(seq[:, : t + 1], mem, anchors)[:, -1]
             mask = torch.from_numpy(con.allowed()).to(device)
             logits = logits.float().masked_fill(~mask, float("-inf"))
             nxt = _sample(logits, cfg.temperature, cfg.top_p, gen)

@@ -29,6 +29,7 @@ import torch.nn.functional as F
 from torch import nn
 
 VOCAB_SIZE = 1027  # 1024 coordinate bins + BOS, EOS, PAD (tokenizer.tokens); checked in tests
+N_COORD = 1024  # tokens 0..1023 are coordinate bins
 
 
 # ----------------------------------------------------------------------------------- configs
@@ -46,11 +47,22 @@ class EncoderConfig:
     n_self_layers: int = 8
     latent_dim: int = 64
     n_freqs: int = 8
+    # the log-variance head's bias at init: 0 (std 1) drowns the latent in sampling noise at the
+    # start; a low value starts near a deterministic auto-encoder and lets the KL term open it
+    logvar_init: float = 0.0
+    # the decoder also cross-attends to every input point directly (Fourier features of its
+    # position at point_freqs frequencies, normal, flag), beside the latents: vertex positions
+    # reach the decoder without passing the bottleneck
+    point_tokens: bool = False
+    point_freqs: int = 8
 
     def __post_init__(self) -> None:
         for name in ("n_vertex_points", "n_edge_points", "n_latents", "width", "n_heads", "latent_dim"):
             if int(getattr(self, name)) <= 0:
                 raise ValueError(f"EncoderConfig.{name} must be > 0, got {getattr(self, name)}")
+        self.point_tokens = bool(self.point_tokens)
+        if self.point_freqs < 0:
+            raise ValueError("EncoderConfig.point_freqs must be >= 0")
         if self.n_self_layers < 0 or self.n_freqs < 0:
             raise ValueError("EncoderConfig.n_self_layers and n_freqs must be >= 0")
         if self.width % self.n_heads:
@@ -80,6 +92,21 @@ class DecoderConfig:
     vocab_size: int = VOCAB_SIZE
     n_r_tokens: int = 1
     n_slots: int = 6  # learned embedding of the coordinate slot (head/tail x y/z/x); 0 disables
+    # coordinates as values: sin/cos of the bin value at this many frequencies, with learned
+    # projections, added to the input embedding and to the output logits of the 1024 bins (so
+    # that bin 500 starts out next to 501); 0 disables
+    value_freqs: int = 0
+    # copy head: a pointer over the vertices already written in the window, mixed with the token
+    # distribution (see `HourglassDecoder` "Copy head"); pointer_dim is its key/query width
+    pointer: bool = False
+    pointer_dim: int = 64
+    # anchor head (needs pointer): the same softmax also points at the condition's vertex points
+    # ("anchors"), each spreading its mass over the bins within anchor_radius of its own by a
+    # learned Gaussian (jitter and quantisation keep a point off its vertex's exact bin)
+    anchor_pointer: bool = False
+    anchor_radius: int = 16
+    anchor_freqs: int = 10
+    anchor_max: int = 2048  # at most this many vertex points are anchors (the first ones)
 
     def __post_init__(self) -> None:
         self.shortening = tuple(int(k) for k in self.shortening)
@@ -98,6 +125,16 @@ class DecoderConfig:
             raise ValueError("DecoderConfig.head_dim must be even (rotary positions)")
         if self.n_r_tokens < 0 or self.mlp_ratio <= 0 or self.n_slots < 0:
             raise ValueError("DecoderConfig: n_r_tokens >= 0, mlp_ratio > 0, n_slots >= 0")
+        self.pointer = bool(self.pointer)
+        if self.value_freqs < 0 or self.pointer_dim < 1:
+            raise ValueError("DecoderConfig: value_freqs >= 0 and pointer_dim >= 1")
+        self.anchor_pointer = bool(self.anchor_pointer)
+        if self.anchor_pointer and not self.pointer:
+            raise ValueError("DecoderConfig.anchor_pointer needs pointer")
+        if self.anchor_radius < 0 or self.anchor_freqs < 0 or self.anchor_max < 1:
+            raise ValueError("DecoderConfig: anchor_radius >= 0, anchor_freqs >= 0, anchor_max >= 1")
+        if self.pointer and (self.vocab_size < N_COORD + 1 or self.n_slots not in (0, 6)):
+            raise ValueError("DecoderConfig.pointer needs the coordinate vocabulary (1024 bins first)")
 
     @property
     def n_layers(self) -> int:
@@ -159,6 +196,11 @@ def named_model_config(name: str) -> ModelConfig:
         enc, dec = EncoderConfig(), DecoderConfig()
     else:
         raise ValueError(f"unknown model config {name!r} (tiny, small, paper, flat-tiny, flat-small, flat-paper)")
+    # what makes the model learn (issue 9; measured by bench/bench_learn.py): coordinates as
+    # values, the copy head with its anchors, a low-noise latent (point_tokens: measured, no gain)
+    enc.logvar_init = -6.0
+    dec.value_freqs, dec.pointer, dec.anchor_pointer = 32, True, True
+    dec.pointer_dim = min(64, dec.width)
     return ModelConfig(name=name, encoder=enc, decoder=_flat(dec) if flat else dec)
 
 
@@ -300,6 +342,15 @@ def farthest_point_sample(x: torch.Tensor, m: int) -> torch.Tensor:
     return idx
 
 
+def value_features(bins: torch.Tensor, n_freqs: int) -> torch.Tensor:
+    """(...) int bins in [0, 1024) -> (..., 2 n_freqs) float32: sin, cos of 2 pi f v, v = bin / 1024,
+    f geometric from 1/2 (one half-turn over the range) to 512 (one turn per two bins)."""
+    v = bins.to(torch.float64)[..., None] / N_COORD
+    f = 0.5 * 1024.0 ** (torch.arange(n_freqs, dtype=torch.float64) / max(1, n_freqs - 1))
+    a = 2 * math.pi * v * f
+    return torch.cat([a.sin(), a.cos()], dim=-1).to(torch.float32)
+
+
 def fourier(x: torch.Tensor, n_freqs: int) -> torch.Tensor:
     """(..., C) -> (..., C * (1 + 2 n_freqs)): x, sin(2^i pi x), cos(2^i pi x)."""
     if n_freqs == 0:
@@ -391,6 +442,23 @@ class HourglassDecoder(nn.Module):
             return nn.ModuleList(Block(w, cfg.n_heads, cfg.head_dim, cfg.mlp_ratio) for _ in range(n))
 
         self.embed = nn.Embedding(cfg.vocab_size, w)
+        if cfg.value_freqs:
+            self.register_buffer("value_basis", value_features(torch.arange(N_COORD), cfg.value_freqs), persistent=False)
+            self.value_in = nn.Linear(2 * cfg.value_freqs, w, bias=False)
+            self.value_out = nn.Linear(w, 2 * cfg.value_freqs, bias=False)
+        if cfg.pointer:
+            f = 2 * cfg.value_freqs if cfg.value_freqs else w
+            self.ptr_key = nn.Sequential(nn.Linear(3 * f + 1, w), nn.GELU(), nn.Linear(w, cfg.pointer_dim))
+            self.ptr_query = nn.Linear(w, cfg.pointer_dim, bias=False)
+            self.ptr_null = nn.Linear(w, 1)  # score of "do not copy": the token distribution's share
+        if cfg.anchor_pointer:
+            self.anchor_key = nn.Sequential(nn.Linear(3 * (1 + 2 * cfg.anchor_freqs), w), nn.GELU(),
+                                            nn.Linear(w, cfg.pointer_dim))
+            self.anchor_log_sigma = nn.Parameter(torch.full((3,), math.log(4.0)))  # per coordinate, in bins
+            # geometric prior of the anchor scores, per slot (log scales): an endpoint lies near the
+            # one written before it (the segment's head for a tail, the previous head for a head),
+            # and on the coordinates already written for it (see `_anchor_prior`)
+            self.anchor_prior = nn.Parameter(torch.tensor([[math.log(20.0)] * 6, [math.log(1000.0)] * 6]))
         # Which coordinate a token is (head y/z/x, tail y/z/x) is a function of its position alone,
         # because sequences and windows start one token before a segment: slot = (p - 1) mod 6.
         # Rotary positions are relative, so the model gets the slot explicitly (as MeshGPT-style
@@ -405,18 +473,114 @@ class HourglassDecoder(nn.Module):
         self.head = nn.Linear(w, cfg.vocab_size, bias=False)
 
     # -- full (training) forward -------------------------------------------------------------
-    def forward(self, tokens: torch.Tensor, mem: torch.Tensor) -> torch.Tensor:
-        """tokens : (B, L) int64, mem : (B, M, W) -> logits (B, L, vocab)."""
+    def forward(self, tokens: torch.Tensor, mem: torch.Tensor, anchors: torch.Tensor | None = None) -> torch.Tensor:
+        """tokens : (B, L) int64, mem : (B, M, W), anchors : (B, K, 4) (xyz, vertex flag) or None
+        -> logits (B, L, vocab); with the copy head, log-probabilities of the mixture. Without
+        anchors the anchor head is left out (SeamGPT.forward and infer.generate pass them)."""
         if tokens.shape[1] > self.cfg.max_positions:
             raise ValueError(f"sequence of {tokens.shape[1]} tokens exceeds max_positions {self.cfg.max_positions}")
         x = self._embed(tokens, torch.arange(tokens.shape[1], device=tokens.device))
-        return self.head(self.norm(self._level(0, x, mem)))
+        h = self.norm(self._level(0, x, mem))
+        logits = self._logits(h)
+        if not self.cfg.pointer:
+            return logits
+        return self._mix_pointer(logits, h, tokens, self._vertex_keys(tokens), 0, self._anchor_keys(anchors))
+
+    def _coord_values(self, tokens: torch.Tensor) -> torch.Tensor:
+        """(...) int64 -> (..., 2F) value features; zero for the special tokens."""
+        is_coord = (tokens < N_COORD)[..., None]
+        return self.value_basis[tokens.clamp(0, N_COORD - 1)] * is_coord
 
     def _embed(self, tokens: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
         x = self.embed(tokens)
+        if self.cfg.value_freqs:
+            x = x + self.value_in(self._coord_values(tokens).to(x.dtype))
         if self.slot is not None:
             x = x + self.slot((pos - 1) % self.cfg.n_slots)
         return x
+
+    def _logits(self, h: torch.Tensor) -> torch.Tensor:
+        """Token logits (B, T, V) of normed hidden states h (B, T, W)."""
+        logits = self.head(h)
+        if self.cfg.value_freqs:
+            coord = self.value_out(h) @ self.value_basis.to(h.dtype).T  # (B, T, 1024)
+            logits = torch.cat([logits[..., :N_COORD] + coord, logits[..., N_COORD:]], dim=-1)
+        return logits
+
+    # -- copy head ---------------------------------------------------------------------------
+    # The hidden state at position t predicts token t+1: coordinate j = t mod 3 of endpoint
+    # u = t // 3 of the window (vertex u = tokens 3u+1 .. 3u+3). Its candidates are the window's
+    # complete vertices v < u whose first j coordinates equal the j already written for u, plus
+    # a "null" candidate. A softmax over them gives pi; the next-token distribution is
+    #     p(tok) = pi_null * softmax(logits)(tok) + sum_v pi_v [coordinate j of v == tok],
+    # a proper distribution over the vocabulary, so the loss, the order mask and the sampler
+    # work on it unchanged (it is returned as log-probabilities in place of logits). Everything
+    # it reads is at positions <= t: causality holds, and the cached step computes the same sum.
+    def _vertex_keys(self, tokens: torch.Tensor, v0: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+        """Keys of vertices from their coordinates: tokens (B, L) (positions 3*v0 .. 3*v0+L-1) ->
+        (keys (B, Nv, P), coords (B, Nv, 3) int64 with -1 for a vertex that is not 3 coordinates)."""
+        b, length = tokens.shape
+        nv = max(0, (length - 1) // 3)
+        c = tokens[:, 1 : 1 + 3 * nv].reshape(b, nv, 3)
+        ok = (c < N_COORD).all(-1)
+        if self.cfg.value_freqs:
+            f = self._coord_values(c).flatten(-2)  # (B, Nv, 3 * 2F)
+        else:
+            f = self.embed(c.clamp(0, N_COORD - 1)).flatten(-2)
+        parity = ((torch.arange(nv, device=tokens.device) + v0) % 2).to(f.dtype)  # head (0) or tail (1)
+        f = torch.cat([f, parity[None, :, None].expand(b, nv, 1)], dim=-1)
+        keys = self.ptr_key(f.to(self.ptr_query.weight.dtype))
+        return keys, torch.where(ok[..., None], c, torch.full_like(c, -1))
+
+    def _anchor_keys(self, anchors: torch.Tensor | None):
+        """anchors (B, K, 4) -> (keys (B, K, P), bins (B, K, 3) int64 in token order y, z, x,
+        valid (B, K) bool), or None (no anchors, or a model without the anchor head)."""
+        if anchors is None or not self.cfg.anchor_pointer:
+            return None
+        if anchors.ndim != 3 or anchors.shape[-1] != 4:
+            raise ValueError(f"anchors must be (B, K, 4), got {tuple(anchors.shape)}")
+        a = anchors[:, : self.cfg.anchor_max]
+        xyz = a[..., :3]
+        keys = self.anchor_key(fourier(xyz, self.cfg.anchor_freqs).to(self.ptr_query.weight.dtype))
+        bins = torch.floor((xyz.double() + 1.0) * (N_COORD / 2)).clamp(0, N_COORD - 1).long()[..., [1, 2, 0]]
+        return keys, bins, a[..., 3] > 0.5
+
+    def _mix_pointer(self, logits: torch.Tensor, h: torch.Tensor, tokens: torch.Tensor,
+                     vkeys: tuple[torch.Tensor, torch.Tensor], t0: int, akeys=None) -> torch.Tensor:
+        """Log-probabilities (B, T, V) of the mixture, for hidden states h (B, T, W) at positions
+        t0 .. t0+T-1; tokens (B, >= t0+T) holds every input token up to the last of them."""
+        keys, coords = vkeys
+        b, tq, _ = h.shape
+        nv = coords.shape[1]
+        t = torch.arange(t0, t0 + tq, device=h.device)
+        u, j = t // 3, t % 3  # (T,)
+        # the coordinates written so far for endpoint u (at positions 3u+1 .. 3u+j <= t)
+        cur = torch.stack([tokens[:, (3 * u + 1 + i).clamp(max=tokens.shape[1] - 1)] for i in range(2)], -1)  # (B, T, 2)
+        v = torch.arange(nv, device=h.device)
+        ok = (coords[:, None, :, 0] >= 0) & (v[None, None, :] < u[None, :, None])  # (B, T, Nv)
+        for i in range(2):
+            ok = ok & ((j[None, :, None] <= i) | (coords[:, None, :, i] == cur[:, :, None, i]))
+        dt = torch.promote_types(h.dtype, torch.float32)  # fp32 under bf16 autocast, fp64 in tests
+        q = self.ptr_query(h).to(dt)
+        scores = q @ keys.to(dt).transpose(1, 2) / math.sqrt(self.cfg.pointer_dim)  # (B, T, Nv)
+        scores = scores.masked_fill(~ok, float("-inf"))
+        null = self.ptr_null(h).to(dt)  # (B, T, 1)
+        parts = [null, scores]
+        if akeys is not None:
+            ak, abins, avalid = akeys
+            ascores = q @ ak.to(dt).transpose(1, 2) / math.sqrt(self.cfg.pointer_dim)  # (B, T, K)
+            ascores = ascores + self._anchor_prior(abins, coords, cur, t)
+            parts.append(ascores.masked_fill(~avalid[:, None, :], float("-inf")))
+        pi = torch.softmax(torch.cat(parts, dim=-1), dim=-1)
+        target = torch.gather(coords.transpose(1, 2), 1, j[None, :, None].expand(b, tq, nv)).clamp(min=0)
+        ptr = torch.zeros(b, tq, logits.shape[-1], device=h.device, dtype=dt)
+        ptr = ptr.scatter_add(-1, target, pi[..., 1 : 1 + nv])
+        if akeys is not None:
+            ptr = ptr + self._anchor_mass(pi[..., 1 + nv :], abins, j)
+        # log(ptr) where it has mass; the clamp keeps the gradient of the empty entries at 0
+        lp_ptr = torch.where(ptr > 0, ptr.clamp_min(1e-38).log(), torch.full_like(ptr, float("-inf")))
+        lp_gen = torch.log_softmax(logits.to(dt), dim=-1) + pi[..., :1].clamp_min(1e-38).log()
+        return torch.logaddexp(lp_gen, lp_ptr)
 
     def _run(self, layers: nn.ModuleList, x: torch.Tensor, mem: torch.Tensor) -> torch.Tensor:
         if len(layers) == 0:
@@ -442,9 +606,54 @@ class HourglassDecoder(nn.Module):
         x = x + self.upsample[i](y).reshape(b, n * k, w)[:, :length]
         return self._run(self.post[i], x, mem)
 
+    def _anchor_prior(self, abins: torch.Tensor, coords: torch.Tensor, cur: torch.Tensor,
+                      t: torch.Tensor) -> torch.Tensor:
+        """(B, T, K) score bias: -a_s |anchor - reference|^2 - b_s sum_{i<j} (anchor_i - written_i)^2
+        in the normalised frame, s = t mod 6 the slot of the target. The reference is the endpoint
+        before (vertex u-1 for a tail, u-2 for a head; none for the first head); everything it
+        reads is at positions <= t."""
+        b, nv = coords.shape[:2]
+        slot, u, j = t % 6, t // 3, t % 3
+        ref_i = torch.where(slot >= 3, u - 1, u - 2)  # (T,)
+        ref = torch.gather(coords, 1, ref_i.clamp(0, max(nv - 1, 0))[None, :, None].expand(b, -1, 3)) if nv else \
+            torch.full((b, len(t), 3), -1, dtype=torch.long, device=t.device)
+        has_ref = (ref_i >= 0)[None, :] & (ref[..., 0] >= 0)  # (B, T)
+        a = abins.to(self.anchor_prior.dtype)  # bins are exact in fp32
+        diff = (a[:, None, :, :] - ref[:, :, None, :].to(a.dtype)) / (N_COORD / 2)  # (B, T, K, 3)
+        d_ref = diff.pow(2).sum(-1) * has_ref[..., None]
+        d_pre = torch.zeros_like(d_ref)
+        for i in range(2):
+            di = (a[:, None, :, i] - cur[:, :, None, i].to(a.dtype)) / (N_COORD / 2)
+            d_pre = d_pre + di.pow(2) * (j > i)[None, :, None]
+        w = self.anchor_prior.exp()[:, slot]  # (2, T)
+        return -(w[0][None, :, None] * d_ref + w[1][None, :, None] * d_pre)
+
+    def _anchor_mass(self, pi_a: torch.Tensor, abins: torch.Tensor, j: torch.Tensor) -> torch.Tensor:
+        """Anchor shares pi_a (B, T, K) spread over the bins around each anchor's coordinate j(t):
+        (B, T, V). Each anchor's kernel is a discrete Gaussian over the bins within anchor_radius,
+        renormalised where it meets the ends of the range, so each row sums to its anchor share
+        and the mixture stays a distribution. Per coordinate, one (K, 1024) spread matrix and a
+        matmul: the (B, T, K, 2R+1) form costs far more on a CPU."""
+        b, tq, k = pi_a.shape
+        rad = self.cfg.anchor_radius
+        d = torch.arange(-rad, rad + 1, device=pi_a.device)
+        out = torch.zeros(b, tq, self.cfg.vocab_size, device=pi_a.device, dtype=pi_a.dtype)
+        for jj in range(3):
+            rows = (j == jj).nonzero()[:, 0]
+            if len(rows) == 0:
+                continue
+            sigma = self.anchor_log_sigma[jj].to(pi_a.dtype).exp()
+            idx = abins[..., jj, None] + d  # (B, K, 2R+1)
+            w = torch.exp(-0.5 * (d.to(pi_a.dtype) / sigma) ** 2) * ((idx >= 0) & (idx < N_COORD))
+            w = w / w.sum(-1, keepdim=True)
+            spread = torch.zeros(b, k, N_COORD, device=pi_a.device, dtype=pi_a.dtype)
+            spread = spread.scatter_add(-1, idx.clamp(0, N_COORD - 1), w)  # (B, K, 1024)
+            out[:, rows, :N_COORD] = pi_a[:, rows] @ spread
+        return out
+
     # -- cached (generation) step ------------------------------------------------------------
-    def new_cache(self, mem: torch.Tensor, max_len: int) -> DecoderCache:
-        """Empty generation state for sequences of at most `max_len` tokens."""
+    def new_cache(self, mem: torch.Tensor, max_len: int, anchors: torch.Tensor | None = None) -> DecoderCache:
+        """Empty generation state for sequences of at most `max_len` tokens (anchors: as in forward)."""
         b, dev, dt = mem.shape[0], mem.device, mem.dtype
         c = self.cfg
 
@@ -461,15 +670,33 @@ class HourglassDecoder(nn.Module):
         for blk in self.modules():
             if isinstance(blk, Block) and blk.cross is not None:
                 mem_kv[id(blk)] = blk.cross.kv_of(mem)
-        return DecoderCache(levels, kv(c.mid, t_max), mem_kv)
+        cache = DecoderCache(levels, kv(c.mid, t_max), mem_kv)
+        if c.pointer:
+            nv = max(1, max_len // 3)
+            cache.tokens = torch.zeros(b, max_len, dtype=torch.long, device=dev)
+            cache.ptr_keys = torch.zeros(b, nv, c.pointer_dim, device=dev, dtype=self.ptr_query.weight.dtype)
+            cache.ptr_coords = torch.full((b, nv, 3), -1, dtype=torch.long, device=dev)
+            cache.anchor_kv = self._anchor_keys(anchors)
+        return cache
 
     def step(self, token: torch.Tensor, cache: DecoderCache) -> torch.Tensor:
         """Feed one token per sequence, token : (B,) int64 -> logits (B, vocab) of the next one.
         A level advances only when its group of k positions below completes."""
         x = self._embed(token[:, None], torch.tensor([cache.t], device=token.device))
         x = self._step_level(0, x, cache)
+        t = cache.t
         cache.t += 1
-        return self.head(self.norm(x))[:, 0]
+        h = self.norm(x)
+        logits = self._logits(h)
+        if not self.cfg.pointer:
+            return logits[:, 0]
+        cache.tokens[:, t] = token
+        if t >= 3 and t % 3 == 0:  # vertex t//3 - 1 (tokens t-2 .. t) is complete: key it once
+            k, c = self._vertex_keys(cache.tokens[:, t - 3 : t + 1], t // 3 - 1)
+            cache.ptr_keys[:, t // 3 - 1], cache.ptr_coords[:, t // 3 - 1] = k[:, 0], c[:, 0]
+        nv = t // 3
+        vk = (cache.ptr_keys[:, :nv], cache.ptr_coords[:, :nv])
+        return self._mix_pointer(logits, h, cache.tokens[:, : t + 1], vk, t, cache.anchor_kv)[:, 0]
 
     def _step_run(self, layers: nn.ModuleList, caches: list, x: torch.Tensor, p: int,
                   cache: DecoderCache) -> torch.Tensor:
@@ -516,8 +743,14 @@ class SeamGPT(nn.Module):
         self.r_embed = nn.Sequential(
             nn.Linear(1 + 2 * self.r_freqs, d.width), nn.SiLU(), nn.Linear(d.width, d.width * d.n_r_tokens)
         ) if d.n_r_tokens else None
+        if e.point_tokens:
+            d_pt = 3 * (1 + 2 * e.point_freqs) + 4
+            self.point_embed = nn.Sequential(nn.Linear(d_pt, d.width), nn.GELU(), nn.Linear(d.width, d.width))
         self.decoder = HourglassDecoder(d)
         self.apply(self._init)
+        if e.logvar_init:
+            with torch.no_grad():
+                self.encoder.moments.bias[e.latent_dim :] = e.logvar_init
 
     @staticmethod
     def _init(m: nn.Module) -> None:
@@ -536,6 +769,9 @@ class SeamGPT(nn.Module):
         m32, lv32 = mean.float(), logvar.float()  # the KL in fp32 also under bf16 autocast
         kl = 0.5 * (m32.pow(2) + lv32.exp() - 1.0 - lv32).mean()
         mem = self.latent_proj(z)
+        if self.cfg.encoder.point_tokens:
+            pf = torch.cat([fourier(points[..., :3], self.cfg.encoder.point_freqs), points[..., 3:]], dim=-1)
+            mem = torch.cat([mem, self.point_embed(pf.to(mem.dtype))], dim=1)
         if self.r_embed is not None:
             rf = fourier(r.to(mem.dtype)[:, None], self.r_freqs)  # (B, 1+2f)
             rt = self.r_embed(rf).view(mem.shape[0], self.cfg.decoder.n_r_tokens, -1)
@@ -546,7 +782,15 @@ class SeamGPT(nn.Module):
                 sample: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
         """tokens : (B, L) int64, points : (B, N, 7) float32, r : (B,) -> (logits (B, L, V), kl)."""
         mem, kl = self.memory(points, r, sample=sample)
-        return self.decoder(tokens, mem), kl
+        return self.decoder(tokens, mem, self.anchors(points)), kl
+
+    def anchors(self, points: torch.Tensor) -> torch.Tensor | None:
+        """The vertex points the anchor head points at: points (B, N, 7) -> (B, K, 4) xyz + vertex
+        flag (the sampler writes vertex points first), or None for a model without the head."""
+        if not self.cfg.decoder.anchor_pointer:
+            return None
+        k = min(self.cfg.encoder.n_vertex_points, self.cfg.decoder.anchor_max, points.shape[1])
+        return points[:, :k, [0, 1, 2, 6]]
 
 
 def count_parameters(model: nn.Module) -> int:
