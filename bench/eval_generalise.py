@@ -1,0 +1,118 @@
+"""Generalisation (issue 9 item 4): a trained model on procedural shapes training never sees.
+
+    python bench/eval_generalise.py --ckpt runs/demo --out /tmp/gen                # 12 held-out shapes
+    python bench/eval_generalise.py --ckpt runs/small --out /tmp/gen --n 8 --limit-faces 800
+    python bench/eval_generalise.py --write-only --out /tmp/gen                    # only the meshes
+
+The set is `seam_extract.procedural.generalisation_set`: mugs (handle cut around the tube where
+it meets the body and along its inner side, body cut down the back), figures (limbs cut around
+their joints and along their back / inner sides, head cut down the back), and cylinders and tori
+beyond the training ranges with their cuts turned away from the training angle; new seeds. The
+construction's own seams (the meshes carry their UVs) are the reference.
+
+Reports:
+- without on-mesh decoding (greedy): the fraction of generated endpoints within one bin of a
+  quantised mesh vertex (target >= 0.9), over all endpoints of all meshes;
+- with on-mesh decoding: `seamgpt eval` rows for xatlas, the construction seams (`artist`) and
+  the model through the same back end; per mesh whether the model's charts are valid (unwrapped,
+  no flipped face), charts <= 3x the construction's islands, distortion <= 1.5x the artist row's.
+Writes OUT/meshes/*.obj, OUT/eval/{results.csv,table.md} and bench/results/eval_generalise.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+import numpy as np  # noqa: E402
+
+
+def write_set(out: Path, n: int, seed: int) -> list[tuple[str, Path, int]]:
+    from pipeline.demo import write_obj
+    from seam_extract.procedural import generalisation_set
+
+    folder = out / "meshes"
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for name, mesh, islands in generalisation_set(n, seed):
+        path = folder / f"{name}.obj"
+        write_obj(path, mesh.vertices, mesh.faces, mesh.corner_uv)
+        rows.append((name, path, islands))
+    return rows
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--ckpt", help="run folder or checkpoint of the model")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--n", type=int, default=12)
+    p.add_argument("--seed", type=int, default=1009)
+    p.add_argument("--write-only", action="store_true")
+    p.add_argument("--json", type=Path, default=REPO / "bench" / "results" / "eval_generalise.json")
+    args = p.parse_args(argv)
+    if not args.write_only and not args.ckpt:
+        p.error("--ckpt is required (or --write-only)")
+    meshes = write_set(args.out, args.n, args.seed)
+    print(f"wrote {len(meshes)} meshes to {args.out / 'meshes'}")
+    if args.write_only:
+        return
+
+    from infer.evaluate import EvalConfig, run_eval
+    from infer.generate import generate_seams
+    from seam_extract.io import load_mesh
+
+    free, t0 = [], time.perf_counter()
+    for name, path, _ in meshes:
+        mesh = load_mesh(path)
+        _, info = generate_seams(mesh, args.ckpt, on_mesh=False)
+        frac = info["endpoint_on_vertex_fraction"]
+        free.append({"mesh": name, "segments": info["n_segments"], "ended": info["samples"][0]["ended"],
+                     "endpoint_on_vertex_fraction": frac})
+        print(f"{name:22s} free decoding: {info['n_segments']:4d} segments, endpoints on a vertex "
+              f"{'-' if frac is None else f'{frac:.3f}'}", flush=True)
+    n_end = sum(2 * r["segments"] for r in free if r["endpoint_on_vertex_fraction"] is not None)
+    on_vertex = sum(2 * r["segments"] * r["endpoint_on_vertex_fraction"] for r in free
+                    if r["endpoint_on_vertex_fraction"] is not None) / max(n_end, 1)
+    t_free = time.perf_counter() - t0
+
+    cfg = EvalConfig(methods=("xatlas", "artist", "model"), ckpt=args.ckpt, generate={"on_mesh": True})
+    rows = run_eval(args.out / "meshes", args.out / "eval", cfg)
+    by = {(r["mesh"], r["method"]): r for r in rows}
+    per_mesh = []
+    for name, _, islands in meshes:
+        m, a, x = by.get((name, "model")), by.get((name, "artist")), by.get((name, "xatlas"))
+        valid = m is not None and np.isfinite(m["mean"]) and m["flipped_frac"] == 0
+        per_mesh.append({
+            "mesh": name, "islands": islands, "model_valid": bool(valid),
+            "model_charts": m["charts"] if m else None, "artist_charts": a["charts"] if a else None,
+            "charts_ok": bool(m is not None and m["charts"] <= 3 * islands),
+            "model_mean": m["mean"] if m else None, "artist_mean": a["mean"] if a else None,
+            "xatlas_mean": x["mean"] if x else None,
+            "distortion_ok": bool(m is not None and a is not None and m["mean"] <= 1.5 * a["mean"]),
+        })
+    n = len(per_mesh)
+    res = {
+        "ckpt": str(args.ckpt), "meshes": n, "seed": args.seed,
+        "free_endpoint_on_vertex_fraction": on_vertex, "free_decoding": free, "free_seconds": t_free,
+        "on_mesh_valid_frac": sum(r["model_valid"] for r in per_mesh) / max(n, 1),
+        "on_mesh_charts_ok_frac": sum(r["charts_ok"] for r in per_mesh) / max(n, 1),
+        "on_mesh_distortion_ok_frac": sum(r["distortion_ok"] for r in per_mesh) / max(n, 1),
+        "per_mesh": per_mesh,
+    }
+    print(f"free decoding: {on_vertex:.3f} of {n_end} endpoints within one bin of a mesh vertex (target >= 0.9)")
+    print(f"on-mesh: valid charts {res['on_mesh_valid_frac']:.2f}, charts <= 3x islands "
+          f"{res['on_mesh_charts_ok_frac']:.2f}, distortion <= 1.5x construction seams "
+          f"{res['on_mesh_distortion_ok_frac']:.2f} of {n} meshes; table: {args.out / 'eval' / 'table.md'}")
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(res, indent=1))
+    print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
