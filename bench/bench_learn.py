@@ -6,6 +6,7 @@ the same process, scored on the whole val split.
     python bench/bench_learn.py --config tiny --data data_out --steps 300 --legacy   # the model before issue 9
     python bench/bench_learn.py --config tiny --data data_out --model-set decoder.pointer=false  # ablation
     python bench/bench_learn.py --config small --data data_out --minutes 30 --steps 100000 --out runs/small
+    python bench/bench_learn.py --data data_out --ckpt runs/small              # score an existing run, no training
 
 The run is `train.trainer.train` itself (the loop `seamgpt train` runs), observed through two
 seams: every token count its loss sees (tokens seen) and every checkpoint it writes, where the
@@ -170,6 +171,8 @@ def run(args) -> dict:
     windows = val_windows(val_src, cfg)
     bs = max(1, t.batch_size)
 
+    if args.ckpt:
+        return score_checkpoint(args, cfg, windows, baselines, t_base, len(val_src))
     curve, seen, state = [], [0], {"eval_s": 0.0, "model": None}
     torch.manual_seed(t.seed)  # the trainer's initial weights
     init = SeamGPT(cfg.model)
@@ -231,6 +234,34 @@ def run(args) -> dict:
     return res
 
 
+def score_checkpoint(args, cfg, windows, baselines, t_base, n_val) -> dict:
+    """--ckpt: no training; the figures of an existing run's checkpoint (its own config)."""
+    from train.checkpoint import latest_checkpoint, load_model
+
+    path = Path(args.ckpt)
+    ck = latest_checkpoint(path) if (path / "checkpoints").is_dir() else path
+    model, run_cfg = load_model(ck)
+    windows = val_windows_for(run_cfg, args) if run_cfg.train.max_window != cfg.train.max_window else windows
+    bs = max(1, run_cfg.train.batch_size)
+    final = score_model(model, windows, batch_size=bs)
+    swapped = score_model(model, windows, batch_size=bs, swap=True)
+    return {"config": args.config, "data": args.data, "ckpt": str(ck), "steps": None, "model_set": [], "train_set": [],
+            "threads": args.threads, "parameters": sum(p.numel() for p in model.parameters()),
+            "train_seconds": None, "baseline_fit_seconds": t_base, "tokens_seen": None, "val_assets": n_val,
+            "val_tokens": final["n_tokens"], "model": final,
+            "model_swapped_points": {"ce": swapped["ce"], "per_slot": swapped["per_slot"]},
+            "condition_gap": swapped["ce"] - final["ce"], "baselines": baselines,
+            "ratio_to_offset": final["ce"] / baselines["offset"]["ce"],
+            "ratio_to_copy": final["ce"] / baselines["copy"]["ce"], "curve": [],
+            "model_config": run_cfg.model.to_dict()}
+
+
+def val_windows_for(run_cfg, args):
+    from train.data import open_source
+
+    return val_windows(open_source(args.data, run_cfg.train.val_split), run_cfg)
+
+
 class _Budget(Exception):
     pass
 
@@ -246,6 +277,7 @@ def main(argv=None) -> None:
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="TrainConfig override")
     p.add_argument("--model-set", action="append", default=[], metavar="encoder|decoder.FIELD=VALUE")
     p.add_argument("--legacy", action="store_true", help="the model before issue 9: " + " ".join(LEGACY))
+    p.add_argument("--ckpt", help="no training: score this run folder's latest checkpoint (or a checkpoint folder)")
     p.add_argument("--out", type=Path, help="keep the run folder here (its last checkpoint: for infer / eval)")
     p.add_argument("--smoke", action="store_true", help="procedural data, 40 steps")
     p.add_argument("--json", type=Path, default=REPO / "bench" / "results" / "bench_learn.json")
@@ -256,8 +288,11 @@ def main(argv=None) -> None:
         p.error("--steps and --eval-every must be >= 1")
     res = run(args)
     m, b = res["model"], res["baselines"]
-    print(f"bench_learn {res['config']} on {res['data']}: {res['steps']} steps, {res['tokens_seen']} tokens seen, "
-          f"train {res['train_seconds']:.0f} s ({res['threads']} threads), {res['parameters']} parameters")
+    if args.ckpt:
+        print(f"bench_learn: checkpoint {res['ckpt']} on {res['data']}, {res['parameters']} parameters")
+    else:
+        print(f"bench_learn {res['config']} on {res['data']}: {res['steps']} steps, {res['tokens_seen']} tokens seen, "
+              f"train {res['train_seconds']:.0f} s ({res['threads']} threads), {res['parameters']} parameters")
     print(f"val: {res['val_assets']} assets, {res['val_tokens']} targets")
     print(f"{'':10s} {'all':>6s} " + " ".join(f"{k:>6s}" for k in (*SLOT_NAMES, "eos")))
     rows = [("model", m), ("swapped", res["model_swapped_points"]), ("offset", b["offset"]), ("copy", b["copy"])]
