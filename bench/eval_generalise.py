@@ -83,7 +83,7 @@ def main(argv=None) -> None:
 
     cfg = EvalConfig(methods=("xatlas", "artist", "model"), ckpt=args.ckpt, generate={"on_mesh": True})
     rows = run_eval(args.out / "meshes", args.out / "eval", cfg)
-    by = {(r["mesh"], r["method"]): r for r in rows}
+    by = {(Path(r["mesh"]).stem, r["method"]): r for r in rows}  # eval names rows by file name
     per_mesh = []
     for name, _, islands in meshes:
         m, a, x = by.get((name, "model")), by.get((name, "artist")), by.get((name, "xatlas"))
