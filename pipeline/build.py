@@ -44,7 +44,10 @@ from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA, write_shard
 from pipeline.spec import BuildSpec, default_spec_for_manifest, load_spec
 
 
-SHARD_RETRIES = 1  # a shard whose worker died is retried this many times in the same run
+# A shard whose Ray worker process or node died is rerun by Ray itself (task `max_retries`)
+# this many times in the same run; OSError (shared storage hiccups) is retried as well. Past
+# that the shard stays without a marker and the next run redoes it.
+SHARD_RETRIES = 3
 
 
 class BuildError(ValueError):
@@ -146,8 +149,8 @@ def _self_peak_rss_kb() -> int:
 
 
 class ShardBuilder:
-    """Builds one shard at a time (a Ray actor, or called in-process). Its isolated child
-    process starts once and is reused across shards (STYLE.md 9: heavy state in __init__)."""
+    """Builds one shard at a time (in a Ray task's worker process, or in-process). Its isolated
+    child process starts once and is reused across shards (STYLE.md 9: heavy state in __init__)."""
 
     def __init__(self, spec_dict: dict, out: str, on_asset=None):
         from pipeline.isolate import IsolatedRunner
@@ -204,6 +207,74 @@ class ShardBuilder:
         self.runner.close()
 
 
+# One ShardBuilder per Ray worker process, built by the first shard task that lands there and
+# reused by the next ones (its isolated child starts once per process, STYLE.md 9).
+_BUILDERS: dict[tuple[str, str], ShardBuilder] = {}
+
+
+def build_shard_task(spec_dict: dict, out: str, task: dict) -> dict:
+    """The Ray task of one shard: build it with this process's ShardBuilder."""
+    key = (json.dumps(spec_dict, sort_keys=True), out)
+    builder = _BUILDERS.get(key)
+    if builder is None:
+        for old in _BUILDERS.values():  # another build ran in this worker before: its child goes
+            old.close()
+        _BUILDERS.clear()
+        builder = _BUILDERS[key] = ShardBuilder(spec_dict, out)
+    return builder(task)
+
+
+def ray_init(address: str | None, num_cpus: int, n_shards: int, log=print) -> None:
+    """Start a Ray instance of this build's own, or join a running cluster when asked to.
+
+    A plain `ray.init()` attaches to whatever cluster it finds on the machine; `address="local"`
+    always starts a new instance, sized to the work, even while another cluster runs here.
+    """
+    import ray
+
+    addr = address or os.environ.get("RAY_ADDRESS") or None
+    if addr and addr != "local":
+        how = "--address" if address else "RAY_ADDRESS"
+        try:
+            ray.init(address=addr, include_dashboard=False, log_to_driver=False, configure_logging=False)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            raise BuildError(f"cannot join the Ray cluster at {addr} (from {how}): {str(exc).splitlines()[0]}") from None
+        res = ray.cluster_resources()
+        nodes = [n for n in ray.nodes() if n.get("Alive")]
+        log(f"joined the Ray cluster at {addr} (from {how}): {len(nodes)} node(s), {res.get('CPU', 0):g} CPU(s); OUT must be on storage every node sees")
+        return
+    n = max(1, min(num_cpus, n_shards))
+    ray.init(address="local", num_cpus=n, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    log(f"started a local Ray instance of {n} CPU(s) for this build (join a cluster with --address or RAY_ADDRESS)")
+
+
+def run_shard_tasks(ray, spec_dict: dict, out: str, todo: list[ShardTask], manifest: pa.Table, max_in_flight: int):
+    """Yield (task, summary or the exception) as shards finish. Ray schedules and retries:
+    a task whose worker or node dies is rerun elsewhere (`max_retries`); at most `max_in_flight`
+    shards are submitted at a time, so a 1.9M-row manifest is never materialised at once."""
+    remote = ray.remote(num_cpus=1, max_retries=SHARD_RETRIES, retry_exceptions=[OSError])(build_shard_task)
+    spec_ref = ray.put(spec_dict)
+    queue = iter(todo)
+    inflight: dict = {}
+
+    def submit() -> None:
+        t = next(queue, None)
+        if t is not None:
+            inflight[remote.remote(spec_ref, out, {"name": t.name, "rows": t.rows(manifest)})] = t
+
+    for _ in range(max(1, max_in_flight)):
+        submit()
+    while inflight:
+        ready, _ = ray.wait(list(inflight), num_returns=1)
+        t = inflight.pop(ready[0])
+        try:
+            res = ray.get(ready[0])
+        except Exception as exc:  # noqa: BLE001 - a Ray error type per failure kind; all end here
+            res = exc
+        yield t, res
+        submit()
+
+
 def _check_out(spec: BuildSpec, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     sp = out / "spec.json"
@@ -256,10 +327,23 @@ def run_build(
     manifest = prepare_manifest(spec, out, log=log)
     tasks = plan_shards(manifest, spec.build.shard_rows)
     todo = [t for t in tasks if not shard_done(out, t.name)]
-    n_workers = workers if workers is not None else spec.build.workers
-    n_workers = n_workers or os.cpu_count() or 1
-    n_workers = max(1, min(n_workers, len(todo) or 1)) if use_ray else 1
+    requested = workers if workers is not None else spec.build.workers  # 0: every CPU there is
     done_rows = manifest.num_rows - sum(t.length for t in todo)
+    ray_mod = None
+    started = False
+    if use_ray and todo:
+        import ray as ray_mod
+
+        if not ray_mod.is_initialized():
+            ray_init(address, requested or os.cpu_count() or 1, len(todo), log)
+            started = True
+        n_workers = requested or int(ray_mod.cluster_resources().get("CPU", 1)) or 1
+    else:
+        n_workers = 1
+    if use_ray and todo and n_workers > len(todo):
+        if requested:  # asked for explicitly: say why fewer run
+            log(f"--workers {n_workers} reduced to {len(todo)}: only {len(todo)} shard(s) left to build, and a shard is the unit of work")
+        n_workers = len(todo)
     log(f"build {spec.name}: {manifest.num_rows} assets in {len(tasks)} shards, {len(tasks) - len(todo)} already done, {n_workers} worker(s){' (Ray)' if use_ray and todo else ''}")
     bar = _progress(manifest.num_rows, done_rows, progress)
     reasons: Counter = Counter()
@@ -293,59 +377,16 @@ def run_build(
         finally:
             builder.close()
     elif todo:
-        import ray
-
-        addr = address or os.environ.get("RAY_ADDRESS")
-        started = False
-        if not ray.is_initialized():
-            if addr:
-                ray.init(address=addr, include_dashboard=False, log_to_driver=False)
-            else:
-                ray.init(num_cpus=n_workers, include_dashboard=False, log_to_driver=False, configure_logging=False)
-            started = True
         try:
-            Actor = ray.remote(num_cpus=1)(ShardBuilder)
-            actors = [Actor.remote(spec_dict, str(out)) for _ in range(n_workers)]
-            queue = list(todo)
-            inflight = {}
-            attempts: dict[str, int] = {}
-
-            def submit(actor):
-                if queue:
-                    t = queue.pop(0)
-                    inflight[actor.__call__.remote({"name": t.name, "rows": t.rows(manifest)})] = (actor, t)
-
-            for a in actors:
-                submit(a)
-            while inflight:
-                ready, _ = ray.wait(list(inflight), num_returns=1)
-                ref = ready[0]
-                actor, t = inflight.pop(ref)
-                try:
-                    account(ray.get(ref))
-                except Exception as exc:  # a worker lost mid-shard: replace it, retry the shard
-                    try:
-                        ray.kill(actor, no_restart=True)
-                    except Exception:
-                        pass
-                    fresh = Actor.remote(spec_dict, str(out))
-                    actors[actors.index(actor)] = fresh
-                    actor = fresh
-                    attempts[t.name] = attempts.get(t.name, 0) + 1
-                    if attempts[t.name] <= SHARD_RETRIES:
-                        queue.insert(0, t)
-                    else:  # left without a marker: the next run redoes it
-                        failures.append(f"{t.name}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
-                        bar.update(t.length)
-                submit(actor)
-            for a in actors:
-                try:
-                    ray.get(a.close.remote(), timeout=30)
-                except Exception:
-                    pass
+            for t, res in run_shard_tasks(ray_mod, spec_dict, str(out), todo, manifest, n_workers):
+                if isinstance(res, dict):
+                    account(res)
+                else:  # Ray's retries are spent: left without a marker, the next run redoes it
+                    failures.append(f"{t.name}: {type(res).__name__}: {str(res).splitlines()[0] if str(res) else ''}")
+                    bar.update(t.length)
         finally:
             if started:
-                ray.shutdown()
+                ray_mod.shutdown()
     bar.close()
     wall_run = time.perf_counter() - t_run
     summary = summarize(out, len(tasks), manifest.num_rows)
