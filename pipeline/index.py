@@ -24,6 +24,7 @@ import io
 import json
 import math
 import os
+import time
 from pathlib import Path
 
 import duckdb
@@ -63,8 +64,40 @@ def _done_shards(out: Path) -> list[str]:
     return [n for n in names if (out / "shards" / f"{n}.parquet").is_file()]
 
 
-def build_index(out: str | Path, log=print) -> Path:
+# The split rules as one statement: the stable hash of holdout_split (sha256 of "salt:asset_id",
+# its first 64 bits / 2^64) computed by DuckDB, so a 2M-row index never round-trips asset ids
+# through Python. tests/test_index.py checks it against split_hash row by row.
+SPLITS_SQL = """
+CREATE TABLE splits AS
+WITH h AS (
+    SELECT asset_id,
+           ('0x' || substr(sha256($salt || ':' || asset_id), 1, 16))::UBIGINT::DOUBLE / 18446744073709551616.0 AS h,
+           coalesce(({where}), false) AS fine
+    FROM samples
+)
+SELECT asset_id, CASE WHEN h < $val THEN 'val' WHEN h < $val_test THEN 'test' ELSE 'pretrain' END AS split FROM h
+UNION ALL
+SELECT asset_id, 'finetune' AS split FROM h WHERE h >= $val_test AND fine
+ORDER BY split, asset_id
+"""
+
+
+def split_params(cfg: SplitConfig) -> dict:
+    # the sum in Python, as holdout_split computes it: the same float, the same boundary
+    return {"salt": cfg.salt, "val": cfg.val_fraction, "val_test": cfg.val_fraction + cfg.test_fraction}
+
+
+def build_index(out: str | Path, log=print, timings: dict | None = None) -> Path:
+    """Write OUT/index.duckdb; `timings`, when given, gets the seconds of each step."""
     out = Path(out).resolve()
+    timings = {} if timings is None else timings
+    t_last = [time.perf_counter()]
+
+    def mark(step: str) -> None:
+        now = time.perf_counter()
+        timings[step] = round(now - t_last[0], 3)
+        t_last[0] = now
+
     spec_file = out / "spec.json"
     if not spec_file.is_file():
         raise DataIndexError(f"{out}: not a build output (no spec.json); run `seamgpt data build` first")
@@ -92,7 +125,9 @@ def build_index(out: str | Path, log=print) -> Path:
             con.register("empty_samples", SAMPLE_SCHEMA.empty_table())
             con.execute("CREATE TABLE samples AS SELECT * FROM empty_samples")
             con.unregister("empty_samples")
+        mark("samples")
         con.execute(f"CREATE TABLE assets AS SELECT * FROM read_parquet({_sql_str(str(manifest))}) ORDER BY asset_id")
+        mark("assets")
         rej = [f for f in reject_files if Path(f).is_file()]
         if rej:
             lst = ", ".join(_sql_str(f) for f in rej)
@@ -101,40 +136,27 @@ def build_index(out: str | Path, log=print) -> Path:
             con.register("empty_rejects", REJECT_SCHEMA.empty_table())
             con.execute("CREATE TABLE rejects AS SELECT * FROM empty_rejects")
             con.unregister("empty_rejects")
-        ids = [r[0] for r in con.execute("SELECT asset_id FROM samples ORDER BY asset_id").fetchall()]
+        mark("rejects")
         try:
-            fine = {r[0] for r in con.execute(f"SELECT asset_id FROM samples WHERE ({splits_cfg.finetune_where})").fetchall()}
+            con.execute(SPLITS_SQL.format(where=splits_cfg.finetune_where), split_params(splits_cfg))
         except duckdb.Error as exc:
             raise DataIndexError(f"{spec_file}: splits.finetune_where {splits_cfg.finetune_where!r} is not a valid condition over samples ({str(exc).splitlines()[0]})") from None
-        rows_id, rows_split = [], []
-        for a in ids:
-            hold = holdout_split(a, splits_cfg)
-            if hold:
-                rows_id.append(a)
-                rows_split.append(hold)
-                continue
-            rows_id.append(a)
-            rows_split.append("pretrain")
-            if a in fine:
-                rows_id.append(a)
-                rows_split.append("finetune")
-        splits_tbl = pa.table({"asset_id": pa.array(rows_id, pa.string()), "split": pa.array(rows_split, pa.string())})
-        con.register("splits_in", splits_tbl)
-        con.execute("CREATE TABLE splits AS SELECT * FROM splits_in ORDER BY split, asset_id")
-        con.unregister("splits_in")
+        mark("splits")
         summary = (out / "summary.json").read_text() if (out / "summary.json").is_file() else "{}"
         con.execute("CREATE TABLE build (key VARCHAR, value VARCHAR)")
         con.execute("INSERT INTO build VALUES ('spec', ?), ('summary', ?), ('out', ?)", [json.dumps(spec), summary, str(out)])
         counts = dict(con.execute("SELECT split, count(*) FROM splits GROUP BY split").fetchall())
         n_rej = con.execute("SELECT count(*) FROM rejects").fetchone()[0]
         n_assets = con.execute("SELECT count(*) FROM assets").fetchone()[0]
+        n_samples = con.execute("SELECT count(*) FROM samples").fetchone()[0]
         con.execute("CHECKPOINT")
+        mark("checkpoint")
     finally:
         con.close()
     final = out / "index.duckdb"
     os.replace(tmp, final)
     log(
-        f"index {final}: {len(ids)} samples in {len(names)} shards, {n_rej} rejects, {n_assets} assets; "
+        f"index {final}: {n_samples} samples in {len(names)} shards, {n_rej} rejects, {n_assets} assets; "
         + ", ".join(f"{s} {counts.get(s, 0)}" for s in SPLITS)
     )
     return final
@@ -210,7 +232,8 @@ def run_sql(out: str | Path, sql: str, fmt: str = "table", max_rows: int = 200) 
 
 
 def _histogram(values: np.ndarray, title: str, log_bins: bool, n_bins: int = 10, width: int = 40) -> list[str]:
-    values = np.asarray([v for v in values if v is not None and math.isfinite(v)], np.float64)
+    values = np.asarray(values, np.float64)  # NULLs arrive as NaN
+    values = values[np.isfinite(values)]
     if not len(values):
         return [f"{title}: (no data)"]
     lo, hi = float(values.min()), float(values.max())
@@ -254,17 +277,19 @@ def stats_text(out: str | Path) -> str:
         rows = con.execute("SELECT stage, reason, count(*) AS n FROM rejects GROUP BY ALL ORDER BY n DESC, stage, reason").fetchall()
         lines.append(format_rows(["stage", "reason", "assets"], rows))
         lines.append("")
-        cols = con.execute("SELECT n_faces_orig, n_faces, islands, R, n_tokens FROM samples").fetchall()
-        if cols:
-            arr = list(zip(*cols))
-            for title, vals, lg in (
-                ("faces (input)", arr[0], True),
-                ("faces (after remesh)", arr[1], True),
-                ("islands", arr[2], True),
-                ("R = seam segments / vertices", arr[3], False),
-                ("tokens", arr[4], True),
+        # column arrays straight from DuckDB: no Python object per value at 2M rows
+        cols = con.execute("SELECT n_faces_orig::DOUBLE AS a, n_faces::DOUBLE AS b, islands::DOUBLE AS c, R::DOUBLE AS d, n_tokens::DOUBLE AS e FROM samples").fetchnumpy()
+        if len(cols["a"]):
+            for title, key, lg in (
+                ("faces (input)", "a", True),
+                ("faces (after remesh)", "b", True),
+                ("islands", "c", True),
+                ("R = seam segments / vertices", "d", False),
+                ("tokens", "e", True),
             ):
-                lines.extend(_histogram(np.asarray(vals, np.float64), title, lg))
+                vals = cols[key]
+                vals = vals.filled(np.nan) if np.ma.isMaskedArray(vals) else vals
+                lines.extend(_histogram(vals, title, lg))
                 lines.append("")
         return "\n".join(lines).rstrip()
     finally:

@@ -123,3 +123,22 @@ def test_errors_name_the_path(tmp_path):
     with pytest.raises(DataIndexError, match="index.duckdb"):
         connect_ro(tmp_path)
     assert main(["data", "stats", str(tmp_path)]) == 2
+
+
+def test_sql_split_rule_equals_the_python_rule_row_by_row(built):
+    """The splits table (hash computed in DuckDB) against holdout_split and the finetune rule in
+    Python, for every sample: the same assets land in the same splits."""
+    cfg = SplitConfig(val_fraction=0.15, test_fraction=0.15)
+    fine = {a for (a,) in q(built, "SELECT asset_id FROM samples WHERE quality >= 0.8 AND R BETWEEN 0.02 AND 0.5")}
+    want = set()
+    for (a,) in q(built, "SELECT asset_id FROM samples"):
+        hold = holdout_split(a, cfg)
+        want |= {(a, hold)} if hold else {(a, "pretrain")} | ({(a, "finetune")} if a in fine else set())
+    assert set(q(built, "SELECT asset_id, split FROM splits")) == want
+    assert q(built, "SELECT count(*) FROM splits")[0][0] == len(want)
+
+
+def test_index_reports_its_step_timings(built):
+    t = {}
+    build_index(built, log=lambda *a: None, timings=t)
+    assert set(t) == {"samples", "assets", "rejects", "splits", "checkpoint"} and all(v >= 0 for v in t.values())
