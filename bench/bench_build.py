@@ -67,7 +67,7 @@ def one_build(manifest: Path, workers: int, shard_rows: int, use_ray: bool = Tru
     out = Path(tempfile.mkdtemp(prefix="bench_build_"))
     try:
         if use_ray:
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, configure_logging=False)
+            ray.init(address="local", num_cpus=workers, include_dashboard=False, log_to_driver=False, configure_logging=False)
         t0 = time.perf_counter()
         s = run_build(spec, out, workers=workers, use_ray=use_ray, progress=False, log=lambda *a: None)
         wall = time.perf_counter() - t0
