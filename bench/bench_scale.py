@@ -323,7 +323,7 @@ def run_size(out: Path, rows: int, args, log=print) -> dict:
     from pipeline.index import build_index, connect_ro, stats_text
 
     res = {"rows": rows, "out": str(out)}
-    if not (out / "index.duckdb").is_file() or not args.reuse:
+    if not args.reuse or not (out / "_done").is_dir():
         res["write"] = write_synthetic_build(out, rows, seed=args.seed, shard_rows=args.shard_rows, log=log)
         log(f"{rows} rows written: {res['write']}")
     steps = {}
@@ -356,6 +356,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--reuse", action="store_true", help="keep an already written synthetic build of that size")
     ap.add_argument("--keep", action="store_true", help="leave the synthetic shards on disk afterwards")
+    ap.add_argument("--write-only", action="store_true", help="write the synthetic build of --rows into OUT/ROWS and stop (time the rest later with --reuse)")
     ap.add_argument("--no-loader", action="store_true")
     ap.add_argument("--loader-seconds", type=float, default=20.0)
     ap.add_argument("--loader-max-gb", type=float, default=6.0, help="skip a loader that would hold more than this in memory")
@@ -370,6 +371,9 @@ def main(argv=None) -> int:
         return 0
     if not PROFILE.is_file():
         raise SystemExit(f"{PROFILE}: missing; make it with --profile-from OUT (a build over ../shared/meshes)")
+    if args.write_only:
+        print(json.dumps(write_synthetic_build(Path(args.out) / str(args.rows), args.rows, seed=args.seed, shard_rows=args.shard_rows)))
+        return 0
     sizes = [2000, 5000] if args.smoke else sorted({BASELINE_ROWS, args.rows})
     if args.smoke:
         args.loader_seconds, args.shard_rows = 3.0, args.shard_rows or 256

@@ -328,6 +328,7 @@ def run_build(
     tasks = plan_shards(manifest, spec.build.shard_rows)
     todo = [t for t in tasks if not shard_done(out, t.name)]
     requested = workers if workers is not None else spec.build.workers  # 0: every CPU there is
+    asked = "--workers" if workers is not None else "the spec's build.workers"
     done_rows = manifest.num_rows - sum(t.length for t in todo)
     ray_mod = None
     started = False
@@ -340,9 +341,11 @@ def run_build(
         n_workers = requested or int(ray_mod.cluster_resources().get("CPU", 1)) or 1
     else:
         n_workers = 1
+        if todo and requested and requested > 1:
+            log(f"{asked} {requested} reduced to 1: --no-ray builds in this process, one shard at a time")
     if use_ray and todo and n_workers > len(todo):
         if requested:  # asked for explicitly: say why fewer run
-            log(f"--workers {n_workers} reduced to {len(todo)}: only {len(todo)} shard(s) left to build, and a shard is the unit of work")
+            log(f"{asked} {n_workers} reduced to {len(todo)}: only {len(todo)} shard(s) left to build, and a shard is the unit of work")
         n_workers = len(todo)
     log(f"build {spec.name}: {manifest.num_rows} assets in {len(tasks)} shards, {len(tasks) - len(todo)} already done, {n_workers} worker(s){' (Ray)' if use_ray and todo else ''}")
     bar = _progress(manifest.num_rows, done_rows, progress)

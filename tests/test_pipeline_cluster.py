@@ -150,3 +150,12 @@ def test_two_node_cluster_build_survives_losing_its_worker_node(cluster, tmp_pat
     assert proc.returncode == 0, text
     assert len(list((out / "_done").glob("*.json"))) == n_shards
     assert _files(out) == _files(ref)
+
+
+def test_fewer_workers_than_asked_is_said(tmp_path):
+    """--workers above what can run (--no-ray, or fewer shards left than workers) is reduced out loud."""
+    spec = load_spec(_spec_file(tmp_path, 3, 8, seed=1))
+    said: list[str] = []
+    s = run_build(spec, tmp_path / "out", workers=2, use_ray=False, progress=False, log=said.append)
+    assert s["accounted"]
+    assert any("--workers 2 reduced to 1: --no-ray builds in this process" in m for m in said), said
