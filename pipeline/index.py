@@ -5,7 +5,10 @@
     seamgpt data stats data_out
 
 OUT/index.duckdb holds:
-    samples   a view over the finished shard files (absolute paths: move OUT, re-index)
+    samples   one row per accepted asset: every shard column but the arrays (tokens, vertices,
+              faces), copied into the index so that queries never open the shards
+    samples_full  a view over the finished shard files with every column, the arrays included
+              (absolute paths: move OUT, re-index)
     assets    the manifest (one row per asset, accepted or not)
     rejects   every reject row: asset_id, stage, reason, detail, ...
     splits    (asset_id, split): pretrain = every accepted asset not held out; finetune = those of
@@ -35,6 +38,7 @@ from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA
 from pipeline.spec import SplitConfig
 
 SPLITS = ("pretrain", "finetune", "val", "test")
+LIST_COLUMNS = ("tokens", "vertices", "faces")  # per-sample arrays: in samples_full only
 
 
 class DataIndexError(ValueError):
@@ -120,11 +124,15 @@ def build_index(out: str | Path, log=print, timings: dict | None = None) -> Path
         reject_files = [str(out / "rejects" / f"{n.replace('shard', 'rejects', 1)}.parquet") for n in names]
         if shard_files:
             lst = ", ".join(_sql_str(f) for f in shard_files)
-            con.execute(f"CREATE VIEW samples AS SELECT * FROM read_parquet([{lst}])")
+            con.execute(f"CREATE VIEW samples_full AS SELECT * FROM read_parquet([{lst}])")
         else:
             con.register("empty_samples", SAMPLE_SCHEMA.empty_table())
-            con.execute("CREATE TABLE samples AS SELECT * FROM empty_samples")
+            con.execute("CREATE TABLE samples_full AS SELECT * FROM empty_samples")
             con.unregister("empty_samples")
+        # one scan of the shards' scalar columns into a table: every query over `samples` then
+        # reads the index alone, not thousands of shard footers (a view over 4,900 shards spends
+        # seconds per query opening them) nor the list columns
+        con.execute(f"CREATE TABLE samples AS SELECT * EXCLUDE ({', '.join(LIST_COLUMNS)}) FROM samples_full ORDER BY asset_id")
         mark("samples")
         con.execute(f"CREATE TABLE assets AS SELECT * FROM read_parquet({_sql_str(str(manifest))}) ORDER BY asset_id")
         mark("assets")

@@ -51,7 +51,7 @@ def test_synthetic_build_has_the_real_layout_and_accounts_for_every_asset(synth)
         assert con.execute("SELECT count(*) FROM samples").fetchone()[0] == 600
         assert con.execute("SELECT count(*) FROM assets WHERE source = 'synthetic' AND json_extract(metadata, '$.synthetic')::BOOLEAN").fetchone()[0] == 750
         # token sequences are BOS, 6 per segment, EOS, within the spec's max_tokens
-        rows = con.execute("SELECT tokens, n_tokens, n_segments, R, n_vertices FROM samples").fetchall()
+        rows = con.execute("SELECT tokens, n_tokens, n_segments, R, n_vertices FROM samples_full").fetchall()
     finally:
         con.close()
     max_tokens = json.loads((out / "spec.json").read_text())["spec"]["build"]["max_tokens"]

@@ -14,6 +14,7 @@ import pytest
 
 from pipeline.build import run_build
 from pipeline.demo import make_demo_assets
+from pipeline.shards import SAMPLE_SCHEMA
 from pipeline.index import DataIndexError, build_index, connect_ro, holdout_split, run_sql, stats_text
 from pipeline.spec import SplitConfig, load_spec
 from seamgpt.cli import main
@@ -54,9 +55,13 @@ def test_tables_agree_with_the_shards(built):
     rows = q(built, "SELECT a.asset_id, (s.asset_id IS NOT NULL)::INT + (r.asset_id IS NOT NULL)::INT AS n FROM assets a "
                     "LEFT JOIN samples s USING (asset_id) LEFT JOIN rejects r USING (asset_id)")
     assert rows and all(n == 1 for _, n in rows)
-    # the view reads the shard files by absolute path
-    sql = q(built, "SELECT sql FROM duckdb_views() WHERE view_name = 'samples'")[0][0]
+    # samples_full reads the shard files by absolute path; samples is their scalar columns
+    sql = q(built, "SELECT sql FROM duckdb_views() WHERE view_name = 'samples_full'")[0][0]
     assert str(built / "shards") in sql
+    cols = [c for (c,) in q(built, "SELECT column_name FROM duckdb_columns() WHERE table_name = 'samples' ORDER BY column_index")]
+    assert cols == [f.name for f in SAMPLE_SCHEMA if f.name not in ("tokens", "vertices", "faces")]
+    keep = ", ".join(cols)
+    assert q(built, f"SELECT {keep} FROM samples ORDER BY asset_id") == q(built, f"SELECT {keep} FROM samples_full ORDER BY asset_id")
 
 
 def test_splits_are_disjoint_and_follow_the_rules(built):
@@ -100,7 +105,7 @@ def test_sql_is_read_only_and_formats(built, capsys):
     n = q(built, "SELECT count(*) FROM samples")[0][0]
     rows = list(csv.DictReader(io.StringIO(run_sql(built, "SELECT asset_id, n_tokens, R FROM samples", "csv"))))
     assert len(rows) == n and all(int(r["n_tokens"]) > 2 for r in rows)
-    js = json.loads(run_sql(built, "SELECT asset_id, tokens FROM samples LIMIT 3", "json"))
+    js = json.loads(run_sql(built, "SELECT asset_id, tokens FROM samples_full LIMIT 3", "json"))
     assert len(js) == 3 and all(t[0] == 1024 and t[-1] == 1025 for t in (r["tokens"] for r in js))
     assert "(3 rows)" in run_sql(built, "SELECT * FROM samples LIMIT 3", "table")
     assert main(["data", "sql", str(built), "SELECT split, count(*) FROM splits GROUP BY split", "--format", "csv"]) == 0
