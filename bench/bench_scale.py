@@ -167,11 +167,45 @@ def synth_rejects(ids: list[str], uids: list[str], prof: dict, rng: np.random.Ge
     return pa.Table.from_arrays([pa.array(data[f.name], f.type) for f in REJECT_SCHEMA], schema=REJECT_SCHEMA)
 
 
+_STATE: dict = {}  # what forked writer processes share (set before the fork, never pickled)
+
+
+def _write_shard(k: int) -> int:
+    """Write synthetic shard k (samples, rejects, done marker); returns its sample bytes."""
+    from pipeline.build import shard_done
+    from pipeline.manifest import write_table_atomic
+
+    st = _STATE
+    t = st["tasks"][k]
+    out, b = st["out"], st["build"]
+    if shard_done(out, t.name):  # written by an earlier, interrupted run
+        return (out / "shards" / f"{t.name}.parquet").stat().st_size
+    sl = slice(t.offset, t.offset + t.length)
+    sel, sid, suid = st["is_sample"][sl], st["ids"][sl], st["uids"][sl]
+    srng = np.random.default_rng([st["seed"], 2, t.shard])
+    samples = synth_samples([a for a, s in zip(sid, sel) if s], [u for u, s in zip(suid, sel) if s], st["prof"], srng, b.max_tokens, st["spec_hash"], st["mesh"])
+    rejects = synth_rejects([a for a, s in zip(sid, sel) if not s], [u for u, s in zip(suid, sel) if not s], st["prof"], srng)
+    sp, rp = out / "shards" / f"{t.name}.parquet", out / "rejects" / f"{t.name.replace('shard', 'rejects', 1)}.parquet"
+    for table, path in ((samples, sp), (rejects, rp)):  # as pipeline.shards.write_shard writes
+        write_table_atomic(table, path, row_group_size=max(1, b.row_group_rows), write_statistics=True)
+    marker = {"shard": t.name, "rows": t.length, "samples": samples.num_rows, "rejects": rejects.num_rows,
+              "reasons": dict(Counter(rejects.column("reason").to_pylist())), "shard_bytes": sp.stat().st_size,
+              "reject_bytes": rp.stat().st_size, "timing_s": {}, "synthetic": True}
+    tmp = out / "_done" / f".{t.name}.json.tmp-{os.getpid()}"
+    tmp.write_text(json.dumps(marker, indent=1, sort_keys=True))
+    os.replace(tmp, out / "_done" / f"{t.name}.json")
+    return marker["shard_bytes"]
+
+
 def write_synthetic_build(out: Path, n_samples: int, *, seed: int = 0, shard_rows: int | None = None,
-                          reject_ratio: float = 0.25, log=print) -> dict:
-    """N synthetic samples (+ rejects) into OUT in the layout of `seamgpt data build`."""
-    from pipeline.build import plan_shards, shard_name
-    from pipeline.manifest import MANIFEST_SCHEMA, write_table_atomic
+                          reject_ratio: float = 0.25, jobs: int = 1, log=print) -> dict:
+    """N synthetic samples (+ rejects) into OUT in the layout of `seamgpt data build`. Shard k
+    depends only on (seed, k): `jobs` processes write disjoint shards, and a rerun after an
+    interruption skips the shards whose done marker is there."""
+    import multiprocessing as mp
+
+    from pipeline.build import plan_shards
+    from pipeline.manifest import MANIFEST_SCHEMA, read_manifest, write_table_atomic
     from pipeline.spec import load_spec
 
     t0 = time.perf_counter()
@@ -183,44 +217,50 @@ def write_synthetic_build(out: Path, n_samples: int, *, seed: int = 0, shard_row
     if too_long:  # profile samples over the spec's max_tokens would be rejects of the real build
         prof["rejects"]["tokenize:too_many_tokens"] = prof["rejects"].get("tokenize:too_many_tokens", 0) + too_long
     out.mkdir(parents=True, exist_ok=True)
+    (out / "_done").mkdir(exist_ok=True)
     d = spec.to_dict()
     d["name"] = "synthetic-scale"
+    d["build"]["shard_rows"] = shard_rows
     (out / "spec.json").write_text(json.dumps({"content_hash": spec.content_hash, "spec": d, "spec_path": str(SPEC), "synthetic": True}, indent=1))
     n_rej = int(round(n_samples * reject_ratio))
     total = n_samples + n_rej
-    ids = sorted(hashlib.sha256(f"synthetic:{seed}:{i}".encode()).hexdigest() for i in range(total))
     rng = np.random.default_rng([seed, 1])
     is_sample = np.zeros(total, bool)
     is_sample[rng.choice(total, n_samples, replace=False)] = True
     uids = [f"synthetic/{i:09d}" for i in range(total)]
-    manifest = pa.table({
-        "asset_id": ids, "source": ["synthetic"] * total, "source_uid": uids, "path": [f"/synthetic/{u}.glb" for u in uids],
-        "file_type": ["glb"] * total, "license": ["CC-BY-4.0"] * total, "companions": [[] for _ in range(total)],
-        "metadata": ['{"synthetic": true}'] * total, "size_bytes": np.full(total, 1 << 20, np.int64),
-        "duplicates": [[] for _ in range(total)],
-    }, schema=MANIFEST_SCHEMA)
-    write_table_atomic(manifest, out / "manifest.parquet")
-    mesh = _placeholder_mesh()
+    mpath = out / "manifest.parquet"
+    manifest = read_manifest(mpath) if mpath.is_file() else None
+    if manifest is None or manifest.num_rows != total:
+        ids = sorted(hashlib.sha256(f"synthetic:{seed}:{i}".encode()).hexdigest() for i in range(total))
+        manifest = pa.table({
+            "asset_id": ids, "source": ["synthetic"] * total, "source_uid": uids, "path": [f"/synthetic/{u}.glb" for u in uids],
+            "file_type": ["glb"] * total, "license": ["CC-BY-4.0"] * total, "companions": [[] for _ in range(total)],
+            "metadata": ['{"synthetic": true}'] * total, "size_bytes": np.full(total, 1 << 20, np.int64),
+            "duplicates": [[] for _ in range(total)],
+        }, schema=MANIFEST_SCHEMA)
+        write_table_atomic(manifest, mpath)
+    else:
+        ids = manifest.column("asset_id").to_pylist()
+    tasks = plan_shards(manifest, shard_rows)
+    _STATE.update(tasks=tasks, out=out, build=b, is_sample=is_sample, ids=ids, uids=uids, seed=seed, prof=prof,
+                  spec_hash=spec.content_hash, mesh=_placeholder_mesh())
+    log(f"  {out}: manifest of {total} rows ready ({time.perf_counter() - t0:.0f} s); writing {len(tasks)} shards with {jobs} process(es)")
     shard_bytes = 0
-    for t in plan_shards(manifest, shard_rows):
-        sl = slice(t.offset, t.offset + t.length)
-        sel = is_sample[sl]
-        sid, suid = ids[sl], uids[sl]
-        srng = np.random.default_rng([seed, 2, t.shard])
-        samples = synth_samples([a for a, s in zip(sid, sel) if s], [u for u, s in zip(suid, sel) if s], prof, srng, b.max_tokens, spec.content_hash, mesh)
-        rejects = synth_rejects([a for a, s in zip(sid, sel) if not s], [u for u, s in zip(suid, sel) if not s], prof, srng)
-        sp, rp = out / "shards" / f"{t.name}.parquet", out / "rejects" / f"{t.name.replace('shard', 'rejects', 1)}.parquet"
-        for table, path in ((samples, sp), (rejects, rp)):  # as pipeline.shards.write_shard writes
-            write_table_atomic(table, path, row_group_size=max(1, b.row_group_rows), write_statistics=True)
-        shard_bytes += sp.stat().st_size
-        marker = {"shard": t.name, "rows": t.length, "samples": samples.num_rows, "rejects": rejects.num_rows,
-                  "reasons": dict(Counter(rejects.column("reason").to_pylist())), "shard_bytes": sp.stat().st_size, "reject_bytes": rp.stat().st_size,
-                  "timing_s": {}, "synthetic": True}
-        (out / "_done").mkdir(exist_ok=True)
-        (out / "_done" / f"{shard_name(t.shard)}.json").write_text(json.dumps(marker, indent=1, sort_keys=True))
-        if t.shard % 500 == 0:
-            log(f"  {out}: shard {t.shard} of {-(-total // shard_rows)} ({time.perf_counter() - t0:.0f} s)")
-    return {"rows": n_samples, "rejects": n_rej, "shards": -(-total // shard_rows), "write_seconds": round(time.perf_counter() - t0, 2),
+    try:
+        if jobs > 1:
+            with mp.get_context("fork").Pool(jobs) as pool:
+                for i, nb in enumerate(pool.imap_unordered(_write_shard, range(len(tasks)), chunksize=4)):
+                    shard_bytes += nb
+                    if i % 500 == 0:
+                        log(f"  {out}: {i} of {len(tasks)} shards ({time.perf_counter() - t0:.0f} s)")
+        else:
+            for k in range(len(tasks)):
+                shard_bytes += _write_shard(k)
+                if k % 500 == 0:
+                    log(f"  {out}: {k} of {len(tasks)} shards ({time.perf_counter() - t0:.0f} s)")
+    finally:
+        _STATE.clear()
+    return {"rows": n_samples, "rejects": n_rej, "shards": len(tasks), "write_seconds": round(time.perf_counter() - t0, 2),
             "shard_bytes": shard_bytes, "bytes_per_sample": round(shard_bytes / max(1, n_samples), 1)}
 
 
@@ -324,7 +364,7 @@ def run_size(out: Path, rows: int, args, log=print) -> dict:
 
     res = {"rows": rows, "out": str(out)}
     if not args.reuse or not (out / "_done").is_dir():
-        res["write"] = write_synthetic_build(out, rows, seed=args.seed, shard_rows=args.shard_rows, log=log)
+        res["write"] = write_synthetic_build(out, rows, seed=args.seed, shard_rows=args.shard_rows, jobs=args.jobs, log=log)
         log(f"{rows} rows written: {res['write']}")
     steps = {}
     t = time.perf_counter()
@@ -354,6 +394,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="/tmp/bench_scale", help="folder for the synthetic builds (ROWS/ below it)")
     ap.add_argument("--shard-rows", type=int, default=None, help="rows per shard (default: the paper spec's 512)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--jobs", type=int, default=1, help="processes writing the synthetic shards")
     ap.add_argument("--reuse", action="store_true", help="keep an already written synthetic build of that size")
     ap.add_argument("--keep", action="store_true", help="leave the synthetic shards on disk afterwards")
     ap.add_argument("--write-only", action="store_true", help="write the synthetic build of --rows into OUT/ROWS and stop (time the rest later with --reuse)")
@@ -372,7 +413,7 @@ def main(argv=None) -> int:
     if not PROFILE.is_file():
         raise SystemExit(f"{PROFILE}: missing; make it with --profile-from OUT (a build over ../shared/meshes)")
     if args.write_only:
-        print(json.dumps(write_synthetic_build(Path(args.out) / str(args.rows), args.rows, seed=args.seed, shard_rows=args.shard_rows)))
+        print(json.dumps(write_synthetic_build(Path(args.out) / str(args.rows), args.rows, seed=args.seed, shard_rows=args.shard_rows, jobs=args.jobs)))
         return 0
     sizes = [2000, 5000] if args.smoke else sorted({BASELINE_ROWS, args.rows})
     if args.smoke:
