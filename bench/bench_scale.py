@@ -447,6 +447,17 @@ def main(argv=None) -> int:
         step = time_train_step(args.train_length)
         result["train_step_small"] = step
         result["train_tokens_per_s"] = step.get("tokens_per_s")
+    # the targets at N = 2M on 2 cores, judged on this run's figures (None: not measured)
+    small_n, big_n = str(sizes[0]), str(sizes[-1])
+    rss, ltok = result["loader_rss_mb"], result["loader_tokens_per_s"]
+    train_tok = result.get("train_tokens_per_s")
+    result["loader_vs_train_tokens"] = {k: (v / train_tok if v and train_tok else None) for k, v in ltok.items()}
+    result["targets"] = {
+        "index_le_600_s": big["index_seconds"] <= 600,
+        "each_query_le_2_s": max(big["query_seconds"].values()) <= 2.0,
+        "loader_ge_train_step_tokens": (min(v for v in ltok.values() if v) >= train_tok) if train_tok and any(ltok.values()) else None,
+        "loader_rss_big_le_small_plus_300_mb": (rss[big_n] <= rss[small_n] + 300) if rss.get(big_n) and rss.get(small_n) else None,
+    }
     result["machine"]["load_avg_end"] = os.getloadavg()
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(result, indent=1, default=str))
