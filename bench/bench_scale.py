@@ -287,16 +287,24 @@ def readme_queries() -> dict[str, str]:
     return out
 
 
-def time_queries(out: Path) -> tuple[dict, dict]:
+def cpu_s() -> float:
+    """CPU seconds of this process, all threads: the work, beside the wall time a shared box stretches."""
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def time_queries(out: Path, cpu: dict | None = None) -> tuple[dict, dict]:
     from pipeline.index import connect_ro
 
     first, second = {}, {}
+    cpu = {} if cpu is None else cpu
     for name, sql in readme_queries().items():
         for store in (first, second):
             con = connect_ro(out)
-            t = time.perf_counter()
+            t, c = time.perf_counter(), cpu_s()
             con.execute(sql).fetchall()
             store[name] = round(time.perf_counter() - t, 3)
+            cpu.setdefault(name, round(cpu_s() - c, 3))
             con.close()
     return first, second
 
@@ -367,19 +375,22 @@ def run_size(out: Path, rows: int, args, log=print) -> dict:
         res["write"] = write_synthetic_build(out, rows, seed=args.seed, shard_rows=args.shard_rows, jobs=args.jobs, log=log)
         log(f"{rows} rows written: {res['write']}")
     steps = {}
-    t = time.perf_counter()
+    t, c = time.perf_counter(), cpu_s()
     build_index(out, log=log, timings=steps)
     res["index_seconds"] = round(time.perf_counter() - t, 2)
+    res["index_cpu_seconds"] = round(cpu_s() - c, 2)
     res["index_step_seconds"] = steps
     res["split_seconds"] = steps.get("splits")
     res["index_bytes"] = (out / "index.duckdb").stat().st_size
     con = connect_ro(out)
     res["split_counts"] = dict(con.execute("SELECT split, count(*) FROM splits GROUP BY split ORDER BY split").fetchall())
     con.close()
-    res["query_seconds"], res["query_seconds_again"] = time_queries(out)
-    t = time.perf_counter()
+    res["query_cpu_seconds"] = {}
+    res["query_seconds"], res["query_seconds_again"] = time_queries(out, res["query_cpu_seconds"])
+    t, c = time.perf_counter(), cpu_s()
     stats_text(out)
     res["stats_seconds"] = round(time.perf_counter() - t, 2)
+    res["stats_cpu_seconds"] = round(cpu_s() - c, 2)
     log(f"{rows} rows: index {res['index_seconds']} s {steps}, queries {res['query_seconds']}, stats {res['stats_seconds']} s, splits {res['split_counts']}")
     if not args.no_loader:
         res["loader"] = time_loader(out, "pretrain", args.loader_seconds, args.loader_max_gb)
@@ -433,6 +444,8 @@ def main(argv=None) -> int:
     big = result["sizes"][str(sizes[-1])]
     result.update(
         index_seconds=big["index_seconds"],
+        index_cpu_seconds=big["index_cpu_seconds"],
+        query_cpu_seconds=big["query_cpu_seconds"],
         query_seconds=big["query_seconds"],
         split_counts=big["split_counts"],
         split_seconds=big["split_seconds"],
