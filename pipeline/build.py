@@ -18,6 +18,12 @@ Shard k holds manifest rows [k * shard_rows, (k + 1) * shard_rows) of the asset_
 names and contents depend only on the manifest and the spec. Files are written under a
 temporary name and renamed, the marker last: a build killed at any moment and rerun redoes
 exactly the shards without a marker and ends with the same files as a clean build.
+
+Executors: in-process (--no-ray), or one Ray task per shard on a Ray instance of the build's own
+(address="local", even beside a running cluster) or on a cluster joined on purpose (--address /
+RAY_ADDRESS). Ray schedules the tasks and reruns one whose worker process or node died
+(`max_retries`); per-asset crashes and hangs never reach Ray: pipeline/isolate.py turns them into
+reject rows.
 """
 
 from __future__ import annotations
