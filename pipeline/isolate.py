@@ -24,6 +24,7 @@ from pathlib import Path
 from pipeline.stages import reject_record
 
 _HDR = struct.Struct("<Q")
+STARTUP_TIMEOUT_S = 120.0  # a child's imports and pipeline set-up, before any asset's own timeout
 _REPO = str(Path(__file__).resolve().parents[1])
 
 
@@ -77,6 +78,7 @@ class IsolatedRunner:
         self.restarts = 0
         self.peak_rss_kb = 0
         self.cpu_s = 0.0  # CPU seconds the children spent (user + system), imports included
+        self.ready = False
         self._child_cpu = 0.0
 
     def _start(self) -> None:
@@ -94,7 +96,18 @@ class IsolatedRunner:
             close_fds=True,
         )
         self._child_cpu = 0.0
+        self.ready = False
         _send(self.proc.stdin.fileno(), ("init", self.spec_dict, self.memory_mb))
+
+    def _wait_ready(self) -> None:
+        """Let a fresh child finish its imports before an asset's clock starts: on a loaded node
+        start-up can take longer than a short per-asset timeout. A child that dies or stalls here
+        is left to run(), which turns it into the asset's crash or timeout reject."""
+        try:
+            msg = _recv(self.proc.stdout.fileno(), time.monotonic() + max(STARTUP_TIMEOUT_S, self.timeout_s))
+        except TimeoutError:
+            return
+        self.ready = msg is not None and msg[0] == "ready"
 
     def close(self) -> None:
         if self.proc is not None:
@@ -130,6 +143,8 @@ class IsolatedRunner:
         if self.proc is None or self.proc.poll() is not None:
             self._kill()
             self._start()
+        if not self.ready:
+            self._wait_ready()
         stage = "load"
         t0 = time.monotonic()
         deadline = t0 + self.timeout_s
@@ -143,6 +158,8 @@ class IsolatedRunner:
                     self.restarts += 1
                     how = f"signal {signal.Signals(-rc).name}" if rc < 0 else f"exit status {rc}"
                     return "reject", reject_record(manifest_row, stage, "crash", f"isolated child died in stage {stage} ({how})"), {stage: time.monotonic() - t0}
+                if msg[0] == "ready":
+                    continue
                 if msg[0] == "stage":
                     stage = msg[1]
                 elif msg[0] == "result":
@@ -182,6 +199,7 @@ def _child_main() -> None:
     from pipeline.stages import AssetPipeline
 
     pipeline = AssetPipeline(BuildSpec.from_dict(spec_dict))
+    _send(out_fd, ("ready",))
     while True:
         msg = _recv(in_fd, None)
         if msg is None or msg[0] == "exit":
