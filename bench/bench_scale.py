@@ -374,6 +374,9 @@ def run_size(out: Path, rows: int, args, log=print) -> dict:
     if not args.reuse or not (out / "_done").is_dir():
         res["write"] = write_synthetic_build(out, rows, seed=args.seed, shard_rows=args.shard_rows, jobs=args.jobs, log=log)
         log(f"{rows} rows written: {res['write']}")
+    else:  # reused: its disk use from the files
+        nb = sum(p.stat().st_size for p in (out / "shards").glob("*.parquet"))
+        res["write"] = {"reused": True, "shard_bytes": nb, "bytes_per_sample": round(nb / max(1, rows), 1)}
     steps = {}
     t, c = time.perf_counter(), cpu_s()
     build_index(out, log=log, timings=steps)
