@@ -32,14 +32,6 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from pipeline.manifest import (
-    MANIFEST_SCHEMA,
-    build_manifest,
-    read_manifest,
-    scan,
-    scan_folder,
-    write_table_atomic,
-)
 from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA, write_shard
 from pipeline.spec import BuildSpec, default_spec_for_manifest, load_spec
 
@@ -66,41 +58,11 @@ def read_spec_arg(spec_path: str | Path) -> BuildSpec:
 
 
 def prepare_manifest(spec: BuildSpec, out: Path, log=print) -> pa.Table:
-    """Scan the spec's sources into OUT/manifest.parquet (reused when present)."""
-    mpath = out / "manifest.parquet"
-    if mpath.is_file():
-        return read_manifest(mpath)
-    candidates, tables, notes = [], [], {}
-    for s in spec.sources:
-        if s.kind == "demo":
-            from pipeline.demo import make_demo_assets
+    """Scan the spec's sources into OUT/manifest.parquet and OUT/manifest.missing.parquet
+    (reused when present), the spec's `where` applied (pipeline.manifest.manifest_for_spec)."""
+    from pipeline.manifest import manifest_for_spec
 
-            folder = out / "demo_assets"
-            make_demo_assets(folder, s.n_assets, s.seed)
-            c, info = scan_folder(folder, source=s.name)
-        elif s.kind == "manifest":
-            tables.append(read_manifest(s.root))
-            continue
-        else:
-            c, info = scan(s.kind, s.root, source=s.name)
-        if s.kind != "folder" and s.name != s.kind:
-            for x in c:
-                x.source = s.name
-        candidates.extend(c)
-        if info:
-            notes[s.name] = info
-    table, counts = build_manifest(candidates)
-    if tables:
-        merged = pa.concat_tables([table] + [t.select(MANIFEST_SCHEMA.names).cast(MANIFEST_SCHEMA) for t in tables])
-        seen, keep = set(), []
-        for i, a in enumerate(merged.column("asset_id").to_pylist()):
-            if a not in seen:
-                seen.add(a)
-                keep.append(i)
-        table = merged.take(pa.array(keep, pa.int64())).sort_by("asset_id")
-    log(f"manifest: {table.num_rows} assets ({counts['duplicates']} duplicates collapsed, {counts['unreadable']} unreadable){' ' + json.dumps(notes) if notes else ''}")
-    write_table_atomic(table, mpath)
-    return table
+    return manifest_for_spec(spec, out, log=log)
 
 
 # Manifest columns the per-asset work reads (raw metadata stays in the manifest and the index).

@@ -22,13 +22,13 @@ def _cli_error(msg: str):
 
 
 def _manifest(args) -> int:
-    from pipeline.manifest import build_manifest, scan, write_table_atomic
+    from pipeline.manifest import build_manifest, manifest_summary, missing_path_for, missing_table, scan, write_table_atomic
 
-    cands, info = scan(args.kind, args.root)
-    table, counts = build_manifest(cands, threads=args.threads)
+    cands, missing = scan(args.kind, args.root)
+    table, counts = build_manifest(cands, threads=args.threads, missing=missing)
     write_table_atomic(table, Path(args.output))
-    extra = f", {json.dumps(info)}" if info else ""
-    print(f"{args.output}: {counts['assets']} assets from {counts['candidates']} files ({counts['duplicates']} duplicates collapsed, {counts['unreadable']} unreadable{extra})")
+    write_table_atomic(missing_table(missing), missing_path_for(args.output))
+    print(manifest_summary(args.output, counts, missing) + f"; missing rows in {missing_path_for(args.output)}")
     return 0
 
 

@@ -6,7 +6,11 @@
 
 OUT/index.duckdb holds:
     samples   a view over the finished shard files (absolute paths: move OUT, re-index)
-    assets    the manifest (one row per asset, accepted or not)
+    assets    the manifest (one row per asset, accepted or not), with its typed metadata:
+              origin, license, licenses, face/vertex/animation counts, age_restricted,
+              categories, tags (list<string>), lvis_category
+    missing   every listed file the manifest did not find: dataset, origin, file_identifier,
+              cause, detail (OUT/manifest.missing.parquet)
     rejects   every reject row: asset_id, stage, reason, detail, ...
     splits    (asset_id, split): pretrain = every accepted asset not held out; finetune = those of
               them passing the spec's `finetune_where`; val / test by a stable hash of asset_id,
@@ -30,6 +34,8 @@ import duckdb
 import numpy as np
 import pyarrow as pa
 
+from pipeline.expr import ConditionError, column_types, compile_condition
+from pipeline.manifest import MISSING_SCHEMA, ManifestError, missing_path_for, read_manifest, read_missing
 from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA
 from pipeline.spec import SplitConfig
 
@@ -92,7 +98,18 @@ def build_index(out: str | Path, log=print) -> Path:
             con.register("empty_samples", SAMPLE_SCHEMA.empty_table())
             con.execute("CREATE TABLE samples AS SELECT * FROM empty_samples")
             con.unregister("empty_samples")
-        con.execute(f"CREATE TABLE assets AS SELECT * FROM read_parquet({_sql_str(str(manifest))}) ORDER BY asset_id")
+        # through read_manifest: the typed metadata columns exist even in an older build's manifest
+        try:
+            assets_tbl = read_manifest(manifest)
+            missing_file = missing_path_for(manifest)
+            missing_tbl = read_missing(missing_file) if missing_file.is_file() else MISSING_SCHEMA.empty_table()
+        except ManifestError as exc:
+            raise DataIndexError(str(exc)) from None
+        for name, tbl in (("assets", assets_tbl), ("missing", missing_tbl)):
+            con.register(f"{name}_in", tbl)
+            order = "asset_id" if name == "assets" else "dataset, file_identifier"
+            con.execute(f"CREATE TABLE {name} AS SELECT * FROM {name}_in ORDER BY {order}")
+            con.unregister(f"{name}_in")
         rej = [f for f in reject_files if Path(f).is_file()]
         if rej:
             lst = ", ".join(_sql_str(f) for f in rej)
@@ -103,8 +120,10 @@ def build_index(out: str | Path, log=print) -> Path:
             con.unregister("empty_rejects")
         ids = [r[0] for r in con.execute("SELECT asset_id FROM samples ORDER BY asset_id").fetchall()]
         try:
-            fine = {r[0] for r in con.execute(f"SELECT asset_id FROM samples WHERE ({splits_cfg.finetune_where})").fetchall()}
-        except duckdb.Error as exc:
+            # parsed and checked against the shard columns, literals as parameters (pipeline.expr)
+            cond, params = compile_condition(splits_cfg.finetune_where, column_types(SAMPLE_SCHEMA))
+            fine = {r[0] for r in con.execute(f"SELECT asset_id FROM samples WHERE {cond}", params).fetchall()}
+        except (duckdb.Error, ConditionError) as exc:
             raise DataIndexError(f"{spec_file}: splits.finetune_where {splits_cfg.finetune_where!r} is not a valid condition over samples ({str(exc).splitlines()[0]})") from None
         rows_id, rows_split = [], []
         for a in ids:
@@ -128,13 +147,15 @@ def build_index(out: str | Path, log=print) -> Path:
         counts = dict(con.execute("SELECT split, count(*) FROM splits GROUP BY split").fetchall())
         n_rej = con.execute("SELECT count(*) FROM rejects").fetchone()[0]
         n_assets = con.execute("SELECT count(*) FROM assets").fetchone()[0]
+        missing_counts = con.execute("SELECT cause, count(*) FROM missing GROUP BY cause ORDER BY cause").fetchall()
         con.execute("CHECKPOINT")
     finally:
         con.close()
     final = out / "index.duckdb"
     os.replace(tmp, final)
     log(
-        f"index {final}: {len(ids)} samples in {len(names)} shards, {n_rej} rejects, {n_assets} assets; "
+        f"index {final}: {len(ids)} samples in {len(names)} shards, {n_rej} rejects, {n_assets} assets, "
+        f"{sum(n for _, n in missing_counts)} missing" + (f" ({', '.join(f'{c} {n}' for c, n in missing_counts)})" if missing_counts else "") + "; "
         + ", ".join(f"{s} {counts.get(s, 0)}" for s in SPLITS)
     )
     return final

@@ -1,30 +1,53 @@
-"""Manifests: walk an offline dataset layout into one Parquet table of assets.
+"""Manifests: walk an offline dataset layout into one Parquet table of assets, and every listed
+file that was not found into a `missing` table beside it.
 
     seamgpt data manifest folder ../shared/meshes -o /tmp/manifest.parquet
-    seamgpt data manifest objaverse /data/objaverse -o objaverse.parquet
-    seamgpt data manifest objaverse-xl /data/objaverse-xl -o xl.parquet
+    seamgpt data manifest objaverse ~/.objaverse/hf-objaverse-v1 -o objaverse.parquet
+    seamgpt data manifest objaverse-xl ~/.objaverse -o xl.parquet        (also writes xl.missing.parquet)
     seamgpt data manifest 3d-future /data/3D-FUTURE-model -o future.parquet
 
-Layouts understood (all offline, files already on disk):
+Layouts understood (all offline, files already on disk), as their downloaders write them:
 
-- ``objaverse``: Objaverse 1.0, ``object-paths.json.gz`` ({uid: "glbs/NNN-NNN/<uid>.glb"}),
-  ``glbs/NNN-NNN/<uid>.glb`` and ``metadata/NNN-NNN.json.gz`` ({uid: annotation}; the
-  annotation's ``license`` is the license). Objects listed but not downloaded are counted, not
-  listed.
-- ``objaverse-xl``: one or more annotation Parquet files (columns fileIdentifier, source,
-  license, fileType, sha256, metadata) anywhere under ROOT; the file of a row is its
-  ``local_path`` column when present (relative to ROOT or absolute), else
-  ``ROOT/<source>/<sha256>.<fileType>``, else the only file under ``ROOT/<source>/`` named like
-  the basename of fileIdentifier (or that basename + ``.<fileType>``, as Sketchfab uids are saved).
+- ``objaverse``: Objaverse 1.0 (``objaverse.load_objects`` writes ``~/.objaverse/hf-objaverse-v1``):
+  ``object-paths.json.gz`` ({uid: "glbs/NNN-NNN/<uid>.glb"}), the GLBs, ``metadata/NNN-NNN.json.gz``
+  ({uid: annotation}) and ``lvis-annotations.json.gz`` ({category: [uid, ...]}) when present.
+- ``objaverse-xl``: the download dir of the ``objaverse`` package (release 0.1.7), ROOT:
+  annotations ``ROOT/<source>/<source>.parquet`` (and ``alignment.parquet``, a subset: rows
+  count once), columns fileIdentifier, source, license, fileType, sha256, metadata. The file
+  of a row is where ``download_objects`` puts it:
+
+  ========== ==============================================================================
+  github      ``github/repos/<org>/<repo>/<path in repo>`` (save_repo_format "files"), or the
+              member ``<path in repo>`` of ``github/repos/<org>/<repo>.zip|.tar|.tar.gz``,
+              read in place (an OBJ keeps the .mtl companions of the same archive)
+  thingiverse ``thingiverse/thing-<thingId>-file-<fileId>.stl``
+  sketchfab   ``hf-objaverse-v1/glbs/NNN-NNN/<uid>.glb`` by ``hf-objaverse-v1/object-paths.json.gz``;
+              metadata from the 1.0 annotations ``hf-objaverse-v1/metadata/*.json.gz`` by uid
+  smithsonian ``smithsonian/objects/<uuid5(NAMESPACE_DNS, fileIdentifier)>.glb``
+  ========== ==============================================================================
+
+  A ``local_path`` column, when present and set, overrides that (relative to ROOT or
+  absolute; ``<archive>/<member>`` as ``download_objects`` returns it); every file must stay
+  inside ROOT. The annotation's sha256 is checked against the file.
 - ``3d-future``: ``<model_id>/raw_model.obj`` (companions: its mtllib and textures) and
   ``model_info.json`` (a list of {model_id, super-category, category, style, ...}).
 - ``folder``: every mesh file (.glb .gltf .obj .ply .off .stl) under ROOT; glTF buffers/images
   and OBJ mtllib are companions; an ``INVENTORY.csv`` at ROOT with ``path`` and ``license``
   columns supplies licenses.
 
+Files are confined to their ROOT: a symlink whose target leaves it is a ``missing`` row
+(``outside_root``), except inside a Hugging Face cache, whose snapshot files are symlinks into
+the cache's ``blobs/``: those are followed while they stay inside the cache folder
+(``.../datasets--allenai--objaverse/``).
+
 ``asset_id`` is the sha256 of the main file; rows with the same asset_id collapse into the
-first (sources in the order given, then path), the others are listed in ``duplicates`` (and
-lend their license when the first has none).
+first (sources in the order given, then path), the others are listed in ``duplicates``; their
+licenses are kept in ``licenses`` and they fill the typed metadata the first lacks (an XL
+Sketchfab copy takes the 1.0 metadata of the same object).
+
+Every listed file ends in exactly one place: a manifest row (or a duplicate of one) or a
+missing row (``dataset, origin, file_identifier, cause, detail``), cause one of
+``MISSING_CAUSES``: listed = found + missing.
 """
 
 from __future__ import annotations
@@ -34,28 +57,65 @@ import gzip
 import hashlib
 import json
 import os
+import re
+import uuid
+from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from pipeline.archives import ArchiveError, RepoArchive, archive_suffix, split_archive_path
+
 SOURCE_KINDS = ("objaverse", "objaverse-xl", "3d-future", "folder")
 MESH_SUFFIXES = (".glb", ".gltf", ".obj", ".ply", ".off", ".stl")
+ORIGINS = ("github", "thingiverse", "sketchfab", "smithsonian")
 
 MANIFEST_SCHEMA = pa.schema(
     [
         pa.field("asset_id", pa.string(), nullable=False),  # sha256 hex of the main file
         pa.field("source", pa.string(), nullable=False),
         pa.field("source_uid", pa.string(), nullable=False),
-        pa.field("path", pa.string(), nullable=False),  # absolute
+        pa.field("path", pa.string(), nullable=False),  # absolute; "<archive>/<member>" inside an archive
         pa.field("file_type", pa.string(), nullable=False),
-        pa.field("license", pa.string()),
+        pa.field("license", pa.string()),  # normalised (SPDX id where recognised, else as given)
         pa.field("companions", pa.list_(pa.string())),  # absolute paths of files the main file references
         pa.field("metadata", pa.string()),  # raw source metadata, JSON
         pa.field("size_bytes", pa.int64()),
         pa.field("duplicates", pa.list_(pa.string())),  # "source:source_uid" of collapsed duplicates
+        # typed metadata (null where the source does not say)
+        pa.field("origin", pa.string()),  # github | thingiverse | sketchfab | smithsonian
+        pa.field("licenses", pa.list_(pa.string())),  # normalised licenses of this row and its duplicates
+        pa.field("face_count", pa.int64()),
+        pa.field("vertex_count", pa.int64()),
+        pa.field("animation_count", pa.int64()),
+        pa.field("age_restricted", pa.bool_()),
+        pa.field("categories", pa.list_(pa.string())),
+        pa.field("tags", pa.list_(pa.string())),
+        pa.field("lvis_category", pa.string()),
+    ]
+)
+TYPED_FIELDS = ("face_count", "vertex_count", "animation_count", "age_restricted", "categories", "tags", "lvis_category")
+
+MISSING_CAUSES = (
+    "not_downloaded",  # listed, no file where the downloader puts it (a deleted repo, a 404, not fetched)
+    "partial_download",  # only the downloader's "<path>.tmp" is there
+    "sha256_mismatch",  # the file is not the one the annotation hashed (upstream changed it)
+    "unsupported_type",  # a file type the loader does not read (fbx, usdz, blend, dae, ...)
+    "unreadable_archive",  # the repository archive cannot be opened or the member read
+    "outside_root",  # the file (a symlink target, a local_path) is outside ROOT
+    "ambiguous",  # more than one file could be it, or annotations disagree on its sha256
+    "no_metadata",  # a 3D-FUTURE model folder with no model_info.json entry
+)
+MISSING_SCHEMA = pa.schema(
+    [
+        pa.field("dataset", pa.string(), nullable=False),  # the source name (spec `name`, else kind)
+        pa.field("origin", pa.string()),
+        pa.field("file_identifier", pa.string(), nullable=False),
+        pa.field("cause", pa.string(), nullable=False),
+        pa.field("detail", pa.string()),
     ]
 )
 
@@ -64,14 +124,115 @@ MANIFEST_SCHEMA = pa.schema(
 class Candidate:
     source: str
     source_uid: str
-    path: Path
+    path: Path  # a file, or "<archive>/<member>"
     license: str | None = None
     companions: tuple[str, ...] = ()
     metadata: dict | None = None
+    origin: str | None = None
+    typed: dict = field(default_factory=dict)  # TYPED_FIELDS values
+    digest: str | None = None  # sha256 when the scanner already hashed the file
+    size: int | None = None
 
 
 class ManifestError(ValueError):
     """A layout that cannot be read; the message names the file and the reason."""
+
+
+def missing_row(dataset: str, origin: str | None, file_identifier: str, cause: str, detail: str = "") -> dict:
+    if cause not in MISSING_CAUSES:
+        raise ValueError(f"unknown missing cause {cause!r}; known: {MISSING_CAUSES}")
+    return {"dataset": dataset, "origin": origin, "file_identifier": str(file_identifier), "cause": cause, "detail": detail[:2000]}
+
+
+def missing_table(rows: list[dict]) -> pa.Table:
+    rows = sorted(rows, key=lambda r: (r["dataset"], r["file_identifier"], r["cause"]))
+    return pa.Table.from_pylist(rows, schema=MISSING_SCHEMA)
+
+
+def missing_path_for(manifest_path: str | Path) -> Path:
+    """M.parquet -> M.missing.parquet (the missing table written beside a manifest)."""
+    p = Path(manifest_path)
+    stem = p.name[: -len(".parquet")] if p.name.endswith(".parquet") else p.name
+    return p.with_name(stem + ".missing.parquet")
+
+
+def cause_counts(rows: list[dict]) -> dict[str, int]:
+    c = Counter(r["cause"] for r in rows)
+    return {k: c[k] for k in MISSING_CAUSES if c[k]}
+
+
+# ---------------------------------------------------------------------------------------------
+# licenses
+
+
+_CC_WORDS = {"attribution": "by", "by": "by", "sharealike": "sa", "share alike": "sa", "sa": "sa",
+             "noncommercial": "nc", "non commercial": "nc", "nc": "nc", "noderivatives": "nd",
+             "no derivatives": "nd", "noderivs": "nd", "nd": "nd"}
+_EXACT_LICENSES = {
+    "cc0": "CC0-1.0", "cc0 1 0": "CC0-1.0", "cc0 1.0": "CC0-1.0", "public domain": "CC0-1.0",
+    "creative commons public domain dedication": "CC0-1.0", "creative commons zero": "CC0-1.0",
+    "mit": "MIT", "mit license": "MIT", "the mit license": "MIT",
+    "apache 2 0": "Apache-2.0", "apache license 2 0": "Apache-2.0", "apache 2": "Apache-2.0",
+    "bsd": "BSD", "bsd license": "BSD", "bsd 2 clause": "BSD-2-Clause", "bsd 3 clause": "BSD-3-Clause",
+    "bsd 2 clause simplified license": "BSD-2-Clause", "bsd 3 clause new or revised license": "BSD-3-Clause",
+    "gnu gpl": "GPL", "gpl": "GPL", "gnu general public license v3 0": "GPL-3.0", "gnu general public license v2 0": "GPL-2.0",
+    "gnu lesser general public license v3 0": "LGPL-3.0", "gnu lesser general public license v2 1": "LGPL-2.1",
+    "gnu lgpl": "LGPL", "lgpl": "LGPL", "gnu affero general public license v3 0": "AGPL-3.0",
+    "mozilla public license 2 0": "MPL-2.0", "the unlicense": "Unlicense", "unlicense": "Unlicense",
+    "zlib": "Zlib", "zlib license": "Zlib", "isc": "ISC", "isc license": "ISC",
+    "standard": "Sketchfab-Standard", "free standard": "Sketchfab-Free-Standard", "editorial": "Sketchfab-Editorial",
+    "other": "other", "none": None, "": None, "nan": None,
+}
+
+
+def normalize_license(raw) -> str | None:
+    """A license as its SPDX id where the wording is a known one (Sketchfab's `by-nc`, XL's
+    "Creative Commons - Attribution - Share Alike", GitHub's "MIT License"); free text (a
+    folder's INVENTORY.csv notes) is kept as given."""
+    if raw is None:
+        return None
+    text = str(raw).strip()
+    key = re.sub(r"[^a-z0-9.]+", " ", text.lower()).strip()
+    if key in _EXACT_LICENSES:
+        return _EXACT_LICENSES[key]
+    key_nodot = key.replace(".", " ").strip()
+    if key_nodot in _EXACT_LICENSES:
+        return _EXACT_LICENSES[key_nodot]
+    if len(text) > 64 or "(" in text:
+        return text
+    words = key_nodot
+    cc = words.startswith("creative commons") or words.startswith("cc ") or re.fullmatch(r"(by|by sa|by nc|by nd|by nc sa|by nc nd)( \d( \d)?)?", words)
+    if cc:
+        body = words.removeprefix("creative commons").removeprefix("cc ").strip()
+        version = re.search(r"(\d)(?: (\d))?\s*$", body)
+        ver = f"{version.group(1)}.{version.group(2) or 0}" if version else "4.0"
+        body = re.sub(r"\d", " ", body)
+        parts = set()
+        for phrase, code in sorted(_CC_WORDS.items(), key=lambda kv: -len(kv[0])):
+            if re.search(rf"\b{phrase}\b", body):
+                parts.add(code)
+                body = re.sub(rf"\b{phrase}\b", " ", body)
+        if "by" in parts or parts:
+            parts.add("by")
+            order = [p for p in ("by", "nc", "nd", "sa") if p in parts]
+            if "nd" in order and "sa" in order:
+                return text
+            return "CC-" + "-".join(p.upper() for p in order) + f"-{ver}"
+        if "zero" in words:
+            return "CC0-1.0"
+    return text
+
+
+def _licenses(*values) -> list[str]:
+    out = []
+    for v in values:
+        if v is not None and v not in out:
+            out.append(v)
+    return sorted(out)
+
+
+# ---------------------------------------------------------------------------------------------
+# files, hashing, confinement
 
 
 def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
@@ -100,9 +261,40 @@ def _read_json(path: Path):
         raise ManifestError(f"{path}: unreadable JSON ({type(exc).__name__}: {exc})") from None
 
 
-def companions_of(path: Path) -> tuple[str, ...]:
+def hf_cache_repo(path: Path) -> Path | None:
+    """The Hugging Face cache repo folder (holding `snapshots/` and `blobs/`) that `path` lies
+    in, if any: `.../datasets--allenai--objaverse/snapshots/<rev>/...` -> `.../datasets--allenai--objaverse`."""
+    p = Path(os.path.abspath(path))
+    for a in [p, *p.parents]:
+        if a.name == "snapshots" and (a.parent / "blobs").is_dir():
+            return a.parent
+    return None
+
+
+def allowed_roots(root: Path) -> tuple[Path, ...]:
+    """Folders the files of a scan of ROOT may resolve into: ROOT itself, and the Hugging Face
+    cache repo ROOT (or the folder ROOT links to) is a snapshot of."""
+    out = [Path(root).resolve()]
+    for p in (Path(root), Path(root).resolve()):
+        repo = hf_cache_repo(p)
+        if repo is not None:
+            out.append(repo.resolve())
+    return tuple(dict.fromkeys(out))
+
+
+def inside(path: Path, roots: tuple[Path, ...]) -> bool:
+    """Whether `path`, every symlink resolved, lies inside one of `roots`."""
+    try:
+        real = Path(path).resolve()
+    except (OSError, RuntimeError):
+        return False
+    return any(real == r or r in real.parents for r in roots)
+
+
+def companions_of(path: Path, roots: tuple[Path, ...] | None = None) -> tuple[str, ...]:
     """Files a mesh file references that exist next to it: glTF buffers/images, OBJ mtllib
-    (and the textures that library names). Unreadable files have none (the build rejects them)."""
+    (and the textures that library names). Unreadable files have none (the build rejects them).
+    With `roots`, references resolving outside them are left out."""
     out: list[Path] = []
     folder = path.parent
     try:
@@ -120,13 +312,13 @@ def companions_of(path: Path) -> tuple[str, ...]:
                     if len(parts) == 2 and parts[0] in ("mtllib", "map_Kd", "map_Ka", "map_Bump", "bump", "map_Ks"):
                         ref = folder / parts[1].strip()
                         out.append(ref)
-                        if parts[0] == "mtllib" and ref.is_file():
-                            out.extend(Path(c) for c in companions_of(ref))
+                        if parts[0] == "mtllib" and ref.is_file() and (roots is None or inside(ref, roots)):
+                            out.extend(Path(c) for c in companions_of(ref, roots))
     except (OSError, ValueError, AttributeError, TypeError):
         return ()
     seen, res = set(), []
     for p in out:
-        if p.is_file():
+        if p.is_file() and (roots is None or inside(p, roots)):
             s = str(p.resolve())
             if s not in seen:
                 seen.add(s)
@@ -134,7 +326,17 @@ def companions_of(path: Path) -> tuple[str, ...]:
     return tuple(res)
 
 
-def scan_folder(root: Path, source: str = "folder") -> tuple[list[Candidate], dict]:
+def _tmp_of(p: Path) -> bool:
+    return Path(str(p) + ".tmp").is_file()
+
+
+# ---------------------------------------------------------------------------------------------
+# folder
+
+
+def scan_folder(root: Path, source: str = "folder") -> tuple[list[Candidate], list[dict]]:
+    root = Path(root)
+    roots = allowed_roots(root)
     licenses: dict[str, str] = {}
     inv = root / "INVENTORY.csv"
     if inv.is_file():
@@ -142,104 +344,439 @@ def scan_folder(root: Path, source: str = "folder") -> tuple[list[Candidate], di
             for row in csv.DictReader(fh):
                 if row.get("path"):
                     licenses[row["path"]] = row.get("license") or None
-    out = []
+    out, missing = [], []
     for p in sorted(root.rglob("*")):
-        if p.suffix.lower() in MESH_SUFFIXES and p.is_file():
-            rel = p.relative_to(root).as_posix()
-            out.append(Candidate(source, rel, p, licenses.get(rel), companions_of(p)))
-    return out, {}
+        if p.suffix.lower() not in MESH_SUFFIXES:
+            continue
+        rel = p.relative_to(root).as_posix()
+        if not inside(p, roots):
+            if p.is_file() or p.is_symlink():
+                missing.append(missing_row(source, None, rel, "outside_root", f"{p} resolves to {os.path.realpath(p)}, outside {root}"))
+            continue
+        if p.is_file():
+            out.append(Candidate(source, rel, p, normalize_license(licenses.get(rel)), companions_of(p, roots)))
+    return out, missing
 
 
-def scan_objaverse(root: Path) -> tuple[list[Candidate], dict]:
+# ---------------------------------------------------------------------------------------------
+# Objaverse 1.0
+
+
+def _objaverse_typed(m: dict | None) -> dict:
+    if not isinstance(m, dict):
+        return {}
+
+    def count(k):
+        v = m.get(k)
+        return int(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else None
+
+    def names(k):
+        v = m.get(k)
+        if not isinstance(v, list):
+            return None
+        out = []
+        for x in v:
+            n = x.get("name") if isinstance(x, dict) else x
+            if isinstance(n, str) and n:
+                out.append(n)
+        return out
+
+    age = m.get("isAgeRestricted")
+    return {
+        "face_count": count("faceCount"),
+        "vertex_count": count("vertexCount"),
+        "animation_count": count("animationCount"),
+        "age_restricted": bool(age) if isinstance(age, bool) else None,
+        "categories": names("categories"),
+        "tags": names("tags"),
+    }
+
+
+@dataclass
+class ObjaverseAnnotations:
+    """What an Objaverse 1.0 folder says about its objects (the files aside)."""
+
+    paths: dict  # uid -> "glbs/NNN-NNN/<uid>.glb"
+    meta: dict  # uid -> annotation
+    lvis: dict  # uid -> LVIS category
+
+
+def read_objaverse_annotations(root: Path, required: bool = True) -> ObjaverseAnnotations | None:
     paths_file = root / "object-paths.json.gz"
     if not paths_file.is_file():
-        raise ManifestError(f"{paths_file}: missing (not an Objaverse 1.0 layout)")
-    paths = _read_json_gz(paths_file)
-    if not isinstance(paths, dict):
-        raise ManifestError(f"{paths_file}: expected a JSON object {{uid: path}}")
+        if required:
+            raise ManifestError(f"{paths_file}: missing (not an Objaverse 1.0 layout)")
+        paths = None
+    else:
+        paths = _read_json_gz(paths_file)
+        if not isinstance(paths, dict):
+            raise ManifestError(f"{paths_file}: expected a JSON object {{uid: path}}")
     meta: dict = {}
+    # the package downloads metadata chunks as NNN-NNN.json.gz.tmp, then renames: glob skips partials
     for mf in sorted((root / "metadata").glob("*.json.gz")):
         part = _read_json_gz(mf)
         if isinstance(part, dict):
             meta.update(part)
-    out, missing = [], 0
-    for uid in sorted(paths):
-        rel = paths[uid]
-        p = (root / str(rel)).resolve()
-        if not str(p).startswith(str(root.resolve()) + os.sep) or not p.is_file():
-            missing += 1
+    lvis: dict = {}
+    lf = root / "lvis-annotations.json.gz"
+    if lf.is_file():
+        cats = _read_json_gz(lf)
+        if not isinstance(cats, dict):
+            raise ManifestError(f"{lf}: expected a JSON object {{category: [uid, ...]}}")
+        for cat, uids in sorted(cats.items()):
+            for u in uids or []:
+                lvis.setdefault(str(u), str(cat))
+    if paths is None and not meta and not lvis:
+        return None
+    return ObjaverseAnnotations(paths or {}, meta, lvis)
+
+
+def _objaverse_candidate(source: str, uid: str, path: Path, ann: ObjaverseAnnotations, license_override=None) -> Candidate:
+    m = ann.meta.get(uid) if isinstance(ann.meta.get(uid), dict) else None
+    lic = m.get("license") if m else None
+    typed = _objaverse_typed(m)
+    typed["lvis_category"] = ann.lvis.get(uid)
+    lic = license_override if license_override is not None else lic
+    return Candidate(source, uid, path, normalize_license(lic), (), m, "sketchfab", typed)
+
+
+def scan_objaverse(root: Path, source: str = "objaverse") -> tuple[list[Candidate], list[dict]]:
+    root = Path(root)
+    roots = allowed_roots(root)
+    ann = read_objaverse_annotations(root)
+    out, missing = [], []
+    for uid in sorted(ann.paths):
+        rel = str(ann.paths[uid])
+        p = root / rel
+        if not p.is_file():
+            cause = "partial_download" if _tmp_of(p) else "not_downloaded"
+            missing.append(missing_row(source, "sketchfab", uid, cause, str(p)))
             continue
-        m = meta.get(uid) if isinstance(meta.get(uid), dict) else None
-        lic = m.get("license") if m else None
-        out.append(Candidate("objaverse", uid, p, str(lic) if lic is not None else None, (), m))
-    return out, {"listed_not_on_disk": missing}
+        if not inside(p, roots):
+            missing.append(missing_row(source, "sketchfab", uid, "outside_root", f"{p} resolves to {os.path.realpath(p)}"))
+            continue
+        out.append(_objaverse_candidate(source, uid, p, ann))
+    return out, missing
 
 
-def scan_objaverse_xl(root: Path) -> tuple[list[Candidate], dict]:
-    tables = []
-    for pf in sorted(root.rglob("*.parquet")):
+# ---------------------------------------------------------------------------------------------
+# Objaverse-XL
+
+
+def _xl_annotation_files(root: Path) -> list[Path]:
+    # ROOT/<source>/<source>.parquet and its alignment subset; never inside downloaded repos
+    files = sorted(set(root.glob("*.parquet")) | set(root.glob("*/*.parquet")))
+    out = []
+    for pf in files:
         try:
             schema = pq.read_schema(pf)
         except Exception as exc:  # pyarrow raises several types for a bad file
             raise ManifestError(f"{pf}: unreadable Parquet ({type(exc).__name__}: {exc})") from None
         if {"fileIdentifier", "sha256", "source"} <= set(schema.names):
-            tables.append((pf, pq.read_table(pf)))
-    if not tables:
-        raise ManifestError(f"{root}: no Objaverse-XL annotation Parquet (with fileIdentifier, source, sha256) found")
-    by_name: dict[tuple[str, str], list[Path]] = {}
-    for src_dir in sorted(p for p in root.iterdir() if p.is_dir()):
-        for p in src_dir.rglob("*"):
-            if p.is_file():
-                by_name.setdefault((src_dir.name, p.name), []).append(p)
-    out, missing = [], 0
-    for pf, t in tables:
-        for row in t.to_pylist():
-            fid, src, sha = str(row.get("fileIdentifier")), str(row.get("source")), str(row.get("sha256") or "")
-            ftype = str(row.get("fileType") or Path(fid).suffix.lstrip(".")).lower()
-            p = None
-            if row.get("local_path"):
-                lp = Path(str(row["local_path"]))
-                p = lp if lp.is_absolute() else root / lp
-            elif sha and (root / src / f"{sha}.{ftype}").is_file():
-                p = root / src / f"{sha}.{ftype}"
-            else:
-                base = Path(fid).name
-                hits = by_name.get((src, base), []) or by_name.get((src, f"{base}.{ftype}"), [])
-                p = hits[0] if len(hits) == 1 else None
-            if p is None or not p.is_file():
-                missing += 1
+            out.append(pf)
+    return out
+
+
+def _github_parts(fid: str) -> tuple[str, str, str] | None:
+    """https://github.com/<org>/<repo>/blob/<commit>/<path> -> (org, repo, path in repo)."""
+    parts = fid.split("/")
+    if len(parts) < 8 or parts[2] not in ("github.com", "www.github.com") or parts[5] != "blob":
+        return None
+    path = "/".join(parts[7:])
+    if not path or ".." in path.split("/"):
+        return None
+    return parts[3], parts[4], path
+
+
+def _thingiverse_name(fid: str) -> str | None:
+    # the package: fileId = fid.split("fileId=")[-1], thingId = fid.split("/")[-2].split(":")[1]
+    if "fileId=" not in fid:
+        return None
+    file_id = fid.split("fileId=")[-1]
+    try:
+        thing_id = fid.split("/")[-2].split(":")[1]
+    except IndexError:
+        return None
+    if not file_id or not thing_id or "/" in file_id:
+        return None
+    return f"thing-{thing_id}-file-{file_id}.stl"
+
+
+def smithsonian_name(fid: str) -> str:
+    """The file name `objaverse.xl.SmithsonianDownloader` saves an object as."""
+    return f"{uuid.uuid5(uuid.NAMESPACE_DNS, fid)}.glb"
+
+
+class _ArchiveCache:
+    """Open repository archives, a few at a time (rows are visited repository by repository)."""
+
+    def __init__(self, size: int = 4):
+        self.size, self.open = size, {}
+
+    def get(self, path: Path) -> RepoArchive:
+        key = str(path)
+        if key not in self.open:
+            if len(self.open) >= self.size:
+                self.open.pop(next(iter(self.open))).close()
+            self.open[key] = RepoArchive(path)  # ArchiveError propagates
+        return self.open[key]
+
+    def close(self) -> None:
+        for a in self.open.values():
+            a.close()
+        self.open.clear()
+
+
+def scan_objaverse_xl(root: Path, source: str = "objaverse-xl", threads: int = 4) -> tuple[list[Candidate], list[dict]]:
+    root = Path(root)
+    roots = allowed_roots(root)
+    files = _xl_annotation_files(root)
+    if not files:
+        raise ManifestError(f"{root}: no Objaverse-XL annotation Parquet (ROOT/<source>/<source>.parquet with fileIdentifier, source, sha256) found")
+    # one row per fileIdentifier: alignment.parquet repeats rows of <source>.parquet
+    rows: dict[str, dict] = {}
+    conflicts: dict[str, str] = {}
+    for pf in files:
+        for row in pq.read_table(pf).to_pylist():
+            fid = str(row.get("fileIdentifier") or "")
+            if not fid:
                 continue
-            md = row.get("metadata")
-            if isinstance(md, str):
+            if fid in rows:
+                old = str(rows[fid].get("sha256") or "")
+                new = str(row.get("sha256") or "")
+                if old and new and old != new:
+                    conflicts[fid] = f"sha256 {old} in one annotation file, {new} in {pf}"
+                if not rows[fid].get("local_path") and row.get("local_path"):
+                    rows[fid]["local_path"] = row["local_path"]
+                continue
+            rows[fid] = row
+    hf = root / "hf-objaverse-v1"
+    ann = read_objaverse_annotations(hf, required=False) if hf.is_dir() else None
+    hf_roots = allowed_roots(hf) if hf.is_dir() else ()
+    sketch_glbs: dict[str, list[Path]] | None = None
+
+    found: list[tuple[Candidate, str]] = []  # (candidate, expected sha256)
+    archived: dict[Path, list[tuple[Candidate, str, str]]] = {}  # archive -> (candidate, member, expected)
+    missing: list[dict] = []
+
+    def lost(fid, origin, cause, detail=""):
+        missing.append(missing_row(source, origin, fid, cause, detail))
+
+    for fid in sorted(rows):
+        row = rows[fid]
+        origin = str(row.get("source") or "").lower() or None
+        sha = str(row.get("sha256") or "").lower()
+        ftype = str(row.get("fileType") or Path(fid).suffix.lstrip(".")).lower().lstrip(".")
+        if fid in conflicts:
+            lost(fid, origin, "ambiguous", conflicts[fid])
+            continue
+        if f".{ftype}" not in MESH_SUFFIXES:
+            lost(fid, origin, "unsupported_type", f"fileType {ftype!r}; readable: {', '.join(s[1:] for s in MESH_SUFFIXES)}")
+            continue
+        md = row.get("metadata")
+        if isinstance(md, str):
+            try:
+                md = json.loads(md)
+            except json.JSONDecodeError:
+                md = {"raw": md}
+        lic = row.get("license")
+        p: Path | None = None
+        member: tuple[Path, str] | None = None
+        where = ""
+        extra_roots: tuple[Path, ...] = ()
+        uid = None
+        if row.get("local_path"):
+            lp = Path(str(row["local_path"])).expanduser()
+            p = lp if lp.is_absolute() else root / lp
+            member = split_archive_path(p)
+            where = f"local_path {p}"
+        elif origin == "github":
+            parts = _github_parts(fid)
+            if parts is None:
+                lost(fid, origin, "not_downloaded", "not a https://github.com/<org>/<repo>/blob/<commit>/<path> identifier")
+                continue
+            org, repo, rel = parts
+            repo_dir = root / "github" / "repos" / org / repo
+            archives = [root / "github" / "repos" / org / f"{repo}{s}" for s in (".zip", ".tar", ".tar.gz")]
+            archives = [a for a in archives if a.is_file()]
+            if repo_dir.is_dir() and (repo_dir / rel).is_file():
+                p = repo_dir / rel
+            elif archives:
+                member = (archives[0], rel)
+                p = archives[0] / rel
+            elif repo_dir.is_dir():
+                p = repo_dir / rel
+                where = f"{p} (the repository is downloaded, this file is not in it)"
+            else:
+                tmps = [a for a in (root / "github" / "repos" / org / f"{repo}{s}" for s in (".zip", ".tar", ".tar.gz")) if _tmp_of(a)]
+                if tmps:
+                    lost(fid, origin, "partial_download", f"{tmps[0]}.tmp")
+                else:
+                    lost(fid, origin, "not_downloaded", f"no {repo_dir} nor {repo_dir}.zip|.tar|.tar.gz (repository deleted or renamed upstream, or not fetched)")
+                continue
+        elif origin == "thingiverse":
+            name = _thingiverse_name(fid)
+            if name is None:
+                lost(fid, origin, "not_downloaded", "not a .../thing:<thingId>/...fileId=<fileId> identifier")
+                continue
+            p = root / "thingiverse" / name
+        elif origin == "smithsonian":
+            p = root / "smithsonian" / "objects" / smithsonian_name(fid)
+        elif origin == "sketchfab":
+            uid = fid.rstrip("/").split("/")[-1]
+            extra_roots = hf_roots
+            rel = ann.paths.get(uid) if ann is not None else None
+            if rel:
+                p = hf / str(rel)
+            else:
+                if sketch_glbs is None:
+                    sketch_glbs = {}
+                    for g in sorted(hf.glob("glbs/*/*.glb")) if hf.is_dir() else []:
+                        sketch_glbs.setdefault(g.stem, []).append(g)
+                hits = sketch_glbs.get(uid, [])
+                if len(hits) > 1:
+                    lost(fid, origin, "ambiguous", f"{len(hits)} files {uid}.glb under {hf / 'glbs'}: " + ", ".join(map(str, hits[:4])))
+                    continue
+                p = hits[0] if hits else hf / "glbs" / "*" / f"{uid}.glb"
+        else:
+            lost(fid, origin, "not_downloaded", f"unknown source {row.get('source')!r} and no local_path")
+            continue
+
+        if member is not None:
+            archive, mem = member
+            if not inside(archive, roots):
+                lost(fid, origin, "outside_root", f"{archive} resolves to {os.path.realpath(archive)}, outside {root}")
+                continue
+            cand = Candidate(source, fid, archive / mem, normalize_license(lic), (), {"fileIdentifier": fid, "source": row.get("source"), "sha256": sha, "metadata": md}, origin)
+            archived.setdefault(archive, []).append((cand, mem, sha))
+            continue
+        if not p.is_file():
+            cause = "partial_download" if _tmp_of(p) else "not_downloaded"
+            lost(fid, origin, cause, (f"{p}.tmp" if cause == "partial_download" else (where or str(p))))
+            continue
+        if not inside(p, roots + extra_roots):
+            lost(fid, origin, "outside_root", f"{p} resolves to {os.path.realpath(p)}, outside {root}")
+            continue
+        meta = {"fileIdentifier": fid, "source": row.get("source"), "sha256": sha, "metadata": md}
+        if uid is not None and ann is not None:
+            cand = _objaverse_candidate(source, uid, p, ann, license_override=lic if lic is not None else None)
+            cand.source_uid = fid
+            if ann.meta.get(uid) is not None:
+                meta["objaverse_1_0"] = ann.meta[uid]
+            cand.metadata = meta
+        else:
+            cand = Candidate(source, fid, p, normalize_license(lic), (), meta, origin)
+        cand.companions = companions_of(p, roots)
+        found.append((cand, sha))
+
+    def hash_one(item):
+        c, _ = item
+        try:
+            return sha256_file(c.path), c.path.stat().st_size, None
+        except OSError as exc:
+            return None, None, f"{c.path}: {exc.strerror or exc}"
+
+    out: list[Candidate] = []
+    with ThreadPoolExecutor(max(1, threads)) as ex:
+        hashed = list(ex.map(hash_one, found))
+    for (c, expected), (digest, size, err) in zip(found, hashed):
+        if digest is None:
+            lost(c.source_uid, c.origin, "not_downloaded", f"listed file unreadable: {err}")
+        elif expected and digest != expected:
+            lost(c.source_uid, c.origin, "sha256_mismatch", f"{c.path}: sha256 {digest}, annotation {expected}")
+        else:
+            c.digest, c.size = digest, size
+            out.append(c)
+
+    cache = _ArchiveCache()
+    try:
+        for archive in sorted(archived):
+            items = archived[archive]
+            try:
+                ar = cache.get(archive)
+            except ArchiveError as exc:
+                for c, _, _ in items:
+                    lost(c.source_uid, c.origin, "unreadable_archive", str(exc))
+                continue
+            names = ar.names()
+            for c, mem, expected in items:
+                if mem not in names:
+                    lost(c.source_uid, c.origin, "not_downloaded", f"{archive}: no member {mem!r} (the repository is downloaded, this file is not in it)")
+                    continue
                 try:
-                    md = json.loads(md)
-                except json.JSONDecodeError:
-                    md = {"raw": md}
-            meta = {"fileIdentifier": fid, "source": src, "sha256": sha, "metadata": md}
-            lic = row.get("license")
-            out.append(Candidate("objaverse-xl", fid, p.resolve(), str(lic) if lic is not None else None, companions_of(p), meta))
-    return out, {"listed_not_on_disk": missing}
+                    digest = ar.sha256(mem)
+                except ArchiveError as exc:
+                    lost(c.source_uid, c.origin, "unreadable_archive", str(exc))
+                    continue
+                if expected and digest != expected:
+                    lost(c.source_uid, c.origin, "sha256_mismatch", f"{archive}/{mem}: sha256 {digest}, annotation {expected}")
+                    continue
+                c.digest, c.size = digest, ar.size(mem)
+                c.companions = tuple(str(archive / m) for m in ar.companions(mem))
+                out.append(c)
+    finally:
+        cache.close()
+    out.sort(key=lambda c: c.source_uid)
+    return out, missing
 
 
-def scan_3d_future(root: Path) -> tuple[list[Candidate], dict]:
+# ---------------------------------------------------------------------------------------------
+# 3D-FUTURE
+
+_FUTURE_FILES = ("raw_model.obj", "normalized_model.obj", "model.mtl", "texture.png", "image.jpg")
+
+
+def _future_typed(info: dict | None) -> dict:
+    if not isinstance(info, dict):
+        return {}
+    cats = [str(info[k]) for k in ("super-category", "category") if info.get(k)]
+    tags = [f"{k}:{info[k]}" for k in ("style", "theme", "material") if info.get(k)]
+    return {"categories": cats, "tags": tags}
+
+
+def scan_3d_future(root: Path, source: str = "3d-future") -> tuple[list[Candidate], list[dict]]:
+    root = Path(root)
+    roots = allowed_roots(root)
     info_file = next((p for p in (root / "model_info.json", root.parent / "model_info.json") if p.is_file()), None)
-    info: dict[str, dict] = {}
-    if info_file is not None:
-        items = _read_json(info_file)
-        if not isinstance(items, list):
-            raise ManifestError(f"{info_file}: expected a JSON list of models")
-        info = {str(i.get("model_id")): i for i in items if isinstance(i, dict)}
-    out = []
-    for p in sorted(root.glob("*/raw_model.obj")) + sorted(root.glob("3D-FUTURE-model/*/raw_model.obj")):
-        mid = p.parent.name
-        comp = set(companions_of(p))
-        tex = p.parent / "texture.png"
-        if tex.is_file():
-            comp.add(str(tex.resolve()))
-        out.append(Candidate("3d-future", mid, p.resolve(), "3D-FUTURE terms of use (research, non-commercial)", tuple(sorted(comp)), info.get(mid)))
-    if not out:
+    if info_file is None:
+        raise ManifestError(f"{root}: no model_info.json here or one folder up (the 3D-FUTURE model list; it ships with 3D-FUTURE-model)")
+    items = _read_json(info_file)
+    if not isinstance(items, list):
+        raise ManifestError(f"{info_file}: expected a JSON list of models")
+    info = {str(i.get("model_id")): i for i in items if isinstance(i, dict) and i.get("model_id") is not None}
+    folders: dict[str, Path] = {}
+    for base in (root, root / "3D-FUTURE-model"):
+        if not base.is_dir():
+            continue
+        for d in sorted(base.iterdir()):
+            if d.is_dir() and d.name != "3D-FUTURE-model" and (d.name in info or any((d / f).exists() for f in _FUTURE_FILES)):
+                folders.setdefault(d.name, d)
+    if not folders and not info:
         raise ManifestError(f"{root}: no <model_id>/raw_model.obj found (not a 3D-FUTURE layout)")
-    return out, {}
+    lic = "3D-FUTURE terms of use (research, non-commercial)"
+    out, missing = [], []
+    for mid in sorted(set(folders) | set(info)):
+        d = folders.get(mid)
+        if d is None:
+            missing.append(missing_row(source, None, mid, "not_downloaded", f"in {info_file}, no folder {root / mid}"))
+            continue
+        p = d / "raw_model.obj"
+        if not p.is_file():
+            cause = "partial_download" if _tmp_of(p) else "not_downloaded"
+            missing.append(missing_row(source, None, mid, cause, f"{d}: no raw_model.obj"))
+            continue
+        if not inside(p, roots):
+            missing.append(missing_row(source, None, mid, "outside_root", f"{p} resolves to {os.path.realpath(p)}"))
+            continue
+        if mid not in info:
+            missing.append(missing_row(source, None, mid, "no_metadata", f"{p}: no entry in {info_file}"))
+            continue
+        comp = set(companions_of(p, roots))
+        tex = d / "texture.png"
+        if tex.is_file() and inside(tex, roots):
+            comp.add(str(tex.resolve()))
+        out.append(Candidate(source, mid, p, lic, tuple(sorted(comp)), info[mid], None, _future_typed(info[mid])))
+    return out, missing
 
 
 SCANNERS = {
@@ -250,56 +787,92 @@ SCANNERS = {
 }
 
 
-def scan(kind: str, root: str | Path, source: str | None = None) -> tuple[list[Candidate], dict]:
-    root = Path(root)
+def scan(kind: str, root: str | Path, source: str | None = None) -> tuple[list[Candidate], list[dict]]:
+    """(candidates: the files found, missing rows: the listed files not found)."""
+    root = Path(root).expanduser()
     if kind not in SCANNERS:
         raise ManifestError(f"unknown source kind {kind!r}; choose from {', '.join(SOURCE_KINDS)}")
     if not root.is_dir():
         raise ManifestError(f"{root}: not a folder")
-    if kind == "folder":
-        return scan_folder(root, source or "folder")
-    return SCANNERS[kind](root)
+    return SCANNERS[kind](root, source or kind)
 
 
-def build_manifest(candidates: list[Candidate], threads: int = 4) -> tuple[pa.Table, dict]:
+# ---------------------------------------------------------------------------------------------
+# the manifest
+
+
+def _sha_of(c: Candidate) -> tuple[str | None, int | None]:
+    if c.digest is not None:
+        return c.digest, c.size
+    try:
+        split = split_archive_path(c.path)
+        if split is not None:
+            with RepoArchive(split[0]) as ar:
+                return ar.sha256(split[1]), ar.size(split[1])
+        return sha256_file(c.path), c.path.stat().st_size
+    except (OSError, ArchiveError, KeyError):
+        return None, None
+
+
+def build_manifest(candidates: list[Candidate], threads: int = 4, missing: list[dict] | None = None) -> tuple[pa.Table, dict]:
     """Hash every candidate's main file and collapse duplicates; returns (table sorted by
-    asset_id, counters)."""
-    def one(c: Candidate):
-        try:
-            return sha256_file(c.path), c.path.stat().st_size
-        except OSError:
-            return None, None
-
+    asset_id, counters). A candidate that cannot be read is appended to `missing`."""
     with ThreadPoolExecutor(max(1, threads)) as ex:
-        hashed = list(ex.map(one, candidates))
+        hashed = list(ex.map(_sha_of, candidates))
     rows: dict[str, dict] = {}
     unreadable = 0
     for c, (digest, size) in zip(candidates, hashed):
         if digest is None:
             unreadable += 1
+            if missing is not None:
+                missing.append(missing_row(c.source, c.origin, c.source_uid, "not_downloaded", f"{c.path}: vanished or unreadable while hashing"))
             continue
         if digest in rows:
             kept = rows[digest]
             kept["duplicates"].append(f"{c.source}:{c.source_uid}")
             if kept["license"] is None and c.license is not None:
                 kept["license"] = c.license  # a copy without provenance must not hide the license
+            kept["licenses"] = _licenses(*kept["licenses"], c.license)
+            if kept["origin"] is None:
+                kept["origin"] = c.origin
+            for k in TYPED_FIELDS:
+                if kept[k] is None and c.typed.get(k) is not None:
+                    kept[k] = c.typed[k]
+            if kept["metadata"] is None and c.metadata is not None:
+                kept["metadata"] = json.dumps(c.metadata, sort_keys=True, default=str)
             continue
+        p = str(c.path) if split_archive_path(c.path) is not None else str(Path(c.path).resolve())
         rows[digest] = {
             "asset_id": digest,
             "source": c.source,
             "source_uid": c.source_uid,
-            "path": str(Path(c.path).resolve()),
+            "path": p,
             "file_type": Path(c.path).suffix.lower().lstrip("."),
             "license": c.license,
             "companions": list(c.companions),
             "metadata": json.dumps(c.metadata, sort_keys=True, default=str) if c.metadata is not None else None,
             "size_bytes": int(size),
             "duplicates": [],
+            "origin": c.origin,
+            "licenses": _licenses(c.license),
+            **{k: c.typed.get(k) for k in TYPED_FIELDS},
         }
     ordered = [rows[k] for k in sorted(rows)]
     table = pa.Table.from_pylist(ordered, schema=MANIFEST_SCHEMA)
     n_dup = sum(len(r["duplicates"]) for r in ordered)
     return table, {"candidates": len(candidates), "assets": len(ordered), "duplicates": n_dup, "unreadable": unreadable}
+
+
+def manifest_summary(path, counts: dict, missing: list[dict]) -> str:
+    """One line: assets, files found, duplicates, missing by cause; listed = found + missing."""
+    n_found = counts["candidates"] - counts["unreadable"]
+    by_cause = cause_counts(missing)
+    causes = ", ".join(f"{k} {v}" for k, v in by_cause.items()) or "none"
+    listed = n_found + len(missing)
+    return (
+        f"{path}: {counts['assets']} assets from {n_found} files found "
+        f"({counts['duplicates']} duplicates collapsed); listed {listed} = found {n_found} + missing {len(missing)} ({causes})"
+    )
 
 
 def write_table_atomic(table: pa.Table, path: Path, **kw) -> None:
@@ -311,6 +884,25 @@ def write_table_atomic(table: pa.Table, path: Path, **kw) -> None:
     with open(tmp, "rb") as fh:
         os.fsync(fh.fileno())
     os.replace(tmp, path)
+
+
+def read_missing(path: str | Path) -> pa.Table:
+    """A missing table (M.missing.parquet), checked against MISSING_SCHEMA."""
+    path = Path(path)
+    try:
+        t = pq.read_table(path)
+    except FileNotFoundError:
+        raise ManifestError(f"{path}: no such file") from None
+    except Exception as exc:
+        raise ManifestError(f"{path}: unreadable Parquet ({type(exc).__name__}: {exc})") from None
+    lacking = [f.name for f in MISSING_SCHEMA if f.name not in t.column_names]
+    if lacking:
+        raise ManifestError(f"{path}: not a missing table (no column(s) {lacking})")
+    t = t.select(MISSING_SCHEMA.names).cast(MISSING_SCHEMA)
+    bad = sorted(set(t.column("cause").to_pylist()) - set(MISSING_CAUSES))
+    if bad:
+        raise ManifestError(f"{path}: unknown cause(s) {bad}; known: {list(MISSING_CAUSES)}")
+    return t
 
 
 def read_manifest(path: str | Path) -> pa.Table:
@@ -328,7 +920,10 @@ def read_manifest(path: str | Path) -> pa.Table:
     cols = []
     for f in MANIFEST_SCHEMA:
         if f.name in t.column_names:
-            cols.append(t.column(f.name).cast(f.type))
+            try:
+                cols.append(t.column(f.name).cast(f.type))
+            except (pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:
+                raise ManifestError(f"{path}: column {f.name!r} is {t.column(f.name).type}, expected {f.type} ({exc})") from None
         elif f.name == "source":
             cols.append(pa.array(["manifest"] * len(t), f.type))
         elif f.name == "source_uid":
@@ -342,3 +937,56 @@ def read_manifest(path: str | Path) -> pa.Table:
     if len(set(ids)) != len(ids):
         raise ManifestError(f"{path}: duplicate asset_id values (a manifest has one row per asset)")
     return t.sort_by("asset_id")
+
+
+def manifest_for_spec(spec, out: Path, log=print) -> pa.Table:
+    """Scan a build spec's sources into OUT/manifest.parquet and OUT/manifest.missing.parquet
+    (both reused when the manifest is present), keeping only the assets that pass the spec's
+    `where` (pipeline.expr). Returns the manifest table."""
+    from pipeline.expr import ConditionError, filter_table
+
+    out = Path(out)
+    mpath = out / "manifest.parquet"
+    if mpath.is_file():
+        return read_manifest(mpath)
+    candidates: list[Candidate] = []
+    tables: list[pa.Table] = []
+    missing: list[dict] = []
+    for s in spec.sources:
+        if s.kind == "demo":
+            from pipeline.demo import make_demo_assets
+
+            folder = out / "demo_assets"
+            make_demo_assets(folder, s.n_assets, s.seed)
+            c, lost = scan_folder(folder, source=s.name)
+        elif s.kind == "manifest":
+            tables.append(read_manifest(s.root))
+            side = missing_path_for(s.root)
+            if side.is_file():
+                missing.extend(read_missing(side).to_pylist())
+            continue
+        else:
+            c, lost = scan(s.kind, s.root, source=s.name)
+        for x in c:
+            x.source = s.name
+        candidates.extend(c)
+        missing.extend(lost)
+    table, counts = build_manifest(candidates, missing=missing)
+    if tables:
+        merged = pa.concat_tables([table] + [t.select(MANIFEST_SCHEMA.names).cast(MANIFEST_SCHEMA) for t in tables])
+        seen, keep = set(), []
+        for i, a in enumerate(merged.column("asset_id").to_pylist()):
+            if a not in seen:
+                seen.add(a)
+                keep.append(i)
+        table = merged.take(pa.array(keep, pa.int64())).sort_by("asset_id")
+    excluded = 0
+    if spec.where.strip():
+        try:
+            table, excluded = filter_table(table, spec.where)
+        except ConditionError as exc:
+            raise ManifestError(f"{spec.spec_path or 'spec'}: where {spec.where!r}: {exc}") from None
+    log(manifest_summary("manifest", counts, missing) + (f"; {excluded} assets left out by where {spec.where!r}" if spec.where.strip() else ""))
+    write_table_atomic(missing_table(missing), missing_path_for(mpath))
+    write_table_atomic(table, mpath)
+    return table

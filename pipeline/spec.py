@@ -27,6 +27,31 @@ class SpecError(ValueError):
     """A build spec that cannot be used; the message names the file and the key."""
 
 
+def sample_columns() -> dict[str, str]:
+    """Columns `splits.finetune_where` may use: the shard rows' (pipeline.shards)."""
+    from pipeline.expr import column_types
+    from pipeline.shards import SAMPLE_SCHEMA
+
+    return column_types(SAMPLE_SCHEMA)
+
+
+def manifest_columns() -> dict[str, str]:
+    """Columns the top-level `where` may use: the manifest's (pipeline.manifest)."""
+    from pipeline.expr import column_types
+    from pipeline.manifest import MANIFEST_SCHEMA
+
+    return column_types(MANIFEST_SCHEMA)
+
+
+def check_condition(key: str, text: str, columns: dict[str, str]) -> None:
+    from pipeline.expr import ConditionError, parse_condition
+
+    try:
+        parse_condition(text, columns)
+    except ConditionError as exc:
+        raise ValueError(f"{key} {text!r}: {exc}") from None
+
+
 @dataclass(frozen=True)
 class SourceSpec:
     """One `[[sources]]` entry. `root` is resolved relative to the spec file's folder;
@@ -85,8 +110,9 @@ class BuildConfig:
 @dataclass(frozen=True)
 class SplitConfig:
     """The `[splits]` table. val/test: a stable hash of asset_id (disjoint from training);
-    pretrain: every other accepted asset; finetune: those of them passing `finetune_where`, a
-    DuckDB boolean expression over the `samples` columns."""
+    pretrain: every other accepted asset; finetune: those of them passing `finetune_where`, one
+    boolean expression over the `samples` columns (pipeline.expr: parsed, checked, compiled
+    with parameters)."""
 
     val_fraction: float = 0.02
     test_fraction: float = 0.02
@@ -101,9 +127,8 @@ class SplitConfig:
         if self.val_fraction + self.test_fraction >= 1.0:
             raise ValueError("splits.val_fraction + test_fraction must be < 1")
         if not isinstance(self.finetune_where, str) or not self.finetune_where.strip():
-            raise ValueError("splits.finetune_where must be a non-empty SQL boolean expression")
-        if ";" in self.finetune_where:
-            raise ValueError("splits.finetune_where must be one expression (no ';')")
+            raise ValueError("splits.finetune_where must be a non-empty boolean expression over the samples columns")
+        check_condition("splits.finetune_where", self.finetune_where, sample_columns())
 
 
 @dataclass(frozen=True)
@@ -114,6 +139,7 @@ class BuildSpec:
     remesh: RemeshConfig = field(default_factory=RemeshConfig)
     build: BuildConfig = field(default_factory=BuildConfig)
     splits: SplitConfig = field(default_factory=SplitConfig)
+    where: str = ""  # a condition over the manifest columns: only matching assets are built
     spec_path: str = ""  # where it was read from (not part of the hash)
 
     def __post_init__(self) -> None:
@@ -121,9 +147,13 @@ class BuildSpec:
             raise ValueError(f"name must be non-empty [A-Za-z0-9-_.], got {self.name!r}")
         if not self.sources:
             raise ValueError("at least one [[sources]] entry is needed")
+        if not isinstance(self.where, str):
+            raise ValueError(f"where must be a string (a condition over the manifest columns), got {self.where!r}")
+        if self.where.strip():
+            check_condition("where", self.where, manifest_columns())
 
     def to_dict(self) -> dict:
-        return {
+        d = {
             "name": self.name,
             "sources": [asdict(s) for s in self.sources],
             "filters": self.filters.to_dict(),
@@ -131,6 +161,9 @@ class BuildSpec:
             "build": asdict(self.build),
             "splits": asdict(self.splits),
         }
+        if self.where.strip():
+            d["where"] = self.where  # only when set: specs without it keep their hash
+        return d
 
     @property
     def content_hash(self) -> str:
@@ -144,7 +177,7 @@ class BuildSpec:
     @classmethod
     def from_dict(cls, d: dict, base_dir: Path | None = None, spec_path: str = "") -> "BuildSpec":
         d = dict(d)
-        known = {"name", "sources", "filters", "remesh", "build", "splits"}
+        known = {"name", "sources", "filters", "remesh", "build", "splits", "where"}
         unknown = sorted(set(d) - known)
         if unknown:
             raise ValueError(f"unknown top-level key(s) {unknown}; known: {sorted(known)}")
@@ -178,6 +211,7 @@ class BuildSpec:
             remesh=RemeshConfig.from_dict(d.get("remesh")),
             build=table("build", BuildConfig),
             splits=table("splits", SplitConfig),
+            where=d.get("where", ""),
             spec_path=spec_path,
         )
 

@@ -14,12 +14,14 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 import time
 import traceback
 
 import numpy as np
 
 from filters import METRIC_COLUMNS, run_filters
+from pipeline.archives import ArchiveError, RepoArchive, split_archive_path
 from seam_extract.io import load_mesh
 from seam_extract.remesh import remesh_if_needed
 from seam_extract.seams import seam_stats, uv_islands
@@ -55,12 +57,38 @@ class LoadStage:
 
     def __call__(self, row: dict) -> dict:
         path = row["path"]
+        split = split_archive_path(path)
+        if split is not None:
+            return self._from_archive(row, *split)
         try:
             size = os.stat(path).st_size
         except OSError as exc:
             raise Reject("load", "load_error", f"{path}: {exc.strerror or exc}") from None
         if size > self.max_bytes:
             raise Reject("load", "too_large", f"{path}: {size} bytes, over build.max_file_mb")
+        return self._load(row, path)
+
+    def _from_archive(self, row: dict, archive, member: str) -> dict:
+        """A repository archive's member (pipeline.archives), read in place: it and its
+        companions are extracted to a temporary folder, loaded, and the folder removed."""
+        try:
+            with RepoArchive(archive) as ar:
+                if member not in ar.names():
+                    raise Reject("load", "load_error", f"{row['path']}: no such member in {archive}")
+                size = ar.size(member)
+                if size > self.max_bytes:
+                    raise Reject("load", "too_large", f"{row['path']}: {size} bytes, over build.max_file_mb")
+                with tempfile.TemporaryDirectory(prefix="seamgpt-archive-") as tmp:
+                    local = ar.extract(member, tmp, self.max_bytes)
+                    try:
+                        return self._load(row, str(local))
+                    except Reject as r:
+                        # name the archive member, not the temporary copy
+                        raise Reject(r.stage, r.reason, r.detail.replace(str(local), row["path"]), r.metrics) from None
+        except ArchiveError as exc:
+            raise Reject("load", "load_error", str(exc)) from None
+
+    def _load(self, row: dict, path: str) -> dict:
         try:
             mesh = load_mesh(path)
         except MemoryError:

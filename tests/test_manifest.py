@@ -13,7 +13,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.demo import glb_bytes, make_demo_assets, write_obj
-from pipeline.manifest import MANIFEST_SCHEMA, ManifestError, build_manifest, read_manifest, scan
+from pipeline.archives import RepoArchive, split_archive_path
+from pipeline.manifest import MANIFEST_SCHEMA, MISSING_CAUSES, ManifestError, build_manifest, read_manifest, scan
 from pipeline.spec import BuildSpec, SpecError, load_spec
 from seam_extract.procedural import uv_cube, uv_sphere, uv_torus
 from seamgpt.cli import main
@@ -31,12 +32,21 @@ def _glb(path: Path, mesh) -> Path:
     return path
 
 
+def sha_of_path(path: str) -> str:
+    """sha256 of a manifest path: a file, or `<archive>/<member>`."""
+    split = split_archive_path(path)
+    if split is None:
+        return sha(Path(path))
+    with RepoArchive(split[0]) as ar:
+        return hashlib.sha256(ar.read(split[1])).hexdigest()
+
+
 def check_manifest(table: pa.Table) -> None:
     assert table.schema.equals(MANIFEST_SCHEMA)
     ids = table.column("asset_id").to_pylist()
     assert ids == sorted(ids) and len(set(ids)) == len(ids)
     for row in table.to_pylist():
-        assert row["asset_id"] == sha(Path(row["path"]))
+        assert row["asset_id"] == sha_of_path(row["path"])
         assert Path(row["path"]).is_absolute()
 
 
@@ -87,66 +97,6 @@ def _objaverse(root: Path) -> dict:
     with gzip.open(root / "metadata" / "000-000.json.gz", "wt") as fh:
         json.dump({"aaa111": {"license": "by", "name": "cube"}, "bbb222": {"license": "by-nc", "name": "ball"}}, fh)
     return paths
-
-
-def test_objaverse_layout(tmp_path):
-    _objaverse(tmp_path)
-    cands, info = scan("objaverse", tmp_path)
-    assert info["listed_not_on_disk"] == 1
-    table, _ = build_manifest(cands)
-    check_manifest(table)
-    rows = {r["source_uid"]: r for r in table.to_pylist()}
-    assert set(rows) == {"aaa111", "bbb222"}
-    assert rows["aaa111"]["license"] == "by" and json.loads(rows["bbb222"]["metadata"])["name"] == "ball"
-    assert {r["source"] for r in rows.values()} == {"objaverse"}
-
-
-def test_objaverse_xl_layout_and_cross_source_duplicates(tmp_path):
-    ov = tmp_path / "ov"
-    ov.mkdir()
-    _objaverse(ov)
-    xl = tmp_path / "xl"
-    dup = _glb(xl / "sketchfab" / "aaa111.glb", uv_cube(2))  # the same Sketchfab object as in 1.0
-    tor = _glb(xl / "github" / f"{'0' * 8}.glb", uv_torus(12, 6))
-    sha_tor = sha(tor)
-    (xl / "github" / f"{sha_tor}.glb").write_bytes(tor.read_bytes())
-    tor.unlink()
-    pq.write_table(
-        pa.table({
-            "fileIdentifier": ["https://sketchfab.com/3d-models/aaa111", "https://github.com/o/r/blob/main/torus.glb", "https://github.com/o/r/blob/main/gone.glb"],
-            "source": ["sketchfab", "github", "github"],
-            "license": ["by", "MIT", "MIT"],
-            "fileType": ["glb", "glb", "glb"],
-            "sha256": [sha(dup), sha_tor, "f" * 64],
-            "metadata": ["{}", json.dumps({"stars": 3}), "{}"],
-        }),
-        xl / "annotations.parquet",
-    )
-    cands, info = scan("objaverse-xl", xl)
-    assert info["listed_not_on_disk"] == 1 and len(cands) == 2
-    c_ov, _ = scan("objaverse", ov)
-    table, counts = build_manifest(c_ov + cands)
-    check_manifest(table)
-    assert counts["duplicates"] == 1 and table.num_rows == 3
-    row = [r for r in table.to_pylist() if r["source_uid"] == "aaa111"][0]
-    assert row["source"] == "objaverse" and row["duplicates"] == ["objaverse-xl:https://sketchfab.com/3d-models/aaa111"]
-
-
-def test_3d_future_layout(tmp_path):
-    for mid, mesh in (("0001-a", uv_cube(2)), ("0002-b", uv_torus(12, 6))):
-        d = tmp_path / mid
-        d.mkdir()
-        write_obj(d / "raw_model.obj", mesh.vertices, mesh.faces, mesh.corner_uv)
-        (d / "raw_model.obj").write_text("mtllib model.mtl\n" + (d / "raw_model.obj").read_text())
-        (d / "model.mtl").write_text("newmtl m\nmap_Kd texture.png\n")
-        (d / "texture.png").write_bytes(b"png" + mid.encode())
-    (tmp_path / "model_info.json").write_text(json.dumps([{"model_id": "0001-a", "category": "Chair"}]))
-    cands, _ = scan("3d-future", tmp_path)
-    table, _ = build_manifest(cands)
-    check_manifest(table)
-    rows = {r["source_uid"]: r for r in table.to_pylist()}
-    assert json.loads(rows["0001-a"]["metadata"])["category"] == "Chair" and rows["0002-b"]["metadata"] is None
-    assert all(len(r["companions"]) == 2 for r in rows.values())
 
 
 def test_manifest_cli_and_errors(tmp_path, capsys):
@@ -213,22 +163,377 @@ def test_shared_meshes_manifest(shared_meshes):
     assert all(r["license"] for r in table.to_pylist())
 
 
-def test_objaverse_xl_local_path_column(tmp_path):
-    f = _glb(tmp_path / "files" / "thing.glb", uv_sphere(10, 5))
+# ---------------------------------------------------------------------------------------------
+# Real layouts, from the `objaverse` package's documented paths (release 0.1.7):
+#   github/repos/<org>/<repo>/<path> | github/repos/<org>/<repo>.zip|.tar|.tar.gz
+#   thingiverse/thing-<thingId>-file-<fileId>.stl
+#   hf-objaverse-v1/glbs/NNN-NNN/<uid>.glb (+ object-paths.json.gz, metadata/NNN-NNN.json.gz)
+#   smithsonian/objects/<uuid5(NAMESPACE_DNS, url)>.glb
+#   <source>/<source>.parquet (+ github/alignment.parquet, a subset)
+
+
+def _obj_text(mesh, mtllib: str | None = None) -> str:
+    import io as _io
+
+    buf = _io.StringIO()
+    buf.write(f"mtllib {mtllib}\n" if mtllib else "")
+    for x, y, z in mesh.vertices.tolist():
+        buf.write(f"v {x:.6f} {y:.6f} {z:.6f}\n")
+    uv = mesh.corner_uv.reshape(-1, 2)
+    for u, v in uv.tolist():
+        buf.write(f"vt {u:.6f} {v:.6f}\n")
+    buf.write("usemtl m\n" if mtllib else "")
+    for i, (a, b, c) in enumerate(mesh.faces.tolist()):
+        buf.write(f"f {a + 1}/{3 * i + 1} {b + 1}/{3 * i + 2} {c + 1}/{3 * i + 3}\n")
+    return buf.getvalue()
+
+
+def _stl_bytes(mesh) -> bytes:
+    import trimesh
+
+    return trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).export(file_type="stl")
+
+
+def _gh(org, repo, path, commit="c0ffee"):
+    return f"https://github.com/{org}/{repo}/blob/{commit}/{path}"
+
+
+def make_xl(root: Path) -> tuple[dict[str, str], dict[str, bytes]]:
+    """A small faithful Objaverse-XL download dir. Returns ({fileIdentifier: "found" or the
+    missing cause}, {fileIdentifier: bytes of the file the manifest must hash})."""
+    import tarfile
+    import uuid
+    import zipfile
+
+    expect, content, ann = {}, {}, {}  # ann: source -> rows
+
+    def row(source, fid, data: bytes | None, ftype, license="MIT License", sha_override=None, metadata="{}"):
+        digest = sha_override or (hashlib.sha256(data).hexdigest() if data is not None else "e" * 64)
+        ann.setdefault(source, []).append({"fileIdentifier": fid, "source": source, "license": license,
+                                           "fileType": ftype, "sha256": digest, "metadata": metadata})
+
+    # GitHub, save_repo_format="files": two files with the same basename in one repo
+    repo = root / "github" / "repos" / "org1" / "repoA"
+    chair = _obj_text(uv_cube(2), "chair.mtl").encode()
+    other = _obj_text(uv_cube(3)).encode()
+    (repo / "models").mkdir(parents=True)
+    (repo / "other").mkdir()
+    (repo / "models" / "chair.obj").write_bytes(chair)
+    (repo / "models" / "chair.mtl").write_text("newmtl m\nmap_Kd tex.png\n")
+    (repo / "models" / "tex.png").write_bytes(b"png")
+    (repo / "other" / "chair.obj").write_bytes(other)
+    (repo / ".objaverse-file-hashes.json").write_text(json.dumps([{"sha256": sha(repo / "models" / "chair.obj"), "fileIdentifier": _gh("org1", "repoA", "models/chair.obj")}]))
+    for rel, data in (("models/chair.obj", chair), ("other/chair.obj", other)):
+        fid = _gh("org1", "repoA", rel)
+        row("github", fid, data, "obj")
+        expect[fid], content[fid] = "found", data
+    fid = _gh("org1", "repoA", "models/gone.obj")  # the repo is there, this file is not
+    row("github", fid, None, "obj")
+    expect[fid] = "not_downloaded"
+    # a modified file: the annotation hashed another version
+    (repo / "models" / "changed.obj").write_bytes(_obj_text(uv_torus(8, 4)).encode())
+    fid = _gh("org1", "repoA", "models/changed.obj")
+    row("github", fid, None, "obj", sha_override="a" * 64)
+    expect[fid] = "sha256_mismatch"
+    # a type the loader does not read
+    fid = _gh("org1", "repoA", "models/rig.fbx")
+    (repo / "models" / "rig.fbx").write_bytes(b"fbx")
+    row("github", fid, b"fbx", "fbx")
+    expect[fid] = "unsupported_type"
+
+    # GitHub, "zip": files at the archive's top level; an OBJ with its .mtl in the same archive
+    zdir = root / "github" / "repos" / "org2"
+    zdir.mkdir(parents=True)
+    box = _obj_text(uv_cube(2, ), "box.mtl").replace("v ", "v  ", 1).encode()  # distinct bytes from chair
+    ball = glb_bytes(uv_sphere(10, 5).vertices, uv_sphere(10, 5).faces, uv_sphere(10, 5).corner_uv)
+    with zipfile.ZipFile(zdir / "repoZ.zip", "w") as z:
+        z.writestr("meshes/box.obj", box)
+        z.writestr("meshes/box.mtl", "newmtl m\nmap_Kd box.png\n")
+        z.writestr("meshes/box.png", b"png")
+        z.writestr("meshes/ball.glb", ball)
+        z.writestr(".objaverse-file-hashes.json", "[]")
+    for rel, data, t in (("meshes/box.obj", box, "obj"), ("meshes/ball.glb", ball, "glb")):
+        fid = _gh("org2", "repoZ", rel)
+        row("github", fid, data, t)
+        expect[fid], content[fid] = "found", data
+    # GitHub, "tar.gz": files under <repo>/
+    tdir = root / "github" / "repos" / "org3"
+    tdir.mkdir(parents=True)
+    torus = glb_bytes(uv_torus(12, 6).vertices, uv_torus(12, 6).faces, uv_torus(12, 6).corner_uv)
+    src = root.parent / "tar_src" / "repoT" / "a"
+    src.mkdir(parents=True)
+    (src / "torus.glb").write_bytes(torus)
+    with tarfile.open(tdir / "repoT.tar.gz", "w:gz") as tar:
+        tar.add(src.parent, arcname="repoT")
+    fid = _gh("org3", "repoT", "a/torus.glb")
+    row("github", fid, torus, "glb")
+    expect[fid], content[fid] = "found", torus
+    # an archive that is not one
+    (tdir / "broken.zip").write_bytes(b"PK not a zip")
+    fid = _gh("org3", "broken", "x.glb")
+    row("github", fid, None, "glb")
+    expect[fid] = "unreadable_archive"
+    # a deleted repository: the package's clone failed, nothing was written
+    fid = _gh("org4", "deleted", "m.obj")
+    row("github", fid, None, "obj")
+    expect[fid] = "not_downloaded"
+
+    # Thingiverse (and one partial download)
+    th = root / "thingiverse"
+    th.mkdir()
+    stl = _stl_bytes(uv_torus(10, 5))
+    (th / "thing-11-file-22.stl").write_bytes(stl)
+    fid = "https://www.thingiverse.com/thing:11/files?fileId=22"
+    row("thingiverse", fid, stl, "stl", license="Creative Commons - Attribution - Share Alike")
+    expect[fid], content[fid] = "found", stl
+    (th / "thing-11-file-23.stl.tmp").write_bytes(stl[:40])
+    fid = "https://www.thingiverse.com/thing:11/files?fileId=23"
+    row("thingiverse", fid, stl, "stl", license="Creative Commons - Attribution")
+    expect[fid] = "partial_download"
+
+    # Sketchfab through hf-objaverse-v1, metadata from the 1.0 annotations of the same uid
+    hf = root / "hf-objaverse-v1"
+    uid = "0123456789abcdef0123456789abcdef"
+    sk = glb_bytes(uv_cube(4).vertices, uv_cube(4).faces, uv_cube(4).corner_uv)
+    (hf / "glbs" / "000-001").mkdir(parents=True)
+    (hf / "glbs" / "000-001" / f"{uid}.glb").write_bytes(sk)
+    with gzip.open(hf / "object-paths.json.gz", "wt") as fh:
+        json.dump({uid: f"glbs/000-001/{uid}.glb"}, fh)
+    (hf / "metadata").mkdir()
+    with gzip.open(hf / "metadata" / "000-001.json.gz", "wt") as fh:
+        json.dump({uid: {"license": "by-nc", "faceCount": 12, "vertexCount": 8, "animationCount": 0, "isAgeRestricted": False,
+                         "categories": [{"name": "furniture-home"}], "tags": [{"name": "box"}, {"name": "lowpoly"}]}}, fh)
+    with gzip.open(hf / "lvis-annotations.json.gz", "wt") as fh:
+        json.dump({"crate": [uid]}, fh)
+    fid = f"https://sketchfab.com/3d-models/{uid}"
+    row("sketchfab", fid, sk, "glb", license="by-nc")
+    expect[fid], content[fid] = "found", sk
+    fid = "https://sketchfab.com/3d-models/ffffffffffffffffffffffffffffffff"
+    row("sketchfab", fid, None, "glb", license="by")
+    expect[fid] = "not_downloaded"
+
+    # Smithsonian: uuid5 names; one object is the same file as the zip's ball (a duplicate across sources)
+    sm = root / "smithsonian" / "objects"
+    sm.mkdir(parents=True)
+    url = "https://3d-api.si.edu/content/document/3d_package:abc/ball-150k-4096.glb"
+    (sm / f"{uuid.uuid5(uuid.NAMESPACE_DNS, url)}.glb").write_bytes(ball)
+    row("smithsonian", url, ball, "glb", license="CC0")
+    expect[url], content[url] = "found", ball
+    url2 = "https://3d-api.si.edu/content/document/3d_package:def/vase.glb"
+    row("smithsonian", url2, None, "glb", license="CC0")
+    expect[url2] = "not_downloaded"
+
+    for source, rows in ann.items():
+        (root / source).mkdir(parents=True, exist_ok=True)
+        pq.write_table(pa.Table.from_pylist(rows), root / source / f"{source}.parquet")
+    # alignment.parquet: a subset of github.parquet, whose rows must not count twice
+    pq.write_table(pa.Table.from_pylist(ann["github"][:2]), root / "github" / "alignment.parquet")
+    return expect, content
+
+
+def test_objaverse_xl_real_layout_every_listed_file_accounted(tmp_path):
+    root = tmp_path / "objaverse"
+    expect, content = make_xl(root)
+    cands, missing = scan("objaverse-xl", root)
+    found = {c.source_uid for c in cands}
+    lost = {m["file_identifier"]: m["cause"] for m in missing}
+    # listed = found + missing, exactly, and each file in the right place with the right cause
+    assert len(found) + len(missing) == len(expect) and not (found & set(lost))
+    assert found == {f for f, v in expect.items() if v == "found"}
+    assert lost == {f: v for f, v in expect.items() if v != "found"}
+    assert {m["cause"] for m in missing} <= set(MISSING_CAUSES)
+    assert all(m["dataset"] == "objaverse-xl" and m["detail"] for m in missing)
+    assert {m["origin"] for m in missing} == {"github", "thingiverse", "sketchfab", "smithsonian"}
+    table, counts = build_manifest(cands)
+    check_manifest(table)
+    by_uid = {r["source_uid"]: r for r in table.to_pylist()}
+    for r in table.to_pylist():
+        for d in r["duplicates"]:
+            by_uid[d.split(":", 1)[1]] = r
+    for fid in found:
+        assert by_uid[fid]["asset_id"] == hashlib.sha256(content[fid]).hexdigest()
+    # matched by path within the repo, not by basename
+    a = by_uid[_gh("org1", "repoA", "models/chair.obj")]
+    b = by_uid[_gh("org1", "repoA", "other/chair.obj")]
+    assert a["asset_id"] != b["asset_id"] and a["path"].endswith("repos/org1/repoA/models/chair.obj")
+    assert sorted(Path(p).name for p in a["companions"]) == ["chair.mtl", "tex.png"]
+    # archive members are read in place, the OBJ keeps the .mtl of its archive
+    box = by_uid[_gh("org2", "repoZ", "meshes/box.obj")]
+    assert box["path"].endswith("org2/repoZ.zip/meshes/box.obj")
+    assert sorted(p.rsplit("/", 1)[1] for p in box["companions"]) == ["box.mtl", "box.png"]
+    assert by_uid[_gh("org3", "repoT", "a/torus.glb")]["path"].endswith("org3/repoT.tar.gz/a/torus.glb")
+    # the duplicate across sources collapses, both licenses kept
+    ball = by_uid[_gh("org2", "repoZ", "meshes/ball.glb")]
+    assert counts["duplicates"] == 1 and len(ball["duplicates"]) == 1
+    assert ball["licenses"] == ["CC0-1.0", "MIT"]
+    # typed metadata: origin everywhere, the Sketchfab row joined to the 1.0 annotations by uid
+    assert {r["origin"] for r in table.to_pylist()} == {"github", "thingiverse", "sketchfab"} | ({"smithsonian"} if ball["origin"] == "smithsonian" else set())
+    sk = by_uid["https://sketchfab.com/3d-models/0123456789abcdef0123456789abcdef"]
+    assert (sk["origin"], sk["license"], sk["face_count"], sk["vertex_count"], sk["animation_count"], sk["age_restricted"]) == ("sketchfab", "CC-BY-NC-4.0", 12, 8, 0, False)
+    assert sk["categories"] == ["furniture-home"] and sk["tags"] == ["box", "lowpoly"] and sk["lvis_category"] == "crate"
+    th = by_uid["https://www.thingiverse.com/thing:11/files?fileId=22"]
+    assert th["license"] == "CC-BY-SA-4.0" and th["face_count"] is None
+
+
+def test_objaverse_xl_cli_writes_missing_beside_the_manifest(tmp_path, capsys):
+    root = tmp_path / "objaverse"
+    expect, _ = make_xl(root)
+    out = tmp_path / "xl.parquet"
+    assert main(["data", "manifest", "objaverse-xl", str(root), "-o", str(out)]) == 0
+    line = capsys.readouterr().out
+    miss = pq.read_table(tmp_path / "xl.missing.parquet")
+    assert miss.column_names == ["dataset", "origin", "file_identifier", "cause", "detail"]
+    n_found = sum(v == "found" for v in expect.values())
+    assert miss.num_rows == len(expect) - n_found
+    assert f"listed {len(expect)} = found {n_found} + missing {miss.num_rows}" in line
+    assert "partial_download 1" in line and "sha256_mismatch 1" in line and "unreadable_archive 1" in line
+
+
+def test_objaverse_xl_local_path_override(tmp_path):
+    root = tmp_path / "xl"
+    f = _glb(root / "elsewhere" / "thing.glb", uv_sphere(10, 5))
+    outside = _glb(tmp_path / "outside.glb", uv_cube(2))
     pq.write_table(
         pa.table({
-            "fileIdentifier": ["https://www.thingiverse.com/thing:1", "https://www.thingiverse.com/thing:2"],
-            "source": ["thingiverse", "thingiverse"],
-            "license": ["CC-BY", "CC-BY"],
-            "fileType": ["glb", "glb"],
-            "sha256": [sha(f), "0" * 64],
-            "metadata": ["{}", "{}"],
-            "local_path": ["files/thing.glb", str(tmp_path / "files" / "missing.glb")],
+            "fileIdentifier": ["https://www.thingiverse.com/thing:1/files?fileId=1", "https://www.thingiverse.com/thing:2/files?fileId=2",
+                               "https://www.thingiverse.com/thing:3/files?fileId=3"],
+            "source": ["thingiverse"] * 3,
+            "license": ["Creative Commons - Attribution"] * 3,
+            "fileType": ["glb"] * 3,
+            "sha256": [sha(f), "0" * 64, sha(outside)],
+            "metadata": ["{}"] * 3,
+            "local_path": ["elsewhere/thing.glb", str(root / "elsewhere" / "missing.glb"), str(outside)],
         }),
-        tmp_path / "thingiverse.parquet",
+        (root / "thingiverse").mkdir() or root / "thingiverse" / "thingiverse.parquet",
     )
-    cands, info = scan("objaverse-xl", tmp_path)
-    assert info["listed_not_on_disk"] == 1 and [c.path for c in cands] == [f.resolve()]
+    cands, missing = scan("objaverse-xl", root)
+    assert [c.path for c in cands] == [root / "elsewhere" / "thing.glb"]
+    assert sorted(m["cause"] for m in missing) == ["not_downloaded", "outside_root"]
     table, _ = build_manifest(cands)
     check_manifest(table)
-    assert table.column("license").to_pylist() == ["CC-BY"]
+    assert table.column("license").to_pylist() == ["CC-BY-4.0"]
+
+
+def _hf_snapshot(cache: Path, files: dict[str, bytes]) -> Path:
+    """A Hugging Face cache repo: blobs/<sha> and snapshots/<rev>/<path> -> ../../blobs/<sha>."""
+    repo = cache / "datasets--allenai--objaverse"
+    snap = repo / "snapshots" / "8f9a1b"
+    (repo / "blobs").mkdir(parents=True)
+    for rel, data in files.items():
+        h = hashlib.sha256(data).hexdigest()
+        (repo / "blobs" / h).write_bytes(data)
+        link = snap / rel
+        link.parent.mkdir(parents=True, exist_ok=True)
+        depth = len(Path(rel).parts) + 1  # up to the repo folder
+        link.symlink_to(Path(*([".."] * depth)) / "blobs" / h)
+    return snap
+
+
+def test_objaverse_hf_cache_snapshot_symlinks_stay_in_the_cache(tmp_path):
+    uids = {"aaa111": uv_cube(2), "bbb222": uv_sphere(12, 6)}
+    files = {f"glbs/000-000/{u}.glb": glb_bytes(m.vertices, m.faces, m.corner_uv) for u, m in uids.items()}
+    paths = {u: f"glbs/000-000/{u}.glb" for u in uids}
+    paths["ccc333"] = "glbs/000-000/ccc333.glb"  # escapes the cache
+    paths["ddd444"] = "glbs/000-000/ddd444.glb"  # not downloaded
+    files["object-paths.json.gz"] = gzip.compress(json.dumps(paths).encode())
+    files["metadata/000-000.json.gz"] = gzip.compress(json.dumps({"aaa111": {"license": "cc0", "faceCount": 12}}).encode())
+    snap = _hf_snapshot(tmp_path / "hub", files)
+    secret = _glb(tmp_path / "private" / "x.glb", uv_torus(8, 4))
+    (snap / "glbs" / "000-000" / "ccc333.glb").symlink_to(secret)
+    cands, missing = scan("objaverse", snap)
+    assert sorted(c.source_uid for c in cands) == ["aaa111", "bbb222"]
+    assert {m["file_identifier"]: m["cause"] for m in missing} == {"ccc333": "outside_root", "ddd444": "not_downloaded"}
+    table, _ = build_manifest(cands)
+    check_manifest(table)
+    row = [r for r in table.to_pylist() if r["source_uid"] == "aaa111"][0]
+    assert row["license"] == "CC0-1.0" and row["face_count"] == 12 and row["origin"] == "sketchfab"
+
+
+def test_folder_manifest_does_not_follow_symlinks_out_of_its_root(tmp_path):
+    root = tmp_path / "assets"
+    _glb(root / "in.glb", uv_cube(2))
+    (tmp_path / "passwd").write_text("root:x:0:0:root:/root:/bin/bash\n")
+    (root / "link.obj").symlink_to(tmp_path / "passwd")
+    (root / "inner.glb").symlink_to(root / "in.glb")  # inside the root: fine (a duplicate)
+    cands, missing = scan("folder", root)
+    assert sorted(c.source_uid for c in cands) == ["in.glb", "inner.glb"]
+    assert [(m["file_identifier"], m["cause"]) for m in missing] == [("link.obj", "outside_root")]
+
+
+def _objaverse(root: Path) -> dict:
+    uids = {"aaa111": uv_cube(2), "bbb222": uv_sphere(12, 6), "ccc333": None, "ddd444": None}
+    paths = {}
+    for uid, mesh in uids.items():
+        rel = f"glbs/000-000/{uid}.glb"
+        paths[uid] = rel
+        if mesh is not None:
+            _glb(root / rel, mesh)
+    (root / "glbs" / "000-000" / "ddd444.glb.tmp").write_bytes(b"glTF")  # interrupted download
+    with gzip.open(root / "object-paths.json.gz", "wt") as fh:
+        json.dump(paths, fh)
+    (root / "metadata").mkdir()
+    with gzip.open(root / "metadata" / "000-000.json.gz", "wt") as fh:
+        json.dump({"aaa111": {"license": "by", "name": "cube", "isAgeRestricted": True, "tags": [{"name": "t"}]},
+                   "bbb222": {"license": "by-nc", "name": "ball"}}, fh)
+    return paths
+
+
+def test_objaverse_layout(tmp_path):
+    _objaverse(tmp_path)
+    cands, missing = scan("objaverse", tmp_path)
+    assert {m["file_identifier"]: m["cause"] for m in missing} == {"ccc333": "not_downloaded", "ddd444": "partial_download"}
+    table, _ = build_manifest(cands)
+    check_manifest(table)
+    rows = {r["source_uid"]: r for r in table.to_pylist()}
+    assert set(rows) == {"aaa111", "bbb222"}
+    assert rows["aaa111"]["license"] == "CC-BY-4.0" and json.loads(rows["bbb222"]["metadata"])["name"] == "ball"
+    assert rows["aaa111"]["age_restricted"] is True and rows["aaa111"]["tags"] == ["t"] and rows["bbb222"]["tags"] is None
+    assert {r["source"] for r in rows.values()} == {"objaverse"}
+
+
+def test_xl_sketchfab_duplicate_of_objaverse_1_0_takes_its_metadata(tmp_path):
+    ov = tmp_path / "ov"
+    ov.mkdir()
+    _objaverse(ov)
+    xl = tmp_path / "xl"
+    uid = "aaa111"
+    (xl / "hf-objaverse-v1" / "glbs" / "000-000").mkdir(parents=True)
+    shutil.copy(ov / "glbs" / "000-000" / f"{uid}.glb", xl / "hf-objaverse-v1" / "glbs" / "000-000" / f"{uid}.glb")
+    (xl / "sketchfab").mkdir()
+    pq.write_table(pa.table({"fileIdentifier": [f"https://sketchfab.com/3d-models/{uid}"], "source": ["sketchfab"], "license": ["by"],
+                             "fileType": ["glb"], "sha256": [sha(ov / "glbs" / "000-000" / f"{uid}.glb")], "metadata": ["{}"]}),
+                   xl / "sketchfab" / "sketchfab.parquet")
+    c_xl, m_xl = scan("objaverse-xl", xl)  # no object-paths.json.gz here: found by uid under glbs/
+    assert len(c_xl) == 1 and not m_xl and c_xl[0].typed == {}
+    c_ov, _ = scan("objaverse", ov)
+    # the XL copy first: the 1.0 duplicate fills its typed metadata
+    table, counts = build_manifest(c_xl + c_ov)
+    check_manifest(table)
+    row = [r for r in table.to_pylist() if r["asset_id"] == sha(ov / "glbs" / "000-000" / f"{uid}.glb")][0]
+    assert row["source"] == "objaverse-xl" and row["duplicates"] == ["objaverse:aaa111"]
+    assert row["age_restricted"] is True and row["tags"] == ["t"] and row["licenses"] == ["CC-BY-4.0"]
+
+
+def test_3d_future_layout(tmp_path):
+    for mid, mesh in (("0001-a", uv_cube(2)), ("0002-b", uv_torus(12, 6)), ("0004-d", uv_cube(3))):
+        d = tmp_path / mid
+        d.mkdir()
+        write_obj(d / "raw_model.obj", mesh.vertices, mesh.faces, mesh.corner_uv)
+        (d / "raw_model.obj").write_text("mtllib model.mtl\n" + (d / "raw_model.obj").read_text())
+        (d / "model.mtl").write_text("newmtl m\nmap_Kd texture.png\n")
+        (d / "texture.png").write_bytes(b"png" + mid.encode())
+    (tmp_path / "0003-c").mkdir()  # a model folder without raw_model.obj
+    (tmp_path / "0003-c" / "image.jpg").write_bytes(b"jpg")
+    info = [{"model_id": "0001-a", "super-category": "Chair", "category": "Armchair", "style": "Modern"},
+            {"model_id": "0002-b", "super-category": "Table", "category": "Tea Table"},
+            {"model_id": "0003-c", "super-category": "Sofa"}, {"model_id": "0005-e", "super-category": "Bed"}]
+    (tmp_path / "model_info.json").write_text(json.dumps(info))
+    cands, missing = scan("3d-future", tmp_path)
+    assert {m["file_identifier"]: m["cause"] for m in missing} == {"0003-c": "not_downloaded", "0004-d": "no_metadata", "0005-e": "not_downloaded"}
+    table, _ = build_manifest(cands)
+    check_manifest(table)
+    rows = {r["source_uid"]: r for r in table.to_pylist()}
+    assert set(rows) == {"0001-a", "0002-b"}
+    assert json.loads(rows["0001-a"]["metadata"])["category"] == "Armchair"
+    assert rows["0001-a"]["categories"] == ["Chair", "Armchair"] and rows["0001-a"]["tags"] == ["style:Modern"]
+    assert all(len(r["companions"]) == 2 for r in rows.values())
