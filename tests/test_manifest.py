@@ -537,3 +537,111 @@ def test_3d_future_layout(tmp_path):
     assert json.loads(rows["0001-a"]["metadata"])["category"] == "Armchair"
     assert rows["0001-a"]["categories"] == ["Chair", "Armchair"] and rows["0001-a"]["tags"] == ["style:Modern"]
     assert all(len(r["companions"]) == 2 for r in rows.values())
+
+
+# ---------------------------------------------------------------------------------------------
+# Conditions: the spec's `where` and `splits.finetune_where` are parsed, checked and compiled
+# with parameters (pipeline.expr), never spliced into SQL.
+
+
+@pytest.mark.parametrize(
+    "text,needle",
+    [
+        ("quality >= 0.6; DROP TABLE samples", "unexpected '; DROP"),
+        ("quality >= 0.6) OR (1 = 1", "after a complete expression"),
+        ("nonexistent > 1", "unknown column"),
+        ("quality", "not a boolean"),
+        ("quality >= 'high'", "cannot compare"),
+        ("read_parquet('/etc/passwd') IS NULL", "unknown function"),
+        ("quality >= 0.6 AND (SELECT 1)", "unknown column 'SELECT'"),
+        ("", "non-empty"),
+        ("R BETWEEN 0.1", "expected AND"),
+        ("source = 'a' -- comment", "unknown column 'comment'"),
+    ],
+)
+def test_finetune_where_is_one_checked_boolean_expression(tmp_path, text, needle):
+    p = tmp_path / "spec.toml"
+    p.write_text(f"name = 'x'\n[[sources]]\nkind = 'demo'\nn_assets = 4\n[splits]\nfinetune_where = {json.dumps(text)}\n")
+    with pytest.raises(SpecError) as err:
+        load_spec(p)
+    assert str(p) in str(err.value) and "finetune_where" in str(err.value) and needle in str(err.value)
+
+
+def test_where_compiles_to_parameters_only():
+    from pipeline.expr import compile_condition
+    from pipeline.spec import manifest_columns
+
+    sql, params = compile_condition(
+        "license IN ('CC0-1.0', 'it''s') AND age_restricted IS NOT TRUE AND NOT list_contains(tags, 'scan') "
+        "AND coalesce(face_count, 0) < 2e4 AND lower(origin) LIKE 'git%'", manifest_columns())
+    assert params == ["CC0-1.0", "it's", "scan", 0, 20000.0, "git%"]
+    assert "'" not in sql and "CC0" not in sql  # every literal is a parameter
+    with pytest.raises(ValueError, match="unknown column"):
+        compile_condition("quality > 0.5", manifest_columns())  # a samples column, not a manifest one
+    with pytest.raises(ValueError, match="list column"):
+        compile_condition("tags = 'x'", manifest_columns())
+
+
+def test_where_filters_the_manifest_before_the_build(tmp_path):
+    from pipeline.manifest import manifest_for_spec, missing_path_for
+
+    root = tmp_path / "objaverse"
+    expect, _ = make_xl(root)
+    spec_text = (f"name = 'xl'\nwhere = \"origin IN ('github', 'thingiverse') AND license != 'CC-BY-SA-4.0' AND age_restricted IS NOT TRUE\"\n"
+                 f"[[sources]]\nkind = 'objaverse-xl'\nroot = '{root}'\n")
+    (tmp_path / "s.toml").write_text(spec_text)
+    spec = load_spec(tmp_path / "s.toml")
+    logs = []
+    table = manifest_for_spec(spec, tmp_path / "out", log=logs.append)
+    rows = table.to_pylist()
+    assert rows and {r["origin"] for r in rows} == {"github"}
+    assert all(r["license"] == "MIT" for r in rows)
+    all_cands, _ = scan("objaverse-xl", root)
+    full, _ = build_manifest(all_cands)
+    left_out = full.num_rows - table.num_rows
+    assert left_out > 0 and f"{left_out} assets left out by where" in logs[0]
+    miss = pq.read_table(missing_path_for(tmp_path / "out" / "manifest.parquet"))
+    assert miss.num_rows == sum(v != "found" for v in expect.values())
+    # the hash of a spec changes with its where; a spec without one keeps its old hash
+    assert "where" not in load_spec(REPO / "manifests" / "demo.toml").to_dict()
+    other = BuildSpec.from_dict({**spec.to_dict(), "where": "origin = 'github'"})
+    assert other.content_hash != spec.content_hash
+
+
+def test_xl_build_reads_archives_in_place_and_index_has_missing_and_typed_assets(tmp_path):
+    from pipeline.build import run_build
+    from pipeline.index import build_index, connect_ro
+    from pipeline.stages import LoadStage
+
+    root = tmp_path / "objaverse"
+    expect, _ = make_xl(root)
+    spec_path = tmp_path / "xl.toml"
+    spec_path.write_text(f"name = 'xl'\n[[sources]]\nkind = 'objaverse-xl'\nroot = '{root}'\n[build]\nshard_rows = 16\nrow_group_rows = 16\n"
+                         "[splits]\nval_fraction = 0.0\ntest_fraction = 0.0\n")
+    spec = load_spec(spec_path)
+    # the load stage reads a zip member (and its .mtl) in place
+    member = root / "github" / "repos" / "org2" / "repoZ.zip" / "meshes" / "box.obj"
+    loaded = LoadStage(spec)({"path": str(member)})
+    assert loaded["mesh"].n_faces == uv_cube(2).n_faces and loaded["mesh"].has_uv
+    out = tmp_path / "out"
+    summary = run_build(spec, out, use_ray=False, progress=False, log=lambda *a: None)
+    assert summary["accounted"]
+    build_index(out, log=lambda *a: None)
+    con = connect_ro(out)
+    try:
+        n_missing = con.execute("SELECT count(*) FROM missing").fetchone()[0]
+        causes = dict(con.execute("SELECT cause, count(*) FROM missing GROUP BY cause").fetchall())
+        n_assets = con.execute("SELECT count(*) FROM assets").fetchone()[0]
+        n_dups = con.execute("SELECT sum(len(duplicates)) FROM assets").fetchone()[0]
+        by_origin = dict(con.execute("SELECT origin, count(*) FROM assets GROUP BY origin").fetchall())
+        sk = con.execute("SELECT license, face_count, tags, lvis_category FROM assets WHERE origin = 'sketchfab'").fetchall()
+        loads = con.execute("SELECT count(*) FROM rejects WHERE reason = 'load_error'").fetchone()[0]
+        archived = con.execute("SELECT count(*) FROM samples WHERE path LIKE '%.zip/%' OR path LIKE '%.tar.gz/%'").fetchone()[0]
+    finally:
+        con.close()
+    n_found = sum(v == "found" for v in expect.values())
+    assert n_missing == len(expect) - n_found and n_assets + n_dups == n_found
+    assert causes["not_downloaded"] == sum(v == "not_downloaded" for v in expect.values())
+    assert set(by_origin) <= {"github", "thingiverse", "sketchfab", "smithsonian"} and by_origin["github"] >= 4
+    assert sk == [("CC-BY-NC-4.0", 12, ["box", "lowpoly"], "crate")]
+    assert loads == 0 and archived >= 2  # the zip's OBJ and GLB and the tar.gz GLB built from their archives
