@@ -14,7 +14,7 @@ import math
 
 from filters.base import OK, REASONS, FilterConfig, FilterResult
 from filters.geometry import poor_topology, scan_like
-from filters.uv import MeshFacts, no_uv, overlapping_uv, palette_uv, random_uv, uv_overlap_metrics
+from filters.uv import MeshFacts, no_uv, overlapping_uv, palette_uv, random_uv, texture_groups, uv_overlap_metrics
 
 # Order matters: the first failing filter names the reason.
 FILTERS = (poor_topology, no_uv, palette_uv, random_uv, overlapping_uv, scan_like)
@@ -32,8 +32,10 @@ METRIC_COLUMNS = (
     "seam_junction_frac",
     "seam_dihedral_ratio",
     "uv_overlap_frac",
+    "uv_damaged_overlap_frac",
     "uv_cross_overlap_frac",
     "uv_self_overlap_frac",
+    "uv_stacked_frac",
     "stacked_islands",
     "mirrored_islands",
     "scan_edge_cv",
@@ -53,7 +55,7 @@ def quality_score(metrics: dict, cfg: FilterConfig) -> float:
     dist = (lo - r) if r < lo else (r - hi) if r > hi else 0.0
     width = max(hi - lo, 1e-6)
     terms = [
-        1.0 - min(1.0, metrics.get("uv_overlap_frac", 0.0) / max(cfg.max_overlap_frac, 1e-6)) * 0.8,
+        1.0 - min(1.0, metrics.get("uv_damaged_overlap_frac", metrics.get("uv_overlap_frac", 0.0)) / max(cfg.max_overlap_frac, 1e-6)) * 0.8,
         math.exp(-dist / width),
         1.0 - min(1.0, metrics.get("islands_per_face", 0.0) / max(cfg.max_islands_per_face, 1e-6)),
         1.0 - metrics.get("single_tri_island_frac", 0.0),
@@ -97,5 +99,6 @@ __all__ = [
     "random_uv",
     "run_filters",
     "scan_like",
+    "texture_groups",
     "uv_overlap_metrics",
 ]

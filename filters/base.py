@@ -65,7 +65,8 @@ class FilterConfig:
     max_missing_uv_frac: float = 0.05  # faces without UVs (NaN corners) / faces
     max_zero_area_uv_frac: float = 0.5  # "palette": UV triangles of zero area / faces
     # overlapping UVs (rasterised coverage in the UV plane, no wrapping of tiling UVs)
-    max_overlap_frac: float = 0.05  # texels covered more than once / texels covered
+    max_overlap_frac: float = 0.05  # texels covered twice by damage (folds, partly overlapping islands) / covered
+    max_stacked_frac: float = 1.0  # texels shared by copies stacked on purpose / covered (1: keep them all)
     overlap_resolution: int = 128  # raster cells along the longer side of the UV bbox
     overlap_max_samples: int = 250_000  # candidate (triangle, cell) tests before coarsening
     # random UVs (fragmentation, R band, seam structure)

@@ -195,24 +195,62 @@ def _raster_cells(tri: np.ndarray, res: int, max_samples: int) -> tuple[np.ndarr
     return t[inside], (cy[inside] + 1) * width + (cx[inside] + 1), res
 
 
+# Two pieces (same-orientation parts of islands) are copies stacked on purpose when their
+# rasterised footprints nearly coincide and their UV areas agree: measured on the shared
+# artist meshes (the Duck's mirrored halves: IoU 0.89-0.99, area ratio 0.91-0.99), while a fold
+# or an unrelated island lying partly over another stays far below.
+COPY_MIN_IOU = 0.8
+COPY_MIN_AREA_RATIO = 0.85
+
+
+def texture_groups(mesh: Mesh) -> np.ndarray:
+    """(F,) int64: the texture each face samples, for measuring UV overlap within one texture.
+
+    Faces of parts (glTF primitives, OBJ material groups) that share a material share a
+    texture; parts with different materials never overlap each other. Without material
+    information every face is taken to sample one texture."""
+    part = mesh.face_part
+    mats = (mesh.stats or {}).get("part_material") if hasattr(mesh, "stats") else None
+    if part is None or not mats:
+        return np.zeros(mesh.n_faces, np.int64)
+    mats = np.asarray(mats, np.int64)
+    if part.max(initial=-1) >= len(mats):
+        return np.zeros(mesh.n_faces, np.int64)
+    return mats[part] + 1  # -1 (no material) -> 0
+
+
 def uv_overlap_metrics(
-    corner_uv: np.ndarray, islands: np.ndarray, res: int = 128, max_samples: int = 250_000
+    corner_uv: np.ndarray,
+    islands: np.ndarray,
+    res: int = 128,
+    max_samples: int = 250_000,
+    groups: np.ndarray | None = None,
 ) -> dict:
-    """Coverage of the UV plane by the UV triangles, by rasterisation.
+    """Coverage of the UV plane by the UV triangles, by rasterisation, within each texture.
 
     corner_uv : (T, 3, 2) float UVs of non-degenerate triangles
     islands   : (T,) int64 island label of each triangle
-    uv_overlap_frac       : cells covered more than once / cells covered (within or across islands)
-    uv_cross_overlap_frac : cells covered by two or more islands / cells covered
-    uv_self_overlap_frac  : cells covered twice by one island (folds) / cells covered
-    stacked_islands       : islands with more than half of their cells also under another island
-                            (stacked or mirrored copies)
-    mirrored_islands      : islands whose UV orientation is opposite to the mesh's majority
+    groups    : (T,) int64 texture of each triangle (texture_groups); None: one texture
+
+    Each island is split by UV orientation into pieces; pieces whose footprints coincide
+    (raster IoU >= COPY_MIN_IOU, UV areas within COPY_MIN_AREA_RATIO) are copies stacked on
+    purpose: identical parts sharing texels, mirrored halves (an island mirrored onto itself
+    is two such pieces). What copies share is not damage; everything else covered twice is.
+
+    uv_overlap_frac         : cells covered more than once / cells covered (any cause)
+    uv_damaged_overlap_frac : cells covered twice other than by copies / cells covered
+    uv_cross_overlap_frac   :   ... of which by two different islands (partly overlapping islands)
+    uv_self_overlap_frac    :   ... of which by one island (a chart folding over itself)
+    uv_stacked_frac         : cells shared only by copies / cells covered
+    stacked_islands         : pieces lying on a copy of another piece (copies beyond the first)
+    mirrored_islands        : of those, the ones mirrored (opposite UV orientation to the first)
     """
     out = {
         "uv_overlap_frac": 0.0,
+        "uv_damaged_overlap_frac": 0.0,
         "uv_cross_overlap_frac": 0.0,
         "uv_self_overlap_frac": 0.0,
+        "uv_stacked_frac": 0.0,
         "stacked_islands": 0,
         "mirrored_islands": 0,
         "overlap_resolution": 0,
@@ -220,49 +258,97 @@ def uv_overlap_metrics(
     if not len(corner_uv):
         return out
     tri = np.asarray(corner_uv, dtype=np.float64)
+    islands = np.asarray(islands, np.int64)
+    groups = np.zeros(len(tri), np.int64) if groups is None else np.asarray(groups, np.int64)
     t, cell, res_used = _raster_cells(tri, res, max_samples)
     out["overlap_resolution"] = int(res_used)
-    a, b = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
-    signed = 0.5 * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
-    isl_area = np.bincount(islands, weights=signed)
-    majority = np.sign(isl_area.sum()) or 1.0
-    out["mirrored_islands"] = int((np.sign(isl_area) == -majority).sum())
     if not len(cell):
         return out
-    cover = np.bincount(cell)
-    n_cov = int((cover > 0).sum())
+    a, b = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    signed = 0.5 * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+    # pieces: (island, orientation); the texture of a piece is its island's
+    _, piece = np.unique(islands * 2 + (signed < 0), return_inverse=True)
+    piece = piece.reshape(-1)
+    n_piece = int(piece.max()) + 1
+    piece_island = np.zeros(n_piece, np.int64)
+    piece_island[piece] = islands
+    piece_sign = np.zeros(n_piece, np.int64)
+    piece_sign[piece] = signed < 0
+    piece_area = np.bincount(piece, weights=np.abs(signed), minlength=n_piece)
+    width2 = (res_used + 2) ** 2
+    gcell = groups[t] * width2 + cell  # cells of different textures never meet
+    cover = np.bincount(np.unique(gcell, return_inverse=True)[1])
+    n_cov = len(cover)
     out["uv_overlap_frac"] = float((cover > 1).sum() / n_cov)
-    # only cells covered more than once need the per-island breakdown (few, on good atlases)
-    multi = cover[cell] > 1
-    if not multi.any():
+    if not (cover > 1).any():
         return out
-    n_isl = int(islands.max()) + 1
-    key = cell[multi] * n_isl + islands[t[multi]]
-    ukey, pair_count = np.unique(key, return_counts=True)
-    pc, pi = ukey // n_isl, ukey % n_isl
-    cells_u, isl_per_cell = np.unique(pc, return_counts=True)
-    out["uv_cross_overlap_frac"] = float((isl_per_cell > 1).sum() / n_cov)
-    out["uv_self_overlap_frac"] = float(len(np.unique(pc[pair_count > 1])) / n_cov)
-    # islands mostly lying under some other island
-    own = np.bincount(islands[t], minlength=n_isl)  # samples per island (cells, up to folds)
-    shared_cells = cells_u[isl_per_cell > 1]
-    in_shared = np.isin(pc, shared_cells)
-    shared = np.bincount(pi[in_shared], weights=pair_count[in_shared], minlength=n_isl)
-    out["stacked_islands"] = int(((own > 0) & (shared > 0.5 * own)).sum())
+    # (cell, piece) pairs with their multiplicity (> 1: the piece folds over itself there)
+    key = gcell * n_piece + piece[t]
+    ukey, mult = np.unique(key, return_counts=True)
+    pc, pp = ukey // n_piece, ukey % n_piece
+    size = np.bincount(pp, minlength=n_piece)  # cells per piece
+    ucell, cell_idx, pieces_per_cell = np.unique(pc, return_inverse=True, return_counts=True)
+    cell_idx = cell_idx.reshape(-1)
+    # copies: pairs of pieces that share cells, by footprint IoU and area ratio
+    parent = np.arange(n_piece)
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    shared = pieces_per_cell[cell_idx] > 1
+    if shared.any():
+        from scipy.sparse import csr_matrix
+
+        rows = cell_idx[shared]
+        m = csr_matrix((np.ones(int(shared.sum())), (rows, pp[shared])), shape=(len(ucell), n_piece))
+        co = (m.T @ m).tocoo()
+        sel = co.row < co.col
+        for i, j, inter in zip(co.row[sel], co.col[sel], co.data[sel]):
+            iou = inter / (size[i] + size[j] - inter)
+            ratio = min(piece_area[i], piece_area[j]) / max(piece_area[i], piece_area[j], 1e-300)
+            if iou >= COPY_MIN_IOU and ratio >= COPY_MIN_AREA_RATIO:
+                ri, rj = find(i), find(j)
+                if ri != rj:
+                    parent[max(ri, rj)] = min(ri, rj)
+    cls = np.array([find(i) for i in range(n_piece)], np.int64)
+    members = cls != np.arange(n_piece)
+    out["stacked_islands"] = int(members.sum())
+    out["mirrored_islands"] = int((members & (piece_sign != piece_sign[cls])).sum())
+    # damage: a piece covering a cell twice, or two pieces of different copy classes
+    fold = np.zeros(len(ucell), bool)
+    np.logical_or.at(fold, cell_idx, mult > 1)
+    ck = np.unique(cell_idx * n_piece + cls[pp])
+    classes_per_cell = np.bincount(ck // n_piece, minlength=len(ucell))
+    ik = np.unique(cell_idx * (int(piece_island.max()) + 1) + piece_island[pp])
+    islands_per_cell = np.bincount(ik // (int(piece_island.max()) + 1), minlength=len(ucell))
+    multi_class = classes_per_cell > 1
+    damaged = fold | multi_class
+    cross = multi_class & (islands_per_cell > 1)
+    out["uv_damaged_overlap_frac"] = float(damaged.sum() / n_cov)
+    out["uv_cross_overlap_frac"] = float(cross.sum() / n_cov)
+    out["uv_self_overlap_frac"] = float((damaged & ~cross).sum() / n_cov)
+    out["uv_stacked_frac"] = float(((pieces_per_cell > 1) & ~damaged).sum() / n_cov)
     return out
 
 
 def overlapping_uv(mesh: Mesh, cfg: FilterConfig, facts: MeshFacts | None = None) -> FilterResult:
-    """Reject atlases where too much UV area is covered more than once (stacked, mirrored or
-    folded islands: one texel would colour two places of the surface)."""
+    """Reject atlases where too much UV area is covered twice by damage: a chart folding over
+    itself, or unrelated islands partly overlapping, within one texture. Copies stacked on
+    purpose (identical parts, mirrored halves) are kept and counted (stacked_islands,
+    mirrored_islands, uv_stacked_frac); `max_stacked_frac` < 1 rejects them too."""
     facts = facts or MeshFacts(mesh)
     use = facts.uv_valid & ~facts.uv_zero_area
     if mesh.has_uv and use.any():
         m = uv_overlap_metrics(
-            mesh.corner_uv[use], facts.islands[use], cfg.overlap_resolution, cfg.overlap_max_samples
+            mesh.corner_uv[use], facts.islands[use], cfg.overlap_resolution, cfg.overlap_max_samples,
+            texture_groups(mesh)[use],
         )
     else:
         m = uv_overlap_metrics(np.zeros((0, 3, 2)), np.zeros(0, np.int64))
-    if m["uv_overlap_frac"] > cfg.max_overlap_frac and not _disabled(cfg, "overlapping_uv", "uv"):
+    bad = m["uv_damaged_overlap_frac"] > cfg.max_overlap_frac or m["uv_stacked_frac"] > cfg.max_stacked_frac
+    if bad and not _disabled(cfg, "overlapping_uv", "uv"):
         return FilterResult(False, "overlapping_uv", m)
     return FilterResult(True, OK, m)

@@ -269,7 +269,7 @@ def read_gltf(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | No
         children = {c for n in nodes for c in n.get("children", [])}
         roots = [i for i in range(len(nodes)) if i not in children]
     positions, faces, uvs, parts, offset = [], [], [], [], 0
-    info = {"geometries": 0, "draco": _DRACO in (doc.get("extensionsUsed") or [])}
+    info = {"geometries": 0, "draco": _DRACO in (doc.get("extensionsUsed") or []), "part_material": []}
     cache: dict[int, list] = {}
     stack = [(int(r), np.eye(4), 0) for r in roots]
     visits = 0
@@ -285,8 +285,9 @@ def read_gltf(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | No
             if not 0 <= mi < len(meshes):
                 raise GLTFError(f"node {ni} refers to missing mesh {mi}")
             if mi not in cache:
-                cache[mi] = [a for a in (_primitive_arrays(doc, buffers, p) for p in meshes[mi].get("primitives", [])) if a]
-            for pos, f, uv, _ in cache[mi]:
+                prims = meshes[mi].get("primitives", [])
+                cache[mi] = [(a, p.get("material")) for a, p in ((_primitive_arrays(doc, buffers, p), p) for p in prims) if a]
+            for (pos, f, uv, _), material in cache[mi]:
                 if len(f) and (f.min() < 0 or f.max() >= len(pos)):
                     raise GLTFError(f"mesh {mi}: indices out of range")
                 wp = pos @ world[:3, :3].T + world[:3, 3]
@@ -295,6 +296,8 @@ def read_gltf(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | No
                 positions.append(wp)
                 faces.append(f + offset)
                 parts.append(np.full(len(f), info["geometries"], np.int32))
+                # the material (so the texture) of each part: UV overlap is measured per texture
+                info["part_material"].append(int(material) if isinstance(material, int) else -1)
                 uvs.append(uv if uv is not None and len(uv) == len(pos) else np.full((len(pos), 2), np.nan))
                 offset += len(pos)
                 info["geometries"] += 1

@@ -49,6 +49,8 @@ def _trimesh_raw(path: Path):
     resolver = _ConfinedResolver(str(path))
     loaded = trimesh.load(str(path), resolver=resolver, force="scene", process=False)
     positions, faces, uvs, parts, offset, n_geom = [], [], [], [], 0, 0
+    part_material: list[int] = []
+    materials: dict[str, int] = {}
     for node in loaded.graph.nodes_geometry:
         transform, name = loaded.graph[node]
         geom = loaded.geometry.get(name)
@@ -65,9 +67,12 @@ def _trimesh_raw(path: Path):
         faces.append(f + offset)
         uvs.append(uv[:, :2])
         parts.append(np.full(len(f), n_geom, np.int32))
+        # the material (so the texture) of each part: UV overlap is measured per texture
+        mat = getattr(getattr(geom, "visual", None), "material", None)
+        part_material.append(materials.setdefault(getattr(mat, "name", None) or f"#{id(mat)}", len(materials)) if mat is not None else -1)
         offset += len(v)
         n_geom += 1
-    info = {"geometries": n_geom}
+    info = {"geometries": n_geom, "part_material": part_material}
     if not positions:
         return np.zeros((0, 3)), np.zeros((0, 3), np.int64), None, np.zeros(0, np.int32), info
     uv = np.concatenate(uvs)

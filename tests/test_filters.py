@@ -54,17 +54,100 @@ def test_artist_like_layouts_pass_with_no_overlap(mesh):
 
 @pytest.mark.parametrize("mirror", [False, True], ids=["stacked", "mirrored"])
 @pytest.mark.parametrize("mesh", [uv_cube(2), uv_sphere(16, 8), uv_cylinder(16, 4)], ids=lambda m: m.source)
-def test_overlapping_copy_of_islands_is_rejected(mesh, mirror):
+def test_copies_stacked_on_purpose_are_kept_and_counted(mesh, mirror):
     base = run_filters(mesh)
-    bad = _copy_beside(mesh, mirror)
-    res = run_filters(bad)
-    assert not res.keep and res.reason == "overlapping_uv"
-    # every texel of the layout is used twice, by two different islands
-    assert res.metrics["uv_overlap_frac"] > 0.95
-    assert res.metrics["uv_cross_overlap_frac"] > 0.95
-    assert res.metrics["stacked_islands"] == 2 * base.metrics["islands"]
-    if mirror:
-        assert res.metrics["mirrored_islands"] >= base.metrics["mirrored_islands"] + 1
+    twin = _copy_beside(mesh, mirror)
+    res = run_filters(twin)
+    # every texel is used twice, but by an exact (or mirrored) copy: not damage
+    assert res.keep, (res.reason, res.metrics)
+    assert res.metrics["uv_overlap_frac"] > 0.95 and res.metrics["uv_stacked_frac"] > 0.95
+    assert res.metrics["uv_damaged_overlap_frac"] == 0.0 and res.metrics["uv_cross_overlap_frac"] == 0.0
+    assert res.metrics["stacked_islands"] == base.metrics["islands"]
+    assert res.metrics["mirrored_islands"] == (base.metrics["islands"] if mirror else 0)
+    assert res.metrics["quality"] < base.metrics["quality"]  # the finetune rule can see them
+    # a stricter build may refuse them
+    strict = run_filters(twin, FilterConfig(max_stacked_frac=0.0))
+    assert not strict.keep and strict.reason == "overlapping_uv"
+
+
+@pytest.mark.parametrize("shift", [0.15, 0.3])
+@pytest.mark.parametrize("mesh", [uv_cube(2), uv_sphere(16, 8)], ids=lambda m: m.source)
+def test_partly_overlapping_copy_is_rejected(mesh, shift):
+    twin = _copy_beside(mesh)
+    uv = twin.corner_uv.copy()
+    uv[mesh.n_faces:] += np.float32(shift)  # the copy slides off: unrelated texels now share
+    res = run_filters(twin.with_(corner_uv=uv))
+    assert not res.keep and res.reason == "overlapping_uv", res.metrics
+    assert res.metrics["uv_cross_overlap_frac"] > 0.05 and res.metrics["stacked_islands"] == 0
+
+
+def test_a_chart_folding_over_itself_is_rejected():
+    n = 12  # one chart: a grid whose UVs are its (x, y), slightly bent in 3D
+    x, y = np.meshgrid(np.linspace(0, 1, n + 1), np.linspace(0, 1, n + 1))
+    verts = np.stack([x.ravel(), y.ravel(), 0.1 * np.sin(3 * x.ravel())], 1)
+    i = (np.arange(n)[None, :] + (n + 1) * np.arange(n)[:, None]).ravel()
+    faces = np.concatenate([np.stack([i, i + 1, i + n + 2], 1), np.stack([i, i + n + 2, i + n + 1], 1)])
+    mesh = Mesh(verts, faces, verts[faces][..., :2].astype(np.float32), source="grid")
+    assert run_filters(mesh, FilterConfig(disabled=("random_uv",))).keep
+    uv = mesh.corner_uv.astype(np.float64)
+    # fold a third of the chart back over the rest: u -> 2 * u0 - u beyond u0
+    u0 = np.quantile(uv[..., 0], 0.66)
+    uv[..., 0] = np.where(uv[..., 0] > u0, 2 * u0 - uv[..., 0], uv[..., 0])
+    res = run_filters(mesh.with_(corner_uv=uv.astype(np.float32)), FilterConfig(disabled=("random_uv",)))
+    assert not res.keep and res.reason == "overlapping_uv", res.metrics
+    assert res.metrics["uv_self_overlap_frac"] > 0.05 and res.metrics["uv_cross_overlap_frac"] == 0.0
+
+
+def test_overlap_is_measured_within_one_texture():
+    # two separate parts whose UVs partly overlap: damage if they share a material, none if not
+    a, b = uv_cube(2), uv_cube(2)
+    shift = np.array([4.0, 0.0, 0.0])
+    uv_b = b.corner_uv + np.float32(0.2)
+    part = np.repeat([0, 1], a.n_faces).astype(np.int32)
+    verts = np.concatenate([a.vertices, b.vertices + shift])
+    faces = np.concatenate([a.faces, b.faces + a.n_vertices])
+    uv = np.concatenate([a.corner_uv, uv_b])
+    for mats, damaged in (([0, 0], True), ([0, 1], False)):
+        m = Mesh(verts, faces, uv, source="two-parts", face_part=part, stats={"part_material": mats})
+        res = overlapping_uv(m, FilterConfig())
+        assert (res.metrics["uv_damaged_overlap_frac"] > 0.05) == damaged, (mats, res.metrics)
+        assert res.keep != damaged
+
+
+def test_gltf_parts_carry_their_material(tmp_path):
+    """The glTF reader records each part's material (the texture group of the overlap filter)."""
+    import base64
+    import json as _json
+
+    from seam_extract.io import load_mesh
+
+    a, b = uv_cube(1), uv_cube(1)
+    meshes, views, accessors, blob = [], [], [], b""
+    for k, (m, mat) in enumerate(((a, 0), (b, 1))):
+        corners = m.faces.reshape(-1)
+        pos = (m.vertices[corners] + [3.0 * k, 0, 0]).astype(np.float32)
+        uvs = m.corner_uv.reshape(-1, 2).astype(np.float32)
+        idx = np.arange(len(pos), dtype=np.uint32)
+        ids = []
+        for arr, typ, ctype in ((pos, "VEC3", 5126), (uvs, "VEC2", 5126), (idx, "SCALAR", 5125)):
+            views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": arr.nbytes})
+            acc = {"bufferView": len(views) - 1, "componentType": ctype, "count": len(arr), "type": typ}
+            if typ == "VEC3":
+                acc["min"], acc["max"] = pos.min(0).tolist(), pos.max(0).tolist()
+            accessors.append(acc)
+            ids.append(len(accessors) - 1)
+            blob += arr.tobytes()
+        meshes.append({"primitives": [{"attributes": {"POSITION": ids[0], "TEXCOORD_0": ids[1]}, "indices": ids[2], "material": mat}]})
+    doc = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0, 1]}],
+           "nodes": [{"mesh": 0}, {"mesh": 1}], "meshes": meshes, "materials": [{"name": "x"}, {"name": "y"}],
+           "accessors": accessors, "bufferViews": views,
+           "buffers": [{"byteLength": len(blob), "uri": "data:application/octet-stream;base64," + base64.b64encode(blob).decode()}]}
+    (tmp_path / "two.gltf").write_text(_json.dumps(doc))
+    mesh = load_mesh(tmp_path / "two.gltf")
+    from filters import texture_groups
+
+    groups = texture_groups(mesh)
+    assert len(np.unique(groups)) == 2 and len(np.unique(groups[mesh.face_part == 0])) == 1
 
 
 @pytest.mark.parametrize("offset", [0.25, 0.5, 0.75])
@@ -74,7 +157,8 @@ def test_overlap_fraction_matches_the_covered_area(offset):
     expected = (1 - offset) / (1 + offset)
     assert abs(m["uv_overlap_frac"] - expected) < 0.03
     assert abs(m["uv_cross_overlap_frac"] - expected) < 0.03
-    assert m["uv_self_overlap_frac"] == 0.0
+    assert abs(m["uv_damaged_overlap_frac"] - expected) < 0.03
+    assert m["uv_self_overlap_frac"] == 0.0 and m["stacked_islands"] == 0
 
 
 def test_overlap_is_invariant_to_uv_similarity_transforms():
@@ -196,8 +280,12 @@ def test_real_meshes_palette_and_artist(shared_meshes):
     res = run_filters(spot)
     assert res.keep, res.metrics
     duck = load_mesh(shared_meshes / "artist/trimesh/Duck.glb")  # left/right halves share UVs
-    m = run_filters(duck).metrics
-    assert m["uv_cross_overlap_frac"] > 0.5 and m["mirrored_islands"] > 0
+    res = run_filters(duck)
+    m = res.metrics
+    # mirrored halves stacked on purpose: kept, counted, not damage
+    assert res.keep, (res.reason, m)
+    assert m["uv_overlap_frac"] > 0.5 and m["uv_stacked_frac"] > 0.5 and m["uv_damaged_overlap_frac"] < 0.05
+    assert m["mirrored_islands"] > 0 and m["stacked_islands"] >= m["mirrored_islands"]
 
 
 def test_procedural_registry_covered():
