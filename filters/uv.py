@@ -225,7 +225,8 @@ def uv_overlap_metrics(
     res: int = 128,
     max_samples: int = 250_000,
     groups: np.ndarray | None = None,
-) -> dict:
+    per_triangle: bool = False,
+):
     """Coverage of the UV plane by the UV triangles, by rasterisation, within each texture.
 
     corner_uv : (T, 3, 2) float UVs of non-degenerate triangles
@@ -244,7 +245,16 @@ def uv_overlap_metrics(
     uv_stacked_frac         : cells shared only by copies / cells covered
     stacked_islands         : pieces lying on a copy of another piece (copies beyond the first)
     mirrored_islands        : of those, the ones mirrored (opposite UV orientation to the first)
+
+    With per_triangle, returns (metrics, (T,) int8 code): 0 no overlap, 1 shared only with
+    copies (stacked), 2 damaged overlap (the review sheet tints them).
     """
+    codes = np.zeros(len(corner_uv), np.int8)
+    out = _overlap(corner_uv, islands, res, max_samples, groups, codes)
+    return (out, codes) if per_triangle else out
+
+
+def _overlap(corner_uv, islands, res, max_samples, groups, codes) -> dict:
     out = {
         "uv_overlap_frac": 0.0,
         "uv_damaged_overlap_frac": 0.0,
@@ -331,6 +341,9 @@ def uv_overlap_metrics(
     out["uv_cross_overlap_frac"] = float(cross.sum() / n_cov)
     out["uv_self_overlap_frac"] = float((damaged & ~cross).sum() / n_cov)
     out["uv_stacked_frac"] = float(((pieces_per_cell > 1) & ~damaged).sum() / n_cov)
+    sample_cell = np.searchsorted(ucell, gcell)
+    sample_code = np.where(damaged[sample_cell], 2, np.where(pieces_per_cell[sample_cell] > 1, 1, 0)).astype(np.int8)
+    np.maximum.at(codes, t, sample_code)
     return out
 
 

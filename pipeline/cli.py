@@ -3,7 +3,8 @@
     seamgpt data build manifests/demo.toml -o data_out && seamgpt data index data_out
     seamgpt data sql data_out "SELECT split, count(*) AS n FROM splits GROUP BY split"
     seamgpt data stats data_out
-    seamgpt data manifest folder ../shared/meshes -o /tmp/shared_manifest.parquet
+    seamgpt data manifest folder ../shared/meshes -o /tmp/shared_manifest.parquet   (+ .missing.parquet)
+    seamgpt data review data_out --reason overlapping_uv -o /tmp/overlap.html
     seamgpt data demo-assets /tmp/demo_assets --n 50
     seamgpt data build manifests/demo.toml -o /tmp/smoke --no-ray --workers 1   (CPU smoke run)
 """
@@ -75,6 +76,14 @@ def _stats(args) -> int:
     return 0
 
 
+def _review(args) -> int:
+    from pipeline.review import review_sheet
+
+    n = review_sheet(args.out, args.reason, args.output, limit=args.limit, order=args.order, log=lambda *a: None)
+    print(f"{args.output}: {n} asset(s) of {args.out} with reason {args.reason}")
+    return 0
+
+
 def _demo_assets(args) -> int:
     from pipeline.demo import make_demo_assets
 
@@ -119,6 +128,14 @@ def register(sub) -> None:
     p = dsub.add_parser("stats", help="counts per split and source, reject reasons, histograms")
     p.add_argument("out")
     p.set_defaults(func=_stats)
+
+    p = dsub.add_parser("review", help="contact sheet (HTML) of a build's assets for one reject reason, or 'accepted'")
+    p.add_argument("out", help="build output folder")
+    p.add_argument("--reason", required=True, help="a reject reason (overlapping_uv, random_uv, ...) or 'accepted'")
+    p.add_argument("-o", "--output", required=True, help="sheet .html to write")
+    p.add_argument("--limit", type=int, default=60, help="assets shown (default 60)")
+    p.add_argument("--order", default="", help="show the largest values of this metric first (e.g. uv_damaged_overlap_frac)")
+    p.set_defaults(func=_review)
 
     p = dsub.add_parser("demo-assets", help="write the procedural demo meshes (OBJ/GLB) into DIR")
     p.add_argument("dir")

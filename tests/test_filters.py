@@ -290,3 +290,33 @@ def test_real_meshes_palette_and_artist(shared_meshes):
 
 def test_procedural_registry_covered():
     assert {m.source.split(":")[1].split("(")[0] for m in GOOD} == set(PROCEDURAL)
+
+
+def test_review_sheet_of_a_build(tmp_path, capsys):
+    """`seamgpt data review OUT --reason R`: one card per asset of that reason, UV panels and a view."""
+    from pipeline.demo import glb_bytes
+    from seamgpt.cli import main
+
+    assets = tmp_path / "assets"
+    assets.mkdir()
+    base = uv_sphere(16, 8)
+    slid = _copy_beside(base)
+    uv = slid.corner_uv.copy()
+    uv[base.n_faces:] += np.float32(0.3)
+    for name, m in (("clean", base), ("twin", _copy_beside(base, mirror=True)), ("slid", slid.with_(corner_uv=uv))):
+        (assets / f"{name}.glb").write_bytes(glb_bytes(m.vertices, m.faces, m.corner_uv))
+    spec = tmp_path / "s.toml"
+    spec.write_text(f"name = 'rv'\n[[sources]]\nkind = 'folder'\nroot = '{assets}'\n")
+    out = tmp_path / "out"
+    assert main(["data", "build", str(spec), "-o", str(out), "--no-ray", "--workers", "1", "--quiet"]) == 0
+    sheet = tmp_path / "sheet.html"
+    assert main(["data", "review", str(out), "--reason", "overlapping_uv", "-o", str(sheet)]) == 0
+    page = sheet.read_text()
+    assert page.count("<div class=card>") == 1 and "slid.glb" in page and "twin.glb" not in page
+    assert page.count("data:image/png;base64,") == 2  # the UV layout and the mesh view
+    assert main(["data", "review", str(out), "--reason", "accepted", "--order", "uv_stacked_frac", "-o", str(sheet)]) == 0
+    page = sheet.read_text()
+    assert page.index("twin.glb") < page.index("clean.glb")  # the stacked copy first
+    capsys.readouterr()
+    assert main(["data", "review", str(out), "--reason", "palette_uv", "-o", str(sheet)]) == 2
+    assert "overlapping_uv" in capsys.readouterr().err  # names the reasons the build has
