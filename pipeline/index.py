@@ -275,6 +275,12 @@ def stats_text(out: str | Path) -> str:
         rows = con.execute("SELECT stage, reason, count(*) AS n FROM rejects GROUP BY ALL ORDER BY n DESC, stage, reason").fetchall()
         lines.append(format_rows(["stage", "reason", "assets"], rows))
         lines.append("")
+        has_missing = con.execute("SELECT count(*) FROM duckdb_tables() WHERE table_name = 'missing'").fetchone()[0]
+        if has_missing:  # an index written before the missing table had none
+            lines.append("listed files not found (missing) by dataset and cause:")
+            rows = con.execute("SELECT dataset, cause, count(*) AS n FROM missing GROUP BY ALL ORDER BY n DESC, dataset, cause").fetchall()
+            lines.append(format_rows(["dataset", "cause", "files"], rows))
+            lines.append("")
         cols = con.execute("SELECT n_faces_orig, n_faces, islands, R, n_tokens FROM samples").fetchall()
         if cols:
             arr = list(zip(*cols))
