@@ -5,8 +5,8 @@
 
 Each asset is one of the procedural meshes of `seam_extract.procedural` (cube, cylinder,
 sphere, torus) at a random resolution, under a random rotation, scale and translation. About a
-quarter get deliberately bad UVs the filters must catch: a stacked or mirrored copy of the whole
-UV layout (overlapping_uv), a per-triangle random atlas (random_uv), palette UVs (palette_uv),
+quarter get deliberately bad UVs the filters must catch: a copy (or mirrored copy) of the whole
+UV layout slid partly over the first (overlapping_uv), a per-triangle random atlas (random_uv), palette UVs (palette_uv),
 no UVs (no_uv); a few files are corrupt (truncated GLB, NaN vertices, empty file). A few are
 dense enough to be remeshed under the demo spec. Same (n, seed) -> byte-identical files.
 """
@@ -134,6 +134,10 @@ def _bad_uvs(variant: str, rng: np.random.Generator, v, f, uv):
             uv2 = uv[:, ::-1]
         else:
             uv2 = uv
+        # slid by a third of the layout: unrelated texels shared, which the overlap filter
+        # rejects (an exact stacked copy is artist practice, and is kept)
+        span = float(np.nanmax(uv[..., 0]) - np.nanmin(uv[..., 0])) or 1.0
+        uv2 = uv2 + np.array([span / 3.0, 0.0], uv.dtype)
         return np.concatenate([v, v2]), np.concatenate([f, f2 + len(v)]), np.concatenate([uv, uv2])
     if variant == "random_atlas":
         n = len(f)

@@ -319,7 +319,7 @@ def companions_of(path: Path, roots: tuple[Path, ...] | None = None) -> tuple[st
     seen, res = set(), []
     for p in out:
         if p.is_file() and (roots is None or inside(p, roots)):
-            s = str(p.resolve())
+            s = os.path.abspath(p)
             if s not in seen:
                 seen.add(s)
                 res.append(s)
@@ -774,7 +774,7 @@ def scan_3d_future(root: Path, source: str = "3d-future") -> tuple[list[Candidat
         comp = set(companions_of(p, roots))
         tex = d / "texture.png"
         if tex.is_file() and inside(tex, roots):
-            comp.add(str(tex.resolve()))
+            comp.add(os.path.abspath(tex))
         out.append(Candidate(source, mid, p, lic, tuple(sorted(comp)), info[mid], None, _future_typed(info[mid])))
     return out, missing
 
@@ -841,7 +841,8 @@ def build_manifest(candidates: list[Candidate], threads: int = 4, missing: list[
             if kept["metadata"] is None and c.metadata is not None:
                 kept["metadata"] = json.dumps(c.metadata, sort_keys=True, default=str)
             continue
-        p = str(c.path) if split_archive_path(c.path) is not None else str(Path(c.path).resolve())
+        # absolute, symlinks kept: a Hugging Face snapshot's file keeps its name (its blob has none)
+        p = os.path.abspath(c.path)
         rows[digest] = {
             "asset_id": digest,
             "source": c.source,
@@ -916,10 +917,23 @@ def read_manifest(path: str | Path) -> pa.Table:
     missing = [f.name for f in MANIFEST_SCHEMA if f.name not in t.column_names and f.name in ("asset_id", "path")]
     if missing:
         raise ManifestError(f"{path}: not a manifest (missing column(s) {missing})")
+    for name in ("asset_id", "path"):
+        col = t.column(name)
+        if not (pa.types.is_string(col.type) or pa.types.is_large_string(col.type)):
+            raise ManifestError(f"{path}: column {name!r} is {col.type}, expected a string")
+        if col.null_count:
+            first = col.to_pylist().index(None)
+            raise ManifestError(f"{path}: column {name!r} is NULL in row {first} (every asset needs one)")
+        empty = [i for i, v in enumerate(col.to_pylist()) if not v.strip()]
+        if empty:
+            raise ManifestError(f"{path}: column {name!r} is empty in row {empty[0]}")
     # fill optional columns so older/hand-made manifests still build
     cols = []
     for f in MANIFEST_SCHEMA:
         if f.name in t.column_names:
+            have = t.schema.field(f.name).type
+            if f.name in ("source", "source_uid", "file_type") and not (pa.types.is_string(have) or pa.types.is_large_string(have) or pa.types.is_null(have)):
+                raise ManifestError(f"{path}: column {f.name!r} is {have}, expected a string")
             try:
                 cols.append(t.column(f.name).cast(f.type))
             except (pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:

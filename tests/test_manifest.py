@@ -447,6 +447,12 @@ def test_objaverse_hf_cache_snapshot_symlinks_stay_in_the_cache(tmp_path):
     check_manifest(table)
     row = [r for r in table.to_pylist() if r["source_uid"] == "aaa111"][0]
     assert row["license"] == "CC0-1.0" and row["face_count"] == 12 and row["origin"] == "sketchfab"
+    # the path keeps the snapshot's file name (the blob it links to has no extension) and loads
+    from pipeline.stages import LoadStage
+
+    assert row["path"].endswith("snapshots/8f9a1b/glbs/000-000/aaa111.glb") and row["file_type"] == "glb"
+    spec = BuildSpec.from_dict({"name": "x", "sources": [{"kind": "folder", "root": str(tmp_path)}]})
+    assert LoadStage(spec)({"path": row["path"]})["mesh"].n_faces == uids["aaa111"].n_faces
 
 
 def test_folder_manifest_does_not_follow_symlinks_out_of_its_root(tmp_path):
@@ -645,3 +651,17 @@ def test_xl_build_reads_archives_in_place_and_index_has_missing_and_typed_assets
     assert set(by_origin) <= {"github", "thingiverse", "sketchfab", "smithsonian"} and by_origin["github"] >= 4
     assert sk == [("CC-BY-NC-4.0", 12, ["box", "lowpoly"], "crate")]
     assert loads == 0 and archived >= 2  # the zip's OBJ and GLB and the tar.gz GLB built from their archives
+
+
+@pytest.mark.parametrize(
+    "column,needle",
+    [(pa.array([None, "/x/b.glb"], pa.string()), "NULL in row 0"), (pa.array([1, 2]), "expected a string"),
+     (pa.array([["/x/a.glb"], ["/x/b.glb"]]), "expected a string"), (pa.array(["", "/x/b.glb"]), "empty in row 0")],
+    ids=["null", "int", "list", "empty"],
+)
+def test_manifest_with_a_bad_path_column_names_the_file(tmp_path, column, needle):
+    p = tmp_path / "m.parquet"
+    pq.write_table(pa.table({"asset_id": ["a" * 64, "b" * 64], "path": column}), p)
+    with pytest.raises(ManifestError, match=needle) as err:
+        read_manifest(p)
+    assert str(p) in str(err.value) and "'path'" in str(err.value)
