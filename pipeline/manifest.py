@@ -536,8 +536,11 @@ def scan_objaverse_xl(root: Path, source: str = "objaverse-xl", threads: int = 4
     # one row per fileIdentifier: alignment.parquet repeats rows of <source>.parquet
     rows: dict[str, dict] = {}
     conflicts: dict[str, str] = {}
+    wanted = ("fileIdentifier", "source", "license", "fileType", "sha256", "metadata", "local_path")
     for pf in files:
-        for row in pq.read_table(pf).to_pylist():
+        pfile = pq.ParquetFile(pf)
+        cols = [c for c in wanted if c in pfile.schema_arrow.names]
+        for row in (r for b in pfile.iter_batches(batch_size=65536, columns=cols) for r in b.to_pylist()):
             fid = str(row.get("fileIdentifier") or "")
             if not fid:
                 continue
@@ -554,6 +557,7 @@ def scan_objaverse_xl(root: Path, source: str = "objaverse-xl", threads: int = 4
     ann = read_objaverse_annotations(hf, required=False) if hf.is_dir() else None
     hf_roots = allowed_roots(hf) if hf.is_dir() else ()
     sketch_glbs: dict[str, list[Path]] | None = None
+    repo_state: dict[tuple[str, str], list[Path]] = {}
 
     found: list[tuple[Candidate, str]] = []  # (candidate, expected sha256)
     archived: dict[Path, list[tuple[Candidate, str, str]]] = {}  # archive -> (candidate, member, expected)
@@ -597,8 +601,10 @@ def scan_objaverse_xl(root: Path, source: str = "objaverse-xl", threads: int = 4
                 continue
             org, repo, rel = parts
             repo_dir = root / "github" / "repos" / org / repo
-            archives = [root / "github" / "repos" / org / f"{repo}{s}" for s in (".zip", ".tar", ".tar.gz")]
-            archives = [a for a in archives if a.is_file()]
+            if (org, repo) not in repo_state:  # one look per repository, not per file
+                found_archives = [root / "github" / "repos" / org / f"{repo}{s}" for s in (".zip", ".tar", ".tar.gz")]
+                repo_state[(org, repo)] = [a for a in found_archives if a.is_file()]
+            archives = repo_state[(org, repo)]
             if repo_dir.is_dir() and (repo_dir / rel).is_file():
                 p = repo_dir / rel
             elif archives:

@@ -665,3 +665,21 @@ def test_manifest_with_a_bad_path_column_names_the_file(tmp_path, column, needle
     with pytest.raises(ManifestError, match=needle) as err:
         read_manifest(p)
     assert str(p) in str(err.value) and "'path'" in str(err.value)
+
+
+def test_objaverse_xl_ambiguous_rows(tmp_path):
+    root = tmp_path / "xl"
+    uid = "abcdefabcdefabcdefabcdefabcdef12"
+    for d in ("000-001", "000-002"):  # no object-paths.json.gz, two candidate files
+        _glb(root / "hf-objaverse-v1" / "glbs" / d / f"{uid}.glb", uv_cube(2 if d == "000-001" else 3))
+    (root / "sketchfab").mkdir()
+    pq.write_table(pa.table({"fileIdentifier": [f"https://sketchfab.com/3d-models/{uid}"], "source": ["sketchfab"], "license": ["by"],
+                             "fileType": ["glb"], "sha256": ["1" * 64], "metadata": ["{}"]}), root / "sketchfab" / "sketchfab.parquet")
+    f = _glb(root / "github" / "repos" / "o" / "r" / "m.glb", uv_cube(2))
+    fid = _gh("o", "r", "m.glb")
+    row = {"fileIdentifier": [fid], "source": ["github"], "license": ["MIT License"], "fileType": ["glb"], "metadata": ["{}"]}
+    pq.write_table(pa.table({**row, "sha256": [sha(f)]}), root / "github" / "github.parquet")
+    pq.write_table(pa.table({**row, "sha256": ["2" * 64]}), root / "github" / "alignment.parquet")  # disagrees
+    cands, missing = scan("objaverse-xl", root)
+    assert not cands
+    assert sorted((m["origin"], m["cause"]) for m in missing) == [("github", "ambiguous"), ("sketchfab", "ambiguous")]
