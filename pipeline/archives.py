@@ -192,7 +192,11 @@ class RepoArchive:
         kept, so relative references still resolve); returns the main file's path."""
         dest = Path(dest)
         for m in [member] + self.companions(member):
-            target = dest / m
+            norm = posixpath.normpath(m)
+            if norm.startswith("../") or norm == ".." or norm.startswith("/"):
+                # a member named to land outside the folder ("zip slip") is never written
+                raise ArchiveError(f"{self.path}: member {m!r} leaves the archive's folder")
+            target = dest / norm
             target.parent.mkdir(parents=True, exist_ok=True)
             target.write_bytes(self.read(m, max_bytes))
         return dest / member

@@ -683,3 +683,21 @@ def test_objaverse_xl_ambiguous_rows(tmp_path):
     cands, missing = scan("objaverse-xl", root)
     assert not cands
     assert sorted((m["origin"], m["cause"]) for m in missing) == [("github", "ambiguous"), ("sketchfab", "ambiguous")]
+
+
+def test_archive_members_never_extract_outside_their_folder(tmp_path):
+    import zipfile
+
+    from pipeline.archives import ArchiveError, extract_archive_member
+
+    z = tmp_path / "repos" / "o" / "evil.zip"
+    z.parent.mkdir(parents=True)
+    with zipfile.ZipFile(z, "w") as zf:
+        zf.writestr("../../escaped.obj", "v 0 0 0\n")
+        zf.writestr("ok/m.obj", "mtllib ../../../escaped.mtl\nv 0 0 0\n")
+    dest = tmp_path / "dest" / "inner"
+    with pytest.raises(ArchiveError, match="leaves"):
+        extract_archive_member(f"{z}/../../escaped.obj", dest, 1 << 20)
+    local = extract_archive_member(f"{z}/ok/m.obj", dest, 1 << 20)
+    assert local == dest / "ok" / "m.obj" and local.is_file()
+    assert not (tmp_path / "escaped.obj").exists() and not list(tmp_path.rglob("escaped.*"))
