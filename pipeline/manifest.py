@@ -169,7 +169,7 @@ _CC_WORDS = {"attribution": "by", "by": "by", "sharealike": "sa", "share alike":
              "noncommercial": "nc", "non commercial": "nc", "nc": "nc", "noderivatives": "nd",
              "no derivatives": "nd", "noderivs": "nd", "nd": "nd"}
 _EXACT_LICENSES = {
-    "cc0": "CC0-1.0", "cc0 1 0": "CC0-1.0", "cc0 1.0": "CC0-1.0", "public domain": "CC0-1.0",
+    "cc0": "CC0-1.0", "cc0 1 0": "CC0-1.0", "cc0 1.0": "CC0-1.0", "public domain": "PublicDomain",
     "creative commons public domain dedication": "CC0-1.0", "creative commons zero": "CC0-1.0",
     "mit": "MIT", "mit license": "MIT", "the mit license": "MIT",
     "apache 2 0": "Apache-2.0", "apache license 2 0": "Apache-2.0", "apache 2": "Apache-2.0",
@@ -186,8 +186,9 @@ _EXACT_LICENSES = {
 
 
 def normalize_license(raw) -> str | None:
-    """A license as its SPDX id where the wording is a known one (Sketchfab's `by-nc`, XL's
-    "Creative Commons - Attribution - Share Alike", GitHub's "MIT License"); free text (a
+    """A license as its SPDX id where the wording is a known one (Sketchfab's `by-nc` ->
+    CC-BY-NC-4.0, GitHub's "MIT License" -> MIT); a Creative Commons wording without a version
+    ("Creative Commons - Attribution - Share Alike", Thingiverse) -> CC-BY-SA; free text (a
     folder's INVENTORY.csv notes) is kept as given."""
     if raw is None:
         return None
@@ -205,7 +206,9 @@ def normalize_license(raw) -> str | None:
     if cc:
         body = words.removeprefix("creative commons").removeprefix("cc ").strip()
         version = re.search(r"(\d)(?: (\d))?\s*$", body)
-        ver = f"{version.group(1)}.{version.group(2) or 0}" if version else "4.0"
+        # Sketchfab's bare codes (by, by-nc, ...) are 4.0; other wordings keep only what they say
+        sketchfab_code = not words.startswith(("creative commons", "cc "))
+        ver = f"-{version.group(1)}.{version.group(2) or 0}" if version else ("-4.0" if sketchfab_code else "")
         body = re.sub(r"\d", " ", body)
         parts = set()
         for phrase, code in sorted(_CC_WORDS.items(), key=lambda kv: -len(kv[0])):
@@ -217,7 +220,7 @@ def normalize_license(raw) -> str | None:
             order = [p for p in ("by", "nc", "nd", "sa") if p in parts]
             if "nd" in order and "sa" in order:
                 return text
-            return "CC-" + "-".join(p.upper() for p in order) + f"-{ver}"
+            return "CC-" + "-".join(p.upper() for p in order) + ver
         if "zero" in words:
             return "CC0-1.0"
     return text

@@ -372,7 +372,7 @@ def test_objaverse_xl_real_layout_every_listed_file_accounted(tmp_path):
     assert (sk["origin"], sk["license"], sk["face_count"], sk["vertex_count"], sk["animation_count"], sk["age_restricted"]) == ("sketchfab", "CC-BY-NC-4.0", 12, 8, 0, False)
     assert sk["categories"] == ["furniture-home"] and sk["tags"] == ["box", "lowpoly"] and sk["lvis_category"] == "crate"
     th = by_uid["https://www.thingiverse.com/thing:11/files?fileId=22"]
-    assert th["license"] == "CC-BY-SA-4.0" and th["face_count"] is None
+    assert th["license"] == "CC-BY-SA" and th["face_count"] is None
 
 
 def test_objaverse_xl_cli_writes_missing_beside_the_manifest(tmp_path, capsys):
@@ -411,7 +411,7 @@ def test_objaverse_xl_local_path_override(tmp_path):
     assert sorted(m["cause"] for m in missing) == ["not_downloaded", "outside_root"]
     table, _ = build_manifest(cands)
     check_manifest(table)
-    assert table.column("license").to_pylist() == ["CC-BY-4.0"]
+    assert table.column("license").to_pylist() == ["CC-BY"]
 
 
 def _hf_snapshot(cache: Path, files: dict[str, bytes]) -> Path:
@@ -593,7 +593,7 @@ def test_where_filters_the_manifest_before_the_build(tmp_path):
 
     root = tmp_path / "objaverse"
     expect, _ = make_xl(root)
-    spec_text = (f"name = 'xl'\nwhere = \"origin IN ('github', 'thingiverse') AND license != 'CC-BY-SA-4.0' AND age_restricted IS NOT TRUE\"\n"
+    spec_text = (f"name = 'xl'\nwhere = \"origin IN ('github', 'thingiverse') AND license != 'CC-BY-SA' AND age_restricted IS NOT TRUE\"\n"
                  f"[[sources]]\nkind = 'objaverse-xl'\nroot = '{root}'\n")
     (tmp_path / "s.toml").write_text(spec_text)
     spec = load_spec(tmp_path / "s.toml")
@@ -701,3 +701,16 @@ def test_archive_members_never_extract_outside_their_folder(tmp_path):
     local = extract_archive_member(f"{z}/ok/m.obj", dest, 1 << 20)
     assert local == dest / "ok" / "m.obj" and local.is_file()
     assert not (tmp_path / "escaped.obj").exists() and not list(tmp_path.rglob("escaped.*"))
+
+
+@pytest.mark.parametrize(
+    "raw,norm",
+    [("by", "CC-BY-4.0"), ("by-nc-sa", "CC-BY-NC-SA-4.0"), ("cc0", "CC0-1.0"), ("standard", "Sketchfab-Standard"),
+     ("Creative Commons - Attribution - Non-Commercial", "CC-BY-NC"), ("CC BY-NC 4.0", "CC-BY-NC-4.0"),
+     ("Creative Commons - Public Domain Dedication", "CC0-1.0"), ("MIT License", "MIT"), ("GNU - GPL", "GPL"),
+     ("Apache License 2.0", "Apache-2.0"), ("", None), (None, None), ("CC0 (Kenney) per CREDITS.md", "CC0 (Kenney) per CREDITS.md")],
+)
+def test_license_normalisation(raw, norm):
+    from pipeline.manifest import normalize_license
+
+    assert normalize_license(raw) == norm
