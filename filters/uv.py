@@ -287,18 +287,23 @@ def _overlap(corner_uv, islands, res, max_samples, groups, codes) -> dict:
     piece_area = np.bincount(piece, weights=np.abs(signed), minlength=n_piece)
     width2 = (res_used + 2) ** 2
     gcell = groups[t] * width2 + cell  # cells of different textures never meet
-    cover = np.bincount(np.unique(gcell, return_inverse=True)[1])
-    n_cov = len(cover)
+    ucell, gidx = np.unique(gcell, return_inverse=True)
+    gidx = gidx.reshape(-1)
+    cover = np.bincount(gidx)
+    n_cov = len(ucell)
     out["uv_overlap_frac"] = float((cover > 1).sum() / n_cov)
     if not (cover > 1).any():
         return out
-    # (cell, piece) pairs with their multiplicity (> 1: the piece folds over itself there)
-    key = gcell * n_piece + piece[t]
+    # a triangle repeated exactly (same texture, same UV corners) is a copy stacked on purpose,
+    # even inside one piece (an island holding several layers of one part)
+    dup, first = _duplicate_triangles(tri, groups)
+    keep = ~dup[t]
+    # (cell, piece) pairs of the other samples, with multiplicity (> 1: the piece folds there)
+    key = gidx[keep] * n_piece + piece[t[keep]]
     ukey, mult = np.unique(key, return_counts=True)
     pc, pp = ukey // n_piece, ukey % n_piece
     size = np.bincount(pp, minlength=n_piece)  # cells per piece
-    ucell, cell_idx, pieces_per_cell = np.unique(pc, return_inverse=True, return_counts=True)
-    cell_idx = cell_idx.reshape(-1)
+    pieces_per_cell = np.bincount(pc, minlength=n_cov)
     # copies: pairs of pieces that share cells, by footprint IoU and area ratio
     parent = np.arange(n_piece)
 
@@ -308,12 +313,11 @@ def _overlap(corner_uv, islands, res, max_samples, groups, codes) -> dict:
             i = parent[i]
         return i
 
-    shared = pieces_per_cell[cell_idx] > 1
+    shared = pieces_per_cell[pc] > 1
     if shared.any():
         from scipy.sparse import csr_matrix
 
-        rows = cell_idx[shared]
-        m = csr_matrix((np.ones(int(shared.sum())), (rows, pp[shared])), shape=(len(ucell), n_piece))
+        m = csr_matrix((np.ones(int(shared.sum())), (pc[shared], pp[shared])), shape=(n_cov, n_piece))
         co = (m.T @ m).tocoo()
         sel = co.row < co.col
         for i, j, inter in zip(co.row[sel], co.col[sel], co.data[sel]):
@@ -325,26 +329,45 @@ def _overlap(corner_uv, islands, res, max_samples, groups, codes) -> dict:
                     parent[max(ri, rj)] = min(ri, rj)
     cls = np.array([find(i) for i in range(n_piece)], np.int64)
     members = cls != np.arange(n_piece)
-    out["stacked_islands"] = int(members.sum())
-    out["mirrored_islands"] = int((members & (piece_sign != piece_sign[cls])).sum())
+    # pieces mostly made of exact repeats count as stacked too; mirrored: opposite orientation
+    n_tri = np.bincount(piece, minlength=n_piece)
+    dup_frac = np.bincount(piece[dup], minlength=n_piece) / np.maximum(n_tri, 1)
+    flipped = dup & ((signed < 0) != (signed[first] < 0))
+    flip_frac = np.bincount(piece[flipped], minlength=n_piece) / np.maximum(np.bincount(piece[dup], minlength=n_piece), 1)
+    by_repeat = ~members & (dup_frac >= 0.5)
+    out["stacked_islands"] = int((members | by_repeat).sum())
+    out["mirrored_islands"] = int((members & (piece_sign != piece_sign[cls])).sum() + (by_repeat & (flip_frac >= 0.5)).sum())
     # damage: a piece covering a cell twice, or two pieces of different copy classes
-    fold = np.zeros(len(ucell), bool)
-    np.logical_or.at(fold, cell_idx, mult > 1)
-    ck = np.unique(cell_idx * n_piece + cls[pp])
-    classes_per_cell = np.bincount(ck // n_piece, minlength=len(ucell))
-    ik = np.unique(cell_idx * (int(piece_island.max()) + 1) + piece_island[pp])
-    islands_per_cell = np.bincount(ik // (int(piece_island.max()) + 1), minlength=len(ucell))
+    fold = np.zeros(n_cov, bool)
+    np.logical_or.at(fold, pc, mult > 1)
+    ck = np.unique(pc * n_piece + cls[pp])
+    classes_per_cell = np.bincount(ck // n_piece, minlength=n_cov)
+    n_isl = int(piece_island.max()) + 1
+    ik = np.unique(pc * n_isl + piece_island[pp])
+    islands_per_cell = np.bincount(ik // n_isl, minlength=n_cov)
     multi_class = classes_per_cell > 1
     damaged = fold | multi_class
     cross = multi_class & (islands_per_cell > 1)
     out["uv_damaged_overlap_frac"] = float(damaged.sum() / n_cov)
     out["uv_cross_overlap_frac"] = float(cross.sum() / n_cov)
     out["uv_self_overlap_frac"] = float((damaged & ~cross).sum() / n_cov)
-    out["uv_stacked_frac"] = float(((pieces_per_cell > 1) & ~damaged).sum() / n_cov)
-    sample_cell = np.searchsorted(ucell, gcell)
-    sample_code = np.where(damaged[sample_cell], 2, np.where(pieces_per_cell[sample_cell] > 1, 1, 0)).astype(np.int8)
+    out["uv_stacked_frac"] = float(((cover > 1) & ~damaged).sum() / n_cov)
+    sample_code = np.where(damaged[gidx], 2, np.where(cover[gidx] > 1, 1, 0)).astype(np.int8)
     np.maximum.at(codes, t, sample_code)
     return out
+
+
+def _duplicate_triangles(tri: np.ndarray, groups: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """tri (T, 3, 2) float64, groups (T,) -> (dup (T,) bool: a repeat of an earlier triangle of
+    the same texture with the same UV corners in any order, first (T,) int64: index of the
+    first occurrence). Corners are compared at 2^-20 of the UV extent."""
+    lo = tri.reshape(-1, 2).min(0)
+    span = float(np.max(tri.reshape(-1, 2).max(0) - lo)) or 1.0
+    q = np.round((tri - lo) / span * (1 << 20)).astype(np.int64)
+    corner = np.sort(q[..., 0] * ((1 << 21) + 1) + q[..., 1], axis=1)  # (T, 3), order-free
+    _, first_idx, inv = np.unique(np.column_stack([groups, corner]), axis=0, return_index=True, return_inverse=True)
+    first = first_idx[inv.reshape(-1)]
+    return first != np.arange(len(tri)), first
 
 
 def overlapping_uv(mesh: Mesh, cfg: FilterConfig, facts: MeshFacts | None = None) -> FilterResult:
