@@ -114,7 +114,7 @@ def register(sub) -> None:
     p.add_argument("--progress", action="store_true", help="progress bar even when stderr is not a terminal")
     p.set_defaults(func=_build)
 
-    p = dsub.add_parser("index", help="write OUT/index.duckdb (samples view, assets, rejects, splits)")
+    p = dsub.add_parser("index", help="write OUT/index.duckdb (samples view, assets, missing, rejects, splits)")
     p.add_argument("out")
     p.set_defaults(func=_index)
 
