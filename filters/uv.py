@@ -297,10 +297,8 @@ def _overlap(corner_uv, islands, res, max_samples, groups, codes) -> dict:
     # a triangle repeated exactly (same texture, same UV corners) is a copy stacked on purpose,
     # even inside one piece (an island holding several layers of one part)
     dup, first = _duplicate_triangles(tri, groups)
-    keep = ~dup[t]
-    # (cell, piece) pairs of the other samples, with multiplicity (> 1: the piece folds there)
-    key = gidx[keep] * n_piece + piece[t[keep]]
-    ukey, mult = np.unique(key, return_counts=True)
+    # (cell, piece) pairs of every sample: the footprints copies are recognised by
+    ukey = np.unique(gidx * n_piece + piece[t])
     pc, pp = ukey // n_piece, ukey % n_piece
     size = np.bincount(pp, minlength=n_piece)  # cells per piece
     pieces_per_cell = np.bincount(pc, minlength=n_cov)
@@ -337,7 +335,11 @@ def _overlap(corner_uv, islands, res, max_samples, groups, codes) -> dict:
     by_repeat = ~members & (dup_frac >= 0.5)
     out["stacked_islands"] = int((members | by_repeat).sum())
     out["mirrored_islands"] = int((members & (piece_sign != piece_sign[cls])).sum() + (by_repeat & (flip_frac >= 0.5)).sum())
-    # damage: a piece covering a cell twice, or two pieces of different copy classes
+    # damage, from the samples of triangles that are not exact repeats: a piece covering a cell
+    # twice (a fold), or pieces of two different copy classes
+    keep = ~dup[t]
+    ukey, mult = np.unique(gidx[keep] * n_piece + piece[t[keep]], return_counts=True)
+    pc, pp = ukey // n_piece, ukey % n_piece
     fold = np.zeros(n_cov, bool)
     np.logical_or.at(fold, pc, mult > 1)
     ck = np.unique(pc * n_piece + cls[pp])
