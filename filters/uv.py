@@ -327,6 +327,9 @@ def _overlap(corner_uv, islands, res, max_samples, groups, codes) -> dict:
                     parent[max(ri, rj)] = min(ri, rj)
     cls = np.array([find(i) for i in range(n_piece)], np.int64)
     members = cls != np.arange(n_piece)
+    # an exact repeat is benign only within one copy class (layers of a part, its copies);
+    # a slid copy realigned on a regular grid repeats other parts' triangles: that is damage
+    dup &= cls[piece[first]] == cls[piece]
     # pieces mostly made of exact repeats count as stacked too; mirrored: opposite orientation
     n_tri = np.bincount(piece, minlength=n_piece)
     dup_frac = np.bincount(piece[dup], minlength=n_piece) / np.maximum(n_tri, 1)
