@@ -195,24 +195,72 @@ def _raster_cells(tri: np.ndarray, res: int, max_samples: int) -> tuple[np.ndarr
     return t[inside], (cy[inside] + 1) * width + (cx[inside] + 1), res
 
 
+# Two pieces (same-orientation parts of islands) are copies stacked on purpose when their
+# rasterised footprints nearly coincide and their UV areas agree: measured on the shared
+# artist meshes (the Duck's mirrored halves: IoU 0.89-0.99, area ratio 0.91-0.99), while a fold
+# or an unrelated island lying partly over another stays far below.
+COPY_MIN_IOU = 0.8
+COPY_MIN_AREA_RATIO = 0.85
+
+
+def texture_groups(mesh: Mesh) -> np.ndarray:
+    """(F,) int64: the texture each face samples, for measuring UV overlap within one texture.
+
+    Faces of parts (glTF primitives, OBJ material groups) that share a material share a
+    texture; parts with different materials never overlap each other. Without material
+    information every face is taken to sample one texture."""
+    part = mesh.face_part
+    mats = (mesh.stats or {}).get("part_material") if hasattr(mesh, "stats") else None
+    if part is None or not mats:
+        return np.zeros(mesh.n_faces, np.int64)
+    mats = np.asarray(mats, np.int64)
+    if part.max(initial=-1) >= len(mats):
+        return np.zeros(mesh.n_faces, np.int64)
+    return mats[part] + 1  # -1 (no material) -> 0
+
+
 def uv_overlap_metrics(
-    corner_uv: np.ndarray, islands: np.ndarray, res: int = 128, max_samples: int = 250_000
-) -> dict:
-    """Coverage of the UV plane by the UV triangles, by rasterisation.
+    corner_uv: np.ndarray,
+    islands: np.ndarray,
+    res: int = 128,
+    max_samples: int = 250_000,
+    groups: np.ndarray | None = None,
+    per_triangle: bool = False,
+):
+    """Coverage of the UV plane by the UV triangles, by rasterisation, within each texture.
 
     corner_uv : (T, 3, 2) float UVs of non-degenerate triangles
     islands   : (T,) int64 island label of each triangle
-    uv_overlap_frac       : cells covered more than once / cells covered (within or across islands)
-    uv_cross_overlap_frac : cells covered by two or more islands / cells covered
-    uv_self_overlap_frac  : cells covered twice by one island (folds) / cells covered
-    stacked_islands       : islands with more than half of their cells also under another island
-                            (stacked or mirrored copies)
-    mirrored_islands      : islands whose UV orientation is opposite to the mesh's majority
+    groups    : (T,) int64 texture of each triangle (texture_groups); None: one texture
+
+    Each island is split by UV orientation into pieces; pieces whose footprints coincide
+    (raster IoU >= COPY_MIN_IOU, UV areas within COPY_MIN_AREA_RATIO) are copies stacked on
+    purpose: identical parts sharing texels, mirrored halves (an island mirrored onto itself
+    is two such pieces). What copies share is not damage; everything else covered twice is.
+
+    uv_overlap_frac         : cells covered more than once / cells covered (any cause)
+    uv_damaged_overlap_frac : cells covered twice other than by copies / cells covered
+    uv_cross_overlap_frac   :   ... of which by two different islands (partly overlapping islands)
+    uv_self_overlap_frac    :   ... of which by one island (a chart folding over itself)
+    uv_stacked_frac         : cells shared only by copies / cells covered
+    stacked_islands         : pieces lying on a copy of another piece (copies beyond the first)
+    mirrored_islands        : of those, the ones mirrored (opposite UV orientation to the first)
+
+    With per_triangle, returns (metrics, (T,) int8 code): 0 no overlap, 1 shared only with
+    copies (stacked), 2 damaged overlap (the review sheet tints them).
     """
+    codes = np.zeros(len(corner_uv), np.int8)
+    out = _overlap(corner_uv, islands, res, max_samples, groups, codes)
+    return (out, codes) if per_triangle else out
+
+
+def _overlap(corner_uv, islands, res, max_samples, groups, codes) -> dict:
     out = {
         "uv_overlap_frac": 0.0,
+        "uv_damaged_overlap_frac": 0.0,
         "uv_cross_overlap_frac": 0.0,
         "uv_self_overlap_frac": 0.0,
+        "uv_stacked_frac": 0.0,
         "stacked_islands": 0,
         "mirrored_islands": 0,
         "overlap_resolution": 0,
@@ -220,49 +268,128 @@ def uv_overlap_metrics(
     if not len(corner_uv):
         return out
     tri = np.asarray(corner_uv, dtype=np.float64)
+    islands = np.asarray(islands, np.int64)
+    groups = np.zeros(len(tri), np.int64) if groups is None else np.asarray(groups, np.int64)
     t, cell, res_used = _raster_cells(tri, res, max_samples)
     out["overlap_resolution"] = int(res_used)
-    a, b = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
-    signed = 0.5 * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
-    isl_area = np.bincount(islands, weights=signed)
-    majority = np.sign(isl_area.sum()) or 1.0
-    out["mirrored_islands"] = int((np.sign(isl_area) == -majority).sum())
     if not len(cell):
         return out
-    cover = np.bincount(cell)
-    n_cov = int((cover > 0).sum())
+    a, b = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    signed = 0.5 * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+    # pieces: (island, orientation); the texture of a piece is its island's
+    _, piece = np.unique(islands * 2 + (signed < 0), return_inverse=True)
+    piece = piece.reshape(-1)
+    n_piece = int(piece.max()) + 1
+    piece_island = np.zeros(n_piece, np.int64)
+    piece_island[piece] = islands
+    piece_sign = np.zeros(n_piece, np.int64)
+    piece_sign[piece] = signed < 0
+    piece_area = np.bincount(piece, weights=np.abs(signed), minlength=n_piece)
+    width2 = (res_used + 2) ** 2
+    gcell = groups[t] * width2 + cell  # cells of different textures never meet
+    ucell, gidx = np.unique(gcell, return_inverse=True)
+    gidx = gidx.reshape(-1)
+    cover = np.bincount(gidx)
+    n_cov = len(ucell)
     out["uv_overlap_frac"] = float((cover > 1).sum() / n_cov)
-    # only cells covered more than once need the per-island breakdown (few, on good atlases)
-    multi = cover[cell] > 1
-    if not multi.any():
+    if not (cover > 1).any():
         return out
-    n_isl = int(islands.max()) + 1
-    key = cell[multi] * n_isl + islands[t[multi]]
-    ukey, pair_count = np.unique(key, return_counts=True)
-    pc, pi = ukey // n_isl, ukey % n_isl
-    cells_u, isl_per_cell = np.unique(pc, return_counts=True)
-    out["uv_cross_overlap_frac"] = float((isl_per_cell > 1).sum() / n_cov)
-    out["uv_self_overlap_frac"] = float(len(np.unique(pc[pair_count > 1])) / n_cov)
-    # islands mostly lying under some other island
-    own = np.bincount(islands[t], minlength=n_isl)  # samples per island (cells, up to folds)
-    shared_cells = cells_u[isl_per_cell > 1]
-    in_shared = np.isin(pc, shared_cells)
-    shared = np.bincount(pi[in_shared], weights=pair_count[in_shared], minlength=n_isl)
-    out["stacked_islands"] = int(((own > 0) & (shared > 0.5 * own)).sum())
+    # a triangle repeated exactly (same texture, same UV corners) is a copy stacked on purpose,
+    # even inside one piece (an island holding several layers of one part)
+    dup, first = _duplicate_triangles(tri, groups)
+    # (cell, piece) pairs of every sample: the footprints copies are recognised by
+    ukey = np.unique(gidx * n_piece + piece[t])
+    pc, pp = ukey // n_piece, ukey % n_piece
+    size = np.bincount(pp, minlength=n_piece)  # cells per piece
+    pieces_per_cell = np.bincount(pc, minlength=n_cov)
+    # copies: pairs of pieces that share cells, by footprint IoU and area ratio
+    parent = np.arange(n_piece)
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    shared = pieces_per_cell[pc] > 1
+    if shared.any():
+        from scipy.sparse import csr_matrix
+
+        m = csr_matrix((np.ones(int(shared.sum())), (pc[shared], pp[shared])), shape=(n_cov, n_piece))
+        co = (m.T @ m).tocoo()
+        sel = co.row < co.col
+        for i, j, inter in zip(co.row[sel], co.col[sel], co.data[sel]):
+            iou = inter / (size[i] + size[j] - inter)
+            ratio = min(piece_area[i], piece_area[j]) / max(piece_area[i], piece_area[j], 1e-300)
+            if iou >= COPY_MIN_IOU and ratio >= COPY_MIN_AREA_RATIO:
+                ri, rj = find(i), find(j)
+                if ri != rj:
+                    parent[max(ri, rj)] = min(ri, rj)
+    cls = np.array([find(i) for i in range(n_piece)], np.int64)
+    members = cls != np.arange(n_piece)
+    # an exact repeat is benign only within one copy class (layers of a part, its copies);
+    # a slid copy realigned on a regular grid repeats other parts' triangles: that is damage
+    dup &= cls[piece[first]] == cls[piece]
+    # pieces mostly made of exact repeats count as stacked too; mirrored: opposite orientation
+    n_tri = np.bincount(piece, minlength=n_piece)
+    dup_frac = np.bincount(piece[dup], minlength=n_piece) / np.maximum(n_tri, 1)
+    flipped = dup & ((signed < 0) != (signed[first] < 0))
+    flip_frac = np.bincount(piece[flipped], minlength=n_piece) / np.maximum(np.bincount(piece[dup], minlength=n_piece), 1)
+    by_repeat = ~members & (dup_frac >= 0.5)
+    out["stacked_islands"] = int((members | by_repeat).sum())
+    out["mirrored_islands"] = int((members & (piece_sign != piece_sign[cls])).sum() + (by_repeat & (flip_frac >= 0.5)).sum())
+    # damage, from the samples of triangles that are not exact repeats: a piece covering a cell
+    # twice (a fold), or pieces of two different copy classes
+    keep = ~dup[t]
+    ukey, mult = np.unique(gidx[keep] * n_piece + piece[t[keep]], return_counts=True)
+    pc, pp = ukey // n_piece, ukey % n_piece
+    fold = np.zeros(n_cov, bool)
+    np.logical_or.at(fold, pc, mult > 1)
+    ck = np.unique(pc * n_piece + cls[pp])
+    classes_per_cell = np.bincount(ck // n_piece, minlength=n_cov)
+    n_isl = int(piece_island.max()) + 1
+    ik = np.unique(pc * n_isl + piece_island[pp])
+    islands_per_cell = np.bincount(ik // n_isl, minlength=n_cov)
+    multi_class = classes_per_cell > 1
+    damaged = fold | multi_class
+    cross = multi_class & (islands_per_cell > 1)
+    out["uv_damaged_overlap_frac"] = float(damaged.sum() / n_cov)
+    out["uv_cross_overlap_frac"] = float(cross.sum() / n_cov)
+    out["uv_self_overlap_frac"] = float((damaged & ~cross).sum() / n_cov)
+    out["uv_stacked_frac"] = float(((cover > 1) & ~damaged).sum() / n_cov)
+    sample_code = np.where(damaged[gidx], 2, np.where(cover[gidx] > 1, 1, 0)).astype(np.int8)
+    np.maximum.at(codes, t, sample_code)
     return out
 
 
+def _duplicate_triangles(tri: np.ndarray, groups: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """tri (T, 3, 2) float64, groups (T,) -> (dup (T,) bool: a repeat of an earlier triangle of
+    the same texture with the same UV corners in any order, first (T,) int64: index of the
+    first occurrence). Corners are compared at 2^-20 of the UV extent."""
+    lo = tri.reshape(-1, 2).min(0)
+    span = float(np.max(tri.reshape(-1, 2).max(0) - lo)) or 1.0
+    q = np.round((tri - lo) / span * (1 << 20)).astype(np.int64)
+    corner = np.sort(q[..., 0] * ((1 << 21) + 1) + q[..., 1], axis=1)  # (T, 3), order-free
+    _, first_idx, inv = np.unique(np.column_stack([groups, corner]), axis=0, return_index=True, return_inverse=True)
+    first = first_idx[inv.reshape(-1)]
+    return first != np.arange(len(tri)), first
+
+
 def overlapping_uv(mesh: Mesh, cfg: FilterConfig, facts: MeshFacts | None = None) -> FilterResult:
-    """Reject atlases where too much UV area is covered more than once (stacked, mirrored or
-    folded islands: one texel would colour two places of the surface)."""
+    """Reject atlases where too much UV area is covered twice by damage: a chart folding over
+    itself, or unrelated islands partly overlapping, within one texture. Copies stacked on
+    purpose (identical parts, mirrored halves) are kept and counted (stacked_islands,
+    mirrored_islands, uv_stacked_frac); `max_stacked_frac` < 1 rejects them too."""
     facts = facts or MeshFacts(mesh)
     use = facts.uv_valid & ~facts.uv_zero_area
     if mesh.has_uv and use.any():
         m = uv_overlap_metrics(
-            mesh.corner_uv[use], facts.islands[use], cfg.overlap_resolution, cfg.overlap_max_samples
+            mesh.corner_uv[use], facts.islands[use], cfg.overlap_resolution, cfg.overlap_max_samples,
+            texture_groups(mesh)[use],
         )
     else:
         m = uv_overlap_metrics(np.zeros((0, 3, 2)), np.zeros(0, np.int64))
-    if m["uv_overlap_frac"] > cfg.max_overlap_frac and not _disabled(cfg, "overlapping_uv", "uv"):
+    bad = m["uv_damaged_overlap_frac"] > cfg.max_overlap_frac or m["uv_stacked_frac"] > cfg.max_stacked_frac
+    if bad and not _disabled(cfg, "overlapping_uv", "uv"):
         return FilterResult(False, "overlapping_uv", m)
     return FilterResult(True, OK, m)

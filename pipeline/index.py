@@ -9,7 +9,11 @@ OUT/index.duckdb holds:
               faces), copied into the index so that queries never open the shards
     samples_full  a view over the finished shard files with every column, the arrays included
               (absolute paths: move OUT, re-index)
-    assets    the manifest (one row per asset, accepted or not)
+    assets    the manifest (one row per asset, accepted or not), with its typed metadata:
+              origin, license, licenses, face/vertex/animation counts, age_restricted,
+              categories, tags (list<string>), lvis_category
+    missing   every listed file the manifest did not find: dataset, origin, file_identifier,
+              cause, detail (OUT/manifest.missing.parquet)
     rejects   every reject row: asset_id, stage, reason, detail, ...
     splits    (asset_id, split): pretrain = every accepted asset not held out; finetune = those of
               them passing the spec's `finetune_where`; val / test by a stable hash of asset_id,
@@ -27,6 +31,7 @@ import io
 import json
 import math
 import os
+import re
 import time
 from pathlib import Path
 
@@ -34,6 +39,8 @@ import duckdb
 import numpy as np
 import pyarrow as pa
 
+from pipeline.expr import ConditionError, column_types, compile_condition
+from pipeline.manifest import MISSING_SCHEMA, ManifestError, missing_path_for, read_manifest, read_missing
 from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA
 from pipeline.spec import SplitConfig
 
@@ -134,7 +141,18 @@ def build_index(out: str | Path, log=print, timings: dict | None = None) -> Path
         # seconds per query opening them) nor the list columns
         con.execute(f"CREATE TABLE samples AS SELECT * EXCLUDE ({', '.join(LIST_COLUMNS)}) FROM samples_full ORDER BY asset_id")
         mark("samples")
-        con.execute(f"CREATE TABLE assets AS SELECT * FROM read_parquet({_sql_str(str(manifest))}) ORDER BY asset_id")
+        # through read_manifest: the typed metadata columns exist even in an older build's manifest
+        try:
+            assets_tbl = read_manifest(manifest)
+            missing_file = missing_path_for(manifest)
+            missing_tbl = read_missing(missing_file) if missing_file.is_file() else MISSING_SCHEMA.empty_table()
+        except ManifestError as exc:
+            raise DataIndexError(str(exc)) from None
+        for name, tbl in (("assets", assets_tbl), ("missing", missing_tbl)):
+            con.register(f"{name}_in", tbl)
+            order = "asset_id" if name == "assets" else "dataset, file_identifier"
+            con.execute(f"CREATE TABLE {name} AS SELECT * FROM {name}_in ORDER BY {order}")
+            con.unregister(f"{name}_in")
         mark("assets")
         rej = [f for f in reject_files if Path(f).is_file()]
         if rej:
@@ -146,8 +164,13 @@ def build_index(out: str | Path, log=print, timings: dict | None = None) -> Path
             con.unregister("empty_rejects")
         mark("rejects")
         try:
-            con.execute(SPLITS_SQL.format(where=splits_cfg.finetune_where), split_params(splits_cfg))
-        except duckdb.Error as exc:
+            # parsed and checked against the index's scalar columns, literals as parameters
+            # (pipeline.expr); its `?` placeholders become named ones beside the split parameters
+            cond, params = compile_condition(splits_cfg.finetune_where, {k: v for k, v in column_types(SAMPLE_SCHEMA).items() if k not in LIST_COLUMNS})
+            names_iter = iter(range(len(params)))
+            cond = re.sub(r"\?", lambda _m: f"$where{next(names_iter)}", cond)
+            con.execute(SPLITS_SQL.format(where=cond), {**split_params(splits_cfg), **{f"where{i}": v for i, v in enumerate(params)}})
+        except (duckdb.Error, ConditionError) as exc:
             raise DataIndexError(f"{spec_file}: splits.finetune_where {splits_cfg.finetune_where!r} is not a valid condition over samples ({str(exc).splitlines()[0]})") from None
         mark("splits")
         summary = (out / "summary.json").read_text() if (out / "summary.json").is_file() else "{}"
@@ -157,6 +180,7 @@ def build_index(out: str | Path, log=print, timings: dict | None = None) -> Path
         n_rej = con.execute("SELECT count(*) FROM rejects").fetchone()[0]
         n_assets = con.execute("SELECT count(*) FROM assets").fetchone()[0]
         n_samples = con.execute("SELECT count(*) FROM samples").fetchone()[0]
+        missing_counts = con.execute("SELECT cause, count(*) FROM missing GROUP BY cause ORDER BY cause").fetchall()
         con.execute("CHECKPOINT")
         mark("checkpoint")
     finally:
@@ -164,7 +188,8 @@ def build_index(out: str | Path, log=print, timings: dict | None = None) -> Path
     final = out / "index.duckdb"
     os.replace(tmp, final)
     log(
-        f"index {final}: {n_samples} samples in {len(names)} shards, {n_rej} rejects, {n_assets} assets; "
+        f"index {final}: {n_samples} samples in {len(names)} shards, {n_rej} rejects, {n_assets} assets, "
+        f"{sum(n for _, n in missing_counts)} missing" + (f" ({', '.join(f'{c} {n}' for c, n in missing_counts)})" if missing_counts else "") + "; "
         + ", ".join(f"{s} {counts.get(s, 0)}" for s in SPLITS)
     )
     return final
@@ -285,6 +310,12 @@ def stats_text(out: str | Path) -> str:
         rows = con.execute("SELECT stage, reason, count(*) AS n FROM rejects GROUP BY ALL ORDER BY n DESC, stage, reason").fetchall()
         lines.append(format_rows(["stage", "reason", "assets"], rows))
         lines.append("")
+        has_missing = con.execute("SELECT count(*) FROM duckdb_tables() WHERE table_name = 'missing'").fetchone()[0]
+        if has_missing:  # an index written before the missing table had none
+            lines.append("listed files not found (missing) by dataset and cause:")
+            rows = con.execute("SELECT dataset, cause, count(*) AS n FROM missing GROUP BY ALL ORDER BY n DESC, dataset, cause").fetchall()
+            lines.append(format_rows(["dataset", "cause", "files"], rows))
+            lines.append("")
         # column arrays straight from DuckDB: no Python object per value at 2M rows
         cols = con.execute("SELECT n_faces_orig::DOUBLE AS a, n_faces::DOUBLE AS b, islands::DOUBLE AS c, R::DOUBLE AS d, n_tokens::DOUBLE AS e FROM samples").fetchnumpy()
         if len(cols["a"]):
