@@ -11,7 +11,7 @@ Layout of OUT:
     demo_assets/           generated meshes, for sources of kind "demo"
     shards/shard-NNNNN.parquet     accepted assets (pipeline.shards.SAMPLE_SCHEMA)
     rejects/rejects-NNNNN.parquet  refused assets (REJECT_SCHEMA): asset_id, stage, reason, detail
-    _done/shard-NNNNN.json         completion marker: counts, stage timings, peak child memory
+    _done/shard-NNNNN.json         completion marker: counts, sizes and sha256 of both files, stage timings, peak child memory
     summary.json           totals of the last run
 
 Shard k holds manifest rows [k * shard_rows, (k + 1) * shard_rows) of the asset_id order, so
@@ -40,6 +40,7 @@ from pipeline.manifest import (
     scan_folder,
     write_table_atomic,
 )
+from pipeline.index import file_sha256
 from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA, write_shard
 from pipeline.spec import BuildSpec, default_spec_for_manifest, load_spec
 
@@ -184,6 +185,9 @@ class ShardBuilder:
             "reasons": dict(Counter(r["reason"] for r in rejects)),
             "shard_bytes": shard_bytes,
             "reject_bytes": reject_bytes,
+            # checked by `data index` / `data stats` (pipeline.index.verify_shards)
+            "shard_sha256": file_sha256(self.out / "shards" / f"{name}.parquet"),
+            "reject_sha256": file_sha256(self.out / "rejects" / f"{name.replace('shard', 'rejects', 1)}.parquet"),
             "timing_s": {k: round(v, 6) for k, v in timing.items()},
             "wall_s": round(time.perf_counter() - t0, 6),
             "child_cpu_s": round(self.runner.cpu_s - child_cpu0, 6),

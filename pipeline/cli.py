@@ -55,7 +55,7 @@ def _build(args) -> int:
 def _index(args) -> int:
     from pipeline.index import build_index
 
-    build_index(args.out)
+    build_index(args.out, partial=args.partial)
     return 0
 
 
@@ -107,6 +107,7 @@ def register(sub) -> None:
 
     p = dsub.add_parser("index", help="write OUT/index.duckdb (samples view, assets, rejects, splits)")
     p.add_argument("out")
+    p.add_argument("--partial", action="store_true", help="index an unfinished build (recorded in the build table)")
     p.set_defaults(func=_index)
 
     p = dsub.add_parser("sql", help="run a read-only SQL query on OUT/index.duckdb")

@@ -13,7 +13,14 @@ OUT/index.duckdb holds:
               disjoint from pretrain and finetune
     build     (key, value): the spec and the build summary
 It is written by one writer into a new file, then renamed over the old one; readers open it
-read-only.
+read-only, with file access limited to the index and its shards (`connect_ro`), and `data sql`
+runs exactly one SELECT-type statement (SELECT, WITH ... SELECT, DESCRIBE, SUMMARIZE, SHOW).
+
+Every shard and reject file is checked against its done marker (size, and the sha256 the
+marker records) before it is indexed or summarised: a file truncated or replaced after the
+build is reported by name. Markers written before checksums existed are checked by size only.
+An unfinished build (fewer done markers than planned shards) is refused unless `--partial`,
+which is recorded in `build` (key `partial`).
 """
 
 from __future__ import annotations
@@ -63,7 +70,59 @@ def _done_shards(out: Path) -> list[str]:
     return [n for n in names if (out / "shards" / f"{n}.parquet").is_file()]
 
 
-def build_index(out: str | Path, log=print) -> Path:
+def file_sha256(path: str | Path) -> str:
+    with open(path, "rb") as fh:
+        return hashlib.file_digest(fh, "sha256").hexdigest()
+
+
+def _shard_files(out: Path, name: str) -> tuple[tuple[str, Path], tuple[str, Path]]:
+    return (("shard", out / "shards" / f"{name}.parquet"),
+            ("reject", out / "rejects" / f"{name.replace('shard', 'rejects', 1)}.parquet"))
+
+
+def verify_shards(out: str | Path, names: list[str] | None = None, checksum: bool = True) -> int:
+    """Check each done shard's sample and reject files against its marker; returns how many
+    files had no recorded checksum (old markers: size only). Raises DataIndexError naming the
+    first file that is missing, of another size, or of another sha256."""
+    out = Path(out)
+    unchecked = 0
+    names = names if names is not None else sorted(p.stem for p in (out / "_done").glob("shard-*.json"))
+    for name in names:
+        marker = out / "_done" / f"{name}.json"
+        try:
+            m = json.loads(marker.read_text())
+        except (OSError, ValueError) as exc:
+            raise DataIndexError(f"{marker}: unreadable done marker ({exc})") from None
+        if not isinstance(m, dict):
+            raise DataIndexError(f"{marker}: done marker is not a JSON object")
+        for kind, f in _shard_files(out, name):
+            fix = f"delete {marker} and rerun `seamgpt data build` to rebuild it"
+            if not f.is_file():
+                raise DataIndexError(f"{f}: missing, but {marker.name} marks it done; {fix}")
+            size, want = f.stat().st_size, m.get(f"{kind}_bytes")
+            if want is not None and size != want:
+                raise DataIndexError(f"{f}: {size} bytes, its done marker {marker.name} says {want} (truncated or replaced after the build); {fix}")
+            want_sha = m.get(f"{kind}_sha256")
+            if want_sha is None:
+                unchecked += 1
+            elif checksum and file_sha256(f) != want_sha:
+                raise DataIndexError(f"{f}: sha256 differs from its done marker {marker.name} (modified or replaced after the build); {fix}")
+    return unchecked
+
+
+def planned_shards(out: Path, spec: dict) -> int | None:
+    """How many shards the build plans (manifest rows / shard_rows), or None if unknown."""
+    import pyarrow.parquet as pq
+
+    try:
+        rows = pq.ParquetFile(out / "manifest.parquet").metadata.num_rows
+        per = int((spec.get("build") or {}).get("shard_rows", 512))
+    except (OSError, ValueError, TypeError, pa.ArrowException):
+        return None
+    return -(-rows // per) if per > 0 else None
+
+
+def build_index(out: str | Path, log=print, partial: bool = False) -> Path:
     out = Path(out).resolve()
     spec_file = out / "spec.json"
     if not spec_file.is_file():
@@ -73,10 +132,23 @@ def build_index(out: str | Path, log=print) -> Path:
         splits_cfg = SplitConfig(**spec.get("splits", {}))
     except (OSError, KeyError, TypeError, ValueError) as exc:
         raise DataIndexError(f"{spec_file}: unreadable spec ({exc})") from None
-    names = _done_shards(out)
     manifest = out / "manifest.parquet"
     if not manifest.is_file():
         raise DataIndexError(f"{manifest}: missing; the build did not get past its manifest")
+    all_done = sorted(p.stem for p in (out / "_done").glob("shard-*.json"))
+    unchecked = verify_shards(out, all_done)
+    if unchecked:
+        log(f"warning: {unchecked} shard file(s) have done markers without a checksum (written before checksums); checked by size only")
+    names = _done_shards(out)
+    planned = planned_shards(out, spec)
+    unfinished = planned is None or len(names) < planned
+    if unfinished and not partial:
+        raise DataIndexError(
+            f"{out}: unfinished build ({len(names)} of {planned if planned is not None else '?'} shards done); "
+            "rerun `seamgpt data build` to finish it, or pass --partial to index what is there"
+        )
+    if unfinished:
+        log(f"WARNING: partial index of an unfinished build: {len(names)} of {planned} shards; recorded in the build table (key 'partial')")
     tmp = out / f".index.duckdb.tmp-{os.getpid()}"
     for p in (tmp, Path(str(tmp) + ".wal")):
         if p.exists():
@@ -124,7 +196,8 @@ def build_index(out: str | Path, log=print) -> Path:
         con.unregister("splits_in")
         summary = (out / "summary.json").read_text() if (out / "summary.json").is_file() else "{}"
         con.execute("CREATE TABLE build (key VARCHAR, value VARCHAR)")
-        con.execute("INSERT INTO build VALUES ('spec', ?), ('summary', ?), ('out', ?)", [json.dumps(spec), summary, str(out)])
+        con.execute("INSERT INTO build VALUES ('spec', ?), ('summary', ?), ('out', ?), ('partial', ?)",
+                    [json.dumps(spec), summary, str(out), json.dumps({"partial": unfinished, "shards_done": len(names), "shards_planned": planned})])
         counts = dict(con.execute("SELECT split, count(*) FROM splits GROUP BY split").fetchall())
         n_rej = con.execute("SELECT count(*) FROM rejects").fetchone()[0]
         n_assets = con.execute("SELECT count(*) FROM assets").fetchone()[0]
@@ -140,14 +213,50 @@ def build_index(out: str | Path, log=print) -> Path:
     return final
 
 
+def _index_path(out: str | Path) -> Path:
+    return Path(out) / "index.duckdb" if Path(out).is_dir() else Path(out)
+
+
 def connect_ro(out: str | Path) -> duckdb.DuckDBPyConnection:
-    path = Path(out) / "index.duckdb" if Path(out).is_dir() else Path(out)
+    """The index, read-only, reading no file but its own shards: external access off except
+    for OUT/shards/*.parquet, no extension installed or loaded, and the configuration locked so
+    a query cannot undo any of it."""
+    path = _index_path(out)
     if not path.is_file():
         raise DataIndexError(f"{path}: no index; run `seamgpt data index {out}` first")
+    shards = sorted(str(p) for p in (path.resolve().parent / "shards").glob("shard-*.parquet"))
     try:
-        return duckdb.connect(str(path), read_only=True)
+        con = duckdb.connect(str(path), read_only=True, config={
+            "autoinstall_known_extensions": False,
+            "autoload_known_extensions": False,
+            "allow_community_extensions": False,
+        })
     except duckdb.Error as exc:
         raise DataIndexError(f"{path}: cannot open ({str(exc).splitlines()[0]})") from None
+    # allowed_paths can only be set once the database runs, so these go after connect
+    con.execute("SET allowed_paths = ?", [shards])
+    con.execute("SET allowed_directories = ?", [[]])
+    con.execute("SET enable_external_access = false")
+    con.execute("SET lock_configuration = true")
+    return con
+
+
+READ_ONLY_HINT = "only one SELECT, WITH ... SELECT, DESCRIBE, SUMMARIZE or SHOW statement is allowed"
+
+
+def read_only_statement(sql: str) -> duckdb.Statement:
+    """Exactly one statement of SELECT type, by DuckDB's own parser (DESCRIBE, SUMMARIZE and
+    SHOW parse as SELECT); anything else is refused with its statement type."""
+    try:
+        stmts = duckdb.extract_statements(sql)
+    except duckdb.Error as exc:
+        raise DataIndexError(f"query failed: {str(exc).splitlines()[0]}") from None
+    if len(stmts) != 1:
+        raise DataIndexError(f"query refused: {len(stmts)} statements given; {READ_ONLY_HINT}")
+    st = stmts[0]
+    if st.type != duckdb.StatementType.SELECT:
+        raise DataIndexError(f"query refused: {st.type.name} statement; {READ_ONLY_HINT}")
+    return st
 
 
 def _cell(v, width: int = 48) -> str:
@@ -194,10 +303,14 @@ def format_rows(columns: list[str], rows: list[tuple], fmt: str = "table", max_r
 
 
 def run_sql(out: str | Path, sql: str, fmt: str = "table", max_rows: int = 200) -> str:
+    st = read_only_statement(sql)
+    folder = _index_path(out).resolve().parent
+    if (folder / "_done").is_dir():
+        verify_shards(folder, checksum=False)  # sizes only: cheap enough for every query
     con = connect_ro(out)
     try:
         try:
-            cur = con.execute(sql)
+            cur = con.execute(st.query)
         except duckdb.Error as exc:
             raise DataIndexError(f"{Path(out) / 'index.duckdb'}: query failed: {str(exc).splitlines()[0]}") from None
         if cur.description is None:
@@ -235,6 +348,9 @@ def _histogram(values: np.ndarray, title: str, log_bins: bool, n_bins: int = 10,
 
 
 def stats_text(out: str | Path) -> str:
+    folder = _index_path(out).resolve().parent
+    if (folder / "_done").is_dir():
+        verify_shards(folder)
     con = connect_ro(out)
     try:
         lines = []
