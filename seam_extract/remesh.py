@@ -362,7 +362,10 @@ def _heap_pass(mesh: Mesh, q: np.ndarray | None, target_faces: int, cfg: RemeshC
     used, inv = np.unique(nf.reshape(-1), return_inverse=True)
     new_faces = inv.reshape(-1, 3).astype(np.int64)
     new_uv = np.asarray(UV, dtype=np.float32)[keep] if UV is not None else None
-    return Mesh(vertices=v[used], faces=new_faces, corner_uv=new_uv, source=mesh.source, stats=dict(mesh.stats)), keep.astype(np.int64)
+    # face_part separates islands that share continuous UVs (glTF primitives): dropping it merges them
+    part = mesh.face_part[keep] if mesh.face_part is not None else None
+    return Mesh(vertices=v[used], faces=new_faces, corner_uv=new_uv, source=mesh.source, stats=dict(mesh.stats),
+                face_part=part), keep.astype(np.int64)
 
 
 _SYM_I = np.array([0, 0, 0, 0, 1, 1, 1, 2, 2, 3])
@@ -394,6 +397,7 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig) -> tuple[
     q10 = q[:, _SYM_I, _SYM_J]  # (V, 10) upper triangle, kept in step with q
     island = uv_islands(mesh)
     birth = np.arange(len(faces), dtype=np.int64)
+    part = mesh.face_part.copy() if mesh.face_part is not None else None
     stop = int(PARALLEL_STOP * target_faces)
     cos_limit = math.cos(math.radians(cfg.max_normal_turn_deg))
     rng = np.random.default_rng(0)  # fixed: the same mesh always decimates the same way
@@ -512,6 +516,8 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig) -> tuple[
         np.add.at(q, ja[chosen], q[vb[chosen]])
         np.add.at(q10, ja[chosen], q10[vb[chosen]])
         faces, birth, island = faces[keep], birth[keep], island[keep]
+        if part is not None:
+            part = part[keep]
         if uv is not None:
             uv = uv[keep]
     used, inv = np.unique(faces.reshape(-1), return_inverse=True)
@@ -521,6 +527,7 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig) -> tuple[
         corner_uv=uv.astype(np.float32) if uv is not None else None,
         source=mesh.source,
         stats=dict(mesh.stats),
+        face_part=part,
     )
     return out, q[used], birth
 
