@@ -3,8 +3,11 @@
 Why not trimesh for glTF: trimesh keeps TEXCOORD_0 only on primitives that have a material,
 decodes every texture image (slow, and useless for seams), and returns placeholder geometry
 for Draco-compressed primitives. This reader reads positions, indices and TEXCOORD_0 (Draco
-through DracoPy), applies node transforms, never opens an image, and refuses any external
-URI that leaves the asset's folder.
+through DracoPy, EXT_meshopt_compression through meshopt), applies node transforms, never
+opens an image, and refuses any external URI that leaves the asset's folder. Every accessor
+is bounded by its buffer, counts are checked against a face limit before anything is
+allocated (node instances counted as the scene is flattened), and a required extension that
+may change geometry is refused by name.
 """
 
 from __future__ import annotations
@@ -21,9 +24,30 @@ _COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 51
 _NORMALIZE_DIV = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 _DRACO = "KHR_draco_mesh_compression"
-# required extensions that change geometry in ways this reader cannot decode; the others
-# (materials, lights, texture formats, KHR_mesh_quantization) leave positions/UVs readable
-_UNSUPPORTED_GEOMETRY = {"EXT_meshopt_compression", "KHR_meshopt_compression", "EXT_mesh_gpu_instancing"}
+_MESHOPT = "EXT_meshopt_compression"
+# Required extensions this reader decodes itself.
+DECODED_EXTENSIONS = frozenset({_DRACO, _MESHOPT, "KHR_mesh_quantization"})
+# Required extensions that touch only materials, textures, lights or texture coordinates'
+# sampling, never positions, indices or which faces share a UV: safe to ignore for seams.
+# Any other required extension may change geometry and is refused by name.
+IGNORABLE_EXTENSIONS = frozenset({
+    "KHR_texture_basisu", "KHR_texture_transform", "EXT_texture_webp", "EXT_texture_avif",
+    "KHR_lights_punctual", "KHR_materials_variants", "KHR_materials_unlit",
+})
+IGNORABLE_PREFIXES = ("KHR_materials_",)
+# Over this many faces (after instancing) a file is refused before its arrays are built.
+DEFAULT_MAX_FACES = 5_000_000
+
+
+def check_required_extensions(doc: dict) -> None:
+    required = doc.get("extensionsRequired", []) or []
+    if not isinstance(required, list) or not all(isinstance(x, str) for x in required):
+        raise GLTFError("extensionsRequired must be a list of names")
+    bad = sorted(x for x in set(required)
+                 if x not in DECODED_EXTENSIONS and x not in IGNORABLE_EXTENSIONS and not x.startswith(IGNORABLE_PREFIXES))
+    if bad:
+        raise GLTFError(f"required extension{'s' if len(bad) > 1 else ''} not supported: {', '.join(bad)} "
+                        "(may change geometry; only material/texture extensions are ignored)")
 
 
 class GLTFError(ValueError):
@@ -94,6 +118,9 @@ def _load_buffers(doc: dict, binary: bytes | None, folder: Path) -> list[bytes]:
     out = []
     for i, buf in enumerate(doc.get("buffers", []) or []):
         uri = buf.get("uri")
+        if uri is None and ((buf.get("extensions") or {}).get(_MESHOPT) or {}).get("fallback"):
+            out.append(b"")  # placeholder of compressed views: reading it plainly fails the bounds check
+            continue
         if uri is None:
             if binary is None:
                 raise GLTFError(f"buffer {i} has no URI and there is no GLB binary chunk")
@@ -115,34 +142,102 @@ def _load_buffers(doc: dict, binary: bytes | None, folder: Path) -> list[bytes]:
     return out
 
 
+_MESHOPT_MODES = ("ATTRIBUTES", "TRIANGLES", "INDICES")
+_MESHOPT_FILTERS = ("NONE", "OCTAHEDRAL", "QUATERNION", "EXPONENTIAL", "COLOR")
+
+
+def decode_meshopt_views(doc: dict, buffers: list[bytes], max_faces: int) -> None:
+    """Decode every EXT_meshopt_compression bufferView (the `meshopt` package) into a buffer of
+    its own, and point the view at it: the accessors then read plain, bounded bytes. Counts over
+    a mesh of `max_faces` faces cannot use are refused before decoding."""
+    max_count = 3 * max_faces + 2
+    views = doc.get("bufferViews", []) or []
+    todo = [(i, v) for i, v in enumerate(views) if isinstance(v, dict) and _MESHOPT in (v.get("extensions") or {})]
+    if not todo:
+        return
+    try:
+        import meshopt
+    except ImportError:
+        raise GLTFError(f"{_MESHOPT} needs the meshopt package (pip install meshopt)") from None
+    for i, view in todo:
+        ext = view["extensions"][_MESHOPT]
+        try:
+            src = buffers[int(ext["buffer"])]
+            start, length = int(ext.get("byteOffset", 0)), int(ext["byteLength"])
+            stride, count = int(ext["byteStride"]), int(ext["count"])
+            mode, filt = ext["mode"], ext.get("filter", "NONE")
+        except (KeyError, IndexError, TypeError, ValueError):
+            raise GLTFError(f"bufferView {i}: malformed {_MESHOPT} extension") from None
+        if mode not in _MESHOPT_MODES or filt not in _MESHOPT_FILTERS:
+            raise GLTFError(f"bufferView {i}: {_MESHOPT} mode {mode!r} / filter {filt!r} unknown")
+        if not 1 <= stride <= 256 or count < 0 or count > max_count:
+            raise GLTFError(f"bufferView {i}: {_MESHOPT} count {count} x stride {stride} is invalid or over the limit of {max_faces} faces")
+        if start < 0 or length < 0 or start + length > len(src):
+            raise GLTFError(f"bufferView {i}: {_MESHOPT} data runs past the end of its buffer")
+        try:
+            raw = meshopt.decode_gltf_buffer(bytes(src[start:start + length]), count, stride, mode,
+                                             None if filt == "NONE" else filt)
+        except (ValueError, RuntimeError) as exc:
+            raise GLTFError(f"bufferView {i}: {_MESHOPT} decoding failed ({exc})") from None
+        data = np.ascontiguousarray(raw).tobytes()
+        buffers.append(data)
+        views[i] = {"buffer": len(buffers) - 1, "byteOffset": 0, "byteLength": len(data),
+                    **({"byteStride": view["byteStride"]} if "byteStride" in view else {})}
+
+
 def _view_bytes(doc: dict, buffers: list[bytes], view_index: int) -> tuple[bytes, int | None]:
     try:
-        view = doc["bufferViews"][view_index]
-        data = buffers[view["buffer"]]
-    except (KeyError, IndexError, TypeError):
-        raise GLTFError(f"bufferView {view_index} is missing or points to a missing buffer") from None
-    start = int(view.get("byteOffset", 0))
-    end = start + int(view["byteLength"])
-    if end > len(data):
+        view = doc["bufferViews"][int(view_index)]
+        data = buffers[int(view["buffer"])]
+        start = int(view.get("byteOffset", 0))
+        end = start + int(view["byteLength"])
+    except (KeyError, IndexError, TypeError, ValueError):
+        raise GLTFError(f"bufferView {view_index} is missing, malformed or points to a missing buffer") from None
+    if start < 0 or end < start or end > len(data):
         raise GLTFError(f"bufferView {view_index} runs past the end of its buffer")
     return data[start:end], view.get("byteStride")
 
 
-def _accessor(doc: dict, buffers: list[bytes], index: int) -> np.ndarray:
+def _accessor_meta(doc: dict, index) -> tuple[dict, np.dtype, int, int]:
     try:
-        acc = doc["accessors"][index]
+        acc = doc["accessors"][int(index)]
         dtype = np.dtype(_COMPONENT[acc["componentType"]])
         width = _WIDTH[acc["type"]]
         count = int(acc["count"])
-    except (KeyError, IndexError, TypeError):
+    except (KeyError, IndexError, TypeError, ValueError):
         raise GLTFError(f"accessor {index} is missing or malformed") from None
-    if count < 0 or count > 1 << 31:
-        raise GLTFError(f"accessor {index} has an absurd count {count}")
+    if count < 0:
+        raise GLTFError(f"accessor {index} has a negative count {count}")
+    return acc, dtype, width, count
+
+
+def _view_for(doc: dict, buffers: list[bytes], index: int, part: dict, name: str, dtype, n: int, width: int) -> np.ndarray:
+    """n x width items of `dtype` at part["byteOffset"] of part["bufferView"], bounded by the view."""
+    if "bufferView" not in part:
+        raise GLTFError(f"accessor {index}: sparse {name} without a bufferView")
+    raw, _ = _view_bytes(doc, buffers, part["bufferView"])
+    off = int(part.get("byteOffset", 0))
+    if off < 0 or off + n * width * dtype.itemsize > len(raw):
+        raise GLTFError(f"accessor {index}: sparse {name} run past the end of their bufferView")
+    return np.frombuffer(raw, dtype=dtype, count=n * width, offset=off).reshape(n, width)
+
+
+def _accessor(doc: dict, buffers: list[bytes], index: int, max_faces: int) -> np.ndarray:
+    """Accessor `index` as (count, width); every byte it reads is inside its buffer, and a count
+    no mesh of `max_faces` faces needs is refused before anything is allocated."""
+    acc, dtype, width, count = _accessor_meta(doc, index)
+    if count > 3 * max_faces + 2:
+        raise GLTFError(f"accessor {index} has {count} elements, over the limit of {max_faces} faces")
+    if "bufferView" not in acc and "sparse" not in acc:
+        # legal glTF (all zeros), but only ever seen in hostile files: nothing bounds its count
+        raise GLTFError(f"accessor {index} has neither a bufferView nor sparse values")
     if "bufferView" in acc:
         raw, stride = _view_bytes(doc, buffers, acc["bufferView"])
         offset = int(acc.get("byteOffset", 0))
         item = dtype.itemsize * width
         stride = int(stride or item)
+        if offset < 0 or stride < item:
+            raise GLTFError(f"accessor {index}: byteOffset {offset} / byteStride {stride} invalid for {item}-byte elements")
         need = offset + (count - 1) * stride + item if count else 0
         if need > len(raw):
             raise GLTFError(f"accessor {index} runs past the end of its bufferView")
@@ -156,16 +251,19 @@ def _accessor(doc: dict, buffers: list[bytes], index: int) -> np.ndarray:
     else:
         arr = np.zeros((count, width), dtype=dtype)
     if "sparse" in acc:
-        sp = acc["sparse"]
-        n = int(sp["count"])
-        idx_raw, _ = _view_bytes(doc, buffers, sp["indices"]["bufferView"])
-        idx = np.frombuffer(idx_raw, dtype=_COMPONENT[sp["indices"]["componentType"]], count=n,
-                            offset=int(sp["indices"].get("byteOffset", 0)))
-        val_raw, _ = _view_bytes(doc, buffers, sp["values"]["bufferView"])
-        val = np.frombuffer(val_raw, dtype=dtype, count=n * width,
-                            offset=int(sp["values"].get("byteOffset", 0))).reshape(n, width)
+        try:
+            sp = acc["sparse"]
+            n = int(sp["count"])
+            idx_part, val_part = sp["indices"], sp["values"]
+            idx_type = np.dtype(_COMPONENT[idx_part["componentType"]])
+        except (KeyError, TypeError, ValueError):
+            raise GLTFError(f"accessor {index}: malformed sparse part") from None
+        if not 1 <= n <= count:
+            raise GLTFError(f"accessor {index}: sparse count {n} is not in [1, {count}]")
+        idx = _view_for(doc, buffers, index, idx_part, "indices", idx_type, n, 1).reshape(-1)
+        val = _view_for(doc, buffers, index, val_part, "values", dtype, n, width)
         arr = arr.copy()
-        if len(idx) and idx.max() >= count:
+        if idx.max() >= count:
             raise GLTFError(f"accessor {index}: sparse index out of range")
         arr[idx] = val
     out = arr.astype(np.float64) if dtype.kind == "f" else arr
@@ -194,39 +292,55 @@ def _node_matrix(node: dict) -> np.ndarray:
     return m
 
 
-def _primitive_arrays(doc: dict, buffers: list[bytes], prim: dict):
+def _primitive_arrays(doc: dict, buffers: list[bytes], prim: dict, max_faces: int):
     """One primitive -> (positions (N,3), faces (F,3), uv (N,2) | None), or None if not triangles."""
     mode = prim.get("mode", 4)
     if mode not in (4, 5, 6):
         return None  # points and lines carry no surface
     attrs = prim.get("attributes", {})
+    max_count = 3 * max_faces + 2  # a triangle soup of max_faces, or its index list
     ext = (prim.get("extensions") or {}).get(_DRACO)
     if ext is not None:
         import DracoPy
 
+        # the extension keeps the accessors' counts: refuse oversized geometry before decoding
+        for name, ai in [("POSITION", attrs.get("POSITION")), ("indices", prim.get("indices"))]:
+            if ai is not None and _accessor_meta(doc, ai)[3] > max_count:
+                raise GLTFError(f"Draco {name} count {_accessor_meta(doc, ai)[3]} is over the limit of {max_faces} faces")
         raw, _ = _view_bytes(doc, buffers, ext["bufferView"])
         try:
             dm = DracoPy.decode(bytes(raw))
         except Exception as exc:  # DracoPy raises its own error types
             raise GLTFError(f"Draco decoding failed: {exc}") from None
-        pos = np.asarray(dm.points, dtype=np.float64).reshape(-1, 3)
+        ids = ext.get("attributes") or {}
+        if not isinstance(ids, dict) or "POSITION" not in ids:
+            raise GLTFError(f"{_DRACO}: no POSITION attribute id")
+
+        def draco_attribute(name: str, width: int) -> np.ndarray:
+            # the extension maps glTF attribute names to Draco unique ids: honour them
+            att = dm.get_attribute_by_unique_id(int(ids[name]))
+            data = None if att is None else att.get("data")
+            if data is None:
+                raise GLTFError(f"{_DRACO}: {name} is Draco attribute {ids[name]}, which the Draco data does not have")
+            data = np.asarray(data, dtype=np.float64)
+            if data.ndim != 2 or data.shape[1] != width:
+                raise GLTFError(f"{_DRACO}: {name} (Draco attribute {ids[name]}) has {data.shape[-1] if data.ndim else 0} components, expected {width}")
+            return data
+
+        pos = draco_attribute("POSITION", 3)
         faces = np.asarray(getattr(dm, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
         uv = None
-        uid = (ext.get("attributes") or {}).get("TEXCOORD_0")
-        if uid is not None:
-            att = dm.get_attribute_by_unique_id(uid)
-            data = None if att is None else att.get("data")
-            if data is not None and np.asarray(data).size == 2 * len(pos):
-                uv = np.asarray(data, dtype=np.float64).reshape(-1, 2)
-            elif dm.tex_coord is not None and np.asarray(dm.tex_coord).size == 2 * len(pos):
-                uv = np.asarray(dm.tex_coord, dtype=np.float64).reshape(-1, 2)
+        if "TEXCOORD_0" in ids:
+            uv = draco_attribute("TEXCOORD_0", 2)
+            if len(uv) != len(pos):
+                raise GLTFError(f"{_DRACO}: TEXCOORD_0 has {len(uv)} values for {len(pos)} positions")
         # accessor normalisation (KHR_mesh_quantization with Draco) is undone by the decoder
         return pos, faces, uv, mode == 4
     if "POSITION" not in attrs:
         raise GLTFError("primitive without POSITION")
-    pos = _accessor(doc, buffers, attrs["POSITION"])[:, :3]
+    pos = _accessor(doc, buffers, attrs["POSITION"], max_faces)[:, :3]
     if "indices" in prim:
-        idx = _accessor(doc, buffers, prim["indices"]).reshape(-1).astype(np.int64)
+        idx = _accessor(doc, buffers, prim["indices"], max_faces).reshape(-1).astype(np.int64)
     else:
         idx = np.arange(len(pos), dtype=np.int64)
     if mode == 4:
@@ -239,40 +353,85 @@ def _primitive_arrays(doc: dict, buffers: list[bytes], prim: dict):
         faces = np.stack([np.full(len(k), idx[0]), idx[k], idx[k + 1]], 1)
     else:
         faces = np.zeros((0, 3), np.int64)
-    uv = _accessor(doc, buffers, attrs["TEXCOORD_0"])[:, :2] if "TEXCOORD_0" in attrs else None
+    uv = _accessor(doc, buffers, attrs["TEXCOORD_0"], max_faces)[:, :2] if "TEXCOORD_0" in attrs else None
     return pos, faces, uv, True
 
 
-def read_gltf(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray, dict]:
+def _declared_faces(doc: dict, prim: dict) -> int:
+    """Faces a primitive declares through its accessor counts (before any data is read)."""
+    mode = prim.get("mode", 4)
+    if mode not in (4, 5, 6):
+        return 0
+    ai = prim.get("indices", (prim.get("attributes") or {}).get("POSITION"))
+    if ai is None:
+        return 0
+    n = _accessor_meta(doc, ai)[3]
+    return n // 3 if mode == 4 else max(n - 2, 0)
+
+
+def count_scene_faces(doc: dict, roots: list, max_faces: int) -> int:
+    """Faces of the flattened scene, every node instance counted, from accessor counts alone;
+    refuses past max_faces (and cyclic, too deep or too wide hierarchies) while walking."""
+    nodes = doc.get("nodes", []) or []
+    meshes = doc.get("meshes", []) or []
+    per_mesh: dict[int, int] = {}
+    stack = [(r, 0) for r in roots]
+    visits = total = instances = 0
+    while stack:
+        ni, depth = stack.pop()
+        visits += 1
+        if depth > 64 or visits > 1_000_000 or not isinstance(ni, int) or not 0 <= ni < len(nodes) or not isinstance(nodes[ni], dict):
+            raise GLTFError("node hierarchy is cyclic, too deep, or refers to missing nodes")
+        node = nodes[ni]
+        if "mesh" in node:
+            mi = node["mesh"]
+            if not isinstance(mi, int) or not 0 <= mi < len(meshes):
+                raise GLTFError(f"node {ni} refers to missing mesh {mi}")
+            if mi not in per_mesh:
+                per_mesh[mi] = sum(_declared_faces(doc, p) for p in (meshes[mi].get("primitives") or []))
+            total += per_mesh[mi]
+            instances += 1
+            if total > max_faces:
+                raise GLTFError(f"over the limit of {max_faces} faces once node instances are counted "
+                                f"({instances} mesh instances reach {total} faces)")
+        stack.extend((c, depth + 1) for c in node.get("children", []) or [])
+    return total
+
+
+def read_gltf(path: str | Path, max_faces: int = DEFAULT_MAX_FACES) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray, dict]:
     """Read a .glb/.gltf into raw arrays in the scene's frame.
 
     returns (positions (N,3) float64, faces (F,3) int64, uv (N,2) float64 | None,
     face_part (F,) int32, info) where uv is NaN for vertices of primitives without TEXCOORD_0
     (None when no primitive has UVs) and face_part numbers the primitive instances.
     V is flipped (v -> 1 - v) so the UV origin is lower-left, as in OBJ.
+    More than `max_faces` faces (instances counted as the scene is flattened) is refused before
+    the arrays are built.
     """
     path = Path(path)
     folder = path.parent
     doc, binary = _parse_container(path)
-    required = set(doc.get("extensionsRequired", []) or [])
-    unknown = required & _UNSUPPORTED_GEOMETRY
-    if unknown:
-        raise GLTFError(f"required extensions not supported: {sorted(unknown)}")
+    check_required_extensions(doc)
     check_uris(doc, folder)
-    buffers = _load_buffers(doc, binary, folder)
     nodes = doc.get("nodes", []) or []
     meshes = doc.get("meshes", []) or []
     scenes = doc.get("scenes") or []
-    if scenes:
-        roots = scenes[int(doc.get("scene", 0))].get("nodes", [])
-    else:
-        children = {c for n in nodes for c in n.get("children", [])}
-        roots = [i for i in range(len(nodes)) if i not in children]
+    try:
+        if scenes:
+            roots = scenes[int(doc.get("scene", 0))].get("nodes", [])
+        else:
+            children = {c for n in nodes for c in n.get("children", [])}
+            roots = [i for i in range(len(nodes)) if i not in children]
+    except (IndexError, TypeError, ValueError, AttributeError):
+        raise GLTFError("malformed scenes or nodes") from None
+    count_scene_faces(doc, roots, max_faces)  # before any buffer is read or decoded
+    buffers = _load_buffers(doc, binary, folder)
+    decode_meshopt_views(doc, buffers, max_faces)
     positions, faces, uvs, parts, offset = [], [], [], [], 0
     info = {"geometries": 0, "draco": _DRACO in (doc.get("extensionsUsed") or [])}
     cache: dict[int, list] = {}
     stack = [(int(r), np.eye(4), 0) for r in roots]
-    visits = 0
+    visits = n_faces = 0
     while stack:
         ni, parent, depth = stack.pop()
         visits += 1
@@ -285,7 +444,12 @@ def read_gltf(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | No
             if not 0 <= mi < len(meshes):
                 raise GLTFError(f"node {ni} refers to missing mesh {mi}")
             if mi not in cache:
-                cache[mi] = [a for a in (_primitive_arrays(doc, buffers, p) for p in meshes[mi].get("primitives", [])) if a]
+                cache[mi] = [a for a in (_primitive_arrays(doc, buffers, p, max_faces) for p in meshes[mi].get("primitives", [])) if a]
+            n_inst = sum(len(a[1]) for a in cache[mi])
+            if n_faces + n_inst > max_faces or offset + sum(len(a[0]) for a in cache[mi]) > 3 * max_faces:
+                raise GLTFError(f"over the limit of {max_faces} faces once node instances are counted "
+                                f"({info['geometries']} primitive instances so far)")
+            n_faces += n_inst
             for pos, f, uv, _ in cache[mi]:
                 if len(f) and (f.min() < 0 or f.max() >= len(pos)):
                     raise GLTFError(f"mesh {mi}: indices out of range")

@@ -16,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from seam_extract.gltf import GLTFError, read_gltf, safe_relative
+from seam_extract.gltf import DEFAULT_MAX_FACES, GLTFError, read_gltf, safe_relative
 from seam_extract.mesh import Mesh
 from seam_extract.weld import weld_mesh
 
 MESH_SUFFIXES = (".glb", ".gltf", ".obj", ".ply", ".off", ".stl")
 MAX_FILE_BYTES = 2 << 30  # 2 GiB: anything larger is refused before it is read
-MAX_FACES = 50_000_000
+MAX_FACES = DEFAULT_MAX_FACES  # 5M; override per call (max_faces=) or with $SEAMGPT_MAX_FACES
 
 
 class MeshLoadError(ValueError):
@@ -75,12 +75,84 @@ def _trimesh_raw(path: Path):
     return np.concatenate(positions), np.concatenate(faces), uv, np.concatenate(parts), info
 
 
+def max_faces_limit() -> int:
+    """The face limit: $SEAMGPT_MAX_FACES when set (a positive integer), else MAX_FACES."""
+    env = os.environ.get("SEAMGPT_MAX_FACES")
+    if not env:
+        return MAX_FACES
+    try:
+        n = int(env)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ValueError(f"SEAMGPT_MAX_FACES={env!r}: must be a positive integer")
+    return n
+
+
+def _count_lines(path: Path, prefixes: tuple[bytes, ...], chunk: int = 1 << 24) -> list[int]:
+    """Lines starting with each prefix, counted in chunks (nothing of the file is kept)."""
+    counts = [0] * len(prefixes)
+    keep = max(len(x) for x in prefixes)
+    tail = b"\n"  # the first line counts too
+    with path.open("rb") as fh:
+        while block := fh.read(chunk):
+            data = tail + block
+            # a match ("\n" + prefix) is longer than the carried tail: never counted twice
+            for i, pre in enumerate(prefixes):
+                counts[i] += data.count(b"\n" + pre)
+            tail = data[-keep:]
+    return counts
+
+
+def declared_size(path: Path, suffix: str) -> tuple[int, int] | None:
+    """(faces, vertices) a non-glTF file declares or holds at least, read without building
+    arrays; None when the format gives no cheap count."""
+    if suffix == ".obj":
+        f, v, f2 = _count_lines(path, (b"f ", b"v ", b"f\t"))
+        return f + f2, v
+    if suffix in (".ply", ".off"):
+        with path.open("rb") as fh:
+            head = fh.read(1 << 16)
+        if suffix == ".off":
+            words = [w for line in head.split(b"\n") if not line.lstrip().startswith(b"#") for w in line.split()]
+            if words and words[0].endswith(b"OFF"):
+                words = words[1:]
+            try:
+                return int(words[1]), int(words[0])
+            except (IndexError, ValueError):
+                return None
+        faces = verts = 0
+        for line in head.split(b"end_header")[0].split(b"\n"):
+            w = line.split()
+            if len(w) == 3 and w[0] == b"element":
+                try:
+                    n = int(w[2])
+                except ValueError:
+                    continue
+                if w[1] == b"face":
+                    faces = n
+                elif w[1] == b"vertex":
+                    verts = n
+        return faces, verts
+    if suffix == ".stl":
+        with path.open("rb") as fh:
+            head = fh.read(84)
+        size = path.stat().st_size
+        if len(head) == 84 and 84 + 50 * int.from_bytes(head[80:84], "little") == size:
+            n = int.from_bytes(head[80:84], "little")
+            return n, 3 * n
+        n = _count_lines(path, (b"facet", b" facet", b"  facet"))
+        return sum(n), 3 * sum(n)
+    return None
+
+
 def load_mesh(
     path: str | os.PathLike,
     *,
     weld_tol: float = 1e-8,
     drop_degenerate: bool = True,
     max_bytes: int = MAX_FILE_BYTES,
+    max_faces: int | None = None,
 ) -> Mesh:
     """Load a mesh file into a welded `Mesh` with per-corner UVs.
 
@@ -88,6 +160,9 @@ def load_mesh(
     drop_degenerate : drop faces with a repeated vertex or zero area (counted in
                       mesh.stats["degenerate_faces"]). Keeping them reproduces UV islands that
                       are joined only through a zero-area sliver, as some inventories count them.
+    max_faces       : refuse files with more faces (default max_faces_limit(): 5M, or
+                      $SEAMGPT_MAX_FACES), counted before arrays are built: glTF accessor
+                      counts and node instances, OBJ 'f' lines, PLY/OFF/STL headers.
     Raises MeshLoadError naming the file and the reason for anything it cannot read.
     """
     path = Path(path)
@@ -104,8 +179,17 @@ def load_mesh(
     if size > max_bytes:
         raise MeshLoadError(path, f"file is {size} bytes, over the {max_bytes}-byte limit")
     try:
+        limit = max_faces if max_faces is not None else max_faces_limit()
+    except ValueError as exc:
+        raise MeshLoadError(path, str(exc)) from None
+    if suffix not in (".glb", ".gltf"):
+        declared = declared_size(path, suffix)
+        if declared is not None and (declared[0] > limit or declared[1] > 3 * limit):
+            raise MeshLoadError(path, f"{declared[0]} faces / {declared[1]} vertices, over the limit of {limit} faces "
+                                      "(refused before reading; set SEAMGPT_MAX_FACES to raise it)")
+    try:
         if suffix in (".glb", ".gltf"):
-            positions, faces, uv, part, info = read_gltf(path)
+            positions, faces, uv, part, info = read_gltf(path, max_faces=limit)
         else:
             positions, faces, uv, part, info = _trimesh_raw(path)
     except GLTFError as exc:
@@ -116,8 +200,8 @@ def load_mesh(
         raise MeshLoadError(path, f"unreadable {suffix[1:].upper()} ({type(exc).__name__}: {exc})") from None
     if len(faces) == 0:
         raise MeshLoadError(path, "no triangle faces")
-    if len(faces) > MAX_FACES:
-        raise MeshLoadError(path, f"{len(faces)} faces, over the {MAX_FACES} limit")
+    if len(faces) > limit:
+        raise MeshLoadError(path, f"{len(faces)} faces, over the limit of {limit} faces")
     if faces.min() < 0 or faces.max() >= len(positions):
         raise MeshLoadError(path, "face indices out of range")
     used = positions[np.unique(faces)]

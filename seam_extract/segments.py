@@ -147,6 +147,8 @@ def read_segments(path: str | Path) -> np.ndarray:
             raise SegmentFileError(path, "not a PLY or OBJ seam file")
     except SegmentFileError:
         raise
+    except OverflowError:
+        raise SegmentFileError(path, "an index or coordinate is too large to be a seam vertex") from None
     except (ValueError, IndexError) as exc:
         raise SegmentFileError(path, f"malformed seam file ({exc})") from None
     if not np.all(np.isfinite(seg)):
