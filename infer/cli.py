@@ -39,6 +39,8 @@ def _load(path):
     from seamgpt.cli import CLIError
     from seam_extract.io import load_mesh
 
+    if Path(path).is_dir():
+        raise CLIError(f"{path}: is a folder; give one mesh file (seamgpt eval takes a folder of meshes)")
     if not Path(path).is_file():
         raise CLIError(f"{path}: no such file")
     mesh = load_mesh(path)
@@ -67,7 +69,6 @@ def _add_model_args(p) -> None:
 
 def _infer(args) -> int:
     from seamgpt.cli import CLIError
-    from infer.inference import InferConfig, infer_mesh
 
     if args.seams is None:  # the model is the default source when a checkpoint is given
         args.seams = "model" if args.ckpt else "artist"
@@ -75,6 +76,29 @@ def _infer(args) -> int:
         raise CLIError("--seams model needs --ckpt CHECKPOINT")
     if args.seams not in ("artist", "model") and not Path(args.seams).is_file():
         raise CLIError(f"{args.seams}: seam file not found (use --seams artist, or a .ply/.obj seam file)")
+    from seam_extract.limits import LimitExceeded, resource_limits
+
+    memory_mb = args.memory_mb
+    if memory_mb and args.ckpt and _model_on_gpu(args.device):
+        memory_mb = 0  # CUDA maps far more address space than it uses: an RLIMIT_AS cap would break it
+    try:
+        with resource_limits(args.mesh, args.timeout, memory_mb):
+            return _infer_body(args)
+    except LimitExceeded as exc:
+        raise CLIError(str(exc)) from None
+
+
+def _model_on_gpu(device: str | None) -> bool:
+    if device is not None:
+        return not device.startswith("cpu")
+    import torch
+
+    return torch.cuda.is_available()
+
+
+def _infer_body(args) -> int:
+    from infer.inference import InferConfig, infer_mesh
+
     mesh = _load(args.mesh)
     cfg = InferConfig(seams=args.seams, ckpt=args.ckpt, unwrap=_unwrap_config(args), previews=not args.no_previews,
                       generate=_generate_kwargs(args))
@@ -90,7 +114,17 @@ def _infer(args) -> int:
 def _eval(args) -> int:
     from infer.evaluate import DEFAULT_METHODS, EvalConfig, run_eval
 
+    from seamgpt.cli import CLIError
+
+    if Path(args.bench_dir).is_file():
+        raise CLIError(f"{args.bench_dir}: is a file; eval takes a benchmark folder of meshes (seamgpt infer takes one mesh)")
+    if not Path(args.bench_dir).is_dir():
+        raise CLIError(f"{args.bench_dir}: benchmark folder not found")
     methods = tuple(m.strip() for m in args.methods.split(",")) if args.methods else DEFAULT_METHODS
+    if "seams" in methods and not args.seams_dir:
+        raise CLIError("--methods seams needs --seams-dir SEAMS/ (seam files named <mesh stem>.ply)")
+    if args.seams_dir and not Path(args.seams_dir).is_dir():
+        raise CLIError(f"{args.seams_dir}: seams folder not found")
     if args.seams_dir and "seams" not in methods:
         methods = methods + ("seams",)
     if args.ckpt and "model" not in methods:
@@ -136,6 +170,9 @@ def register(sub) -> None:
     p.add_argument("--no-previews", action="store_true")
     p.add_argument("--json", action="store_true", help="print the report summary as JSON")
     _add_unwrap_args(p)
+    from seam_extract.limits import add_limit_args
+
+    add_limit_args(p)
     p.set_defaults(func=_infer)
 
     p = sub.add_parser("eval", help="distortion benchmark: our back end beside xatlas / Blender")

@@ -35,6 +35,12 @@ def _manifest(args) -> int:
 def _build(args) -> int:
     from pipeline.build import format_summary, read_spec_arg, run_build
 
+    if Path(args.spec).is_dir():
+        raise _cli_error(f"{args.spec}: is a folder, not a spec or manifest; make a manifest of it first: "
+                         f"seamgpt data manifest folder {args.spec} -o manifest.parquet && "
+                         f"seamgpt data build manifest.parquet -o {args.output}")
+    if Path(args.output).exists() and not Path(args.output).is_dir():
+        raise _cli_error(f"{args.output}: exists and is not a folder; -o names the build's output folder")
     spec = read_spec_arg(args.spec)
     if args.workers is not None and args.workers < 1:
         raise _cli_error("--workers must be >= 1")

@@ -324,11 +324,24 @@ def read_manifest(path: str | Path) -> pa.Table:
     missing = [f.name for f in MANIFEST_SCHEMA if f.name not in t.column_names and f.name in ("asset_id", "path")]
     if missing:
         raise ManifestError(f"{path}: not a manifest (missing column(s) {missing})")
+    # a hand-made manifest: wrong types and NULLs are named, not left to a cast traceback
+    for f in MANIFEST_SCHEMA:
+        if f.name not in t.column_names:
+            continue
+        col = t.column(f.name)
+        if pa.types.is_string(f.type) and not (pa.types.is_string(col.type) or pa.types.is_large_string(col.type)):
+            raise ManifestError(f"{path}: column {f.name!r} must hold strings, not {col.type}")
+        if not f.nullable and col.null_count:
+            first = next(i for i, v in enumerate(col.to_pylist()) if v is None)
+            raise ManifestError(f"{path}: column {f.name!r} has {col.null_count} NULL value(s) (first in row {first})")
     # fill optional columns so older/hand-made manifests still build
     cols = []
     for f in MANIFEST_SCHEMA:
         if f.name in t.column_names:
-            cols.append(t.column(f.name).cast(f.type))
+            try:
+                cols.append(t.column(f.name).cast(f.type))
+            except (pa.ArrowInvalid, pa.ArrowNotImplementedError, pa.ArrowTypeError) as exc:
+                raise ManifestError(f"{path}: column {f.name!r} of type {t.column(f.name).type} is not {f.type} ({exc})") from None
         elif f.name == "source":
             cols.append(pa.array(["manifest"] * len(t), f.type))
         elif f.name == "source_uid":

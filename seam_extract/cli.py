@@ -13,6 +13,18 @@ import numpy as np
 
 
 def _seams(args) -> int:
+    from seam_extract.limits import LimitExceeded, resource_limits
+
+    try:
+        with resource_limits(args.mesh, args.timeout, args.memory_mb):
+            return _seams_body(args)
+    except LimitExceeded as exc:
+        from seamgpt.cli import CLIError
+
+        raise CLIError(str(exc)) from None
+
+
+def _seams_body(args) -> int:
     from seam_extract.io import load_mesh
     from seam_extract.seams import seam_edge_mask, seam_stats
     from seam_extract.segments import write_segments_ply
@@ -46,6 +58,18 @@ def _seams(args) -> int:
 
 
 def _tokens(args) -> int:
+    from seam_extract.limits import LimitExceeded, resource_limits
+
+    try:
+        with resource_limits(args.mesh, args.timeout, args.memory_mb):
+            return _tokens_body(args)
+    except LimitExceeded as exc:
+        from seamgpt.cli import CLIError
+
+        raise CLIError(str(exc)) from None
+
+
+def _tokens_body(args) -> int:
     from seam_extract.io import load_mesh
     from seam_extract.seams import seam_segments
     from tokenizer.tokens import dequantize, detokenize, fit_normalization, tokenize_segments
@@ -87,13 +111,17 @@ def _tokens(args) -> int:
 
 
 def register(sub) -> None:
+    from seam_extract.limits import add_limit_args
+
     p = sub.add_parser("seams", help="ground-truth seams of a mesh (from its UVs)")
     p.add_argument("mesh")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", help="write the seams as line segments (PLY)")
+    add_limit_args(p)
     p.set_defaults(func=_seams)
     p = sub.add_parser("tokens", help="seam token sequence of a mesh and its round trip")
     p.add_argument("mesh")
     p.add_argument("--json", action="store_true")
     p.add_argument("--show", type=int, default=0, metavar="N", help="print the first N tokens")
+    add_limit_args(p)
     p.set_defaults(func=_tokens)

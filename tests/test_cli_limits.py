@@ -1,0 +1,131 @@
+"""The one-mesh commands' time and memory limits, and clear one-line errors where a new user
+used to get a traceback or a wrong hint (issue 11)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from seam_extract.limits import DEFAULT_MEMORY_MB, DEFAULT_TIMEOUT_S, LimitExceeded, resource_limits
+from seam_extract.procedural import uv_cube
+from seamgpt.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_defaults_are_the_data_engines():
+    from pipeline.spec import BuildConfig
+
+    assert (DEFAULT_TIMEOUT_S, DEFAULT_MEMORY_MB) == (BuildConfig().asset_timeout_s, BuildConfig().asset_memory_mb)
+
+
+def test_time_limit_interrupts_python_work():
+    t0 = time.monotonic()
+    with pytest.raises(LimitExceeded, match=r"job: over the 0.5 s time limit"):
+        with resource_limits("job", timeout_s=0.5, memory_mb=0):
+            time.sleep(20)
+    assert time.monotonic() - t0 < 10
+    with resource_limits("job", timeout_s=5, memory_mb=0):  # a quick body is left alone
+        pass
+    time.sleep(0.2)
+
+
+def test_time_limit_stops_native_code_that_does_not_return():
+    # SIGUSR2 blocked stands for native code that never gives Python a chance to raise
+    code = ("import signal, time\nfrom seam_extract.limits import resource_limits\n"
+            "with resource_limits('stuck.glb', timeout_s=0.5, memory_mb=0, grace_s=0.5):\n"
+            "    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGUSR2})\n    time.sleep(30)\n")
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=60,
+                       env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"})
+    assert r.returncode == -9 and time.monotonic() - t0 < 20
+    assert "stuck.glb: over the 0.5 s time limit (--timeout); stopped" in r.stderr
+
+
+def test_memory_cap_refuses_and_is_lifted_after():
+    with pytest.raises(LimitExceeded, match=r"big.obj: out of memory: over the 256 MB cap"):
+        with resource_limits("big.obj", timeout_s=0, memory_mb=256):
+            np.ones(1 << 30)  # 8 GB
+    a = np.empty(1 << 28)  # 2 GB of address space once the cap is gone
+    assert a.nbytes == 2 << 30
+
+
+def _cube_glb(tmp_path):
+    from gltf_fixtures import gltf_document, write_glb
+
+    m = uv_cube(n=1)
+    key = np.concatenate([m.vertices[m.faces].reshape(-1, 3), m.corner_uv.reshape(-1, 2)], 1)
+    uniq, inv = np.unique(key, axis=0, return_inverse=True)
+    return write_glb(tmp_path / "cube.glb", *gltf_document(uniq[:, :3], inv.reshape(-1, 3), uniq[:, 3:]))
+
+
+@pytest.mark.parametrize("cmd", ["seams", "tokens", "infer"])
+def test_commands_report_their_limits_in_one_line(tmp_path, monkeypatch, capsys, cmd):
+    import seam_extract.io
+
+    path = _cube_glb(tmp_path)
+    extra = ["-o", str(tmp_path / "o.glb"), "--no-previews"] if cmd == "infer" else []
+
+    def slow(*a, **k):
+        time.sleep(30)
+
+    monkeypatch.setattr(seam_extract.io, "load_mesh", slow)
+    assert main([cmd, str(path), "--timeout", "0.5", *extra]) == 2
+    err = capsys.readouterr().err
+    assert "cube.glb: over the 0.5 s time limit (--timeout)" in err and "Traceback" not in err
+
+    def greedy(*a, **k):
+        return np.ones(1 << 31)
+
+    monkeypatch.setattr(seam_extract.io, "load_mesh", greedy)
+    assert main([cmd, str(path), "--memory-mb", "128", *extra]) == 2
+    assert "cube.glb: out of memory: over the 128 MB cap (--memory-mb)" in capsys.readouterr().err
+
+
+def _manifest(tmp_path, name, path_col):
+    base = {"asset_id": ["a" * 64], "source": ["s"], "source_uid": ["u"], "file_type": ["obj"]}
+    p = tmp_path / f"{name}.parquet"
+    pq.write_table(pa.table({**base, "path": path_col}), p)
+    return p
+
+
+@pytest.mark.parametrize("name,col,reason", [
+    ("null", pa.array([None], pa.string()), r"column 'path' has 1 NULL value\(s\) \(first in row 0\)"),
+    ("int", pa.array([5]), "column 'path' must hold strings, not int64"),
+    ("list", pa.array([["a", "b"]]), r"column .path. must hold strings, not list<\w+: string>"),
+])
+def test_manifest_with_a_bad_path_column(tmp_path, capsys, name, col, reason):
+    import re
+
+    m = _manifest(tmp_path, name, col)
+    assert main(["data", "build", str(m), "-o", str(tmp_path / "out"), "--no-ray", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert re.search(reason, err) and str(m) in err and "Traceback" not in err
+
+
+def test_new_user_mistakes_get_a_pointed_message(tmp_path, capsys):
+    folder = tmp_path / "meshes"
+    folder.mkdir()
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    cube = _cube_glb(tmp_path)
+    cases = [
+        (["data", "build", str(_manifest(tmp_path, "ok", pa.array(["x.obj"]))), "-o", str(afile)], "exists and is not a folder"),
+        (["data", "build", str(folder), "-o", str(tmp_path / "o")], f"seamgpt data manifest folder {folder} -o manifest.parquet"),
+        (["infer", str(folder), "-o", str(tmp_path / "o.glb")], "is a folder; give one mesh file"),
+        (["eval", str(cube), "--out", str(tmp_path / "ev")], "is a file; eval takes a benchmark folder"),
+        (["eval", str(folder), "--out", str(tmp_path / "ev"), "--methods", "xatlas,seams"], "--methods seams needs --seams-dir"),
+        (["eval", str(folder), "--out", str(tmp_path / "ev"), "--seams-dir", str(tmp_path / "nope")], "seams folder not found"),
+    ]
+    for argv, msg in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert msg in err and "Traceback" not in err and "Errno" not in err, (argv, err)
+    assert not (tmp_path / "ev").exists()
