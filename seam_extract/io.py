@@ -196,6 +196,10 @@ def load_mesh(
         raise MeshLoadError(path, str(exc)) from None
     except MemoryError:
         raise MeshLoadError(path, "out of memory while reading") from None
+    except IndexError as exc:
+        if suffix == ".obj":  # trimesh indexes vertices with the face indices as they are
+            raise MeshLoadError(path, f"face indices out of range ({exc})") from None
+        raise MeshLoadError(path, f"unreadable {suffix[1:].upper()} ({type(exc).__name__}: {exc})") from None
     except Exception as exc:  # trimesh and numpy raise many kinds on corrupt input
         raise MeshLoadError(path, f"unreadable {suffix[1:].upper()} ({type(exc).__name__}: {exc})") from None
     if len(faces) == 0:

@@ -89,12 +89,28 @@ def test_obj_ply_off_stl(tmp_path):
         assert g.n_vertices == cyl.n_vertices  # STL's triangle soup is welded back
 
 
-def test_obj_mtllib_outside_folder_is_not_read(tmp_path):
+def test_obj_mtllib_outside_folder_is_not_read(tmp_path, monkeypatch):
+    from trimesh.resolvers import FilePathResolver
+
+    read = []
+    real_get = FilePathResolver.get
+
+    def spy(self, name):  # the unconfined read underneath the loader's confined resolver
+        read.append(name)
+        return real_get(self, name)
+
+    monkeypatch.setattr(FilePathResolver, "get", spy)
     (tmp_path / "outside.mtl").write_text("newmtl x\n")
     sub = tmp_path / "a"
     sub.mkdir()
+    (sub / "inside.mtl").write_text("newmtl y\n")
+    (sub / "ok.obj").write_text("mtllib inside.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    assert load_mesh(sub / "ok.obj").n_faces == 1
+    assert "inside.mtl" in read  # the spy sees reads: a companion inside the folder is read
+    read.clear()
     (sub / "m.obj").write_text("mtllib ../outside.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
     assert load_mesh(sub / "m.obj").n_faces == 1
+    assert not any("outside" in str(n) for n in read), read
 
 
 @pytest.mark.parametrize(
@@ -105,7 +121,7 @@ def test_obj_mtllib_outside_folder_is_not_read(tmp_path):
         ("badjson.glb", b"glTF\x02\x00\x00\x00\x1c\x00\x00\x00\x08\x00\x00\x00JSON{nope!!}", "bad JSON"),
         ("text.obj", b"this is not an obj file\n", "no triangle faces"),
         ("nan.obj", b"v nan 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "non-finite"),
-        ("range.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n", ""),
+        ("range.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n", "face indices out of range"),
         ("mesh.xyz", b"1 2 3\n", "unsupported file type"),
     ],
 )
@@ -118,8 +134,8 @@ def test_corrupt_files_give_clear_errors(tmp_path, name, content, reason):
     path.write_bytes(content)
     with pytest.raises(MeshLoadError) as err:
         load_mesh(path)
-    assert str(path) in str(err.value)
-    assert reason in str(err.value)
+    assert reason and str(path) in str(err.value)
+    assert reason in err.value.reason
 
 
 def test_missing_and_zero_byte_buffer(tmp_path):

@@ -80,16 +80,16 @@ def make_corrupt_corpus(folder: Path) -> dict[str, str]:
     (folder / "zero.bin").write_bytes(b"")
     (folder / "zero_byte_bin.gltf").write_text(json.dumps(doc2))
     (folder / "garbage.ply").write_bytes(b"ply\nformat nonsense\n\x00\x01\x02")
-    return {
-        "truncated.glb": "truncated.glb",
-        "bad_json_chunk.glb": "bad_json_chunk.glb",
-        "nan_vertices.obj": "nan_vertices.obj",
-        "zero_faces.obj": "zero_faces.obj",
-        "index_out_of_range.obj": "index_out_of_range.obj",
-        "empty.glb": "empty.glb",
-        "uri_escapes.gltf": "uri_escapes.gltf",
-        "zero_byte_bin.gltf": "zero_byte_bin.gltf",
-        "garbage.ply": "garbage.ply",
+    return {  # the reason, not the file name: a detail that only repeats the path must fail
+        "truncated.glb": "truncated GLB: header says",
+        "bad_json_chunk.glb": "bad JSON chunk",
+        "nan_vertices.obj": "non-finite (NaN or infinite) vertex positions",
+        "zero_faces.obj": "no triangle faces",
+        "index_out_of_range.obj": "face indices out of range",
+        "empty.glb": "empty file",
+        "uri_escapes.gltf": "points outside the asset's folder",
+        "zero_byte_bin.gltf": "buffer 0 is truncated: 0 bytes of 36",
+        "garbage.ply": "unreadable PLY",
     }
 
 
@@ -159,9 +159,7 @@ def test_corrupt_corpus_becomes_reject_rows(tmp_path):
             continue
         rej = by_name[name]
         assert rej["stage"] == "load" and rej["reason"] == "load_error", rej
-        assert expect[name] in rej["detail"]
-    # the escaping URI is refused, not read
-    assert "outside" in by_name["uri_escapes.gltf"]["detail"] or "escape" in by_name["uri_escapes.gltf"]["detail"]
+        assert expect[name] in rej["detail"], (name, rej["detail"])
 
 
 def test_isolated_child_turns_crashes_and_hangs_into_rejects(assets, tmp_path, monkeypatch):
