@@ -5,8 +5,8 @@
 print(unwrap(uv_torus()).summary())"
 
 `unwrap(mesh, cut)` keeps the input's faces, in order, and splits vertices only where the
-atlas needs it; no flipped or NaN UV leaves it (checked at the end, an AssertionError
-otherwise: that would be a bug, not bad input).
+atlas needs it; no flipped or NaN UV leaves it (checked at the end, an UnwrapError
+otherwise, also under `python -O`: that would be a bug, not bad input).
 """
 
 from __future__ import annotations
@@ -24,6 +24,11 @@ from infer.flatten import FlattenConfig, flatten_chart, flatten_charts, is_valid
 from infer.metrics import DistortionStats, distortion
 from infer.pack import PackConfig, pack_charts
 from seam_extract.mesh import Mesh, edge_topology
+
+
+class UnwrapError(RuntimeError):
+    """A product invariant broken (a face lost, a flipped or NaN UV): raised, never an `assert`
+    that `python -O` would remove."""
 
 
 @dataclass(frozen=True)
@@ -197,7 +202,8 @@ def unwrap(mesh: Mesh, cut: np.ndarray | None = None, config: UnwrapConfig = Unw
 
     # assemble: faces keep their input order, each chart's vertices become output vertices
     covered = np.concatenate([c.face_ids for c in charts])
-    assert len(covered) == mesh.n_faces and len(np.unique(covered)) == mesh.n_faces, "a face was lost or duplicated"
+    if len(covered) != mesh.n_faces or len(np.unique(covered)) != mesh.n_faces:
+        raise UnwrapError(f"{mesh.source or 'mesh'}: unwrap lost or duplicated a face ({len(np.unique(covered))} of {mesh.n_faces} faces in {len(covered)} chart faces)")
     offs = np.cumsum([0] + [len(c.parent) for c in charts])
     faces = np.zeros_like(mesh.faces)
     chart = np.zeros(mesh.n_faces, np.int64)
@@ -207,7 +213,9 @@ def unwrap(mesh: Mesh, cut: np.ndarray | None = None, config: UnwrapConfig = Unw
     parent = np.concatenate([c.parent for c in charts])
     uv = np.concatenate(packed)
     vertices = mesh.vertices[parent]
-    assert np.isfinite(uv).all() and (signed_areas(uv, faces) > 0).all(), "unwrap produced a flipped or NaN UV"
+    if not np.isfinite(uv).all() or not (signed_areas(uv, faces) > 0).all():
+        raise UnwrapError(f"{mesh.source or 'mesh'}: unwrap produced {int((~np.isfinite(uv)).any(1).sum())} NaN UVs and "
+                          f"{int((signed_areas(uv, faces) <= 0).sum())} flipped or degenerate faces; nothing written")
     seams = seam_mask_from_split(topo, faces)
     e = topo.edges[seams]
     seam_length = float(np.linalg.norm(mesh.vertices[e[:, 0]] - mesh.vertices[e[:, 1]], axis=1).sum())

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import csv
+import os
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED_MESHES = (REPO / ".." / "shared" / "meshes").resolve()
+# ../shared/meshes beside the repo; $SEAMGPT_SHARED_MESHES for a checkout elsewhere (a worktree)
+SHARED_MESHES = Path(os.environ.get("SEAMGPT_SHARED_MESHES") or REPO / ".." / "shared" / "meshes").resolve()
 
 
 def shared_meshes_or_skip() -> Path:

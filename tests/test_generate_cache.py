@@ -92,6 +92,8 @@ def test_generate_seams_from_a_checkpoint_in_the_input_frame(tmp_path):
     cfg = named_run_config("tiny")
     torch.manual_seed(0)
     model = SeamGPT(cfg.model)
+    with torch.no_grad():  # an untrained model could stop at once: push EOS down so segments come out
+        model.decoder.head.weight[EOS] = 0.0
     save_checkpoint(tmp_path, step=1, config=cfg.to_dict(), model=model)
     mesh = uv_cube()
     mesh = mesh.with_(vertices=mesh.vertices * 10.0 + 3.0)  # far from [-1, 1]
@@ -101,12 +103,15 @@ def test_generate_seams_from_a_checkpoint_in_the_input_frame(tmp_path):
     assert seg.ndim == 3 and seg.shape[1:] == (2, 3) and seg.dtype == np.float64
     assert info["n_segments"] == len(seg) and len(info["samples"]) == 2
     assert info["tokens_per_s"] > 0 and info["seconds"] > 0 and info["r_target"] == 0.2
-    if len(seg):
-        # on-mesh endpoints land within half a bin of a vertex, in the input frame
-        d = np.linalg.norm(seg.reshape(-1, 1, 3) - mesh.vertices[None], axis=2).min(1)
-        assert d.max() <= np.sqrt(3) * (mesh.bbox_diagonal / np.sqrt(3)) / 1024 + 1e-9
-        assert info["endpoint_on_vertex_fraction"] == 1.0
-    vq = quantize(fit_normalization(mesh.vertices).apply(mesh.vertices))
-    assert vq.min() >= 0
+    assert len(seg) >= 2  # the assertions below always run
+    # on-mesh endpoints land within half a bin of a vertex, in the input frame
+    d = np.linalg.norm(seg.reshape(-1, 1, 3) - mesh.vertices[None], axis=2).min(1)
+    assert d.max() <= np.sqrt(3) * (mesh.bbox_diagonal / np.sqrt(3)) / 1024 + 1e-9
+    assert info["endpoint_on_vertex_fraction"] == 1.0
+    # and each endpoint is exactly a quantised mesh vertex: it falls back into that vertex's bins
+    norm = fit_normalization(mesh.vertices)
+    vq = {tuple(q) for q in quantize(norm.apply(mesh.vertices))}
+    eq = quantize(norm.apply(seg.reshape(-1, 3)))
+    assert all(tuple(q) in vq for q in eq)
     with pytest.raises(ValueError, match="R must be"):
         generate_seams(mesh, tmp_path, r=-1.0)

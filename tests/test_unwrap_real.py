@@ -32,5 +32,12 @@ def test_small_artist_meshes_unwrap_flip_free(shared_meshes, rel):
     m = load_mesh(shared_meshes / rel)
     r = unwrap(m, seams_for(m, "artist").cut)
     assert (signed_areas(r.uv, r.faces) > 0).all()
-    assert r.n_charts >= int(uv_islands(m).max()) + 1 - 0  # charts never merge islands
+    # charts never merge islands: the cut gives one chart per island, each final chart lies in
+    # one island, and every island keeps at least one chart
+    isl = uv_islands(m)
+    n_isl = int(isl.max()) + 1
+    assert r.extra_cuts["input_charts"] == n_isl
+    owner = [np.unique(isl[r.chart == c]) for c in range(r.n_charts)]
+    assert all(len(o) == 1 for o in owner)
+    assert sorted({int(o[0]) for o in owner}) == list(range(n_isl))
     assert r.distortion.flipped_frac == 0
