@@ -211,6 +211,13 @@ def _accessor_meta(doc: dict, index) -> tuple[dict, np.dtype, int, int]:
     return acc, dtype, width, count
 
 
+def _accessor_type(doc: dict, index) -> str:
+    try:
+        return str(doc["accessors"][int(index)]["type"])
+    except (KeyError, IndexError, TypeError, ValueError):
+        raise GLTFError(f"accessor {index} is missing or malformed") from None
+
+
 def _view_for(doc: dict, buffers: list[bytes], index: int, part: dict, name: str, dtype, n: int, width: int) -> np.ndarray:
     """n x width items of `dtype` at part["byteOffset"] of part["bufferView"], bounded by the view."""
     if "bufferView" not in part:
@@ -329,6 +336,10 @@ def _primitive_arrays(doc: dict, buffers: list[bytes], prim: dict, max_faces: in
 
         pos = draco_attribute("POSITION", 3)
         faces = np.asarray(getattr(dm, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+        declared = _accessor_meta(doc, prim["indices"])[3] // 3 if "indices" in prim else None
+        if declared is not None and len(faces) > declared or len(faces) > max_faces or len(pos) > max_count:
+            raise GLTFError(f"{_DRACO}: decoded {len(faces)} faces / {len(pos)} vertices, more than the accessors "
+                            f"declare ({declared}) or the limit of {max_faces} faces")
         uv = None
         if "TEXCOORD_0" in ids:
             uv = draco_attribute("TEXCOORD_0", 2)
@@ -338,6 +349,11 @@ def _primitive_arrays(doc: dict, buffers: list[bytes], prim: dict, max_faces: in
         return pos, faces, uv, mode == 4
     if "POSITION" not in attrs:
         raise GLTFError("primitive without POSITION")
+    for name, want in (("POSITION", ("VEC3",)), ("TEXCOORD_0", ("VEC2",))):
+        if name in attrs and _accessor_type(doc, attrs[name]) not in want:
+            raise GLTFError(f"{name} accessor {attrs[name]} has type {_accessor_type(doc, attrs[name])!r}, not {want[0]}")
+    if "indices" in prim and _accessor_type(doc, prim["indices"]) != "SCALAR":
+        raise GLTFError(f"indices accessor {prim['indices']} has type {_accessor_type(doc, prim['indices'])!r}, not SCALAR")
     pos = _accessor(doc, buffers, attrs["POSITION"], max_faces)[:, :3]
     if "indices" in prim:
         idx = _accessor(doc, buffers, prim["indices"], max_faces).reshape(-1).astype(np.int64)

@@ -226,3 +226,19 @@ def test_draco_attribute_ids_are_honoured(tmp_path):
     missing["meshes"][0]["primitives"][0]["extensions"]["KHR_draco_mesh_compression"]["attributes"]["TEXCOORD_0"] = 7
     with pytest.raises(MeshLoadError, match="Draco attribute 7"):
         load_mesh(write_glb(tmp_path / "missing.glb", missing, blob))
+
+
+def test_accessor_types_are_the_ones_the_spec_requires(tmp_path):
+    doc, blob = _triangle_doc()
+    doc["accessors"][0]["type"] = "MAT4"  # 16 floats per "position": a 5x larger allocation
+    with pytest.raises(MeshLoadError, match="POSITION accessor 0 has type 'MAT4', not VEC3"):
+        load_mesh(write_glb(tmp_path / "mat4.glb", doc, blob))
+
+
+def test_draco_data_larger_than_its_accessors_is_refused(tmp_path):
+    pytest.importorskip("DracoPy")
+    cube = uv_cube(n=2)
+    doc, blob = gltf_document(*_unwelded(cube), draco=True)
+    doc["accessors"][doc["meshes"][0]["primitives"][0]["indices"]]["count"] = 3
+    with pytest.raises(MeshLoadError, match="more than the accessors declare"):
+        load_mesh(write_glb(tmp_path / "d.glb", doc, blob))
