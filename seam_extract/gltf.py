@@ -37,6 +37,7 @@ IGNORABLE_EXTENSIONS = frozenset({
 IGNORABLE_PREFIXES = ("KHR_materials_",)
 # Over this many faces (after instancing) a file is refused before its arrays are built.
 DEFAULT_MAX_FACES = 5_000_000
+MAX_BUFFER_BYTES = 2 << 30  # an external .bin, as the main file (seam_extract.io.MAX_FILE_BYTES)
 
 
 def check_required_extensions(doc: dict) -> None:
@@ -134,6 +135,8 @@ def _load_buffers(doc: dict, binary: bytes | None, folder: Path) -> list[bytes]:
             target = safe_relative(folder, uri)
             if not target.is_file():
                 raise GLTFError(f"buffer {i}: missing file {uri!r}")
+            if target.stat().st_size > MAX_BUFFER_BYTES:
+                raise GLTFError(f"buffer {i}: {uri!r} is {target.stat().st_size} bytes, over the {MAX_BUFFER_BYTES}-byte limit")
             data = target.read_bytes()
         need = int(buf.get("byteLength", len(data)))
         if len(data) < need:

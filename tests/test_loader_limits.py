@@ -242,3 +242,15 @@ def test_draco_data_larger_than_its_accessors_is_refused(tmp_path):
     doc["accessors"][doc["meshes"][0]["primitives"][0]["indices"]]["count"] = 3
     with pytest.raises(MeshLoadError, match="more than the accessors declare"):
         load_mesh(write_glb(tmp_path / "d.glb", doc, blob))
+
+
+def test_external_buffer_over_the_size_limit_is_not_read(tmp_path, monkeypatch):
+    import seam_extract.gltf as G
+    from gltf_fixtures import write_gltf
+
+    doc, blob = _triangle_doc()
+    path = write_gltf(tmp_path / "m.gltf", doc, blob, "m.bin")
+    assert load_mesh(path).n_faces == 1
+    monkeypatch.setattr(G, "MAX_BUFFER_BYTES", 16)
+    with pytest.raises(MeshLoadError, match="'m.bin' is \\d+ bytes, over the 16-byte limit"):
+        load_mesh(path)
