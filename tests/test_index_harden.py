@@ -97,9 +97,12 @@ def test_sql_reads_no_file_but_the_index_and_its_shards(built, tmp_path):
     outside = tmp_path / "outside.csv"
     outside.write_text("secret\n42\n")
     for sql in (f"SELECT * FROM read_csv('{outside}')", f"SELECT * FROM read_text('{outside}')",
-                f"SELECT * FROM glob('{tmp_path}/*')", "SELECT * FROM read_csv('/etc/passwd')"):
+                f"SELECT * FROM glob('{tmp_path}/*')", "SELECT * FROM read_csv('/etc/passwd')",
+                f"SELECT * FROM read_blob('{outside}')", "SELECT * FROM read_parquet('https://example.com/x.parquet')",
+                f"SELECT * FROM query('COPY (SELECT 1) TO ''{tmp_path}/q.csv''')"):
         with pytest.raises(DataIndexError, match="query failed"):
             run_sql(built, sql)
+    assert not (tmp_path / "q.csv").exists()
     con = connect_ro(built)
     try:
         settings = dict(con.execute(
