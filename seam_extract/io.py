@@ -104,11 +104,51 @@ def _count_lines(path: Path, prefixes: tuple[bytes, ...], chunk: int = 1 << 24) 
     return counts
 
 
-def declared_size(path: Path, suffix: str) -> tuple[int, int] | None:
+def _obj_counts(path: Path, chunk: int = 1 << 24) -> tuple[int, int]:
+    """(triangles, vertices) of an OBJ without parsing it into arrays: each 'f' line of k
+    corners counts k - 2 triangles (as trimesh fans polygons), each 'v' line one vertex."""
+    tris = verts = 0
+    rest = b""
+    with path.open("rb") as fh:
+        while True:
+            block = fh.read(chunk)
+            data = rest + block
+            if block:
+                cut = data.rfind(b"\n") + 1
+                data, rest = data[:cut], data[cut:]
+            else:
+                rest = b""
+            if data:
+                a = np.frombuffer(data, np.uint8)
+                nl = np.flatnonzero(a == 10)
+                starts = np.concatenate([[0], nl + 1])
+                starts = starts[starts < len(a)]
+                nxt = np.minimum(starts + 1, len(a) - 1)
+                ws = (a == 32) | (a == 9) | (a == 13) | (a == 10)
+                is_f = (a[starts] == ord("f")) & ws[nxt] & (a[nxt] != 10)
+                is_v = (a[starts] == ord("v")) & ws[nxt] & (a[nxt] != 10)
+                verts += int(is_v.sum())
+                if is_f.any():
+                    first = ~ws
+                    first[1:] &= ws[:-1]  # first byte of each word
+                    cs = np.cumsum(first, dtype=np.int32)  # a chunk holds < 2^31 words
+                    ends = np.concatenate([nl, [len(a) - 1]])[: len(starts)]
+                    fs, fe = starts[is_f], ends[is_f]
+                    words = cs[fe] - cs[fs] + first[fs]
+                    tris += int(np.maximum(words - 3, 0).sum())  # 'f' + k corners -> k - 2 triangles
+            if not block:
+                return tris, verts
+
+
+def declared_size(path: Path, suffix: str, limit: int | None = None) -> tuple[int, int] | None:
     """(faces, vertices) a non-glTF file declares or holds at least, read without building
-    arrays; None when the format gives no cheap count."""
+    arrays; None when the format gives no cheap count. For OBJ, polygons are counted as the
+    triangles they become when the 'f' lines alone stay under `limit` but the file is large
+    enough (2 bytes per extra corner) to hold more."""
     if suffix == ".obj":
         f, v, f2 = _count_lines(path, (b"f ", b"v ", b"f\t"))
+        if limit is not None and f + f2 <= limit < f + f2 + path.stat().st_size // 2:
+            return _obj_counts(path)
         return f + f2, v
     if suffix in (".ply", ".off"):
         with path.open("rb") as fh:
@@ -183,7 +223,7 @@ def load_mesh(
     except ValueError as exc:
         raise MeshLoadError(path, str(exc)) from None
     if suffix not in (".glb", ".gltf"):
-        declared = declared_size(path, suffix)
+        declared = declared_size(path, suffix, limit)
         if declared is not None and (declared[0] > limit or declared[1] > 3 * limit):
             raise MeshLoadError(path, f"{declared[0]} faces / {declared[1]} vertices, over the limit of {limit} faces "
                                       "(refused before reading; set SEAMGPT_MAX_FACES to raise it)")

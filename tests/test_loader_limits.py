@@ -254,3 +254,14 @@ def test_external_buffer_over_the_size_limit_is_not_read(tmp_path, monkeypatch):
     monkeypatch.setattr(G, "MAX_BUFFER_BYTES", 16)
     with pytest.raises(MeshLoadError, match="'m.bin' is \\d+ bytes, over the 16-byte limit"):
         load_mesh(path)
+
+
+def test_obj_polygon_of_millions_of_corners_is_counted_as_its_triangles(tmp_path, no_trimesh):
+    path = tmp_path / "poly.obj"
+    path.write_bytes(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf " + b"1 2 3 " * 2_000_000 + b"\n")  # one 'f' line, 12 MB
+    assert declared_size(path, ".obj", 5_000_000) == (5_999_998, 3)
+    with pytest.raises(MeshLoadError, match="5999998 faces / 3 vertices, over the limit of 5000000 faces"):
+        load_mesh(path)
+    small = tmp_path / "quads.obj"
+    small.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\nf 1/1 2/2 3/3\n")
+    assert declared_size(small, ".obj", 2) == (3, 4)  # a quad fans into 2 triangles
