@@ -446,50 +446,70 @@ def read_gltf(path: str | Path, max_faces: int = DEFAULT_MAX_FACES) -> tuple[np.
     count_scene_faces(doc, roots, max_faces)  # before any buffer is read or decoded
     buffers = _load_buffers(doc, binary, folder)
     decode_meshopt_views(doc, buffers, max_faces)
-    positions, faces, uvs, parts, offset = [], [], [], [], 0
     info = {"geometries": 0, "draco": _DRACO in (doc.get("extensionsUsed") or [])}
     cache: dict[int, list] = {}
+    local: dict[int, np.ndarray] = {}  # node matrices: a node shared by many parents is parsed once
+    instances: list[tuple[int, np.ndarray]] = []  # (mesh, world) in traversal order
     stack = [(int(r), np.eye(4), 0) for r in roots]
-    visits = n_faces = 0
+    visits = n_faces = n_verts = 0
     while stack:
         ni, parent, depth = stack.pop()
         visits += 1
         if depth > 64 or visits > 1_000_000 or not 0 <= ni < len(nodes):
             raise GLTFError("node hierarchy is cyclic, too deep, or refers to missing nodes")
         node = nodes[ni]
-        world = parent @ _node_matrix(node)
+        if ni not in local:
+            local[ni] = _node_matrix(node)
+        world = parent @ local[ni]
         if "mesh" in node:
             mi = int(node["mesh"])
             if not 0 <= mi < len(meshes):
                 raise GLTFError(f"node {ni} refers to missing mesh {mi}")
             if mi not in cache:
                 cache[mi] = [a for a in (_primitive_arrays(doc, buffers, p, max_faces) for p in meshes[mi].get("primitives", [])) if a]
-            n_inst = sum(len(a[1]) for a in cache[mi])
-            if n_faces + n_inst > max_faces or offset + sum(len(a[0]) for a in cache[mi]) > 3 * max_faces:
+                for pos, f, _, _ in cache[mi]:
+                    if len(f) and (f.min() < 0 or f.max() >= len(pos)):
+                        raise GLTFError(f"mesh {mi}: indices out of range")
+            n_faces += sum(len(a[1]) for a in cache[mi])
+            n_verts += sum(len(a[0]) for a in cache[mi])
+            if n_faces > max_faces or n_verts > 3 * max_faces:
                 raise GLTFError(f"over the limit of {max_faces} faces once node instances are counted "
-                                f"({info['geometries']} primitive instances so far)")
-            n_faces += n_inst
-            for pos, f, uv, _ in cache[mi]:
-                if len(f) and (f.min() < 0 or f.max() >= len(pos)):
-                    raise GLTFError(f"mesh {mi}: indices out of range")
-                wp = pos @ world[:3, :3].T + world[:3, 3]
-                if np.linalg.det(world[:3, :3]) < 0:
-                    f = f[:, ::-1]  # a mirroring transform flips the winding back
-                positions.append(wp)
-                faces.append(f + offset)
-                parts.append(np.full(len(f), info["geometries"], np.int32))
-                uvs.append(uv if uv is not None and len(uv) == len(pos) else np.full((len(pos), 2), np.nan))
-                offset += len(pos)
-                info["geometries"] += 1
+                                f"({len(instances) + 1} mesh instances)")
+            instances.append((mi, world))
         for c in node.get("children", []):
             stack.append((int(c), world, depth + 1))
-    if not positions:
+    # one geometry per (instance, primitive), numbered in traversal order; vertices and faces
+    # are laid out in that order, then filled per primitive for all its instances at once
+    geo = [(k, pi) for k, (mi, _) in enumerate(instances) for pi in range(len(cache[mi]))]
+    info["geometries"] = len(geo)
+    if not geo:
         return np.zeros((0, 3)), np.zeros((0, 3), np.int64), None, np.zeros(0, np.int32), info
-    uv = np.concatenate(uvs)
+    nv = np.array([len(cache[instances[k][0]][pi][0]) for k, pi in geo], np.int64)
+    nf = np.array([len(cache[instances[k][0]][pi][1]) for k, pi in geo], np.int64)
+    voff = np.concatenate([[0], np.cumsum(nv)])
+    foff = np.concatenate([[0], np.cumsum(nf)])
+    positions = np.empty((int(voff[-1]), 3))
+    faces = np.empty((int(foff[-1]), 3), np.int64)
+    uv = np.full((int(voff[-1]), 2), np.nan)
+    parts = np.empty(int(foff[-1]), np.int32)
+    groups: dict[tuple[int, int], list[int]] = {}
+    for g, (k, pi) in enumerate(geo):
+        groups.setdefault((instances[k][0], pi), []).append(g)
+    for (mi, pi), gs in groups.items():
+        pos, f, puv, _ = cache[mi][pi]
+        gs = np.asarray(gs)
+        w = np.stack([instances[geo[g][0]][1] for g in gs])  # (K, 4, 4)
+        rows = voff[gs][:, None] + np.arange(len(pos))  # (K, N)
+        positions[rows.reshape(-1)] = (np.einsum("kij,nj->kni", w[:, :3, :3], pos) + w[:, None, :3, 3]).reshape(-1, 3)
+        if puv is not None and len(puv) == len(pos):
+            uv[rows.reshape(-1)] = np.tile(puv, (len(gs), 1))
+        mirror = np.linalg.det(w[:, :3, :3]) < 0  # a mirroring transform flips the winding back
+        fk = np.where(mirror[:, None, None], f[None, :, ::-1], f[None]) + voff[gs][:, None, None]  # (K, F, 3)
+        frows = (foff[gs][:, None] + np.arange(len(f))).reshape(-1)
+        faces[frows] = fk.reshape(-1, 3)
+        parts[frows] = np.repeat(gs.astype(np.int32), len(f))
     if np.isnan(uv).all():
         uv = None
     else:
-        uv = uv.copy()
         uv[:, 1] = 1.0 - uv[:, 1]
-    faces_all = np.concatenate(faces).astype(np.int64)
-    return np.concatenate(positions), faces_all, uv, np.concatenate(parts), info
+    return positions, faces, uv, parts, info
