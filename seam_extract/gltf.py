@@ -145,6 +145,14 @@ def _load_buffers(doc: dict, binary: bytes | None, folder: Path) -> list[bytes]:
     return out
 
 
+def _at(items, index):
+    """items[index] for a glTF index: an int in range (Python's negative indices refused)."""
+    i = int(index)
+    if i < 0 or isinstance(index, bool):
+        raise IndexError(index)
+    return items[i]
+
+
 _MESHOPT_MODES = ("ATTRIBUTES", "TRIANGLES", "INDICES")
 _MESHOPT_FILTERS = ("NONE", "OCTAHEDRAL", "QUATERNION", "EXPONENTIAL", "COLOR")
 
@@ -165,7 +173,7 @@ def decode_meshopt_views(doc: dict, buffers: list[bytes], max_faces: int) -> Non
     for i, view in todo:
         ext = view["extensions"][_MESHOPT]
         try:
-            src = buffers[int(ext["buffer"])]
+            src = _at(buffers, ext["buffer"])
             start, length = int(ext.get("byteOffset", 0)), int(ext["byteLength"])
             stride, count = int(ext["byteStride"]), int(ext["count"])
             mode, filt = ext["mode"], ext.get("filter", "NONE")
@@ -190,8 +198,8 @@ def decode_meshopt_views(doc: dict, buffers: list[bytes], max_faces: int) -> Non
 
 def _view_bytes(doc: dict, buffers: list[bytes], view_index: int) -> tuple[bytes, int | None]:
     try:
-        view = doc["bufferViews"][int(view_index)]
-        data = buffers[int(view["buffer"])]
+        view = _at(doc["bufferViews"], view_index)
+        data = _at(buffers, view["buffer"])
         start = int(view.get("byteOffset", 0))
         end = start + int(view["byteLength"])
     except (KeyError, IndexError, TypeError, ValueError):
@@ -203,7 +211,7 @@ def _view_bytes(doc: dict, buffers: list[bytes], view_index: int) -> tuple[bytes
 
 def _accessor_meta(doc: dict, index) -> tuple[dict, np.dtype, int, int]:
     try:
-        acc = doc["accessors"][int(index)]
+        acc = _at(doc["accessors"], index)
         dtype = np.dtype(_COMPONENT[acc["componentType"]])
         width = _WIDTH[acc["type"]]
         count = int(acc["count"])
@@ -216,7 +224,7 @@ def _accessor_meta(doc: dict, index) -> tuple[dict, np.dtype, int, int]:
 
 def _accessor_type(doc: dict, index) -> str:
     try:
-        return str(doc["accessors"][int(index)]["type"])
+        return str(_at(doc["accessors"], index)["type"])
     except (KeyError, IndexError, TypeError, ValueError):
         raise GLTFError(f"accessor {index} is missing or malformed") from None
 

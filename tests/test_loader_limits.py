@@ -265,3 +265,15 @@ def test_obj_polygon_of_millions_of_corners_is_counted_as_its_triangles(tmp_path
     small = tmp_path / "quads.obj"
     small.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\nf 1/1 2/2 3/3\n")
     assert declared_size(small, ".obj", 2) == (3, 4)  # a quad fans into 2 triangles
+
+
+@pytest.mark.parametrize("where", ["accessor", "bufferView"])
+def test_negative_indices_are_refused(tmp_path, where):
+    doc, blob = _triangle_doc()
+    prim = doc["meshes"][0]["primitives"][0]
+    if where == "accessor":
+        prim["attributes"]["POSITION"] = -1  # Python would read the last accessor (the indices)
+    else:
+        doc["accessors"][0]["bufferView"] = -1
+    with pytest.raises(MeshLoadError, match="missing"):
+        load_mesh(write_glb(tmp_path / "neg.glb", doc, blob))
