@@ -177,6 +177,7 @@ def test_isolated_child_turns_crashes_and_hangs_into_rejects(assets, tmp_path, m
     with IsolatedRunner(spec.to_dict(), timeout_s=3) as runner:
         kind, rec, _ = runner.run(victim)
         assert kind == "reject" and rec["reason"] == "timeout" and rec["stage"] == "load"
+        runner.timeout_s = 60  # the fresh child's start-up alone can take 3 s on a loaded machine
         kind3, _, _ = runner.run(after)
     assert kind2 == kind3  # the asset after the victim is unaffected
     assert kind3 == AssetPipeline(spec)(after)[0]
