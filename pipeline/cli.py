@@ -36,6 +36,12 @@ def _manifest(args) -> int:
 def _build(args) -> int:
     from pipeline.build import format_summary, read_spec_arg, run_build
 
+    if Path(args.spec).is_dir():
+        raise _cli_error(f"{args.spec}: is a folder, not a spec or manifest; make a manifest of it first: "
+                         f"seamgpt data manifest folder {args.spec} -o manifest.parquet && "
+                         f"seamgpt data build manifest.parquet -o {args.output}")
+    if Path(args.output).exists() and not Path(args.output).is_dir():
+        raise _cli_error(f"{args.output}: exists and is not a folder; -o names the build's output folder")
     spec = read_spec_arg(args.spec)
     if args.workers is not None and args.workers < 1:
         raise _cli_error("--workers must be >= 1")
@@ -56,7 +62,7 @@ def _build(args) -> int:
 def _index(args) -> int:
     from pipeline.index import build_index
 
-    build_index(args.out)
+    build_index(args.out, partial=args.partial)
     return 0
 
 
@@ -116,6 +122,7 @@ def register(sub) -> None:
 
     p = dsub.add_parser("index", help="write OUT/index.duckdb (samples, samples_full view, assets, missing, rejects, splits)")
     p.add_argument("out")
+    p.add_argument("--partial", action="store_true", help="index an unfinished build (recorded in the build table)")
     p.set_defaults(func=_index)
 
     p = dsub.add_parser("sql", help="run a read-only SQL query on OUT/index.duckdb")

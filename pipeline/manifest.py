@@ -926,27 +926,24 @@ def read_manifest(path: str | Path) -> pa.Table:
     missing = [f.name for f in MANIFEST_SCHEMA if f.name not in t.column_names and f.name in ("asset_id", "path")]
     if missing:
         raise ManifestError(f"{path}: not a manifest (missing column(s) {missing})")
-    for name in ("asset_id", "path"):
-        col = t.column(name)
-        if not (pa.types.is_string(col.type) or pa.types.is_large_string(col.type)):
-            raise ManifestError(f"{path}: column {name!r} is {col.type}, expected a string")
-        if col.null_count:
-            first = col.to_pylist().index(None)
-            raise ManifestError(f"{path}: column {name!r} is NULL in row {first} (every asset needs one)")
-        empty = [i for i, v in enumerate(col.to_pylist()) if not v.strip()]
-        if empty:
-            raise ManifestError(f"{path}: column {name!r} is empty in row {empty[0]}")
+    # a hand-made manifest: wrong types and NULLs are named, not left to a cast traceback
+    for f in MANIFEST_SCHEMA:
+        if f.name not in t.column_names:
+            continue
+        col = t.column(f.name)
+        if pa.types.is_string(f.type) and not (pa.types.is_string(col.type) or pa.types.is_large_string(col.type)):
+            raise ManifestError(f"{path}: column {f.name!r} must hold strings, not {col.type}")
+        if not f.nullable and col.null_count:
+            first = next(i for i, v in enumerate(col.to_pylist()) if v is None)
+            raise ManifestError(f"{path}: column {f.name!r} has {col.null_count} NULL value(s) (first in row {first})")
     # fill optional columns so older/hand-made manifests still build
     cols = []
     for f in MANIFEST_SCHEMA:
         if f.name in t.column_names:
-            have = t.schema.field(f.name).type
-            if f.name in ("source", "source_uid", "file_type") and not (pa.types.is_string(have) or pa.types.is_large_string(have) or pa.types.is_null(have)):
-                raise ManifestError(f"{path}: column {f.name!r} is {have}, expected a string")
             try:
                 cols.append(t.column(f.name).cast(f.type))
-            except (pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:
-                raise ManifestError(f"{path}: column {f.name!r} is {t.column(f.name).type}, expected {f.type} ({exc})") from None
+            except (pa.ArrowInvalid, pa.ArrowNotImplementedError, pa.ArrowTypeError) as exc:
+                raise ManifestError(f"{path}: column {f.name!r} of type {t.column(f.name).type} is not {f.type} ({exc})") from None
         elif f.name == "source":
             cols.append(pa.array(["manifest"] * len(t), f.type))
         elif f.name == "source_uid":
