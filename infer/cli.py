@@ -73,11 +73,15 @@ def _infer(args) -> int:
         args.seams = "model" if args.ckpt else "artist"
     if args.seams == "model" and not args.ckpt:
         raise CLIError("--seams model needs --ckpt CHECKPOINT")
-    if args.seams not in ("artist", "model") and not Path(args.seams).is_file():
-        raise CLIError(f"{args.seams}: seam file not found (use --seams artist, or a .ply/.obj seam file)")
+    if args.seams not in ("artist", "xatlas", "model") and not Path(args.seams).is_file():
+        raise CLIError(f"{args.seams}: seam file not found (use --seams artist, --seams xatlas, or a .ply/.obj seam file)")
     mesh = _load(args.mesh)
+    compare = tuple(c.strip() for c in args.compare.split(",") if c.strip()) if args.compare else ()
+    for c in compare:
+        if c not in ("artist", "xatlas", "model") and not Path(c).is_file():
+            raise CLIError(f"--compare {c}: seam file not found (use artist, xatlas, model or a .ply/.obj seam file)")
     cfg = InferConfig(seams=args.seams, ckpt=args.ckpt, unwrap=_unwrap_config(args), previews=not args.no_previews,
-                      generate=_generate_kwargs(args))
+                      html=not args.no_html, compare=compare, generate=_generate_kwargs(args))
     report = infer_mesh(mesh, args.output, cfg)
     brief = {k: report[k] for k in ("charts", "seam_length", "extra_cuts", "distortion", "timings", "outputs")}
     print(json.dumps(brief, indent=2) if args.json else
@@ -131,9 +135,14 @@ def register(sub) -> None:
     p.add_argument("mesh")
     p.add_argument("-o", "--output", required=True, help="OUT.glb or OUT.obj (both are written)")
     p.add_argument("--seams", default=None,
-                   help="artist | model | path to a seam file (.ply/.obj); default: model with --ckpt, else artist")
+                   help="artist (the mesh's own UV islands) | xatlas (baseline: xatlas's chart boundaries, no UVs or "
+                        "checkpoint needed) | model | a seam file (.ply/.obj); default: model with --ckpt, else artist")
     _add_model_args(p)
-    p.add_argument("--no-previews", action="store_true")
+    p.add_argument("--compare", default=None, metavar="SOURCES",
+                   help="comma list of more seam sources (artist, xatlas, model, seam files) unwrapped the same way, "
+                        "for the viewer's toggle and the report's 'compare'")
+    p.add_argument("--no-previews", action="store_true", help="skip OUT_uv.png and OUT_views.png")
+    p.add_argument("--no-html", action="store_true", help="skip OUT.html, the self-contained web viewer")
     p.add_argument("--json", action="store_true", help="print the report summary as JSON")
     _add_unwrap_args(p)
     p.set_defaults(func=_infer)

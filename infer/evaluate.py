@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from infer.cut import chart_labels, seam_mask_from_split
+from infer.cut import chart_labels
 from infer.metrics import distortion, folded_fraction
 from infer.snap import SnapConfig, snap_segments
 from infer.unwrap import UnwrapConfig, unwrap
@@ -92,21 +92,18 @@ def _seam_length(mesh: Mesh, mask: np.ndarray) -> float:
 
 def run_xatlas(mesh: Mesh) -> tuple[dict, np.ndarray]:
     """xatlas alone; returns (row fields, its seam mask over mesh.topology.edges)."""
-    import xatlas
+    from infer.sources import xatlas_atlas
 
     t = time.perf_counter()
-    atlas = xatlas.Atlas()
-    atlas.add_mesh(mesh.vertices.astype(np.float32), mesh.faces.astype(np.uint32))
-    atlas.generate()
-    vmap, idx, uv = atlas[0]
+    atlas = xatlas_atlas(mesh)
     seconds = time.perf_counter() - t
-    idx = idx.astype(np.int64)
-    uv = uv.astype(np.float64) * np.array([atlas.width, atlas.height])
-    seams = seam_mask_from_split(mesh.topology, idx)
-    v = mesh.vertices[vmap.astype(np.int64)]
+    idx, uv, seams = atlas["faces"], atlas["uv"], atlas["seams"]
+    v = mesh.vertices[atlas["vmap"]]
     st = distortion(v, idx, uv[idx])
-    folded = folded_fraction(v, idx, uv[idx], chart_labels(mesh.faces, mesh.topology, seams))
-    row = dict(stats=st, charts=int(atlas.chart_count), seam_length=_seam_length(mesh, seams), seconds=seconds, folded=folded)
+    chart = chart_labels(mesh.faces, mesh.topology, seams)
+    folded = folded_fraction(v, idx, uv[idx], chart)
+    row = dict(stats=st, charts=atlas["charts"], seam_length=_seam_length(mesh, seams), seconds=seconds, folded=folded,
+               corner_uv=uv[idx], chart=chart, seams=seams)  # the last three for the viewer
     return row, seams
 
 

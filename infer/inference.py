@@ -7,7 +7,9 @@
 
 Writes OUT.glb and OUT.obj (mesh with UVs), OUT_seams.ply (the atlas seams as line
 geometry), OUT.json (charts, seam length, extra cuts, distortion, timings per stage),
-OUT_uv.png (the layout) and OUT_views.png (the mesh with its seams from four views).
+OUT_uv.png (the layout), OUT_views.png (the mesh with its seams from four views) and OUT.html
+(the web viewer, `infer.viewer`: checker, distortion colouring, seams, UV layout; one button
+per seam source: this one, each --compare source and the input's own UVs when it has them).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 
 from infer.export import write_json, write_uv_mesh
 from infer.snap import SnapConfig
@@ -26,22 +29,27 @@ from seam_extract.mesh import Mesh
 
 @dataclass(frozen=True)
 class InferConfig:
-    seams: str = "artist"  # artist | model | path to a seam file (.ply / .obj)
+    seams: str = "artist"  # artist | xatlas | model | path to a seam file (.ply / .obj)
     ckpt: str | None = None
     unwrap: UnwrapConfig = field(default_factory=UnwrapConfig)
     snap: SnapConfig = field(default_factory=SnapConfig)
     previews: bool = True
+    html: bool = True  # OUT.html, the self-contained web viewer
+    compare: tuple[str, ...] = ()  # more seam sources unwrapped for the viewer's toggle (and the report)
     weld_tol: float = 1e-7
     remesh_faces: int = 20000  # the model source runs on a decimated copy above this
     generate: dict = field(default_factory=dict)  # keyword arguments of infer.generate.generate_seams
 
     def __post_init__(self) -> None:
         if not self.seams:
-            raise ValueError("seams must be 'artist', 'model' or a seam file path")
+            raise ValueError("seams must be 'artist', 'xatlas', 'model' or a seam file path")
         if self.seams == "model" and not self.ckpt:
             raise ValueError("--seams model needs --ckpt CHECKPOINT")
         if not (0 <= self.weld_tol < 0.1):
             raise ValueError(f"weld_tol must be in [0, 0.1), got {self.weld_tol}")
+        for c in self.compare:
+            if c == "model" and not self.ckpt:
+                raise ValueError("--compare model needs --ckpt CHECKPOINT")
         if self.remesh_faces < 100:
             raise ValueError(f"remesh_faces must be >= 100, got {self.remesh_faces}")
 
@@ -59,6 +67,7 @@ def output_paths(out: str | Path) -> dict[str, Path]:
         "report": stem.with_suffix(".json"),
         "uv_png": stem.parent / (stem.name + "_uv.png"),
         "views_png": stem.parent / (stem.name + "_views.png"),
+        "html": stem.with_suffix(".html"),
     }
 
 
@@ -93,6 +102,11 @@ def infer_mesh(mesh: Mesh, out: str | Path, config: InferConfig = InferConfig())
         uv_layout_png(result.uv, result.faces, result.chart, paths["uv_png"])
         mesh_views_png(mesh.vertices, mesh.faces, seam_seg, paths["views_png"])
         timings["previews"] = time.perf_counter() - t
+    compare = {}
+    if config.html:
+        t = time.perf_counter()
+        compare = _write_viewer(paths["html"], mesh, config, result)
+        timings["html"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
     report = {
         "input": mesh.source,
@@ -107,6 +121,7 @@ def infer_mesh(mesh: Mesh, out: str | Path, config: InferConfig = InferConfig())
         "seam_length": result.seam_length,
         "extra_cuts": result.extra_cuts,
         "distortion": result.distortion.to_dict(),
+        **({"compare": compare} if compare else {}),
         "packer": result.packer,
         "timings": {k: round(float(v), 4) for k, v in timings.items()},
         "config": {
@@ -114,10 +129,40 @@ def infer_mesh(mesh: Mesh, out: str | Path, config: InferConfig = InferConfig())
             "pack": config.unwrap.pack.to_dict(),
             "snap": config.snap.__dict__,
         },
-        "outputs": {k: str(v) for k, v in paths.items() if config.previews or not k.endswith("png")},
+        "outputs": {k: str(v) for k, v in paths.items()
+                    if (config.previews or not k.endswith("png")) and (config.html or k != "html")},
     }
     write_json(paths["report"], report)
     return report
+
+
+def source_name(source: str) -> str:
+    """The viewer's button for a seam source: its name, or a seam file's name."""
+    return source if source in ("artist", "xatlas", "model") else Path(source).name
+
+
+def _write_viewer(path: Path, mesh: Mesh, config: InferConfig, result) -> dict:
+    """OUT.html with this source, each --compare source (unwrapped the same way) and the input's
+    own UVs; returns {source: distortion} of the compare sources."""
+    from infer.viewer import variant_from_mask, variant_from_unwrap, write_viewer
+
+    variants = [variant_from_unwrap(source_name(config.seams), mesh, result, note="this run's seams")]
+    compare = {}
+    for src in config.compare:
+        if src == config.seams:
+            continue
+        gen = dict(config.generate, remesh_faces=config.remesh_faces) if src == "model" else {}
+        other = unwrap(mesh, seams_for(mesh, src, ckpt=config.ckpt, snap=config.snap, **gen).cut, config.unwrap)
+        variants.append(variant_from_unwrap(source_name(src), mesh, other, note=f"--compare {src}"))
+        compare[source_name(src)] = {"charts": other.n_charts, "seam_length": other.seam_length,
+                                     "distortion": other.distortion.to_dict()}
+    if mesh.has_uv and np.isfinite(mesh.corner_uv).all():
+        from seam_extract.seams import seam_edge_mask
+
+        variants.append(variant_from_mask("input UVs", mesh, mesh.corner_uv, seam_edge_mask(mesh),
+                                          note="the input's own UVs, as they are (not re-flattened)"))
+    write_viewer(path, mesh.vertices, mesh.faces, variants, title=Path(mesh.source).name if mesh.source else "mesh")
+    return compare
 
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
-"""Where seams come from: `artist` (the mesh's own UV islands), a seam file, or the model.
+"""Where seams come from: `artist` (the mesh's own UV islands), `xatlas` (a baseline: xatlas's
+chart boundaries), a seam file, or the model.
 
 Every source ends as 3D segments (S, 2, 3) float64 in the mesh's frame, snapped onto the
 user's mesh by `infer.snap`. The `model` source runs on a remeshed copy when the input is
@@ -20,7 +21,7 @@ import numpy as np
 from infer.snap import SnapConfig, SnapResult, snap_segments
 from seam_extract.mesh import Mesh
 
-SOURCES = ("artist", "model")  # anything else is a seam file path
+SOURCES = ("artist", "xatlas", "model")  # anything else is a seam file path
 
 
 @dataclass
@@ -38,8 +39,34 @@ def artist_segments(mesh: Mesh) -> np.ndarray:
     from seam_extract.seams import seam_segments
 
     if not mesh.has_uv:
-        raise ValueError(f"{mesh.source or 'mesh'}: has no UVs, so it has no artist seams (give --seams FILE.ply)")
+        raise ValueError(f"{mesh.source or 'mesh'}: has no UVs, so it has no artist seams "
+                         "(use --seams xatlas for a baseline atlas, --ckpt CHECKPOINT for the model's seams, "
+                         "or --seams FILE.ply)")
     return seam_segments(mesh)
+
+
+def xatlas_atlas(mesh: Mesh) -> dict:
+    """xatlas's own atlas of `mesh` (faces in input order).
+
+    returns vmap (V',) int64 input vertex per atlas vertex, faces (F, 3) int64 into the atlas
+    vertices, uv (V', 2) float64 in atlas texels (width x height), charts, and seams (E,) bool
+    over mesh.topology.edges: where xatlas cut (its chart boundaries).
+    """
+    import xatlas
+
+    from infer.cut import seam_mask_from_split
+
+    atlas = xatlas.Atlas()
+    atlas.add_mesh(mesh.vertices.astype(np.float32), mesh.faces.astype(np.uint32))
+    atlas.generate()
+    vmap, idx, uv = atlas[0]
+    idx = idx.astype(np.int64)
+    if idx.shape != mesh.faces.shape:
+        raise ValueError(f"{mesh.source or 'mesh'}: xatlas returned {len(idx)} faces for {mesh.n_faces}")
+    return {
+        "vmap": vmap.astype(np.int64), "faces": idx, "uv": uv.astype(np.float64) * np.array([atlas.width, atlas.height]),
+        "charts": int(atlas.chart_count), "seams": seam_mask_from_split(mesh.topology, idx),
+    }
 
 
 def file_segments(path: str | Path) -> np.ndarray:
@@ -74,11 +101,21 @@ def model_segments(mesh: Mesh, ckpt: str | Path | None, remesh_faces: int = 2000
 
 
 def seams_for(mesh: Mesh, source: str, *, ckpt: str | Path | None = None, snap: SnapConfig = SnapConfig(), **generate_kwargs) -> SeamInput:
-    """Segments from `source` ('artist', 'model' or a file path) and their cut set on `mesh`."""
+    """Segments from `source` ('artist', 'xatlas', 'model' or a file path) and their cut set on `mesh`.
+
+    `xatlas` is already a cut set over mesh.topology.edges (the `xatlas-seams` row of `seamgpt
+    eval`): its segments are those edges and nothing is snapped."""
     if mesh.n_faces == 0:
         raise ValueError(f"{mesh.source or 'mesh'}: mesh has no faces")
     t = time.perf_counter()
     info: dict = {"source": source}
+    if source == "xatlas":
+        atlas = xatlas_atlas(mesh)
+        cut = atlas["seams"]
+        seg = mesh.vertices[mesh.topology.edges[cut]]
+        info.update(xatlas_charts=atlas["charts"], seconds_source=time.perf_counter() - t, seconds_snap=0.0)
+        n = int(cut.sum())
+        return SeamInput(seg, SnapResult(cut, n, n, 0, 0, 0, 0, 0.0), info)
     if source == "artist":
         seg, name = artist_segments(mesh), f"{mesh.source}: artist seams"
     elif source == "model":
