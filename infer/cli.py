@@ -100,9 +100,10 @@ def _eval(args) -> int:
     if args.ckpt and "model" not in methods:
         methods = methods + ("model",)
     cfg = EvalConfig(methods=methods, max_faces=args.max_faces, limit=args.limit, seams_dir=args.seams_dir,
-                     unwrap=_unwrap_config(args), ckpt=args.ckpt, generate=_generate_kwargs(args))
+                     unwrap=_unwrap_config(args), ckpt=args.ckpt, generate=_generate_kwargs(args), html=not args.no_html)
     rows = run_eval(args.bench_dir, args.out, cfg)
-    print(f"{args.out}/results.csv: {len(rows)} rows; table in {args.out}/table.md")
+    print(f"{args.out}/results.csv: {len(rows)} rows; table in {args.out}/table.md"
+          + (f"; open {args.out}/report.html in a browser" if cfg.html else ""))
     return 0
 
 
@@ -154,6 +155,7 @@ def register(sub) -> None:
     p.add_argument("--seams-dir", default=None, help="seam files <mesh stem>.ply to evaluate as a seam source")
     p.add_argument("--max-faces", type=int, default=0, help="skip meshes with more faces (0: none skipped)")
     p.add_argument("--limit", type=int, default=0, help="at most this many meshes")
+    p.add_argument("--no-html", action="store_true", help="skip OUT/report.html and the per-mesh viewers OUT/viewers/")
     _add_model_args(p)  # --ckpt adds the model's row
     _add_unwrap_args(p)
     p.set_defaults(func=_eval)

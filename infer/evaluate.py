@@ -16,7 +16,9 @@ Methods (rows of the table):
 
 Writes OUT/results.csv (mesh, method, faces, mean, median, p95, flipped_frac, charts,
 seam_length, seconds), OUT/table.md (paper Table 1 layout: one column per mesh, an
-average) and OUT/errors.csv for meshes a method could not handle.
+average), OUT/errors.csv for meshes a method could not handle, OUT/viewers/<mesh>.html (the web
+viewer of `infer.viewer`, one button per method) and OUT/report.html (the table, each cell
+linking to that mesh's viewer on that method; `--no-html` skips both).
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ class EvalConfig:
     unwrap: UnwrapConfig = UnwrapConfig()
     ckpt: str | None = None  # model checkpoint for the `model` method
     generate: dict = field(default_factory=dict)  # keyword arguments of infer.generate.generate_seams
+    html: bool = True  # OUT/viewers/<mesh>.html and OUT/report.html
 
     def __post_init__(self) -> None:
         bad = [m for m in self.methods if m not in METHODS]
@@ -113,6 +116,7 @@ def run_ours(mesh: Mesh, cut: np.ndarray, config: UnwrapConfig, seconds_before: 
     return dict(
         stats=r.distortion, charts=r.n_charts, seam_length=r.seam_length,
         seconds=seconds_before + time.perf_counter() - t, folded=folded_fraction(r.vertices, r.faces, r.corner_uv, r.chart),
+        result=r,  # for the viewer
     )
 
 
@@ -131,6 +135,7 @@ def run_smartuv(mesh: Mesh) -> dict:
         stats=distortion(mesh.vertices, mesh.faces, corner_uv), charts=int(labels.max()) + 1,
         seam_length=_seam_length(mesh, seams), seconds=seconds,
         folded=folded_fraction(mesh.vertices, mesh.faces, corner_uv, labels),
+        corner_uv=corner_uv, chart=labels, seams=seams,  # for the viewer
     )
 
 
@@ -145,12 +150,28 @@ def _row(name: str, method: str, mesh: Mesh, r: dict) -> dict:
     }
 
 
-def evaluate_mesh(name: str, mesh: Mesh, config: EvalConfig, blender_ok: bool) -> tuple[list[dict], list[dict]]:
+def _variant(method: str, mesh: Mesh, r: dict):
+    from infer.viewer import variant_from_mask, variant_from_unwrap
+
+    if "result" in r:
+        return variant_from_unwrap(method, mesh, r["result"])
+    return variant_from_mask(method, mesh, r["corner_uv"], r["seams"])
+
+
+def evaluate_mesh(name: str, mesh: Mesh, config: EvalConfig, blender_ok: bool,
+                  variants: list | None = None) -> tuple[list[dict], list[dict]]:
+    """Rows and errors of every method on one mesh; with a `variants` list, each method's atlas
+    is appended to it as an `infer.viewer.Variant` (for the per-mesh viewer)."""
     rows, errors = [], []
+
+    def keep(method, r):
+        rows.append(_row(name, method, mesh, r))
+        if variants is not None:
+            variants.append(_variant(method, mesh, r))
 
     def attempt(method, fn):
         try:
-            rows.append(_row(name, method, mesh, fn()))
+            keep(method, fn())
         except Exception as exc:  # one method failing on one mesh must not stop the benchmark
             errors.append({"mesh": name, "method": method, "error": f"{type(exc).__name__}: {exc}"})
 
@@ -159,7 +180,7 @@ def evaluate_mesh(name: str, mesh: Mesh, config: EvalConfig, blender_ok: bool) -
         try:
             xa, xatlas_seams = run_xatlas(mesh)
             if "xatlas" in config.methods:
-                rows.append(_row(name, "xatlas", mesh, xa))
+                keep("xatlas", xa)
         except Exception as exc:
             errors.append({"mesh": name, "method": "xatlas", "error": f"{type(exc).__name__}: {exc}"})
     if "smartuv" in config.methods and blender_ok:
@@ -297,19 +318,30 @@ def run_eval(bench_dir: str | Path, out_dir: str | Path, config: EvalConfig = Ev
     meshes = benchmark_meshes(bench_dir)
     if config.limit:
         meshes = meshes[: config.limit]
-    for name, path in meshes:
+    viewers: dict[str, str] = {}
+    for i, (name, path) in enumerate(meshes, 1):
+        t = time.perf_counter()
         try:
             mesh = load_mesh(path)
         except (ValueError, OSError) as exc:
             errors.append({"mesh": name, "method": "load", "error": str(exc)})
-            log(f"{name}: {exc}")
+            log(f"[{i}/{len(meshes)}] {name}: {exc}")
             continue
         if mesh.n_faces == 0 or (config.max_faces and mesh.n_faces > config.max_faces):
-            log(f"{name}: {mesh.n_faces} faces, skipped")
+            log(f"[{i}/{len(meshes)}] {name}: {mesh.n_faces} faces, skipped")
             continue
-        r, e = evaluate_mesh(name, mesh, config, blender_ok)
+        log(f"[{i}/{len(meshes)}] {name}: {mesh.n_faces} faces")
+        variants: list | None = [] if config.html else None
+        r, e = evaluate_mesh(name, mesh, config, blender_ok, variants)
         rows += r
         errors += e
+        if variants:
+            from infer.viewer import write_viewer
+
+            rel = f"viewers/{_slug(name)}.html"
+            write_viewer(out_dir / rel, mesh.vertices, mesh.faces, variants, title=name)
+            viewers[name] = rel
+        log(f"[{i}/{len(meshes)}] {name}: {len(r)} methods, {len(e)} failed, {time.perf_counter() - t:.1f} s")
         for x in r:
             log(f"{name:28s} {x['method']:13s} faces={x['faces']:7d} mean={x['mean']:.4f} flipped={x['flipped_frac']:.4f} folded={x['folded_frac']:.4f} charts={x['charts']:5d} s={x['seconds']:.2f}")
         for x in e:
@@ -317,7 +349,69 @@ def run_eval(bench_dir: str | Path, out_dir: str | Path, config: EvalConfig = Ev
         _write_csv(out_dir / "results.csv", COLUMNS, rows)  # after every mesh: a killed run keeps its rows
         _write_csv(out_dir / "errors.csv", ("mesh", "method", "error"), errors)
     write_tables(out_dir, rows, str(bench_dir))
+    if config.html:
+        write_report_html(out_dir / "report.html", rows, errors, viewers, str(bench_dir))
     return rows
+
+
+def _slug(name: str) -> str:
+    """A file name for a mesh name ('common3d/spot.obj' -> 'common3d_spot.obj')."""
+    import re
+
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._") or "mesh"
+
+
+def write_report_html(path: Path, rows: list[dict], errors: list[dict], viewers: dict[str, str], bench: str) -> None:
+    """The table of table.md as one page: a row per method, a column per mesh, each cell the mean
+    distortion linking to that mesh's viewer with that method selected."""
+    from html import escape
+
+    meshes = list(dict.fromkeys(r["mesh"] for r in rows))
+    methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
+    cell = {(r["mesh"], r["method"]): r for r in rows}
+    order = {mesh: [m for m in METHODS if (mesh, m) in cell] for mesh in meshes}  # the viewer's buttons
+    avg, n_common = common_average(rows)
+
+    def link(mesh, text, method=None):
+        if mesh not in viewers:
+            return escape(text)
+        frag = f"#source={order[mesh].index(method)}" if method else ""
+        return f'<a href="{escape(viewers[mesh])}{frag}">{escape(text)}</a>'
+
+    head = "".join(f"<th>{link(m, m)}<br><small>{cell[(m, order[m][0])]['faces']} faces</small></th>" for m in meshes)
+    body = []
+    for meth in methods:
+        tds = []
+        for mesh in meshes:
+            r = cell.get((mesh, meth))
+            tds.append("<td>-</td>" if r is None else
+                       f'<td title="median {r["median"]:.3f}, p95 {r["p95"]:.3f}, flipped {r["flipped_frac"]:.4f}, '
+                       f'{r["charts"]} charts, {r["seconds"]:.2f} s">{link(mesh, "%.3f" % float(r["mean"]), meth)}'
+                       f'<br><small>{r["charts"]} charts</small></td>')
+        got = [float(cell[(mesh, meth)]["mean"]) for mesh in meshes if (mesh, meth) in cell]
+        tds.append(f"<td><b>{np.mean(got):.3f}</b></td>" if got else "<td>-</td>")
+        body.append(f"<tr><th>{escape(meth)}</th>{''.join(tds)}</tr>")
+    common = (f"<p>Average over the {n_common} meshes every method has: "
+              + ", ".join(f"{escape(k)} <b>{v:.3f}</b>" for k, v in avg.items()) + "</p>") if avg else ""
+    errs = "".join(f"<li>{escape(e['mesh'])}: {escape(e['method'])}: {escape(e['error'])}</li>" for e in errors)
+    page = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>seamgpt eval: {escape(bench)}</title>
+<style>body{{font:13px/1.4 system-ui,sans-serif;margin:16px}} table{{border-collapse:collapse}}
+td,th{{border:1px solid #ccc;padding:3px 6px;text-align:right}} th{{background:#f4f4f4}} small{{color:#666}}</style>
+</head><body>
+<h1>Distortion on {escape(bench)}</h1>
+<p>Mean per-face distortion |log s1| + |log s2| after rescaling the UV area to the 3D area (0 is isometric;
+lower is better). Each cell opens that mesh's viewer on that method (checker, distortion colouring, seams,
+UV layout); hover a cell for median, p95, flipped fraction and seconds. A method's Average is over the
+meshes it has.</p>
+{common}
+<table><tr><th>method</th>{head}<th>Average</th></tr>
+{chr(10).join(body)}
+</table>
+{"<h2>Errors</h2><ul>" + errs + "</ul>" if errs else ""}
+</body></html>
+"""
+    path.write_text(page, encoding="utf-8")
 
 
 def _write_csv(path: Path, columns, rows) -> None:

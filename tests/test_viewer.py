@@ -90,11 +90,113 @@ def _chromium():
     pytest.skip("no Chromium (apt-get install chromium; or set SEAMGPT_CHROMIUM)")
 
 
-def _run_chromium(exe, tmp_path, url, *extra):
-    cmd = [exe, "--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-           "--window-size=1200,700", "--hide-scrollbars", "--virtual-time-budget=15000",
-           f"--user-data-dir={tmp_path / 'profile'}", *extra, url]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+class Browser:
+    """Headless Chromium driven over the DevTools protocol on a pipe (--remote-debugging-pipe:
+    it reads commands on fd 3 and answers on fd 4, NUL-terminated JSON); no extra package."""
+
+    def __init__(self, exe, profile, width=1200, height=700):
+        import fcntl
+
+        to_r, to_w = os.pipe()
+        from_r, from_w = os.pipe()
+        # move the child's ends above fd 4 first, so the dup2 onto 3 and 4 cannot clobber them
+        self._child = [fcntl.fcntl(to_r, fcntl.F_DUPFD, 10), fcntl.fcntl(from_w, fcntl.F_DUPFD, 10)]
+        os.close(to_r)
+        os.close(from_w)
+        c_in, c_out = self._child
+
+        def fds():
+            os.dup2(c_in, 3)
+            os.dup2(c_out, 4)
+
+        self.proc = subprocess.Popen(
+            [exe, "--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+             "--remote-debugging-pipe", f"--user-data-dir={profile}", "--hide-scrollbars", "about:blank"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=fds, pass_fds=(3, 4))
+        for fd in self._child:
+            os.close(fd)
+        self._w, self._r = to_w, from_r
+        self._buf = b""
+        self._id = 0
+        self.size = (width, height)
+
+    def open(self, url):
+        """A new tab on `url` (a tab per page: a file:// page in an about:blank tab swaps renderers)."""
+        target = self.send("Target.createTarget", {"url": url, "newWindow": True,
+                                                   "width": self.size[0], "height": self.size[1]})["targetId"]
+        self.session = self.send("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
+        self.send("Emulation.setDeviceMetricsOverride",
+                  {"width": self.size[0], "height": self.size[1], "deviceScaleFactor": 1, "mobile": False}, page=True)
+
+    def send(self, method, params=None, page=False, timeout=60.0):
+        import select
+        import time
+
+        self._id += 1
+        msg = {"id": self._id, "method": method, "params": params or {}}
+        if page:
+            msg["sessionId"] = self.session
+        os.write(self._w, json.dumps(msg).encode() + b"\0")
+        end = time.monotonic() + timeout
+        while True:
+            while b"\0" in self._buf:
+                raw, self._buf = self._buf.split(b"\0", 1)
+                reply = json.loads(raw)
+                if reply.get("id") == self._id:
+                    if "error" in reply:
+                        raise RuntimeError(f"{method}: {reply['error']}")
+                    return reply["result"]
+            left = end - time.monotonic()
+            if left <= 0 or not select.select([self._r], [], [], left)[0]:
+                raise TimeoutError(f"{method}: no answer from Chromium in {timeout} s")
+            chunk = os.read(self._r, 1 << 20)
+            if not chunk:
+                raise RuntimeError(f"{method}: Chromium closed the pipe")
+            self._buf += chunk
+
+    def eval(self, expr):
+        r = self.send("Runtime.evaluate", {"expression": expr, "returnByValue": True, "awaitPromise": True}, page=True)
+        if "exceptionDetails" in r:
+            raise RuntimeError(f"{expr}: {r['exceptionDetails']}")
+        return r["result"].get("value")
+
+    def wait(self, expr, timeout=60.0):
+        import time
+
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            v = self.eval(expr)
+            if v:
+                return v
+            time.sleep(0.2)
+        raise TimeoutError(f"{expr}: still false after {timeout} s")
+
+    def mouse(self, kind, x, y):
+        p = {"type": kind, "x": x, "y": y, "button": "left" if kind != "mouseMoved" else "none", "clickCount": 1}
+        self.send("Input.dispatchMouseEvent", p, page=True)
+
+    def screenshot(self, path):
+        path.write_bytes(base64.b64decode(self.send("Page.captureScreenshot", {"format": "png"}, page=True)["data"]))
+        return path
+
+    def close(self):
+        try:
+            self.send("Browser.close", timeout=10)
+        except Exception:
+            pass
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+        os.close(self._w)
+        os.close(self._r)
+
+
+@pytest.fixture
+def browser(tmp_path):
+    b = Browser(_chromium(), tmp_path / "profile")
+    yield b
+    b.close()
 
 
 def _checker_score(png):
@@ -114,20 +216,63 @@ def _checker_score(png):
     return float(fg.mean()), float(trans.sum() / max(fg.sum(), 1))
 
 
-def test_chromium_draws_checker(torus_out, tmp_path):
-    exe = _chromium()
+READY = "document.documentElement.dataset.ready === '1' || document.documentElement.dataset.error || ''"
+
+
+def test_chromium_draws_checker_and_links_charts(torus_out, tmp_path, browser):
     url = torus_out.with_suffix(".html").resolve().as_uri()
-    dom = _run_chromium(exe, tmp_path, url, "--dump-dom")
-    assert dom.returncode == 0, dom.stderr[-2000:]
-    head = dom.stdout[:400]
-    assert 'data-ready="1"' in head and "data-error" not in head, head
+    data = _page_data(torus_out.with_suffix(".html").read_text())
     shots = {}
-    for mode in ("checker", "plain"):
-        png = tmp_path / f"{mode}.png"
-        r = _run_chromium(exe, tmp_path, f"{url}#mode={mode}", f"--screenshot={png}")
-        assert r.returncode == 0 and png.is_file(), r.stderr[-2000:]
-        shots[mode] = _checker_score(png)
+    for mode in ("checker", "plain"):  # plain: the same page without the texture, the control
+        browser.open(f"{url}#mode={mode}")
+        assert browser.wait(READY) is True, browser.eval("document.documentElement.dataset.error")
+        assert browser.eval("document.documentElement.dataset.mode") == mode
+        shots[mode] = _checker_score(browser.screenshot(tmp_path / f"{mode}.png"))
     fg, checker = shots["checker"]
     assert fg > 0.05, f"canvas blank: {fg:.3f} of the 3D panel differs from the background"
-    # the control: the same page, no texture, must not look like a checker
     assert checker > 0.02 and checker > 5 * shots["plain"][1], shots
+
+    # hovering a face in the UV layout selects its chart (and highlights its faces on the mesh)
+    chart = _decode(data["variants"][0]["chart"], np.uint32)
+    f = int(np.flatnonzero(chart == chart.max())[0])
+    p = browser.eval(f"seamgptViewer.uvPoint({f})")
+    browser.mouse("mouseMoved", p["x"], p["y"])
+    assert int(browser.eval("document.documentElement.dataset.selected")) == int(chart[f])
+    assert f"chart {int(chart[f])} of" in browser.eval("document.getElementById('pick').textContent")
+    # clicking the mesh selects the chart of the face under the cursor
+    browser.mouse("mouseMoved", 5, 5)
+    q = browser.eval("seamgptViewer.nearestFace()")
+    browser.mouse("mousePressed", q["x"], q["y"])
+    browser.mouse("mouseReleased", q["x"], q["y"])
+    assert int(browser.eval("document.documentElement.dataset.selected")) == int(chart[q["face"]])
+    # the toggle: the second source's button shows its figures
+    browser.eval("document.querySelectorAll('#sources button')[1].click()")
+    assert browser.eval("document.getElementById('label3d').textContent").startswith(data["variants"][1]["name"])
+    want = f"{data['variants'][1]['distortion']['mean']:.4f}"
+    assert want in browser.eval("document.getElementById('figures').textContent")
+
+
+def test_eval_report_links_each_cell_to_its_viewer(tmp_path):
+    pytest.importorskip("xatlas")
+    from infer.evaluate import EvalConfig, run_eval
+
+    bench = tmp_path / "bench"
+    bench.mkdir()
+    write_obj_with_uv(bench / "torus.obj", uv_torus())
+    out = tmp_path / "ev"
+    log = []
+    rows = run_eval(bench, out, EvalConfig(methods=("xatlas", "artist", "xatlas-seams")), log=log.append)
+    assert any(line.startswith("[1/1] torus.obj") for line in log)  # N of M progress
+    html = (out / "report.html").read_text()
+    links = re.findall(r'<a href="(viewers/[^"#]+)#source=(\d+)">([0-9.]+)</a>', html)
+    assert len(links) == len(rows) == 3
+    for href, k, text in links:
+        data = _page_data((out / href).read_text())
+        v = data["variants"][int(k)]
+        row = next(r for r in rows if r["method"] == v["name"])
+        assert text == f"{row['mean']:.3f}"
+        assert v["distortion"]["mean"] == pytest.approx(row["mean"], abs=1e-6)
+        assert v["n_charts"] == row["charts"] or v["name"] == "xatlas"  # xatlas counts its own charts
+    assert not (tmp_path / "ev2").exists()
+    run_eval(bench, tmp_path / "ev2", EvalConfig(methods=("xatlas",), html=False), log=lambda *a: None)
+    assert not (tmp_path / "ev2" / "report.html").exists() and not (tmp_path / "ev2" / "viewers").exists()

@@ -27,7 +27,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 THREE_DIR = HERE / "three"
 THREE_FILES = {"__THREE_CORE__": "three.core.js", "__THREE_MODULE__": "three.module.js", "__THREE_ORBIT__": "OrbitControls.js"}
-STRETCH_MAX = 1.0  # the colour bar saturates here (a good unwrap is mostly below 0.2)
+STRETCH_MAX = 0.5  # the colour bar saturates here (a good unwrap is mostly below 0.1)
 CHECKER_SQUARES = 32  # checker squares along the mesh's bounding-box diagonal
 
 

@@ -335,7 +335,38 @@ window.addEventListener('resize', resize);
 // legend colour bar
 const bar = document.getElementById('bar-canvas'), bg = bar.getContext('2d');
 for (let x = 0; x < bar.width; x++) { bg.fillStyle = css(stretchRGB((x / (bar.width - 1)) * STRETCH_MAX)); bg.fillRect(x, 0, 1, bar.height); }
-document.getElementById('bar-range').textContent = `0 (isometric) ... ${STRETCH_MAX} and above; magenta: folded (flipped against its own chart)`;
+document.getElementById('bar-range').textContent = `0 (isometric) ... ${STRETCH_MAX}+ \u00b7 magenta: folded`;
+
+// for scripted checks (the headless browser test): page coordinates of what a user would point at
+window.seamgptViewer = {
+  faces: F,
+  chartOf: (f) => variants[current].chart[f],
+  uvPoint(f) { // the centre of face f in the UV layout
+    const v = variants[current], r = uvCanvas.getBoundingClientRect();
+    let x = 0, y = 0;
+    for (let c = 0; c < 3; c++) { x += v.uvN[6 * f + 2 * c] / 65535 / 3; y += v.uvN[6 * f + 2 * c + 1] / 65535 / 3; }
+    return { x: r.left + x * r.width, y: r.top + (1 - y) * r.height };
+  },
+  nearestFace() { // the front-facing face nearest the camera, and its centre on the screen
+    let best = -1, bd = Infinity;
+    const c = new THREE.Vector3(), nn = new THREE.Vector3(), to = new THREE.Vector3();
+    for (let f = 0; f < F; f++) {
+      c.set(0, 0, 0);
+      for (let k = 0; k < 3; k++) c.add(new THREE.Vector3().fromArray(pos, 9 * f + 3 * k));
+      c.divideScalar(3);
+      a.fromArray(pos, 9 * f); b.fromArray(pos, 9 * f + 3); cc.fromArray(pos, 9 * f + 6);
+      nn.subVectors(b, a).cross(cc.sub(a));
+      to.subVectors(camera.position, c);
+      const d = to.length();
+      if (Math.abs(nn.dot(to)) > 0.3 * nn.length() * d && d < bd) { bd = d; best = f; }
+    }
+    c.set(0, 0, 0);
+    for (let k = 0; k < 3; k++) c.add(new THREE.Vector3().fromArray(pos, 9 * best + 3 * k));
+    c.divideScalar(3).project(camera);
+    const r = renderer.domElement.getBoundingClientRect();
+    return { face: best, x: r.left + (c.x + 1) / 2 * r.width, y: r.top + (1 - c.y) / 2 * r.height };
+  },
+};
 
 applyVariant();
 resize();
