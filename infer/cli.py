@@ -13,6 +13,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+OUT_DIR = Path("seamgpt_out")  # where outputs go when no -o / --out is given (never the working folder itself)
+
 
 def _unwrap_config(args):
     from infer.flatten import FlattenConfig
@@ -30,7 +32,7 @@ def _add_unwrap_args(p) -> None:
                    help="per-chart flattener (blender needs the seamgpt[blender] extra)")
     p.add_argument("--iterations", type=int, default=5, help="SLIM / ARAP iterations per chart")
     p.add_argument("--init", default="lscm", choices=("lscm", "harmonic"), help="start of the SLIM / ARAP solve")
-    p.add_argument("--packer", default="xatlas", choices=("xatlas", "shelf"))
+    p.add_argument("--packer", default="xatlas", choices=("xatlas", "shelf"), help="chart packer")
     p.add_argument("--margin", type=float, default=0.004, help="gap around charts, fraction of the atlas side")
     p.add_argument("--resolution", type=int, default=512, help="packing resolution in texels")
 
@@ -69,6 +71,8 @@ def _infer(args) -> int:
     from seamgpt.cli import CLIError
     from infer.inference import InferConfig, infer_mesh
 
+    if args.output is None:
+        args.output = str(OUT_DIR / (Path(args.mesh).stem + ".glb"))
     if args.seams is None:  # the model is the default source when a checkpoint is given
         args.seams = "model" if args.ckpt else "artist"
     if args.seams == "model" and not args.ckpt:
@@ -94,6 +98,8 @@ def _infer(args) -> int:
 def _eval(args) -> int:
     from infer.evaluate import DEFAULT_METHODS, EvalConfig, run_eval
 
+    if args.out is None:
+        args.out = str(OUT_DIR / ("eval_" + (Path(args.bench_dir).resolve().name or "bench")))
     methods = tuple(m.strip() for m in args.methods.split(",")) if args.methods else DEFAULT_METHODS
     if args.seams_dir and "seams" not in methods:
         methods = methods + ("seams",)
@@ -113,28 +119,45 @@ def _partseg(args) -> int:
     from infer.partseg import load_labels, patch_majority, seam_patches, write_coloured
     from infer.sources import seams_for
 
+    if args.output is None:
+        args.output = str(OUT_DIR / (Path(args.mesh).stem + "_parts.ply"))
+    out = Path(args.output)
+    if out.suffix.lower() not in (".ply", ".glb"):
+        raise ValueError(f"{out}: output must end in .ply or .glb")
     mesh = _load(args.mesh)
     labels = load_labels(args.labels, mesh.n_faces)
     seam_in = seams_for(mesh, args.seams)
     patch = seam_patches(mesh, seam_in.cut)
     out_labels = patch_majority(patch, labels)
-    out = Path(args.output)
-    if out.suffix.lower() not in (".ply", ".glb"):
-        raise ValueError(f"{out}: output must end in .ply or .glb")
     out.parent.mkdir(parents=True, exist_ok=True)
     write_coloured(out, mesh, out_labels)
-    labels_path = out.with_suffix(".labels.npy")
+    # named after the whole output name: parts.ply and parts.glb each keep their own labels
+    labels_path = out.with_name(out.name + ".labels.npy")
     np.save(labels_path, out_labels)
-    np.savetxt(out.with_suffix(".labels.txt"), out_labels, fmt="%d")
+    np.savetxt(out.with_name(out.name + ".labels.txt"), out_labels, fmt="%d")
     print(f"{out}: {int(patch.max()) + 1} patches, {len(np.unique(out_labels))} parts "
           f"(input {len(np.unique(labels))} labels); per-face labels in {labels_path}")
     return 0
 
 
+_INFER_EPILOG = """examples:
+  seamgpt infer ../shared/meshes/fam/common3d/spot.obj                      # its own UV seams -> seamgpt_out/spot.glb
+  seamgpt infer MESH --seams xatlas -o seamgpt_out/m.glb                    # no UVs, no checkpoint: a baseline atlas
+  seamgpt infer MESH --ckpt runs/demo --on-mesh --compare xatlas,artist     # model seams; the viewer toggles all three
+open OUT.html in a browser (no server needed); OUT.glb in Blender (File > Import > glTF 2.0)."""
+_EVAL_EPILOG = """examples:
+  seamgpt eval ../shared/meshes/fam --max-faces 6000      # CPU smoke run: seamgpt_out/eval_fam/report.html
+  seamgpt eval ../shared/meshes/fam --out seamgpt_out/eval_model --ckpt runs/demo --on-mesh"""
+_PARTSEG_EPILOG = """example:
+  seamgpt partseg MESH --labels partfield.npy --seams artist -o seamgpt_out/parts.glb"""
+
+
 def register(sub) -> None:
-    p = sub.add_parser("infer", help="unwrap one mesh: seams -> cut -> disk charts -> flatten -> pack")
+    p = sub.add_parser("infer", help="unwrap one mesh: seams -> cut -> disk charts -> flatten -> pack", epilog=_INFER_EPILOG)
     p.add_argument("mesh")
-    p.add_argument("-o", "--output", required=True, help="OUT.glb or OUT.obj (both are written)")
+    p.add_argument("-o", "--output", default=None,
+                   help="OUT.glb or OUT.obj (both are written, with OUT.json, OUT_seams.ply, OUT_uv.png, OUT_views.png, "
+                        "OUT.html); default: seamgpt_out/MESH_STEM.glb")
     p.add_argument("--seams", default=None,
                    help="artist (the mesh's own UV islands) | xatlas (baseline: xatlas's chart boundaries, no UVs or "
                         "checkpoint needed) | model | a seam file (.ply/.obj); default: model with --ckpt, else artist")
@@ -148,10 +171,12 @@ def register(sub) -> None:
     _add_unwrap_args(p)
     p.set_defaults(func=_infer)
 
-    p = sub.add_parser("eval", help="distortion benchmark: our back end beside xatlas / Blender")
+    p = sub.add_parser("eval", help="distortion benchmark: our back end beside xatlas / Blender", epilog=_EVAL_EPILOG)
     p.add_argument("bench_dir")
-    p.add_argument("--out", required=True, help="output folder for results.csv and table.md")
-    p.add_argument("--methods", default=None, help="comma list of xatlas,smartuv,artist,xatlas-seams,disk-only,seams")
+    p.add_argument("--out", default=None, help="output folder for results.csv, table.md, report.html and viewers/; "
+                                               "default: seamgpt_out/eval_BENCH_DIR_NAME")
+    p.add_argument("--methods", default=None, help="comma list of xatlas,smartuv,artist,xatlas-seams,disk-only,seams,model; "
+                                                   "default: xatlas,smartuv,artist,xatlas-seams")
     p.add_argument("--seams-dir", default=None, help="seam files <mesh stem>.ply to evaluate as a seam source")
     p.add_argument("--max-faces", type=int, default=0, help="skip meshes with more faces (0: none skipped)")
     p.add_argument("--limit", type=int, default=0, help="at most this many meshes")
@@ -160,9 +185,10 @@ def register(sub) -> None:
     _add_unwrap_args(p)
     p.set_defaults(func=_eval)
 
-    p = sub.add_parser("partseg", help="seam-guided part segmentation (patch majority vote)")
+    p = sub.add_parser("partseg", help="seam-guided part segmentation (patch majority vote)", epilog=_PARTSEG_EPILOG)
     p.add_argument("mesh")
     p.add_argument("--labels", required=True, help="per-face labels: .npy (F,) or (F,1), or text, one per face")
-    p.add_argument("--seams", default="artist", help="artist | path to a seam file")
-    p.add_argument("-o", "--output", required=True, help="face-coloured .ply or .glb")
+    p.add_argument("--seams", default="artist", help="artist | xatlas | path to a seam file")
+    p.add_argument("-o", "--output", default=None, help="face-coloured OUT.ply or OUT.glb, labels beside it in "
+                                                        "OUT.ply.labels.npy / .txt; default: seamgpt_out/MESH_STEM_parts.ply")
     p.set_defaults(func=_partseg)

@@ -79,7 +79,7 @@ def test_partseg_cli(tmp_path, capsys):
     np.save(tmp_path / "labels.npy", labels[:, None])
     out = tmp_path / "parts.ply"
     assert main(["partseg", str(src), "--labels", str(tmp_path / "labels.npy"), "--seams", "artist", "-o", str(out)]) == 0
-    got = np.load(tmp_path / "parts.labels.npy")
+    got = np.load(tmp_path / "parts.ply.labels.npy")  # named after the whole output name: .ply and .glb never collide
     assert np.array_equal(got, values[patch])
     import trimesh
 
