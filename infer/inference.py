@@ -98,9 +98,15 @@ def infer_mesh(mesh: Mesh, out: str | Path, config: InferConfig = InferConfig())
     if config.previews:
         from infer.preview import mesh_views_png, uv_layout_png
 
+        from infer.metrics import face_distortion
+
         t = time.perf_counter()
-        uv_layout_png(result.uv, result.faces, result.chart, paths["uv_png"])
-        mesh_views_png(mesh.vertices, mesh.faces, seam_seg, paths["views_png"])
+        energy, _, _ = face_distortion(result.vertices, result.faces, result.corner_uv)  # (F,), the report's metric
+        d = result.distortion
+        legend = (f"{source_name(config.seams)} seams: mean {d.mean:.4f}, median {d.median:.3f}, p95 {d.p95:.3f}, "
+                  f"flipped {100 * d.flipped_frac:.2f}%, {result.n_charts} charts")
+        uv_layout_png(result.uv, result.faces, result.chart, paths["uv_png"], energy=energy, legend=legend)
+        mesh_views_png(mesh.vertices, mesh.faces, seam_seg, paths["views_png"], energy=energy, legend=legend + ", seams in blue")
         timings["previews"] = time.perf_counter() - t
     compare = {}
     if config.html:

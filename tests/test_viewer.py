@@ -165,7 +165,10 @@ class Browser:
 
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            v = self.eval(expr)
+            try:
+                v = self.eval(expr)
+            except RuntimeError:  # evaluated while the page is still being replaced: try again
+                v = None
             if v:
                 return v
             time.sleep(0.2)
@@ -216,7 +219,8 @@ def _checker_score(png):
     return float(fg.mean()), float(trans.sum() / max(fg.sum(), 1))
 
 
-READY = "document.documentElement.dataset.ready === '1' || document.documentElement.dataset.error || ''"
+READY = ("document.readyState === 'complete' && (document.documentElement.dataset.ready === '1' "
+         "|| document.documentElement.dataset.error || '')")
 
 
 def test_chromium_draws_checker_and_links_charts(torus_out, tmp_path, browser):

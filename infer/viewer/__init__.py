@@ -24,10 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
+from infer.preview import STRETCH_MAX  # one colour scale for the PNGs and the page
+
 HERE = Path(__file__).resolve().parent
 THREE_DIR = HERE / "three"
 THREE_FILES = {"__THREE_CORE__": "three.core.js", "__THREE_MODULE__": "three.module.js", "__THREE_ORBIT__": "OrbitControls.js"}
-STRETCH_MAX = 0.5  # the colour bar saturates here (a good unwrap is mostly below 0.1)
 CHECKER_SQUARES = 32  # checker squares along the mesh's bounding-box diagonal
 
 
