@@ -6,6 +6,7 @@
     seamgpt data ...                                  data engine (manifest, build, index, sql, stats)
     seamgpt train ...                                 trainer
     seamgpt infer / eval / partseg ...                unwrap back end and inference
+    seamgpt blender-addon [-o ZIP]                    the Blender add-on's installable zip
 
 Each package owns a `cli.py` with `register(subparsers)`; a package whose optional
 dependencies are missing does not break the others' subcommands. Every parser here is a
@@ -20,7 +21,7 @@ import importlib
 import sys
 
 # Packages that contribute subcommands, in help order.
-_COMMAND_MODULES = ("seam_extract.cli", "pipeline.cli", "train.cli", "infer.cli")
+_COMMAND_MODULES = ("seam_extract.cli", "pipeline.cli", "train.cli", "infer.cli", "seamgpt.blender_addon.cli")
 
 
 class CLIError(Exception):
