@@ -141,6 +141,31 @@ def test_operator_in_blender(tmp_path):
         got = np.zeros(2 * len(me.loops), np.float32)
         me.uv_layers["seamgpt"].data.foreach_get("uv", got)
         assert np.allclose(got.reshape(-1, 2), res.loop_uv)
+        # the registered operator on the active object, as the menu runs it
+        mod.register()
+        try:
+            me2 = bpy.data.meshes.new("cube2")
+            me2.from_pydata(co.tolist(), [], lv.reshape(-1, 4).tolist())
+            obj = bpy.data.objects.new("cube2", me2)
+            bpy.context.scene.collection.objects.link(obj)
+            bpy.context.view_layer.objects.active = obj
+            obj.select_set(True)
+            assert bpy.ops.seamgpt.unwrap(source="BASELINE", command=SEAMGPT) == {"FINISHED"}
+            seams = np.zeros(len(me2.edges), bool)
+            me2.edges.foreach_get("use_seam", seams)
+            assert seams.any() and me2.uv_layers.active.name == "seamgpt"
+            # artist seams on a mesh without UVs: refused with a message (bpy.ops raises the
+            # operator's ERROR report), nothing written
+            me3 = bpy.data.meshes.new("bare")
+            me3.from_pydata(co.tolist(), [], lv.reshape(-1, 4).tolist())
+            obj3 = bpy.data.objects.new("bare", me3)
+            bpy.context.scene.collection.objects.link(obj3)
+            bpy.context.view_layer.objects.active = obj3
+            with pytest.raises(RuntimeError, match="UV map"):
+                bpy.ops.seamgpt.unwrap(source="ARTIST", command=SEAMGPT)
+            assert len(me3.uv_layers) == 0
+        finally:
+            mod.unregister()
     finally:
         sys.path.remove(str(tmp_path / "x"))
         sys.modules.pop(ADDON_NAME, None)
