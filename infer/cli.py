@@ -1,9 +1,10 @@
 """`seamgpt infer`, `seamgpt eval`, `seamgpt partseg`.
 
-    seamgpt infer ../shared/meshes/fam/common3d/spot.obj --seams artist -o spot_uv.glb
+    seamgpt infer ../shared/meshes/fam/common3d/spot.obj --seams artist -o seamgpt_out/spot_uv.glb   # + .html viewer
+    seamgpt infer MESH --seams xatlas                      # no UVs, no checkpoint: the baseline -> seamgpt_out/
     seamgpt infer MESH --seams seams.ply -o out.glb [--flattener slim|arap|lscm|blender] [--margin 0.004]
     seamgpt infer MESH --ckpt runs/demo -o out.glb --on-mesh --r 0.2     # model seams
-    seamgpt eval ../shared/meshes/fam --out eval_fam [--ckpt runs/demo --on-mesh]
+    seamgpt eval ../shared/meshes/fam [--out seamgpt_out/eval_fam] [--ckpt runs/demo --on-mesh]   # + report.html
     seamgpt partseg MESH --labels partfield.npy --seams artist -o parts.ply
     # CPU smoke run: seamgpt eval ../shared/meshes/fam --out /tmp/ev --max-faces 6000
 """

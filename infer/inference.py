@@ -96,9 +96,8 @@ def infer_mesh(mesh: Mesh, out: str | Path, config: InferConfig = InferConfig())
     write_segments_ply(paths["seams"], seam_seg)
     timings["write"] = time.perf_counter() - t
     if config.previews:
-        from infer.preview import mesh_views_png, uv_layout_png
-
         from infer.metrics import face_distortion
+        from infer.preview import mesh_views_png, uv_layout_png
 
         t = time.perf_counter()
         energy, _, _ = face_distortion(result.vertices, result.faces, result.corner_uv)  # (F,), the report's metric
@@ -108,10 +107,15 @@ def infer_mesh(mesh: Mesh, out: str | Path, config: InferConfig = InferConfig())
         uv_layout_png(result.uv, result.faces, result.chart, paths["uv_png"], energy=energy, legend=legend)
         mesh_views_png(mesh.vertices, mesh.faces, seam_seg, paths["views_png"], energy=energy, legend=legend + ", seams in blue")
         timings["previews"] = time.perf_counter() - t
-    compare = {}
+    t = time.perf_counter()
+    others = _compare_unwraps(mesh, config)
+    compare = {name: {"charts": r.n_charts, "seam_length": r.seam_length, "distortion": r.distortion.to_dict()}
+               for name, r in others}
+    if others:
+        timings["compare"] = time.perf_counter() - t
     if config.html:
         t = time.perf_counter()
-        compare = _write_viewer(paths["html"], mesh, config, result)
+        _write_viewer(paths["html"], mesh, config, result, others)
         timings["html"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
     report = {
@@ -147,28 +151,30 @@ def source_name(source: str) -> str:
     return source if source in ("artist", "xatlas", "model") else Path(source).name
 
 
-def _write_viewer(path: Path, mesh: Mesh, config: InferConfig, result) -> dict:
-    """OUT.html with this source, each --compare source (unwrapped the same way) and the input's
-    own UVs; returns {source: distortion} of the compare sources."""
-    from infer.viewer import variant_from_mask, variant_from_unwrap, write_viewer
-
-    variants = [variant_from_unwrap(source_name(config.seams), mesh, result, note="this run's seams")]
-    compare = {}
+def _compare_unwraps(mesh: Mesh, config: InferConfig) -> list[tuple[str, object]]:
+    """(name, UnwrapResult) of each --compare source, unwrapped the same way as the main one."""
+    out = []
     for src in config.compare:
         if src == config.seams:
             continue
         gen = dict(config.generate, remesh_faces=config.remesh_faces) if src == "model" else {}
-        other = unwrap(mesh, seams_for(mesh, src, ckpt=config.ckpt, snap=config.snap, **gen).cut, config.unwrap)
-        variants.append(variant_from_unwrap(source_name(src), mesh, other, note=f"--compare {src}"))
-        compare[source_name(src)] = {"charts": other.n_charts, "seam_length": other.seam_length,
-                                     "distortion": other.distortion.to_dict()}
+        cut = seams_for(mesh, src, ckpt=config.ckpt, snap=config.snap, **gen).cut
+        out.append((source_name(src), unwrap(mesh, cut, config.unwrap)))
+    return out
+
+
+def _write_viewer(path: Path, mesh: Mesh, config: InferConfig, result, others) -> None:
+    """OUT.html: this source, each --compare source and the input's own UVs (when it has them)."""
+    from infer.viewer import variant_from_mask, variant_from_unwrap, write_viewer
+
+    variants = [variant_from_unwrap(source_name(config.seams), mesh, result, note="this run's seams")]
+    variants += [variant_from_unwrap(name, mesh, r, note=f"--compare {name}") for name, r in others]
     if mesh.has_uv and np.isfinite(mesh.corner_uv).all():
         from seam_extract.seams import seam_edge_mask
 
         variants.append(variant_from_mask("input UVs", mesh, mesh.corner_uv, seam_edge_mask(mesh),
                                           note="the input's own UVs, as they are (not re-flattened)"))
     write_viewer(path, mesh.vertices, mesh.faces, variants, title=Path(mesh.source).name if mesh.source else "mesh")
-    return compare
 
 
 if __name__ == "__main__":

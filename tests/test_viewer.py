@@ -128,7 +128,7 @@ class Browser:
         self.send("Emulation.setDeviceMetricsOverride",
                   {"width": self.size[0], "height": self.size[1], "deviceScaleFactor": 1, "mobile": False}, page=True)
 
-    def send(self, method, params=None, page=False, timeout=60.0):
+    def send(self, method, params=None, page=False, timeout=120.0):  # generous: CI cores are shared
         import select
         import time
 
@@ -160,7 +160,7 @@ class Browser:
             raise RuntimeError(f"{expr}: {r['exceptionDetails']}")
         return r["result"].get("value")
 
-    def wait(self, expr, timeout=60.0):
+    def wait(self, expr, timeout=120.0):
         import time
 
         end = time.monotonic() + timeout
@@ -280,3 +280,13 @@ def test_eval_report_links_each_cell_to_its_viewer(tmp_path):
     assert not (tmp_path / "ev2").exists()
     run_eval(bench, tmp_path / "ev2", EvalConfig(methods=("xatlas",), html=False), log=lambda *a: None)
     assert not (tmp_path / "ev2" / "report.html").exists() and not (tmp_path / "ev2" / "viewers").exists()
+
+
+def test_compare_without_html_still_reported(tmp_path):
+    pytest.importorskip("xatlas")
+    src = tmp_path / "torus.obj"
+    write_obj_with_uv(src, uv_torus())
+    out = tmp_path / "t.glb"
+    assert main(["infer", str(src), "--compare", "xatlas", "-o", str(out), "--no-html", "--no-previews"]) == 0
+    rep = json.loads(out.with_suffix(".json").read_text())
+    assert rep["compare"]["xatlas"]["distortion"]["flipped_frac"] == 0 and not out.with_suffix(".html").exists()
