@@ -1,9 +1,10 @@
 """`seamgpt infer`, `seamgpt eval`, `seamgpt partseg`.
 
-    seamgpt infer ../shared/meshes/fam/common3d/spot.obj --seams artist -o spot_uv.glb
+    seamgpt infer ../shared/meshes/fam/common3d/spot.obj --seams artist -o seamgpt_out/spot_uv.glb   # + .html viewer
+    seamgpt infer MESH --seams xatlas                      # no UVs, no checkpoint: the baseline -> seamgpt_out/
     seamgpt infer MESH --seams seams.ply -o out.glb [--flattener slim|arap|lscm|blender] [--margin 0.004]
     seamgpt infer MESH --ckpt runs/demo -o out.glb --on-mesh --r 0.2     # model seams
-    seamgpt eval ../shared/meshes/fam --out eval_fam [--ckpt runs/demo --on-mesh]
+    seamgpt eval ../shared/meshes/fam [--out seamgpt_out/eval_fam] [--ckpt runs/demo --on-mesh]   # + report.html
     seamgpt partseg MESH --labels partfield.npy --seams artist -o parts.ply
     # CPU smoke run: seamgpt eval ../shared/meshes/fam --out /tmp/ev --max-faces 6000
 """
@@ -12,6 +13,8 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+
+OUT_DIR = Path("seamgpt_out")  # where outputs go when no -o / --out is given (never the working folder itself)
 
 
 def _unwrap_config(args):
@@ -30,7 +33,7 @@ def _add_unwrap_args(p) -> None:
                    help="per-chart flattener (blender needs the seamgpt[blender] extra)")
     p.add_argument("--iterations", type=int, default=5, help="SLIM / ARAP iterations per chart")
     p.add_argument("--init", default="lscm", choices=("lscm", "harmonic"), help="start of the SLIM / ARAP solve")
-    p.add_argument("--packer", default="xatlas", choices=("xatlas", "shelf"))
+    p.add_argument("--packer", default="xatlas", choices=("xatlas", "shelf"), help="chart packer")
     p.add_argument("--margin", type=float, default=0.004, help="gap around charts, fraction of the atlas side")
     p.add_argument("--resolution", type=int, default=512, help="packing resolution in texels")
 
@@ -70,12 +73,14 @@ def _add_model_args(p) -> None:
 def _infer(args) -> int:
     from seamgpt.cli import CLIError
 
+    if args.output is None:
+        args.output = str(OUT_DIR / (Path(args.mesh).stem + ".glb"))
     if args.seams is None:  # the model is the default source when a checkpoint is given
         args.seams = "model" if args.ckpt else "artist"
     if args.seams == "model" and not args.ckpt:
         raise CLIError("--seams model needs --ckpt CHECKPOINT")
-    if args.seams not in ("artist", "model") and not Path(args.seams).is_file():
-        raise CLIError(f"{args.seams}: seam file not found (use --seams artist, or a .ply/.obj seam file)")
+    if args.seams not in ("artist", "xatlas", "model") and not Path(args.seams).is_file():
+        raise CLIError(f"{args.seams}: seam file not found (use --seams artist, --seams xatlas, or a .ply/.obj seam file)")
     from seam_extract.limits import LimitExceeded, resource_limits
 
     memory_mb = args.memory_mb
@@ -98,10 +103,15 @@ def _model_on_gpu(device: str | None) -> bool:
 
 def _infer_body(args) -> int:
     from infer.inference import InferConfig, infer_mesh
+    from seamgpt.cli import CLIError
 
     mesh = _load(args.mesh)
+    compare = tuple(c.strip() for c in args.compare.split(",") if c.strip()) if args.compare else ()
+    for c in compare:
+        if c not in ("artist", "xatlas", "model") and not Path(c).is_file():
+            raise CLIError(f"--compare {c}: seam file not found (use artist, xatlas, model or a .ply/.obj seam file)")
     cfg = InferConfig(seams=args.seams, ckpt=args.ckpt, unwrap=_unwrap_config(args), previews=not args.no_previews,
-                      generate=_generate_kwargs(args))
+                      html=not args.no_html, compare=compare, generate=_generate_kwargs(args))
     report = infer_mesh(mesh, args.output, cfg)
     brief = {k: report[k] for k in ("charts", "seam_length", "extra_cuts", "distortion", "timings", "outputs")}
     print(json.dumps(brief, indent=2) if args.json else
@@ -120,6 +130,8 @@ def _eval(args) -> int:
         raise CLIError(f"{args.bench_dir}: is a file; eval takes a benchmark folder of meshes (seamgpt infer takes one mesh)")
     if not Path(args.bench_dir).is_dir():
         raise CLIError(f"{args.bench_dir}: benchmark folder not found")
+    if args.out is None:
+        args.out = str(OUT_DIR / ("eval_" + (Path(args.bench_dir).resolve().name or "bench")))
     methods = tuple(m.strip() for m in args.methods.split(",")) if args.methods else DEFAULT_METHODS
     if "seams" in methods and not args.seams_dir:
         raise CLIError("--methods seams needs --seams-dir SEAMS/ (seam files named <mesh stem>.ply)")
@@ -130,9 +142,10 @@ def _eval(args) -> int:
     if args.ckpt and "model" not in methods:
         methods = methods + ("model",)
     cfg = EvalConfig(methods=methods, max_faces=args.max_faces, limit=args.limit, seams_dir=args.seams_dir,
-                     unwrap=_unwrap_config(args), ckpt=args.ckpt, generate=_generate_kwargs(args))
+                     unwrap=_unwrap_config(args), ckpt=args.ckpt, generate=_generate_kwargs(args), html=not args.no_html)
     rows = run_eval(args.bench_dir, args.out, cfg)
-    print(f"{args.out}/results.csv: {len(rows)} rows; table in {args.out}/table.md")
+    print(f"{args.out}/results.csv: {len(rows)} rows; table in {args.out}/table.md"
+          + (f"; open {args.out}/report.html in a browser" if cfg.html else ""))
     return 0
 
 
@@ -142,32 +155,54 @@ def _partseg(args) -> int:
     from infer.partseg import load_labels, patch_majority, seam_patches, write_coloured
     from infer.sources import seams_for
 
+    if args.output is None:
+        args.output = str(OUT_DIR / (Path(args.mesh).stem + "_parts.ply"))
+    out = Path(args.output)
+    if out.suffix.lower() not in (".ply", ".glb"):
+        raise ValueError(f"{out}: output must end in .ply or .glb")
     mesh = _load(args.mesh)
     labels = load_labels(args.labels, mesh.n_faces)
     seam_in = seams_for(mesh, args.seams)
     patch = seam_patches(mesh, seam_in.cut)
     out_labels = patch_majority(patch, labels)
-    out = Path(args.output)
-    if out.suffix.lower() not in (".ply", ".glb"):
-        raise ValueError(f"{out}: output must end in .ply or .glb")
     out.parent.mkdir(parents=True, exist_ok=True)
     write_coloured(out, mesh, out_labels)
-    labels_path = out.with_suffix(".labels.npy")
+    # named after the whole output name: parts.ply and parts.glb each keep their own labels
+    labels_path = out.with_name(out.name + ".labels.npy")
     np.save(labels_path, out_labels)
-    np.savetxt(out.with_suffix(".labels.txt"), out_labels, fmt="%d")
+    np.savetxt(out.with_name(out.name + ".labels.txt"), out_labels, fmt="%d")
     print(f"{out}: {int(patch.max()) + 1} patches, {len(np.unique(out_labels))} parts "
           f"(input {len(np.unique(labels))} labels); per-face labels in {labels_path}")
     return 0
 
 
+_INFER_EPILOG = """examples:
+  seamgpt infer ../shared/meshes/fam/common3d/spot.obj                      # its own UV seams -> seamgpt_out/spot.glb
+  seamgpt infer MESH --seams xatlas -o seamgpt_out/m.glb                    # no UVs, no checkpoint: a baseline atlas
+  seamgpt infer MESH --ckpt runs/demo --on-mesh --compare xatlas,artist     # model seams; the viewer toggles all three
+open OUT.html in a browser (no server needed); OUT.glb in Blender (File > Import > glTF 2.0)."""
+_EVAL_EPILOG = """examples:
+  seamgpt eval ../shared/meshes/fam --max-faces 6000      # CPU smoke run: seamgpt_out/eval_fam/report.html
+  seamgpt eval ../shared/meshes/fam --out seamgpt_out/eval_model --ckpt runs/demo --on-mesh"""
+_PARTSEG_EPILOG = """example:
+  seamgpt partseg MESH --labels partfield.npy --seams artist -o seamgpt_out/parts.glb"""
+
+
 def register(sub) -> None:
-    p = sub.add_parser("infer", help="unwrap one mesh: seams -> cut -> disk charts -> flatten -> pack")
+    p = sub.add_parser("infer", help="unwrap one mesh: seams -> cut -> disk charts -> flatten -> pack", epilog=_INFER_EPILOG)
     p.add_argument("mesh")
-    p.add_argument("-o", "--output", required=True, help="OUT.glb or OUT.obj (both are written)")
+    p.add_argument("-o", "--output", default=None,
+                   help="OUT.glb or OUT.obj (both are written, with OUT.json, OUT_seams.ply, OUT_uv.png, OUT_views.png, "
+                        "OUT.html); default: seamgpt_out/MESH_STEM.glb")
     p.add_argument("--seams", default=None,
-                   help="artist | model | path to a seam file (.ply/.obj); default: model with --ckpt, else artist")
+                   help="artist (the mesh's own UV islands) | xatlas (baseline: xatlas's chart boundaries, no UVs or "
+                        "checkpoint needed) | model | a seam file (.ply/.obj); default: model with --ckpt, else artist")
     _add_model_args(p)
-    p.add_argument("--no-previews", action="store_true")
+    p.add_argument("--compare", default=None, metavar="SOURCES",
+                   help="comma list of more seam sources (artist, xatlas, model, seam files) unwrapped the same way, "
+                        "for the viewer's toggle and the report's 'compare'")
+    p.add_argument("--no-previews", action="store_true", help="skip OUT_uv.png and OUT_views.png")
+    p.add_argument("--no-html", action="store_true", help="skip OUT.html, the self-contained web viewer")
     p.add_argument("--json", action="store_true", help="print the report summary as JSON")
     _add_unwrap_args(p)
     from seam_extract.limits import add_limit_args
@@ -175,20 +210,24 @@ def register(sub) -> None:
     add_limit_args(p)
     p.set_defaults(func=_infer)
 
-    p = sub.add_parser("eval", help="distortion benchmark: our back end beside xatlas / Blender")
+    p = sub.add_parser("eval", help="distortion benchmark: our back end beside xatlas / Blender", epilog=_EVAL_EPILOG)
     p.add_argument("bench_dir")
-    p.add_argument("--out", required=True, help="output folder for results.csv and table.md")
-    p.add_argument("--methods", default=None, help="comma list of xatlas,smartuv,artist,xatlas-seams,disk-only,seams")
+    p.add_argument("--out", default=None, help="output folder for results.csv, table.md, report.html and viewers/; "
+                                               "default: seamgpt_out/eval_BENCH_DIR_NAME")
+    p.add_argument("--methods", default=None, help="comma list of xatlas,smartuv,artist,xatlas-seams,disk-only,seams,model; "
+                                                   "default: xatlas,smartuv,artist,xatlas-seams")
     p.add_argument("--seams-dir", default=None, help="seam files <mesh stem>.ply to evaluate as a seam source")
     p.add_argument("--max-faces", type=int, default=0, help="skip meshes with more faces (0: none skipped)")
     p.add_argument("--limit", type=int, default=0, help="at most this many meshes")
+    p.add_argument("--no-html", action="store_true", help="skip OUT/report.html and the per-mesh viewers OUT/viewers/")
     _add_model_args(p)  # --ckpt adds the model's row
     _add_unwrap_args(p)
     p.set_defaults(func=_eval)
 
-    p = sub.add_parser("partseg", help="seam-guided part segmentation (patch majority vote)")
+    p = sub.add_parser("partseg", help="seam-guided part segmentation (patch majority vote)", epilog=_PARTSEG_EPILOG)
     p.add_argument("mesh")
     p.add_argument("--labels", required=True, help="per-face labels: .npy (F,) or (F,1), or text, one per face")
-    p.add_argument("--seams", default="artist", help="artist | path to a seam file")
-    p.add_argument("-o", "--output", required=True, help="face-coloured .ply or .glb")
+    p.add_argument("--seams", default="artist", help="artist | xatlas | path to a seam file")
+    p.add_argument("-o", "--output", default=None, help="face-coloured OUT.ply or OUT.glb, labels beside it in "
+                                                        "OUT.ply.labels.npy / .txt; default: seamgpt_out/MESH_STEM_parts.ply")
     p.set_defaults(func=_partseg)
