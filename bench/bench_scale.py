@@ -232,12 +232,14 @@ def write_synthetic_build(out: Path, n_samples: int, *, seed: int = 0, shard_row
     manifest = read_manifest(mpath) if mpath.is_file() else None
     if manifest is None or manifest.num_rows != total:
         ids = sorted(hashlib.sha256(f"synthetic:{seed}:{i}".encode()).hexdigest() for i in range(total))
-        manifest = pa.table({
+        cols = {
             "asset_id": ids, "source": ["synthetic"] * total, "source_uid": uids, "path": [f"/synthetic/{u}.glb" for u in uids],
             "file_type": ["glb"] * total, "license": ["CC-BY-4.0"] * total, "companions": [[] for _ in range(total)],
             "metadata": ['{"synthetic": true}'] * total, "size_bytes": np.full(total, 1 << 20, np.int64),
             "duplicates": [[] for _ in range(total)],
-        }, schema=MANIFEST_SCHEMA)
+        }
+        # the typed metadata columns a real source fills stay NULL for synthetic rows
+        manifest = pa.table({f.name: cols[f.name] if f.name in cols else pa.nulls(total, f.type) for f in MANIFEST_SCHEMA}, schema=MANIFEST_SCHEMA)
         write_table_atomic(manifest, mpath)
     else:
         ids = manifest.column("asset_id").to_pylist()
@@ -310,9 +312,8 @@ def time_queries(out: Path, cpu: dict | None = None) -> tuple[dict, dict]:
 
 
 def open_loader(out: Path, split: str, seed: int = 0):
-    """The trainer's loader over one split: an iterator of training samples. Today's reader is
-    train.data.ShardSource (the whole split in memory) under train.data.BatchStream; point this
-    at the streaming reader when it lands."""
+    """The trainer's loader over one split: an iterator of training samples, as `seamgpt train`
+    reads them (train.data.ShardSource streams row groups; only the split's membership is held)."""
     from train.config import named_run_config
     from train.data import BatchStream, SampleConfig, ShardSource
 
@@ -344,14 +345,8 @@ def _loader_child(out: str, split: str, seconds: float) -> None:
                       "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "rss_after_import_mb": rss0 / 1024}))
 
 
-def time_loader(out: Path, split: str, seconds: float, max_gb: float) -> dict:
-    from pipeline.index import connect_ro
-
-    con = connect_ro(out)
-    tok_bytes = con.execute("SELECT coalesce(sum(s.n_tokens), 0) * 2 + count(*) * 366 * 4 FROM samples s JOIN splits USING (asset_id) WHERE split = ?", [split]).fetchone()[0]
-    con.close()
-    if tok_bytes / 2**30 > max_gb:
-        return {"skipped": f"today's train.data.ShardSource holds the whole split in memory: ~{tok_bytes / 2**30:.1f} GB of tokens and geometry > --loader-max-gb {max_gb:g}"}
+def time_loader(out: Path, split: str, seconds: float) -> dict:
+    # in a child of its own, so that its peak RSS is the loader's alone
     env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
     code = f"import sys; sys.path.insert(0, {str(REPO / 'bench')!r}); import bench_scale; bench_scale._loader_child({str(out)!r}, {split!r}, {seconds!r})"
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
@@ -396,7 +391,7 @@ def run_size(out: Path, rows: int, args, log=print) -> dict:
     res["stats_cpu_seconds"] = round(cpu_s() - c, 2)
     log(f"{rows} rows: index {res['index_seconds']} s {steps}, queries {res['query_seconds']}, stats {res['stats_seconds']} s, splits {res['split_counts']}")
     if not args.no_loader:
-        res["loader"] = time_loader(out, "pretrain", args.loader_seconds, args.loader_max_gb)
+        res["loader"] = time_loader(out, "pretrain", args.loader_seconds)
         log(f"{rows} rows: loader {res['loader']}")
     return res
 
@@ -414,7 +409,6 @@ def main(argv=None) -> int:
     ap.add_argument("--write-only", action="store_true", help="write the synthetic build of --rows into OUT/ROWS and stop (time the rest later with --reuse)")
     ap.add_argument("--no-loader", action="store_true")
     ap.add_argument("--loader-seconds", type=float, default=20.0)
-    ap.add_argument("--loader-max-gb", type=float, default=6.0, help="skip a loader that would hold more than this in memory")
     ap.add_argument("--train-length", type=int, default=2048, help="tokens of the `small` training step timed beside the loader")
     ap.add_argument("--smoke", action="store_true", help="2K and 5K rows, short loader runs, no training step")
     ap.add_argument("--profile-from", default=None, help="write bench/shared_profile.json from a real build OUT and exit")

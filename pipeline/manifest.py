@@ -936,6 +936,10 @@ def read_manifest(path: str | Path) -> pa.Table:
         if not f.nullable and col.null_count:
             first = next(i for i, v in enumerate(col.to_pylist()) if v is None)
             raise ManifestError(f"{path}: column {f.name!r} has {col.null_count} NULL value(s) (first in row {first})")
+    for name in ("asset_id", "path"):  # every asset needs both, and an empty one names nothing
+        empty = [i for i, v in enumerate(t.column(name).to_pylist()) if not v.strip()]
+        if empty:
+            raise ManifestError(f"{path}: column {name!r} is empty in row {empty[0]}")
     # fill optional columns so older/hand-made manifests still build
     cols = []
     for f in MANIFEST_SCHEMA:

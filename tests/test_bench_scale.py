@@ -76,6 +76,6 @@ def test_token_lengths_follow_the_profile(synth):
 def test_every_documented_readme_query_runs(synth):
     out, _ = synth
     queries = bench_scale.readme_queries()
-    assert sorted(queries) == ["q1", "q2", "q3", "q4", "q5"]
+    assert sorted(queries) == [f"q{i}" for i in range(1, 8)]  # the README's seven
     first, again = bench_scale.time_queries(out)
     assert first.keys() == again.keys() == queries.keys()

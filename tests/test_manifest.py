@@ -655,8 +655,8 @@ def test_xl_build_reads_archives_in_place_and_index_has_missing_and_typed_assets
 
 @pytest.mark.parametrize(
     "column,needle",
-    [(pa.array([None, "/x/b.glb"], pa.string()), "NULL in row 0"), (pa.array([1, 2]), "expected a string"),
-     (pa.array([["/x/a.glb"], ["/x/b.glb"]]), "expected a string"), (pa.array(["", "/x/b.glb"]), "empty in row 0")],
+    [(pa.array([None, "/x/b.glb"], pa.string()), r"NULL value\(s\) \(first in row 0\)"), (pa.array([1, 2]), "must hold strings"),
+     (pa.array([["/x/a.glb"], ["/x/b.glb"]]), "must hold strings"), (pa.array(["", "/x/b.glb"]), "empty in row 0")],
     ids=["null", "int", "list", "empty"],
 )
 def test_manifest_with_a_bad_path_column_names_the_file(tmp_path, column, needle):
