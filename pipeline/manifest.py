@@ -896,15 +896,19 @@ def write_table_atomic(table: pa.Table, path: Path, **kw) -> None:
     os.replace(tmp, path)
 
 
-def read_missing(path: str | Path) -> pa.Table:
-    """A missing table (M.missing.parquet), checked against MISSING_SCHEMA."""
-    path = Path(path)
+def _read_table(path: Path) -> pa.Table:
     try:
-        t = pq.read_table(path)
+        return pq.read_table(path)
     except FileNotFoundError:
         raise ManifestError(f"{path}: no such file") from None
     except Exception as exc:
         raise ManifestError(f"{path}: unreadable Parquet ({type(exc).__name__}: {exc})") from None
+
+
+def read_missing(path: str | Path) -> pa.Table:
+    """A missing table (M.missing.parquet), checked against MISSING_SCHEMA."""
+    path = Path(path)
+    t = _read_table(path)
     lacking = [f.name for f in MISSING_SCHEMA if f.name not in t.column_names]
     if lacking:
         raise ManifestError(f"{path}: not a missing table (no column(s) {lacking})")
@@ -917,12 +921,7 @@ def read_missing(path: str | Path) -> pa.Table:
 
 def read_manifest(path: str | Path) -> pa.Table:
     path = Path(path)
-    try:
-        t = pq.read_table(path)
-    except FileNotFoundError:
-        raise ManifestError(f"{path}: no such file") from None
-    except Exception as exc:
-        raise ManifestError(f"{path}: unreadable Parquet ({type(exc).__name__}: {exc})") from None
+    t = _read_table(path)
     missing = [f.name for f in MANIFEST_SCHEMA if f.name not in t.column_names and f.name in ("asset_id", "path")]
     if missing:
         raise ManifestError(f"{path}: not a manifest (missing column(s) {missing})")
