@@ -143,8 +143,12 @@ def synth_samples(ids: list[str], uids: list[str], prof: dict, rng: np.random.Ge
         "boundary_edges": np.round(col["boundary_edges"] * f).astype(np.int32),
         "quality": np.clip(col["quality"] + rng.normal(0.0, 0.05, n), 0.0, 1.0),
     }
+    # a profile written before overlap was split into damage and stacked copies counts all of its
+    # overlap as damage (the stricter reading); the finetune rule reads uv_damaged_overlap_frac
+    proxy = {"uv_damaged_overlap_frac": "uv_overlap_frac"}
     for k in METRIC_COLUMNS:
-        data[k] = col[k] if k in col else np.full(n, np.nan)
+        src = k if k in col else proxy.get(k)
+        data[k] = col[src] if src in col else np.full(n, np.nan)
     data["metrics_json"] = pa.array(['{"synthetic": true}'] * n, pa.string())
     data["spec_hash"] = pa.array([spec_hash] * n, pa.string())
     arrays = [data[fl.name] if isinstance(data[fl.name], pa.Array) else pa.array(data[fl.name], fl.type) for fl in SAMPLE_SCHEMA]
@@ -173,6 +177,7 @@ _STATE: dict = {}  # what forked writer processes share (set before the fork, ne
 def _write_shard(k: int) -> int:
     """Write synthetic shard k (samples, rejects, done marker); returns its sample bytes."""
     from pipeline.build import shard_done
+    from pipeline.index import file_sha256
     from pipeline.manifest import write_table_atomic
 
     st = _STATE
@@ -190,7 +195,8 @@ def _write_shard(k: int) -> int:
         write_table_atomic(table, path, row_group_size=max(1, b.row_group_rows), write_statistics=True)
     marker = {"shard": t.name, "rows": t.length, "samples": samples.num_rows, "rejects": rejects.num_rows,
               "reasons": dict(Counter(rejects.column("reason").to_pylist())), "shard_bytes": sp.stat().st_size,
-              "reject_bytes": rp.stat().st_size, "timing_s": {}, "synthetic": True}
+              "reject_bytes": rp.stat().st_size, "shard_sha256": file_sha256(sp), "reject_sha256": file_sha256(rp),
+              "timing_s": {}, "synthetic": True}
     tmp = out / "_done" / f".{t.name}.json.tmp-{os.getpid()}"
     tmp.write_text(json.dumps(marker, indent=1, sort_keys=True))
     os.replace(tmp, out / "_done" / f"{t.name}.json")
