@@ -335,8 +335,18 @@ def open_loader(out: Path, split: str, seed: int = 0):
         step += 1
 
 
+def _peak_rss_kb() -> int:
+    """This process's own peak RSS. Not ru_maxrss: Linux carries that across fork and exec, so a
+    child started by the bench would report the bench's own peak (its DuckDB index build)."""
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
 def _loader_child(out: str, split: str, seconds: float) -> None:
-    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    rss0 = _peak_rss_kb()
     t_open = time.perf_counter()
     it = open_loader(Path(out), split)
     first = next(it)
@@ -348,7 +358,7 @@ def _loader_child(out: str, split: str, seconds: float) -> None:
         tokens += int((b["tokens"] >= 0).sum())
     dt = time.perf_counter() - t0
     print(json.dumps({"samples_per_s": n / dt, "tokens_per_s": tokens / dt, "samples": n, "open_s": round(opened, 2),
-                      "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "rss_after_import_mb": rss0 / 1024}))
+                      "peak_rss_mb": _peak_rss_kb() / 1024, "rss_after_import_mb": rss0 / 1024}))
 
 
 def time_loader(out: Path, split: str, seconds: float) -> dict:
