@@ -81,16 +81,13 @@ def _infer(args) -> int:
         raise CLIError("--seams model needs --ckpt CHECKPOINT")
     if args.seams not in ("artist", "xatlas", "model") and not Path(args.seams).is_file():
         raise CLIError(f"{args.seams}: seam file not found (use --seams artist, --seams xatlas, or a .ply/.obj seam file)")
-    from seam_extract.limits import LimitExceeded, resource_limits
+    from seam_extract.limits import resource_limits
 
     memory_mb = args.memory_mb
     if memory_mb and args.ckpt and _model_on_gpu(args.device):
         memory_mb = 0  # CUDA maps far more address space than it uses: an RLIMIT_AS cap would break it
-    try:
-        with resource_limits(args.mesh, args.timeout, memory_mb):
-            return _infer_body(args)
-    except LimitExceeded as exc:
-        raise CLIError(str(exc)) from None
+    with resource_limits(args.mesh, args.timeout, memory_mb):  # main reports LimitExceeded
+        return _infer_body(args)
 
 
 def _model_on_gpu(device: str | None) -> bool:

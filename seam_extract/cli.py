@@ -13,15 +13,10 @@ import numpy as np
 
 
 def _seams(args) -> int:
-    from seam_extract.limits import LimitExceeded, resource_limits
+    from seam_extract.limits import resource_limits
 
-    try:
-        with resource_limits(args.mesh, args.timeout, args.memory_mb):
-            return _seams_body(args)
-    except LimitExceeded as exc:
-        from seamgpt.cli import CLIError
-
-        raise CLIError(str(exc)) from None
+    with resource_limits(args.mesh, args.timeout, args.memory_mb):  # main reports LimitExceeded
+        return _seams_body(args)
 
 
 def _seams_body(args) -> int:
@@ -58,15 +53,10 @@ def _seams_body(args) -> int:
 
 
 def _tokens(args) -> int:
-    from seam_extract.limits import LimitExceeded, resource_limits
+    from seam_extract.limits import resource_limits
 
-    try:
-        with resource_limits(args.mesh, args.timeout, args.memory_mb):
-            return _tokens_body(args)
-    except LimitExceeded as exc:
-        from seamgpt.cli import CLIError
-
-        raise CLIError(str(exc)) from None
+    with resource_limits(args.mesh, args.timeout, args.memory_mb):  # main reports LimitExceeded
+        return _tokens_body(args)
 
 
 def _tokens_body(args) -> int:

@@ -120,11 +120,14 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     own = getattr(args, "_parser", parser)  # the subcommand that parsed the arguments
+    from seam_extract.limits import LimitExceeded
+
     try:
         rc = args.func(args)
-    except (CLIError, OSError, ValueError) as exc:
+    except (CLIError, OSError, ValueError, LimitExceeded) as exc:
         # CLIError, and library errors that already name the file and the reason (MeshLoadError
-        # and friends): one line, no traceback, ending with that subcommand's short usage.
+        # and friends, a command's time or memory limit): one line, no traceback, ending with
+        # that subcommand's short usage.
         print(f"{own.prog}: error: {exc} ({short_usage(own)}; {own.prog} --help)", file=sys.stderr)
         return 2
     return int(rc or 0)
