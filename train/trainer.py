@@ -278,10 +278,11 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
         optimizer.zero_grad(set_to_none=True)
         done = step + 1
         ce_mean, kl_mean = ce_sum / len(micro), kl_sum / len(micro)
+        tokens_all = tokens_since  # every rank's tokens since the last log line
         if world > 1:
             red = torch.tensor([ce_mean, kl_mean, float(tokens_since)], dtype=torch.float64)
             dist.all_reduce(red)
-            ce_mean, kl_mean = float(red[0]) / world, float(red[1]) / world
+            ce_mean, kl_mean, tokens_all = float(red[0]) / world, float(red[1]) / world, int(red[2])
         stopping = time_limit_s is not None and time.perf_counter() - t_start >= time_limit_s
         if world > 1 and time_limit_s is not None:  # every rank stops at the same step
             flag = torch.tensor([float(stopping)], dtype=torch.float64)
@@ -301,7 +302,7 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
             dt = time.perf_counter() - t0
             record = {"step": done, "loss": ce_mean + t.kl_weight * kl_mean, "ce": ce_mean, "kl": kl_mean,
                       "lr": scheduler.get_last_lr()[0], "grad_norm": grad_norm,
-                      "tokens_per_s": tokens_since * world / max(dt, 1e-9),
+                      "tokens_per_s": tokens_all / max(dt, 1e-9),
                       "elapsed_s": round(time.perf_counter() - t_start, 3)}
             if evaluating:
                 record["val_loss"] = last_val
