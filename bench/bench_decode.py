@@ -5,7 +5,9 @@
     python bench/bench_decode.py --configs paper --device cuda --lengths 1024 4096   # GPU, bf16
 
 Cached: greedy decoding of exactly L tokens (EOS masked so every run has the same length) through
-`HourglassDecoder.step`, timed end to end. Uncached: every step re-runs the decoder on the whole
+`HourglassDecoder.step` with the anchor head pointing at the condition's vertex points, the
+model path of `infer/generate.py`, timed end to end; CPU threads default to the inference
+tool's (`GenerateConfig.threads`). Uncached: every step re-runs the decoder on the whole
 prefix; running all L steps would take hours at 4K on a CPU, so its cost is the forward time at
 prefix lengths sampled at the midpoints of `--uncached-samples` equal slices of [1, L], averaged
 (midpoint rule), i.e. the mean seconds per generated token of a full uncached run. Memory: the
@@ -53,8 +55,10 @@ def _worker(conf: dict, q) -> None:
 
     with torch.no_grad(), amp:
         mem, _ = model.memory(pts, torch.full((1,), 0.2, device=dev), sample=False)
+        # the anchor head points at the condition's vertex points, as in infer/generate.py
+        anchors = model.anchors(pts)
         # cached: L greedy steps
-        cache = model.decoder.new_cache(mem, length + 1)
+        cache = model.decoder.new_cache(mem, length + 1, anchors)
         tok = torch.full((1,), BOS, device=dev)
         sync()
         t0 = time.perf_counter()
@@ -77,10 +81,10 @@ def _worker(conf: dict, q) -> None:
         times = []
         for i in range(n_s):
             t_len = max(1, int(round((i + 0.5) * length / n_s)))
-            model.decoder(seq[:, :t_len], mem)  # warm-up at this shape
+            model.decoder(seq[:, :t_len], mem, anchors)  # warm-up at this shape
             sync()
             t0 = time.perf_counter()
-            out = model.decoder(seq[:, :t_len], mem)[:, -1]
+            out = model.decoder(seq[:, :t_len], mem, anchors)[:, -1]
             sync()
             times.append(time.perf_counter() - t0)
             del out
@@ -90,7 +94,8 @@ def _worker(conf: dict, q) -> None:
            "uncached_tokens_per_s": 1.0 / uncached_per_token,
            "cached_over_uncached": (length / cached_s) * uncached_per_token,
            "kv_cache_mib": kv_bytes / 2**20, "peak_rss_growth_mib": peak, "uncached_samples": n_s,
-           "eos_token": EOS}
+           "eos_token": EOS, "anchors": 0 if anchors is None else int(anchors.shape[1]),
+           "threads": torch.get_num_threads()}
     if dev.type == "cuda":
         res["peak_cuda_mib"] = torch.cuda.max_memory_allocated() / 2**20
     q.put(res)
@@ -101,12 +106,15 @@ def run_one(conf: dict) -> dict:
 
 
 def main(argv=None) -> int:
+    from infer.generate import GenerateConfig
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--configs", nargs="+", default=["tiny", "small"])
     ap.add_argument("--lengths", type=int, nargs="+", default=[1024, 4096])
     ap.add_argument("--uncached-samples", type=int, default=4)
     ap.add_argument("--device", default="cpu")
-    ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch default)")
+    ap.add_argument("--threads", type=int, default=GenerateConfig().threads,
+                    help="torch CPU threads (default: the inference tool's, infer.generate.GenerateConfig; 0: torch's)")
     ap.add_argument("--smoke", action="store_true", help="tiny config, 128 and 256 tokens")
     ap.add_argument("--out", default=str(REPO / "bench" / "results" / "bench_decode.json"))
     args = ap.parse_args(argv)

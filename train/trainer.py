@@ -298,7 +298,10 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
                 dist.all_reduce(red)
                 total, count = float(red[0]), int(red[1])
             last_val = total / max(count, 1)
-        if main and (done % t.log_every == 0 or evaluating or final):
+        logging = done % t.log_every == 0 or evaluating or final  # the same on every rank
+        if logging:
+            tokens_since = 0  # on every rank: the next line counts from here
+        if main and logging:
             dt = time.perf_counter() - t0
             record = {"step": done, "loss": ce_mean + t.kl_weight * kl_mean, "ce": ce_mean, "kl": kl_mean,
                       "lr": scheduler.get_last_lr()[0], "grad_norm": grad_norm,
@@ -312,7 +315,7 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
                 for k, v in record.items():
                     if k != "step":
                         writer.add_scalar(f"train/{k}" if k != "val_loss" else "val/loss", v, done)
-            t0, tokens_since = time.perf_counter(), 0
+            t0 = time.perf_counter()
             bar.set_postfix(loss=f"{record['loss']:.3f}", val=f"{last_val:.3f}" if last_val is not None else "-")
         bar.update(1)
         if main and (done % t.ckpt_every == 0 or final):
