@@ -120,7 +120,9 @@ def _worker(conf: dict, q) -> None:
         # ru_maxrss is a high-water mark: the warm-up step already set it, so report the peak itself
         peak = (max(rss0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) - rss_import) / 1024
     n_mem = e.n_latents + cfg.decoder.n_r_tokens
+    anchors = model.anchors(pts)  # what SeamGPT.forward hands the decoder
     out = {"config": conf["config"], "length": conf["length"], "decoder_only": bool(conf.get("decoder_only")),
+           "anchors": 0 if anchors is None else int(anchors.shape[1]), "threads": torch.get_num_threads(),
            "seconds_per_step": dt,
            "tokens_per_s": conf["length"] / dt, "peak_mib": peak,
            "decoder_tflop_per_step": decoder_flops_per_step(cfg.decoder, conf["length"], n_mem) / 1e12}

@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import asdict, fields
 from pathlib import Path
 
@@ -46,6 +47,49 @@ def build_config(args):
     return RunConfig(model=cfg.model, train=train_cfg)
 
 
+def cpus_available() -> int:
+    """CPUs this process may run on (its affinity mask: taskset, cgroup cpusets), else os.cpu_count()."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not Linux
+        return os.cpu_count() or 1
+
+
+def auto_threads(cpus: int, local_ranks: int) -> int:
+    """The default CPU threads per training process: half of this process's share of the CPUs,
+    at least 1. bench/bench_train.py --launch on the project's shared 2-core box: a second thread
+    gained at most ~1.06x when the box was quiet and lost up to ~9x when other jobs held the cores
+    (threads spin-waiting on each other), so a thread is only added where there are cores to spare."""
+    if cpus < 1 or local_ranks < 1:
+        raise ValueError(f"auto_threads: cpus and local_ranks must be >= 1, got {cpus}, {local_ranks}")
+    return max(1, cpus // local_ranks // 2)
+
+
+def parse_threads(raw: str) -> int | str:
+    """--threads: 'auto', 0 (torch's own choice: one per core) or a positive count."""
+    if raw == "auto":
+        return raw
+    try:
+        n = int(raw)
+    except ValueError:
+        n = -1
+    if n < 0:
+        import argparse
+
+        raise argparse.ArgumentTypeError(f"expected auto, 0 or a positive integer, got {raw!r}")
+    return n
+
+
+def resolve_threads(threads: int | str, device_type: str) -> int:
+    """The thread count to set (0: leave torch's). 'auto' on CPU: `auto_threads` over this
+    machine's CPUs and torchrun's ranks on it; on a GPU the CPU only feeds it: torch's choice."""
+    if threads != "auto":
+        return int(threads)
+    if device_type != "cpu":
+        return 0
+    return auto_threads(cpus_available(), int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
+
+
 def run_train(args) -> int:
     from seamgpt.cli import CLIError
     from train.trainer import read_run_record, resolve_device, train
@@ -55,7 +99,8 @@ def run_train(args) -> int:
         raise CLIError("--resume and --init-from are exclusive")
     if args.resume and args.overwrite:
         raise CLIError("--resume and --overwrite are exclusive")
-    resolve_device(args.device)  # one clear line for a device this torch cannot serve, before any work
+    # one clear line for a device this torch cannot serve, before any work
+    device = resolve_device(args.device, int(os.environ.get("LOCAL_RANK", "0")))
     if args.resume:
         # the run folder is the record: its config and data source, unless a flag names them (the
         # trainer then refuses any run-shaping value that contradicts the checkpoint)
@@ -71,13 +116,14 @@ def run_train(args) -> int:
     if args.config is None:
         args.config = "tiny"
     cfg = build_config(args)
-    if args.threads:
+    threads = resolve_threads(args.threads, device.type)
+    if threads:
         import torch
 
-        torch.set_num_threads(args.threads)  # shared CPU boxes: fewer threads can be faster
+        torch.set_num_threads(threads)  # shared CPU boxes: fewer threads can be faster (auto_threads)
     summary = train(cfg, args.data, out, resume=args.resume, init_from=args.init_from, device=args.device,
                     progress=not args.no_progress, overwrite=args.overwrite, time_limit_s=args.time_limit)
-    if summary.get("world_size", 1) == 1 or int(__import__("os").environ.get("RANK", "0")) == 0:
+    if summary.get("world_size", 1) == 1 or int(os.environ.get("RANK", "0")) == 0:
         last = summary.get("last") or {}
         print(json.dumps({"out": str(out), "steps": summary["steps"], "loss": last.get("loss"),
                           "val_loss": summary.get("val_loss")}))
@@ -110,7 +156,9 @@ def register(sub) -> None:
     p.add_argument("--log-every", type=int)
     p.add_argument("--seed", type=int)
     p.add_argument("--workers", type=int, help="data loader worker processes")
-    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice)")
+    p.add_argument("--threads", type=parse_threads, default="auto",
+                   help="torch CPU threads per process: auto (default: half the CPUs per process, at least 1; "
+                        "torch's choice on a GPU), 0 (torch's choice: one per core) or N")
     p.add_argument("--device", default=None, help="cpu | cuda | cuda:N (default: cuda when present)")
     p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
                    help="end cleanly (log, eval, checkpoint) after the step that reaches this wall time")

@@ -1,0 +1,79 @@
+"""`seamgpt train --threads`: auto (the default) picks from the CPUs this process may use and the
+torchrun ranks sharing them; 0 leaves torch's choice; anything else is refused with a clear line."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+
+from seamgpt.cli import build_parser
+from train import cli as train_cli
+
+
+@pytest.mark.parametrize("cpus, ranks, want", [(1, 1, 1), (2, 1, 1), (2, 2, 1), (3, 1, 1), (4, 1, 2),
+                                               (16, 1, 8), (16, 2, 4), (16, 8, 1), (16, 32, 1)])
+def test_auto_threads_is_half_the_share_at_least_one(cpus, ranks, want):
+    assert train_cli.auto_threads(cpus, ranks) == want
+
+
+def test_auto_threads_refuses_nonsense():
+    with pytest.raises(ValueError, match="cpus and local_ranks"):
+        train_cli.auto_threads(0, 1)
+    with pytest.raises(ValueError, match="cpus and local_ranks"):
+        train_cli.auto_threads(4, 0)
+
+
+def test_threads_flag_default_auto_and_values():
+    parser = build_parser()
+    base = ["train", "--out", "x"]
+    assert parser.parse_args(base).threads == "auto"
+    assert parser.parse_args(base + ["--threads", "0"]).threads == 0
+    assert parser.parse_args(base + ["--threads", "3"]).threads == 3
+    for bad in ("-1", "two", "1.5"):
+        with pytest.raises(argparse.ArgumentTypeError, match="auto, 0 or a positive integer"):
+            train_cli.parse_threads(bad)
+
+
+def test_resolve_threads_uses_cpus_and_local_ranks(monkeypatch):
+    monkeypatch.setattr(train_cli, "cpus_available", lambda: 8)
+    monkeypatch.delenv("LOCAL_WORLD_SIZE", raising=False)
+    assert train_cli.resolve_threads("auto", "cpu") == 4
+    monkeypatch.setenv("LOCAL_WORLD_SIZE", "2")  # torchrun: two ranks on this machine
+    assert train_cli.resolve_threads("auto", "cpu") == 2
+    assert train_cli.resolve_threads("auto", "cuda") == 0  # the GPU trains: torch's choice for the CPU
+    assert train_cli.resolve_threads(3, "cpu") == 3 and train_cli.resolve_threads(0, "cpu") == 0
+
+
+def test_cpus_available_is_this_process_share():
+    import os
+
+    n = train_cli.cpus_available()
+    assert 1 <= n <= (os.cpu_count() or n)
+    if hasattr(os, "sched_getaffinity"):
+        assert n == len(os.sched_getaffinity(0))
+
+
+def test_train_sets_the_resolved_thread_count(tmp_path, monkeypatch):
+    import torch
+
+    seen = {}
+
+    def fake_train(cfg, data, out, **kw):
+        seen["threads"] = torch.get_num_threads()
+        return {"steps": 0, "last": {}, "val_loss": None, "world_size": 1}
+
+    import train.trainer
+
+    monkeypatch.setattr(train.trainer, "train", fake_train)
+    monkeypatch.setattr(train_cli, "cpus_available", lambda: 4)
+    monkeypatch.delenv("LOCAL_WORLD_SIZE", raising=False)
+    before = torch.get_num_threads()
+    try:
+        args = build_parser().parse_args(["train", "--out", str(tmp_path / "r"), "--device", "cpu"])
+        assert args.func(args) == 0 and seen["threads"] == 2  # auto: half of 4
+        args = build_parser().parse_args(["train", "--out", str(tmp_path / "r"), "--device", "cpu",
+                                          "--threads", "1"])
+        assert args.func(args) == 0 and seen["threads"] == 1
+    finally:
+        torch.set_num_threads(before)
