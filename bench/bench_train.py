@@ -223,49 +223,57 @@ def _median(xs: list[float]) -> float:
     return xs[mid] if len(xs) % 2 else 0.5 * (xs[mid - 1] + xs[mid])
 
 
+def summarise(blocks: list[dict], modes: list[str]) -> dict:
+    """One config's blocks -> per mode: the median tokens/s and start-up, and the ratio to the
+    first mode within each repeat where both ran, median over repeats; and the fastest mode."""
+    base = modes[0]
+    by_rep: dict[int, dict] = {}
+    for b in blocks:
+        by_rep.setdefault(b["repeat"], {})[b["mode"]] = b
+    summary = {}
+    for mode in modes:
+        ok = [b for b in blocks if b["mode"] == mode and "error" not in b]
+        pairs = [g[mode]["tokens_per_s"] / g[base]["tokens_per_s"] for g in by_rep.values()
+                 if mode in g and base in g and "error" not in g[mode] and "error" not in g[base]]
+        summary[mode] = {
+            "ok_blocks": len(ok),
+            "median_tokens_per_s": _median([r["tokens_per_s"] for r in ok]) if ok else None,
+            "median_outside_loop_s": _median([r["outside_loop_s"] for r in ok]) if ok else None,
+            f"ratio_to_{base}": _median(pairs) if pairs else None,
+            f"ratios_to_{base}_per_repeat": pairs,
+        }
+    summary["fastest"] = max((m for m in modes if summary[m][f"ratio_to_{base}"] is not None),
+                             key=lambda m: summary[m][f"ratio_to_{base}"], default=None)
+    return summary
+
+
 def launch_compare(configs: list[str], modes: list[str], steps: list[int], repeats: int, data: str,
-                   warmup: int, batch: int | None, timeout: float) -> dict:
+                   warmup: int, batch: int | None, timeout: float, out: Path | None = None) -> dict:
     """Every launch mode on every config, in blocks A B C / B C A / C A B ... (a rotated order each
-    repeat, so no mode always follows the same one); per config the median tokens/s of each mode,
-    and each mode's ratio to the first mode taken within each repeat, then the median of those."""
+    repeat, so no mode always follows the same one); per config `summarise`. With `out`, the report
+    so far is rewritten after every block, so a run stopped early keeps what it measured."""
     from train.config import named_run_config
 
     for m in modes:
         parse_mode(m)
-    report = {"modes": modes, "repeats": repeats, "data": data, "warmup_steps": warmup, "configs": {}}
-    blocks = []
+    report = {"modes": modes, "repeats": repeats, "data": data, "warmup_steps": warmup, "cpu_count": os.cpu_count(),
+              "configs": {}, "blocks": []}
     for config, n_steps in zip(configs, steps):
         b = batch or named_run_config(config).train.batch_size
-        per_rep = []
         for rep in range(repeats):
             order = modes[rep % len(modes):] + modes[: rep % len(modes)]
-            got = {}
             for mode in order:
                 res = run_block(mode, config, data, n_steps, b, warmup, timeout)
                 res["repeat"] = rep
-                blocks.append(res)
+                report["blocks"].append(res)
                 print(json.dumps(res), flush=True)
-                got[mode] = res
-            per_rep.append(got)
-        base = modes[0]
-        summary = {"batch": b, "steps": n_steps}
-        for mode in modes:
-            ok = [g[mode] for g in per_rep if "error" not in g[mode]]
-            pairs = [g[mode]["tokens_per_s"] / g[base]["tokens_per_s"] for g in per_rep
-                     if "error" not in g[mode] and "error" not in g[base]]
-            summary[mode] = {
-                "ok_blocks": len(ok),
-                "median_tokens_per_s": _median([r["tokens_per_s"] for r in ok]) if ok else None,
-                "median_outside_loop_s": _median([r["outside_loop_s"] for r in ok]) if ok else None,
-                f"ratio_to_{base}": _median(pairs) if pairs else None,
-                f"ratios_to_{base}_per_repeat": pairs,
-            }
-        fastest = max((m for m in modes if summary[m][f"ratio_to_{base}"] is not None),
-                      key=lambda m: summary[m][f"ratio_to_{base}"], default=None)
-        summary["fastest"] = fastest
-        report["configs"][config] = summary
-        print(json.dumps({"config": config, **summary}), flush=True)
-    report["blocks"] = blocks
+                mine = [x for x in report["blocks"] if x["config"] == config]
+                report["configs"][config] = {"batch": b, "steps": n_steps, **summarise(mine, modes)}
+                report["load_average_1m_end"] = os.getloadavg()[0]
+                if out is not None:
+                    out.parent.mkdir(parents=True, exist_ok=True)
+                    out.write_text(json.dumps(report, indent=1))
+        print(json.dumps({"config": config, **report["configs"][config]}), flush=True)
     return report
 
 
@@ -307,15 +315,12 @@ def main(argv=None) -> int:
             ap.error(f"--launch-steps: one value, or one per config ({len(args.configs)})")
         if min(steps) <= args.warmup:
             ap.error(f"--launch-steps must exceed --warmup ({args.warmup})")
+        out = Path(args.out or REPO / "bench" / "results" / "bench_train_launch.json")
         try:
             report = launch_compare(args.configs, args.modes, steps, max(1, args.repeats), args.data,
-                                    args.warmup, args.batch, args.block_timeout)
+                                    args.warmup, args.batch, args.block_timeout, out)
         except ValueError as exc:
             ap.error(str(exc))
-        report.update({"cpu_count": os.cpu_count(), "load_average_1m_end": os.getloadavg()[0]})
-        out = Path(args.out or REPO / "bench" / "results" / "bench_train_launch.json")
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(report, indent=1))
         for config, summ in report["configs"].items():
             base = args.modes[0]
             cells = ", ".join(f"{m} {summ[m]['median_tokens_per_s']:.0f} tok/s (x{summ[m][f'ratio_to_{base}']:.2f})"

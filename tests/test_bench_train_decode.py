@@ -48,6 +48,22 @@ def test_block_figures_median_and_time_weighted_mean():
         bench_train.block_figures(rows[:2], warmup=2)
 
 
+def test_summarise_ratios_within_each_repeat():
+    def blk(rep, mode, tps, err=False):
+        b = {"repeat": rep, "mode": mode, "tokens_per_s": tps, "outside_loop_s": 10.0}
+        return {**b, "error": "exit 1"} if err else b
+
+    # the box got 2x slower in repeat 1: ratios within a repeat stay 2.0 and 0.5
+    blocks = [blk(0, "1x1", 100), blk(0, "1x2", 200), blk(0, "2x1", 50),
+              blk(1, "1x2", 100), blk(1, "2x1", 25), blk(1, "1x1", 50),
+              blk(2, "2x1", 40), blk(2, "1x1", 0, err=True)]
+    s = bench_train.summarise(blocks, ["1x1", "1x2", "2x1"])
+    assert s["1x2"]["ratios_to_1x1_per_repeat"] == [2.0, 2.0] and s["1x2"]["ratio_to_1x1"] == 2.0
+    assert s["2x1"]["ratios_to_1x1_per_repeat"] == [0.5, 0.5]  # repeat 2 has no 1x1 to compare with
+    assert s["1x1"]["ok_blocks"] == 2 and s["2x1"]["median_tokens_per_s"] == 40
+    assert s["fastest"] == "1x2"
+
+
 def test_train_bench_step_runs_the_anchor_head():
     for decoder_only in (False, True):
         res = bench_train.run_one({"config": "tiny", "length": 60, "steps": 1, "device": "cpu", "threads": 1,
