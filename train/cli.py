@@ -58,8 +58,9 @@ def cpus_available() -> int:
 def auto_threads(cpus: int, local_ranks: int) -> int:
     """The default CPU threads per training process: half of this process's share of the CPUs,
     at least 1. bench/bench_train.py --launch on the project's shared 2-core box: a second thread
-    gained at most ~1.06x when the box was quiet and lost up to ~9x when other jobs held the cores
-    (threads spin-waiting on each other), so a thread is only added where there are cores to spare."""
+    gained at most 1.06x when the box was fairly quiet, and gave 0.32x (tiny) and 0.58x (small) of
+    one thread's tokens/s when other jobs held the cores (its hand-offs wait on them), so a thread
+    is only added where there are cores to spare (README, "Training")."""
     if cpus < 1 or local_ranks < 1:
         raise ValueError(f"auto_threads: cpus and local_ranks must be >= 1, got {cpus}, {local_ranks}")
     return max(1, cpus // local_ranks // 2)
