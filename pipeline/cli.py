@@ -7,6 +7,7 @@
     seamgpt data review data_out --reason overlapping_uv -o /tmp/overlap.html
     seamgpt data demo-assets /tmp/demo_assets --n 50
     seamgpt data build manifests/demo.toml -o /tmp/smoke --no-ray --workers 1   (CPU smoke run)
+    seamgpt data build SPEC -o OUT --remesh-backend pymeshlab   (MeshLab's decimator: the meshlab extra)
 """
 
 from __future__ import annotations
@@ -43,6 +44,10 @@ def _build(args) -> int:
     if Path(args.output).exists() and not Path(args.output).is_dir():
         raise _cli_error(f"{args.output}: exists and is not a folder; -o names the build's output folder")
     spec = read_spec_arg(args.spec)
+    if args.remesh_backend is not None:
+        import dataclasses
+
+        spec = dataclasses.replace(spec, remesh=dataclasses.replace(spec.remesh, backend=args.remesh_backend))
     if args.workers is not None and args.workers < 1:
         raise _cli_error("--workers must be >= 1")
     summary = run_build(
@@ -116,6 +121,9 @@ def register(sub) -> None:
     p.add_argument("--workers", type=int, default=None, help="parallel workers (default: spec build.workers, 0 = all CPUs)")
     p.add_argument("--address", default=None, help="Ray cluster address (default: $RAY_ADDRESS, else a local Ray)")
     p.add_argument("--no-ray", action="store_true", help="run in this process (still with the isolated child)")
+    p.add_argument("--remesh-backend", choices=("ours", "pymeshlab"), default=None,
+                   help="decimator for meshes over the face budget (default: the spec's [remesh] backend, 'ours'); "
+                        "pymeshlab needs the seamgpt[meshlab] extra and keeps no island guarantee")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--progress", action="store_true", help="progress bar even when stderr is not a terminal")
     p.set_defaults(func=_build)

@@ -157,7 +157,8 @@ class BuildSpec:
             "name": self.name,
             "sources": [asdict(s) for s in self.sources],
             "filters": self.filters.to_dict(),
-            "remesh": asdict(self.remesh),
+            # the default backend is left out, so specs written before it existed keep their hash
+            "remesh": {k: v for k, v in asdict(self.remesh).items() if not (k == "backend" and v == "ours")},
             "build": asdict(self.build),
             "splits": asdict(self.splits),
         }

@@ -19,6 +19,14 @@ The UV written at a moved corner is a's UV taken from a removed face in the same
 b (faces around b joined across non-seam edges), so faces on each side of a seam keep their own
 island's UVs, and the seam edges of the result are exactly the images of the original seams.
 Each output face inherits the island of the input face it came from (`stats["birth_face"]`).
+
+Two other decimators, for other needs:
+
+- `simplify_shape` (fast-simplification, a core dependency): for meshes with no seams to keep
+  (the model source's copy of a big mesh, a scan). Fast, moves vertices, drops UVs.
+- `decimate(..., RemeshConfig(backend="pymeshlab"))`: MeshLab's texture-aware quadric edge
+  collapse (the optional `meshlab` extra, GPL-3.0). It keeps per-corner UVs but guarantees
+  nothing about islands; `bench/bench_remesh.py` measures where it loses them.
 """
 
 from __future__ import annotations
@@ -43,6 +51,8 @@ PARALLEL_START = 3.0
 PARALLEL_STOP = 2.0
 PARALLEL_QUANTILE = 0.7  # share of the cheapest candidates a round may pick from
 PARALLEL_MIN_ISLAND = 64  # islands with fewer faces are left to the exact heap pass
+BACKENDS = ("ours", "pymeshlab")
+SIMPLIFY_DIAGONAL = 100.0  # bbox diagonal the shape-only simplifier works at (see simplify_shape)
 
 
 @dataclass(frozen=True)
@@ -54,6 +64,7 @@ class RemeshConfig:
     target_faces: int = 20_000
     feature_weight: float = 10.0  # quadric weight of the planes that hold seams/boundaries in place
     max_normal_turn_deg: float = 90.0
+    backend: str = "ours"  # "ours" (seams guaranteed) | "pymeshlab" (the `meshlab` extra)
 
     def __post_init__(self) -> None:
         for name in ("max_faces", "target_faces"):
@@ -66,11 +77,13 @@ class RemeshConfig:
             raise ValueError(f"remesh.feature_weight must be >= 0, got {self.feature_weight!r}")
         if not 0 < self.max_normal_turn_deg <= 180:
             raise ValueError(f"remesh.max_normal_turn_deg must be in (0, 180], got {self.max_normal_turn_deg!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"remesh.backend must be one of {BACKENDS}, got {self.backend!r}")
 
     @classmethod
     def from_dict(cls, d: dict | None) -> "RemeshConfig":
         d = dict(d or {})
-        known = {"max_faces", "target_faces", "feature_weight", "max_normal_turn_deg"}
+        known = {"max_faces", "target_faces", "feature_weight", "max_normal_turn_deg", "backend"}
         unknown = sorted(set(d) - known)
         if unknown:
             raise ValueError(f"[remesh]: unknown key(s) {unknown}; known: {sorted(known)}")
@@ -154,10 +167,14 @@ def decimate(mesh: Mesh, target_faces: int, cfg: RemeshConfig | None = None) -> 
         raise ValueError(f"{mesh.source or 'mesh'}: target_faces must be >= 1, got {target_faces}")
     n_f0 = mesh.n_faces
     stats = dict(mesh.stats)
-    stats.update(remesh_faces_before=n_f0, remesh_vertices_before=mesh.n_vertices)
+    stats.update(remesh_faces_before=n_f0, remesh_vertices_before=mesh.n_vertices, remesh_backend=cfg.backend)
     if n_f0 <= target_faces:
         stats.update(remesh_faces_after=n_f0, birth_face=np.arange(n_f0, dtype=np.int64))
         return mesh.with_(stats=stats)
+    if cfg.backend == "pymeshlab":
+        out, birth = _decimate_pymeshlab(mesh, target_faces)
+        stats.update(remesh_faces_after=out.n_faces, birth_face=birth)
+        return out.with_(stats=stats)
     q = None
     birth = np.arange(n_f0, dtype=np.int64)
     work = mesh
@@ -530,6 +547,140 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig) -> tuple[
         face_part=part,
     )
     return out, q[used], birth
+
+
+def _decimate_pymeshlab(mesh: Mesh, target_faces: int) -> tuple[Mesh, np.ndarray]:
+    """MeshLab's quadric edge collapse, texture-aware when the mesh has UVs; returns (mesh,
+    birth face per output face (F',) int64). Boundaries and normals are preserved (as ours
+    does); islands are not guaranteed. Parts (`face_part`) are kept apart by moving each part's
+    UVs to its own unit-spaced range, so MeshLab sees a UV seam between them."""
+    try:
+        import pymeshlab
+    except ImportError:
+        raise ImportError("remesh backend 'pymeshlab' needs the optional meshlab extra (GPL-3.0): "
+                          "pip install 'seamgpt[meshlab]'") from None
+    n_f = mesh.n_faces
+    faces32 = mesh.faces.astype(np.int32)
+    birth_in = np.arange(n_f, dtype=np.float64)  # face quality survives a collapse: it names the birth face
+    ms = pymeshlab.MeshSet()
+    shift = None
+    if mesh.corner_uv is None:
+        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=mesh.vertices, face_matrix=faces32, f_scalar_array=birth_in))
+        ms.apply_filter("meshing_decimation_quadric_edge_collapse", targetfacenum=int(target_faces),
+                        preserveboundary=True, preservenormal=True, autoclean=False)
+    else:
+        uv = mesh.corner_uv.astype(np.float64)  # (F, 3, 2)
+        missing = np.isnan(uv).any(2)  # (F, 3) corners of parts without UVs
+        finite = uv[~missing]
+        lo = finite.min(0) if len(finite) else np.zeros(2)
+        span = float(np.ptp(finite, axis=0).max()) + 1.0 if len(finite) else 1.0
+        part = mesh.face_part if mesh.face_part is not None else np.zeros(n_f, np.int32)
+        # per part: UVs moved to [part * 2 * span, ...); corners without UVs to a point beside them
+        shift = (np.asarray(part, np.float64) * 2.0 * span)[:, None]  # (F, 1)
+        uv = uv - lo
+        uv[missing] = -0.5 * span
+        uv[..., 0] += shift
+        # MeshLab's texture-aware collapse needs per-wedge texture coordinates with a texture
+        # index, which it sets when it moves vertex texture coordinates onto wedges: unweld by
+        # (vertex, uv), transfer, then weld the positions back
+        corner_v = mesh.faces.reshape(-1)
+        flat = uv.reshape(-1, 2) + 0.0  # -0.0 -> 0.0
+        bits = flat.view(np.int64)  # (3F, 2): exact keys, and a lexsort is far faster than unique(axis=0)
+        order = np.lexsort((bits[:, 1], bits[:, 0], corner_v))
+        k = np.stack([corner_v[order], bits[order, 0], bits[order, 1]], 1)
+        first = np.ones(len(k), bool)
+        first[1:] = (k[1:] != k[:-1]).any(1)
+        inv = np.empty(len(k), np.int64)
+        inv[order] = np.cumsum(first) - 1
+        rep = order[first]  # one corner per (vertex, uv)
+        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=mesh.vertices[corner_v[rep]],
+                                   face_matrix=inv.reshape(-1, 3).astype(np.int32),
+                                   v_tex_coords_matrix=flat[rep], f_scalar_array=birth_in))
+        ms.apply_filter("compute_texcoord_transfer_vertex_to_wedge")
+        ms.apply_filter("meshing_remove_duplicate_vertices")
+        ms.apply_filter("meshing_decimation_quadric_edge_collapse_with_texture", targetfacenum=int(target_faces),
+                        preserveboundary=True, preservenormal=True)
+    cm = ms.current_mesh()
+    f = cm.face_matrix().astype(np.int64)
+    birth = np.rint(cm.face_scalar_array()).astype(np.int64)
+    ok = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])
+    f, birth = f[ok], birth[ok]
+    used, inv = np.unique(f.reshape(-1), return_inverse=True)
+    new_uv = None
+    if mesh.corner_uv is not None:
+        w = cm.wedge_tex_coord_matrix().reshape(-1, 3, 2)[ok]
+        w[..., 0] -= shift[birth]
+        w = w + lo
+        w[(w < lo - 0.25 * span).any(2)] = np.nan  # the corners that had no UVs
+        new_uv = w.astype(np.float32)
+    part = mesh.face_part[birth] if mesh.face_part is not None else None
+    out = Mesh(vertices=cm.vertex_matrix()[used], faces=inv.reshape(-1, 3).astype(np.int64), corner_uv=new_uv,
+               source=mesh.source, stats=dict(mesh.stats), face_part=part)
+    return out, birth
+
+
+def simplify_shape(mesh: Mesh, target_faces: int) -> Mesh:
+    """Decimate a mesh that has no seams to keep (fast-simplification's quadric collapse).
+
+    For the model source's copy of a big mesh, or a scan: vertices move to their quadric
+    optimum, UVs and parts are dropped, nothing about islands or boundaries is promised.
+    Returns a new Mesh with stats remesh_faces_before / remesh_faces_after / remesh_backend.
+    """
+    import fast_simplification
+
+    if target_faces < 1:
+        raise ValueError(f"{mesh.source or 'mesh'}: target_faces must be >= 1, got {target_faces}")
+    stats = dict(mesh.stats)
+    stats.update(remesh_faces_before=mesh.n_faces, remesh_vertices_before=mesh.n_vertices,
+                 remesh_backend="fast-simplification")
+    if mesh.n_faces <= target_faces:
+        stats["remesh_faces_after"] = mesh.n_faces
+        return mesh.with_(corner_uv=None, face_part=None, stats=stats)
+    # its collapse thresholds are absolute (1e-9 (i+3)^agg on unweighted squared plane distances):
+    # on a small model every edge passes the first threshold, collapses go in index order and
+    # stall above the target (1M-face torus of diagonal 1.4: 25K faces left for a 20K target).
+    # A fixed size makes the schedule pick low-error edges first on every mesh.
+    center = 0.5 * (mesh.vertices.min(0) + mesh.vertices.max(0))
+    scale = SIMPLIFY_DIAGONAL / max(mesh.bbox_diagonal, 1e-300)
+    p, f = fast_simplification.simplify((mesh.vertices - center) * scale, mesh.faces.astype(np.int32),
+                                        target_reduction=1.0 - target_faces / mesh.n_faces)
+    f = np.asarray(f, np.int64)
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
+    used, inv = np.unique(f.reshape(-1), return_inverse=True)
+    stats["remesh_faces_after"] = len(f)
+    return Mesh(vertices=np.asarray(p, np.float64)[used] / scale + center, faces=inv.reshape(-1, 3),
+                source=mesh.source, stats=stats)
+
+
+def sample_surface(mesh: Mesh, n: int, seed: int = 0) -> np.ndarray:
+    """(n, 3) float64 points uniform by area on `mesh` (fixed seed: the same points every run)."""
+    rng = np.random.default_rng(seed)
+    area = mesh.face_areas
+    if not len(area) or area.sum() <= 0:
+        raise ValueError(f"{mesh.source or 'mesh'}: no surface to sample")
+    face = rng.choice(len(area), size=n, p=area / area.sum())
+    r1, r2 = rng.random(n), rng.random(n)
+    s = np.sqrt(r1)
+    w = np.stack([1 - s, s * (1 - r2), s * r2], 1)  # (n, 3) barycentric
+    return np.einsum("nk,nkd->nd", w, mesh.vertices[mesh.faces[face]])
+
+
+def surface_distance(a: Mesh, b: Mesh, n_samples: int = 20_000, seed: int = 0) -> dict:
+    """Two-sided sampled Hausdorff distance between two surfaces, as fractions of a's bbox
+    diagonal: a_to_b is the largest distance from points sampled on a to b's surface (exact
+    closest point on b's triangles, libigl's AABB tree), b_to_a the reverse; means beside them."""
+    import igl
+
+    diag = a.bbox_diagonal or 1.0
+    out = {}
+    for name, src, dst in (("a_to_b", a, b), ("b_to_a", b, a)):
+        p = sample_surface(src, n_samples, seed)
+        d2 = igl.point_mesh_squared_distance(p, dst.vertices, dst.faces)[0]
+        d = np.sqrt(np.maximum(d2, 0.0)) / diag
+        out[name] = float(d.max())
+        out[name + "_mean"] = float(d.mean())
+    out["hausdorff"] = max(out["a_to_b"], out["b_to_a"])
+    return out
 
 
 def remesh_if_needed(mesh: Mesh, cfg: RemeshConfig) -> tuple[Mesh, dict]:

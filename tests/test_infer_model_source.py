@@ -1,8 +1,10 @@
 """The model seam source's plumbing: big inputs are remeshed for the model, and the seams it
 finds there are carried back onto the original mesh by snapping + shortest paths.
 
-The model itself is replaced by a stand-in that returns the remeshed copy's own artist seams,
-so the test checks our part (remesh, carry back, unwrap) without a checkpoint."""
+The model itself is replaced by a stand-in that returns artist seams lying on the mesh it is
+given: the mesh's own, or (for a decimated copy, which has no UVs) the original's artist seams
+moved onto the copy's surface. So the test checks our part (decimate, carry back, unwrap)
+without a checkpoint."""
 
 import json
 
@@ -21,9 +23,16 @@ def fake_model(monkeypatch):
     seen = {}
 
     def fake_generate_seams(mesh, ckpt_path, **kw):
+        import igl
+
         seen["faces"] = mesh.n_faces
+        seen["has_uv"] = mesh.has_uv
         seen["kw"] = kw
-        return seam_segments(mesh), {"R": 0.0, "stand_in": True}
+        if "original" not in seen:
+            return seam_segments(mesh), {"R": 0.0, "stand_in": True}
+        seg = seam_segments(seen["original"]).reshape(-1, 3)
+        on_copy = igl.point_mesh_squared_distance(seg, mesh.vertices, mesh.faces)[2]  # closest points
+        return on_copy.reshape(-1, 2, 3), {"R": 0.0, "stand_in": True}
 
     monkeypatch.setattr(infer.generate, "generate_seams", fake_generate_seams)
     return seen
@@ -31,9 +40,12 @@ def fake_model(monkeypatch):
 
 def test_big_mesh_is_remeshed_and_seams_carried_back(fake_model):
     m = uv_cylinder(48, 12)  # 1248 faces
+    fake_model["original"] = m
     s = seams_for(m, "model", ckpt="unused", remesh_faces=400, r=0.2)
     assert fake_model["faces"] <= 400 and fake_model["kw"]["r"] == 0.2
     assert s.info["remeshed"] and s.info["stand_in"]
+    # nothing to preserve on the model's copy: the shape-only simplifier made it
+    assert s.info["remesh_backend"] == "fast-simplification" and not fake_model["has_uv"]
     # carried back onto the original: the cut set lives on the original's edges and separates
     # the same islands as the original's own seams
     assert s.cut.shape == (len(m.topology.edges),)

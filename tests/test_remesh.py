@@ -7,7 +7,7 @@ import pytest
 
 from seam_extract.mesh import Mesh
 from seam_extract.procedural import uv_cube, uv_cylinder, uv_sphere, uv_torus
-from seam_extract.remesh import RemeshConfig, decimate, remesh_if_needed
+from seam_extract.remesh import RemeshConfig, decimate, remesh_if_needed, surface_distance
 from seam_extract.seams import seam_edge_mask, seam_stats, uv_islands
 
 
@@ -68,9 +68,13 @@ def test_decimation_keeps_islands_and_seams(mesh, target):
     # seams are simplified polylines of the originals: no longer, and not much shorter
     assert s1.seam_length <= s0.seam_length + 1e-9
     assert s1.seam_length > 0.9 * s0.seam_length
-    # the shape stays put
+    # the shape stays put: bbox, and sampled Hausdorff distance both ways (fractions of the
+    # diagonal; the cube's worst point, 0.039, sits where a fan folds over a sharp non-seam edge)
     np.testing.assert_allclose(out.vertices.min(0), mesh.vertices.min(0), atol=0.05 * mesh.bbox_diagonal)
     np.testing.assert_allclose(out.vertices.max(0), mesh.vertices.max(0), atol=0.05 * mesh.bbox_diagonal)
+    d = surface_distance(mesh, out, 5000)
+    assert d["hausdorff"] < 0.05
+    assert d["a_to_b_mean"] < 0.005 and d["b_to_a_mean"] < 0.005
 
 
 def test_open_boundary_survives():
@@ -120,6 +124,8 @@ def test_real_mesh_islands_survive(shared_meshes):
     out = decimate(mesh, 8000)
     assert out.n_faces <= 8000
     check_seams_survive(mesh, out)
+    d = surface_distance(mesh, out, 10000)
+    assert d["hausdorff"] < 0.02 and d["a_to_b_mean"] < 0.001
 
 
 @pytest.mark.slow
