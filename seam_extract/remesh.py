@@ -244,15 +244,18 @@ def _heap_pass(mesh: Mesh, q: np.ndarray | None, target_faces: int, cfg: RemeshC
 
     heap: list = []
     stamp = [0] * n_v
-    # initial costs, vectorised over both directions of every edge
+    # initial costs and the candidate test, vectorised over both directions of every edge
     e = topo.edges
+    vclass_arr = np.asarray(vclass)
     for b_idx, a_idx in ((e[:, 0], e[:, 1]), (e[:, 1], e[:, 0])):
+        cb = vclass_arr[b_idx]
+        ok = (cb == FREE) | ((cb == CHAIN) & feature)  # candidate(b, a) at the start
+        b_idx, a_idx = b_idx[ok], a_idx[ok]
         pa = np.concatenate([v[a_idx], np.ones((len(a_idx), 1))], 1)
         d2 = ((v[a_idx] - v[b_idx]) ** 2).sum(1)
         c = np.einsum("ni,nij,nj->n", pa, q[a_idx] + q[b_idx], pa) + LENGTH_WEIGHT * d2 * d2
-        for cc, bb, aa in zip(c.tolist(), b_idx.tolist(), a_idx.tolist()):
-            if candidate(bb, aa):
-                heap.append((cc, bb, aa, 0, 0))
+        zero = [0] * len(c)
+        heap.extend(zip(c.tolist(), b_idx.tolist(), a_idx.tolist(), zero, zero))
     heapq.heapify(heap)
 
     def tri_normal(p0, p1, p2):

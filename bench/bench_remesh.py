@@ -1,0 +1,152 @@
+"""Decimation to 20K faces: the seam-preserving remesh (ours) against pymeshlab, and the
+shape-only simplifier (fast-simplification) against ours on a 1M-face mesh.
+
+    python bench/bench_remesh.py                          # shared meshes with UVs over 20K faces + the 1M row
+    python bench/bench_remesh.py --smoke                  # CPU smoke run (~1 min): procedural meshes only
+    python bench/bench_remesh.py --scans                  # + the UV-less FAM scans over 20K (fast vs ours)
+    python bench/bench_remesh.py --json bench/results/bench_remesh_backends.json
+
+Per mesh and method, in one run: CPU seconds (process time, steadier than wall time on a
+shared machine; wall beside it), faces after, islands before/after, island pairs (output
+island, input island of its birth face), islands lost (input islands with no output face),
+seam edges before/after, and the sampled Hausdorff distance both ways (fractions of the input's
+bbox diagonal; 20K area-uniform samples, exact closest points via libigl's AABB tree).
+"ours / pymeshlab" is the ratio of CPU seconds measured in the same run.
+Targets (issue 13): ours within 2x pymeshlab's time with islands one to one; the shape-only
+simplifier takes 1M faces to 20K in <= 2 s.
+pymeshlab is the optional `meshlab` extra (GPL-3.0): without it its columns are skipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+SHARED = Path(os.environ.get("SEAMGPT_SHARED_MESHES", REPO.parent / "shared" / "meshes"))
+TARGET = 20_000
+
+
+def _timed(fn):
+    c, t = time.process_time(), time.perf_counter()
+    out = fn()
+    return out, time.process_time() - c, time.perf_counter() - t
+
+
+def _islands_row(mesh, out) -> dict:
+    import numpy as np
+
+    from seam_extract.seams import seam_stats, uv_islands
+
+    row = {"faces": out.n_faces}
+    if "birth_face" in out.stats:
+        before, after = uv_islands(mesh), uv_islands(out)
+        n_b, n_a = int(before.max() + 1), int(after.max() + 1)
+        pairs = np.unique(np.stack([after, before[out.stats["birth_face"]]], 1), axis=0)
+        row.update(islands=[n_b, n_a], island_pairs=len(pairs),
+                   islands_lost=n_b - len(np.unique(pairs[:, 1])),  # input islands with no descendant
+                   islands_one_to_one=bool(len(pairs) == n_a == n_b),
+                   seam_edges=[seam_stats(mesh, chains=False).seam_edges, seam_stats(out, chains=False).seam_edges])
+    return row
+
+
+def run_one(name: str, mesh, methods: dict, n_samples: int) -> dict:
+    from seam_extract.remesh import surface_distance
+
+    res = {"faces_in": mesh.n_faces}
+    for meth, fn in methods.items():
+        out, cpu, wall = _timed(lambda: fn(mesh))
+        row = {"cpu_s": round(cpu, 3), "wall_s": round(wall, 3), **_islands_row(mesh, out)}
+        row.update({k: round(v, 6) for k, v in surface_distance(mesh, out, n_samples).items()})
+        res[meth] = row
+        isl = (f"islands {row['islands'][0]}->{row['islands'][1]} pairs {row['island_pairs']} lost {row['islands_lost']} "
+               f"1:1 {row['islands_one_to_one']!s:5} seam edges {row['seam_edges'][0]}->{row['seam_edges'][1]}"
+               if "islands" in row else "islands -")
+        print(f"  {name[:34]:34s} {meth:10s} {mesh.n_faces:>8} -> {row['faces']:<6} cpu {cpu:6.2f} s  wall {wall:6.2f} s  "
+              f"{isl}  H {row['a_to_b']:.4f}/{row['b_to_a']:.4f} mean {row['a_to_b_mean']:.5f}", flush=True)
+    return res
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--smoke", action="store_true", help="procedural meshes only, smaller; no ../shared/meshes needed")
+    ap.add_argument("--scans", action="store_true", help="also the UV-less FAM scans over 20K faces (fast vs ours)")
+    ap.add_argument("--samples", type=int, default=20_000, help="surface samples per direction for the Hausdorff distance")
+    ap.add_argument("--json", default=str(REPO / "bench" / "results" / "bench_remesh_backends.json"))
+    args = ap.parse_args()
+
+    from seam_extract.io import load_mesh
+    from seam_extract.procedural import uv_sphere, uv_torus
+    from seam_extract.remesh import RemeshConfig, decimate, simplify_shape
+
+    try:
+        import pymeshlab  # noqa: F401
+
+        have_pml = True
+    except ImportError:
+        have_pml = False
+        print("pymeshlab not installed (pip install 'seamgpt[meshlab]'): its columns are skipped")
+    ours = lambda m: decimate(m, TARGET)  # noqa: E731
+    pml = lambda m: decimate(m, TARGET, RemeshConfig(backend="pymeshlab"))  # noqa: E731
+    fast = lambda m: simplify_shape(m, TARGET)  # noqa: E731
+    seam_methods = {"ours": ours, **({"pymeshlab": pml} if have_pml else {})}
+
+    result = {"load_avg_start": os.getloadavg(), "target_faces": TARGET, "seam_preserving": {}, "shape_only": {}}
+    print(f"seam-preserving remesh to {TARGET} faces (load average {os.getloadavg()[0]:.1f}):")
+    if args.smoke:
+        seam_meshes = [("procedural:uv_sphere(200,120)", lambda: uv_sphere(200, 120))]
+    else:
+        import csv
+
+        inv = SHARED / "INVENTORY.csv"
+        if not inv.is_file():
+            print(f"{inv}: not found (../shared/meshes absent?); use --smoke", file=sys.stderr)
+            return 2
+        rows = list(csv.DictReader(inv.open()))
+        big = [r for r in rows if int(r["n_faces"] or 0) > TARGET]
+        seam_meshes = [(r["path"], lambda r=r: load_mesh(SHARED / r["path"])) for r in big if r["has_uv"] == "True"]
+        scans = [(r["path"], lambda r=r: load_mesh(SHARED / r["path"])) for r in big if r["has_uv"] != "True"]
+    for name, make in seam_meshes:
+        result["seam_preserving"][name] = r = run_one(name, make(), seam_methods, args.samples)
+        if have_pml:
+            r["ours_over_pymeshlab_cpu"] = round(r["ours"]["cpu_s"] / max(r["pymeshlab"]["cpu_s"], 1e-9), 2)
+            print(f"  {'':34s} ours / pymeshlab CPU: {r['ours_over_pymeshlab_cpu']:.2f}x")
+
+    print(f"shape-only decimation to {TARGET} faces (no seams to keep): fast-simplification vs ours")
+    shape_meshes = [("procedural:uv_torus(300,170)" if args.smoke else "procedural:uv_torus(1000,500)",
+                     (lambda: uv_torus(300, 170)) if args.smoke else (lambda: uv_torus(1000, 500)))]
+    if args.scans and not args.smoke:
+        shape_meshes += scans
+    for name, make in shape_meshes:
+        result["shape_only"][name] = r = run_one(name, make(), {"fast": fast, "ours": ours}, args.samples)
+        r["fast_over_ours_cpu"] = round(r["fast"]["cpu_s"] / max(r["ours"]["cpu_s"], 1e-9), 3)
+        print(f"  {'':34s} fast / ours CPU: {r['fast_over_ours_cpu']:.3f}x")
+
+    sp = result["seam_preserving"]
+    if have_pml and sp:
+        ratios = sorted(r["ours_over_pymeshlab_cpu"] for r in sp.values())
+        result["summary"] = {
+            "ours_over_pymeshlab_cpu_median": ratios[len(ratios) // 2],
+            "ours_within_2x": sum(x <= 2.0 for x in ratios), "meshes": len(ratios),
+            "ours_one_to_one": sum(r["ours"]["islands_one_to_one"] for r in sp.values()),
+            "pymeshlab_one_to_one": sum(r["pymeshlab"]["islands_one_to_one"] for r in sp.values()),
+            "pymeshlab_loses_islands": [k for k, r in sp.items() if r["pymeshlab"]["islands_lost"] > 0],
+            "pymeshlab_splits_islands": [k for k, r in sp.items() if r["pymeshlab"]["islands"][1] > r["pymeshlab"]["islands"][0] - r["pymeshlab"]["islands_lost"]],
+        }
+        print("summary:", json.dumps(result["summary"]))
+    result["load_avg_end"] = os.getloadavg()
+    out = Path(args.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
