@@ -1,13 +1,28 @@
-"""Benchmark: end-to-end unwrap back end (snap, paths, cut, disk, flatten, pack) with artist
-seams, beside xatlas (and Blender Minimum Stretch when the extra is installed), same mesh,
-same run. Distortion and chart count beside each timing; timings as ratios to xatlas.
+"""Benchmark: our unwrap back end beside xatlas on the same meshes, equal work in both timers.
 
     python bench/bench_unwrap.py                        # every mesh <= 20K faces with UVs in ../shared/meshes
+    python bench/bench_unwrap.py --limit 15             # 15 of them, evenly spread over the face counts
     python bench/bench_unwrap.py --smoke                # CPU smoke run: procedural meshes + spot, seconds
-    python bench/bench_unwrap.py --meshes a.glb b.obj --repeat 3 --out bench/results/unwrap.json
-    python bench/bench_unwrap.py --flattener lscm --out bench/results/bench_unwrap_lscm.json
+    python bench/bench_unwrap.py --meshes a.glb b.obj --repeat 3 --json bench/results/unwrap.json
+    python bench/bench_unwrap.py --no-process --flattener lscm   # in-memory row only, another flattener
 
-Writes bench/results/bench_unwrap.json (git-ignored) and prints one line per mesh and method.
+Two rows per mesh, each a ratio ours / xatlas measured side by side (alternating runs, best of
+`--repeat` each):
+
+* **in memory**: mesh in memory -> packed UVs in memory. Ours: the mesh's artist seams as 3D
+  segments (what a seam file or the model hands the back end) snapped onto the mesh, cut,
+  disks, flatten, pack (`infer.snap.snap_segments` + `infer.unwrap.unwrap`). xatlas:
+  `Atlas.add_mesh` + `generate` + reading its output. Neither timer holds a metric or an
+  export; distortion and chart counts are measured afterwards, outside both.
+  Where `bpy` is installed, Blender's Minimum Stretch on our charts joins this row.
+* **process**: one process each, file in -> GLB out. Ours: `seamgpt infer MESH --seams
+  SEAMS.ply --no-previews --no-html` (it also writes OUT.obj, OUT_seams.ply and OUT.json, and
+  measures distortion for its report: what the user waits for). xatlas: a minimal script
+  (`XATLAS_SCRIPT`) that loads the file with the same loader, unwraps, writes a GLB with the
+  same writer.
+
+Prints one line per mesh and the medians; writes JSON (`--json`, default
+bench/results/bench_unwrap.json, git-ignored).
 """
 
 from __future__ import annotations
@@ -15,8 +30,11 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import platform
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -25,55 +43,105 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from infer.evaluate import run_xatlas  # noqa: E402
+from infer.metrics import distortion  # noqa: E402
 from infer.snap import snap_segments  # noqa: E402
 from infer.unwrap import UnwrapConfig, unwrap  # noqa: E402
 from seam_extract.mesh import Mesh  # noqa: E402
 from seam_extract.seams import seam_segments, uv_islands  # noqa: E402
 
-SHARED = (REPO / ".." / "shared" / "meshes").resolve()
+# ../shared/meshes beside the repo; $SEAMGPT_SHARED_MESHES for a checkout elsewhere (a worktree), as in the tests
+SHARED = Path(os.environ.get("SEAMGPT_SHARED_MESHES") or REPO / ".." / "shared" / "meshes").resolve()
+
+# The process row's xatlas side: what a user would write, with our loader and GLB writer so that
+# the two processes differ only in the unwrap.
+XATLAS_SCRIPT = """
+import sys
+import numpy as np
+import xatlas
+from seam_extract.io import load_mesh
+from infer.export import write_glb
+m = load_mesh(sys.argv[1])
+atlas = xatlas.Atlas()
+atlas.add_mesh(m.vertices.astype(np.float32), m.faces.astype(np.uint32))
+atlas.generate()
+vmap, faces, uv = atlas[0]
+write_glb(sys.argv[2], m.vertices[vmap], faces.astype(np.int64), uv.astype(np.float64))
+"""
 
 
-def ours(mesh: Mesh, config: UnwrapConfig) -> dict:
+def time_ours(mesh: Mesh, segments: np.ndarray, config: UnwrapConfig):
+    """Seconds for segments -> cut -> packed UVs, and the result (its metrics not yet computed)."""
     t = time.perf_counter()
-    seg = seam_segments(mesh)
-    snap = snap_segments(mesh, seg, name=f"{mesh.source}: artist seams")
-    t_snap = time.perf_counter() - t
+    snap = snap_segments(mesh, segments, name=f"{mesh.source}: artist seams")
     r = unwrap(mesh, snap.cut, config)
-    total = time.perf_counter() - t
-    return {"seconds": total, "stages": {"snap_and_paths": t_snap, **r.timings}, "mean": r.distortion.mean,
-            "flipped_frac": r.distortion.flipped_frac, "charts": r.n_charts,
+    return time.perf_counter() - t, r
+
+
+def time_xatlas(mesh: Mesh):
+    """Seconds for mesh -> xatlas's packed atlas, and (vmap, faces, uv, charts)."""
+    import xatlas
+
+    t = time.perf_counter()
+    atlas = xatlas.Atlas()
+    atlas.add_mesh(mesh.vertices.astype(np.float32), mesh.faces.astype(np.uint32))
+    atlas.generate()
+    vmap, faces, uv = atlas[0]
+    seconds = time.perf_counter() - t
+    return seconds, (vmap.astype(np.int64), faces.astype(np.int64), uv.astype(np.float64), int(atlas.chart_count))
+
+
+def in_memory_rows(mesh: Mesh, segments: np.ndarray, config: UnwrapConfig, repeat: int) -> tuple[dict, dict]:
+    t_ours, t_xa = [], []
+    r = out = None
+    for _ in range(repeat):  # alternate, so that both see the same load on a shared machine
+        s, r = time_ours(mesh, segments, config)
+        t_ours.append(s)
+        s, out = time_xatlas(mesh)
+        t_xa.append(s)
+    d = r.distortion  # measured here, outside the timer
+    ours = {"seconds": min(t_ours), "stages": r.timings, "mean": d.mean, "median": d.median,
+            "flipped_frac": d.flipped_frac, "charts": r.n_charts, "packer": r.packer,
             "extra_cuts": sum(v["cuts"] for v in r.extra_cuts.values() if isinstance(v, dict))}
+    vmap, faces, uv, charts = out
+    dx = distortion(mesh.vertices[vmap], faces, uv[faces])
+    xa = {"seconds": min(t_xa), "mean": dx.mean, "median": dx.median, "flipped_frac": dx.flipped_frac, "charts": charts}
+    return ours, xa
 
 
-def xatlas_row(mesh: Mesh) -> dict:
-    row, _ = run_xatlas(mesh)
-    return {"seconds": row["seconds"], "mean": row["stats"].mean, "flipped_frac": row["stats"].flipped_frac,
-            "folded_frac": row["folded"], "charts": row["charts"]}
-
-
-def blender_row(mesh: Mesh) -> dict | None:
+def blender_row(mesh: Mesh, segments: np.ndarray) -> dict | None:
+    """Blender's Minimum Stretch on our charts (`--flattener blender`), where bpy is installed."""
     import importlib.util
 
     if importlib.util.find_spec("bpy") is None:
         return None
     from infer.flatten import FlattenConfig
 
-    t = time.perf_counter()
-    seg = seam_segments(mesh)
-    cut = snap_segments(mesh, seg).cut
-    r = unwrap(mesh, cut, UnwrapConfig(flatten=FlattenConfig(method="blender")))
-    return {"seconds": time.perf_counter() - t, "mean": r.distortion.mean, "flipped_frac": r.distortion.flipped_frac,
-            "charts": r.n_charts}
+    s, r = time_ours(mesh, segments, UnwrapConfig(flatten=FlattenConfig(method="blender")))
+    return {"seconds": s, "mean": r.distortion.mean, "flipped_frac": r.distortion.flipped_frac, "charts": r.n_charts}
 
 
-def best_of(fn, repeat: int) -> dict:
-    runs = [fn() for _ in range(repeat)]
-    best = min(runs, key=lambda r: r["seconds"])
-    return best
+def process_rows(path: Path, mesh: Mesh, segments: np.ndarray, config_args: list[str], repeat: int, work: Path) -> tuple[dict, dict]:
+    from seam_extract.segments import write_segments_ply
+
+    seams = work / "seams.ply"
+    write_segments_ply(seams, segments)
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    ours_cmd = [sys.executable, "-m", "seamgpt", "infer", str(path), "--seams", str(seams), "--no-previews", "--no-html",
+                "-o", str(work / "ours.glb"), *config_args]
+    xa_cmd = [sys.executable, "-c", XATLAS_SCRIPT, str(path), str(work / "xatlas.glb")]
+    t_ours, t_xa = [], []
+    for _ in range(repeat):
+        for cmd, acc in ((ours_cmd, t_ours), (xa_cmd, t_xa)):
+            t = time.perf_counter()
+            p = subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True)
+            acc.append(time.perf_counter() - t)
+            if p.returncode != 0:
+                raise RuntimeError(f"{' '.join(cmd[:4])} ... exited {p.returncode}: {p.stderr.strip()[-500:]}")
+    return {"seconds": min(t_ours)}, {"seconds": min(t_xa)}
 
 
 def default_meshes(max_faces: int) -> list[Path]:
+    """Meshes of ../shared/meshes with UVs and at most max_faces faces, by INVENTORY.csv order."""
     inv = SHARED / "INVENTORY.csv"
     if not inv.is_file():
         return []
@@ -85,32 +153,80 @@ def default_meshes(max_faces: int) -> list[Path]:
             except ValueError:
                 continue
             if row["has_uv"] == "True" and faces <= max_faces and row["n_uv_islands"]:
-                out.append(SHARED / row["path"])
-    return out
+                out.append((faces, SHARED / row["path"]))
+    return [p for _, p in out]
+
+
+def spread(items: list, k: int, key) -> list:
+    """k items evenly spaced over the list sorted by key (a subset that keeps the size mix)."""
+    if k <= 0 or k >= len(items):
+        return items
+    srt = sorted(items, key=key)
+    idx = np.unique(np.round(np.linspace(0, len(srt) - 1, k)).astype(int))
+    return [srt[i] for i in idx]
+
+
+def summarise(ok: list[dict], rows: tuple[str, ...]) -> dict:
+    s: dict = {"meshes": len(ok)}
+    for row in rows:
+        rs = [r for r in ok if row in r]
+        if not rs:
+            continue
+        ratio = np.array([r[row]["ours"]["seconds"] / max(r[row]["xatlas"]["seconds"], 1e-9) for r in rs])
+        s[row] = {
+            "ratio_median": float(np.median(ratio)),
+            "ratio_geomean": float(np.exp(np.log(ratio).mean())),
+            "ratio_p90": float(np.quantile(ratio, 0.9)),
+            "meshes_ours_not_slower": int((ratio <= 1).sum()),
+            "total_seconds_ours": float(sum(r[row]["ours"]["seconds"] for r in rs)),
+            "total_seconds_xatlas": float(sum(r[row]["xatlas"]["seconds"] for r in rs)),
+        }
+    mem = [r["in_memory"] for r in ok]
+    s["charts"] = {
+        "meshes_ours_fewer": int(sum(m["ours"]["charts"] < m["xatlas"]["charts"] for m in mem)),
+        "median_ours": float(np.median([m["ours"]["charts"] for m in mem])),
+        "median_xatlas": float(np.median([m["xatlas"]["charts"] for m in mem])),
+    }
+    s["distortion"] = {
+        "mean_of_means_ours": float(np.mean([m["ours"]["mean"] for m in mem])),
+        "mean_of_means_xatlas": float(np.mean([m["xatlas"]["mean"] for m in mem])),
+        "median_of_means_ours": float(np.median([m["ours"]["mean"] for m in mem])),
+        "median_of_means_xatlas": float(np.median([m["xatlas"]["mean"] for m in mem])),
+        "meshes_ours_lower": int(sum(m["ours"]["mean"] < m["xatlas"]["mean"] for m in mem)),
+        "max_flipped_frac_ours": float(max(m["ours"]["flipped_frac"] for m in mem)),
+    }
+    return s
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--meshes", nargs="*", default=None)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--meshes", nargs="*", default=None, help="mesh files (default: ../shared/meshes, INVENTORY.csv)")
     ap.add_argument("--max-faces", type=int, default=20000)
-    ap.add_argument("--repeat", type=int, default=2, help="best of N timings per method")
+    ap.add_argument("--limit", type=int, default=0, help="only this many meshes, evenly spread over the face counts")
+    ap.add_argument("--repeat", type=int, default=3, help="in-memory row: best of N alternating runs per method")
+    ap.add_argument("--process-repeat", type=int, default=1, help="process row: best of N alternating runs per method")
+    ap.add_argument("--no-process", action="store_true", help="skip the process-to-process row")
     ap.add_argument("--smoke", action="store_true")
     ap.add_argument("--flattener", default="slim", choices=("slim", "arap", "lscm"), help="our back end's flattener")
-    ap.add_argument("--out", default=str(REPO / "bench" / "results" / "bench_unwrap.json"))
+    ap.add_argument("--json", "--out", dest="json", default=str(REPO / "bench" / "results" / "bench_unwrap.json"))
     args = ap.parse_args(argv)
 
+    from infer.flatten import FlattenConfig
     from seam_extract.io import load_mesh
     from seam_extract.procedural import PROCEDURAL
 
-    items: list[tuple[str, Mesh]] = []
+    items: list[tuple[str, Path | None, Mesh]] = []
     if args.smoke:
-        items = [(f"procedural:{k}", f()) for k, f in PROCEDURAL.items()]
+        items = [(f"procedural:{k}", None, f()) for k, f in PROCEDURAL.items()]
         spot = SHARED / "fam" / "common3d" / "spot.obj"
         if spot.is_file():
-            items.append(("fam/common3d/spot.obj", load_mesh(spot)))
-        args.repeat = 1
+            items.append(("fam/common3d/spot.obj", spot, load_mesh(spot)))
+        args.repeat, args.process_repeat = 1, 1
     else:
         paths = [Path(p) for p in args.meshes] if args.meshes else default_meshes(args.max_faces)
+        if not paths:
+            print(f"no meshes: {SHARED}/INVENTORY.csv not found (set SEAMGPT_SHARED_MESHES) and no --meshes given")
+            return 2
         for p in paths:
             try:
                 m = load_mesh(p)
@@ -119,61 +235,52 @@ def main(argv=None) -> int:
                 continue
             if m.has_uv and 0 < m.n_faces <= args.max_faces:
                 name = str(p.relative_to(SHARED)) if str(p).startswith(str(SHARED)) else str(p)
-                items.append((name, m))
-    from infer.flatten import FlattenConfig
-
+                items.append((name, p, m))
+        items = spread(items, args.limit, key=lambda it: it[2].n_faces)
     config = UnwrapConfig(flatten=FlattenConfig(method=args.flattener))
+    config_args = ["--flattener", args.flattener]
+    rows = ("in_memory",) if args.no_process else ("in_memory", "process")
     results = []
-    for name, mesh in items:
-        rec = {"mesh": name, "faces": mesh.n_faces, "islands": int(uv_islands(mesh).max()) + 1}
-        try:
-            rec["ours"] = best_of(lambda: ours(mesh, config), args.repeat)
-            rec["xatlas"] = best_of(lambda: xatlas_row(mesh), args.repeat)
-            b = blender_row(mesh)
-            if b is not None:
-                rec["blender_min_stretch"] = b
-        except Exception as exc:  # keep benchmarking the others, report the failure
-            rec["error"] = f"{type(exc).__name__}: {exc}"
-            print(f"{name}: {rec['error']}")
+    with tempfile.TemporaryDirectory(prefix="bench_unwrap_") as tmp:
+        for name, path, mesh in items:
+            mesh.topology  # built once, as the loader's caller would have it
+            rec: dict = {"mesh": name, "faces": mesh.n_faces, "islands": int(uv_islands(mesh).max()) + 1}
+            try:
+                seg = seam_segments(mesh)  # the seams: input to our back end, not timed
+                ours, xa = in_memory_rows(mesh, seg, config, args.repeat)
+                rec["in_memory"] = {"ours": ours, "xatlas": xa, "ratio": ours["seconds"] / max(xa["seconds"], 1e-9)}
+                bl = blender_row(mesh, seg)
+                if bl is not None:
+                    rec["in_memory"]["blender_min_stretch"] = bl
+                if "process" in rows and path is not None:
+                    work = Path(tmp) / str(len(results))
+                    work.mkdir()
+                    po, px = process_rows(path.resolve(), mesh, seg, config_args, args.process_repeat, work)
+                    rec["process"] = {"ours": po, "xatlas": px, "ratio": po["seconds"] / max(px["seconds"], 1e-9)}
+            except Exception as exc:  # keep benchmarking the others, report the failure
+                rec["error"] = f"{type(exc).__name__}: {exc}"
+                print(f"{name}: {rec['error']}")
+                results.append(rec)
+                continue
             results.append(rec)
-            continue
-        rec["time_ratio_ours_over_xatlas"] = rec["ours"]["seconds"] / max(rec["xatlas"]["seconds"], 1e-9)
-        results.append(rec)
-        bl = rec.get("blender_min_stretch")
-        print(f"{name:60s} F={mesh.n_faces:6d} ours {rec['ours']['seconds']:.3f}s d={rec['ours']['mean']:.4f} "
-              f"charts={rec['ours']['charts']:4d} | xatlas {rec['xatlas']['seconds']:.3f}s d={rec['xatlas']['mean']:.4f} "
-              f"charts={rec['xatlas']['charts']:4d} | ratio {rec['time_ratio_ours_over_xatlas']:.2f}"
-              + (f" | blender {bl['seconds']:.3f}s d={bl['mean']:.4f}" if bl else ""))
+            im = rec["in_memory"]
+            line = (f"{name:58.58s} F={mesh.n_faces:6d} | mem ours {im['ours']['seconds']:.3f}s xatlas "
+                    f"{im['xatlas']['seconds']:.3f}s x{im['ratio']:.2f} | charts {im['ours']['charts']:4d}/"
+                    f"{im['xatlas']['charts']:4d} | d {im['ours']['mean']:.4f}/{im['xatlas']['mean']:.4f}")
+            if "process" in rec:
+                pr = rec["process"]
+                line += f" | proc {pr['ours']['seconds']:.2f}s/{pr['xatlas']['seconds']:.2f}s x{pr['ratio']:.2f}"
+            print(line, flush=True)
     ok = [r for r in results if "error" not in r]
-    summary = {}
-    if ok:
-        ratios = np.array([r["time_ratio_ours_over_xatlas"] for r in ok])
-        summary = {
-            "meshes": len(ok),
-            "time_ratio_median": float(np.median(ratios)),
-            "time_ratio_geomean": float(np.exp(np.log(ratios).mean())),
-            "total_seconds_ours": float(sum(r["ours"]["seconds"] for r in ok)),
-            "total_seconds_xatlas": float(sum(r["xatlas"]["seconds"] for r in ok)),
-            "meshes_ours_not_slower": int((ratios <= 1).sum()),
-            "meshes_fewer_charts": int(sum(r["ours"]["charts"] < r["xatlas"]["charts"] for r in ok)),
-            "mean_distortion_ours": float(np.mean([r["ours"]["mean"] for r in ok])),
-            "mean_distortion_xatlas": float(np.mean([r["xatlas"]["mean"] for r in ok])),
-        }
-        bl = [r for r in ok if "blender_min_stretch" in r]
-        if bl:
-            summary.update({
-                "blender_meshes": len(bl),
-                "time_ratio_ours_over_blender_median": float(np.median(
-                    [r["ours"]["seconds"] / max(r["blender_min_stretch"]["seconds"], 1e-9) for r in bl])),
-                "mean_distortion_blender_min_stretch": float(np.mean([r["blender_min_stretch"]["mean"] for r in bl])),
-                "max_flipped_frac_blender_min_stretch": float(max(r["blender_min_stretch"]["flipped_frac"] for r in bl)),
-            })
-        print(json.dumps(summary, indent=2))
-    out = Path(args.out)
+    summary = summarise(ok, rows) if ok else {}
+    print(json.dumps(summary, indent=2))
+    out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"machine": platform.platform(), "python": platform.python_version(),
-                               "repeat": args.repeat, "flattener": args.flattener, "summary": summary,
-                               "results": results}, indent=2))
+    out.write_text(json.dumps({
+        "machine": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count(),
+        "load_avg": os.getloadavg(), "repeat": args.repeat, "process_repeat": args.process_repeat,
+        "flattener": args.flattener, "config": config.to_dict(), "summary": summary, "results": results,
+    }, indent=2))
     print(f"wrote {out}")
     return 0
 

@@ -69,9 +69,17 @@ class UnwrapResult:
     n_charts: int
     seam_length: float
     extra_cuts: dict
-    distortion: DistortionStats
     timings: dict
     packer: str
+    _distortion: DistortionStats | None = field(default=None, repr=False)
+
+    @property
+    def distortion(self) -> DistortionStats:
+        """The metric of infer.metrics, measured on first use: the unwrap itself never needs it,
+        so its time is not part of the unwrap's (bench_unwrap times both back ends without metrics)."""
+        if self._distortion is None:
+            self._distortion = distortion(self.vertices, self.faces, self.uv[self.faces])
+        return self._distortion
 
     @property
     def corner_uv(self) -> np.ndarray:
@@ -219,11 +227,10 @@ def unwrap(mesh: Mesh, cut: np.ndarray | None = None, config: UnwrapConfig = Unw
     seams = seam_mask_from_split(topo, faces)
     e = topo.edges[seams]
     seam_length = float(np.linalg.norm(mesh.vertices[e[:, 0]] - mesh.vertices[e[:, 1]], axis=1).sum())
-    stats = distortion(vertices, faces, uv[faces])
     extra["input_charts"] = n_input_charts
     return UnwrapResult(
         vertices=vertices, faces=faces, uv=uv, parent=parent, chart=chart, seams=seams,
-        n_charts=len(charts), seam_length=seam_length, extra_cuts=extra, distortion=stats,
+        n_charts=len(charts), seam_length=seam_length, extra_cuts=extra,
         timings={k: round(v, 4) for k, v in timings.items()}, packer=packer,
     )
 
