@@ -4,8 +4,10 @@ xatlas is used as a packer only: the charts arrive with their UVs (`use_input_me
 xatlas neither re-cuts nor re-flattens them, it translates and scales them into one atlas
 (we rotate them beforehand: xatlas's own rotation can mirror a chart). Its output UVs are
 normalised by atlas width and height separately; we undo that and scale both axes by the
-larger side, so a chart keeps its aspect ratio. If xatlas does not keep our charts (a
-different chart count, a flipped face), a simple shelf packer of our own places them instead.
+larger side, so a chart keeps its aspect ratio. Everything before and after the xatlas call
+is one array computation over all charts (no per-chart loop: meshes with a thousand charts are
+common). If xatlas does not keep our charts (a different chart count, a flipped face), a simple
+shelf packer of our own places them instead.
 
     python -c "from infer.pack import *; import numpy as np; \
 print(shelf_pack([np.array([[0,0],[1,0],[0,1.]])], [np.array([[0,1,2]])], 0.01)[0])"
@@ -18,6 +20,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from infer.flatten import signed_areas
+
+
+MIN_TEXELS = 2.0  # charts narrower than this in the atlas are enlarged for xatlas (see xatlas_pack)
 
 
 @dataclass(frozen=True)
@@ -78,143 +83,172 @@ def shelf_pack(uvs: list[np.ndarray], faces: list[np.ndarray] | None, margin: fl
     return [(u - l + p) / side for u, l, p in zip(uvs, lo, pos)]
 
 
-def _min_area_rotation(uv: np.ndarray) -> np.ndarray:
-    """The chart rotated (never mirrored) so its minimum-area bounding rectangle is axis-aligned,
-    long side along u: xatlas then packs it without rotating it itself."""
-    from scipy.spatial import ConvexHull, QhullError
-
-    c = uv - uv.mean(0)
-    try:
-        hull = c[ConvexHull(c).vertices]
-    except (QhullError, ValueError):
-        return c
-    e = np.roll(hull, -1, axis=0) - hull
-    angles = np.unique(np.mod(np.arctan2(e[:, 1], e[:, 0]), np.pi / 2))
-    cos, sin = np.cos(angles), np.sin(angles)
-    # hull in every candidate frame at once: (A, H)
-    x = hull[:, 0][None] * cos[:, None] + hull[:, 1][None] * sin[:, None]
-    y = -hull[:, 0][None] * sin[:, None] + hull[:, 1][None] * cos[:, None]
-    w, h = np.ptp(x, axis=1), np.ptp(y, axis=1)
-    k = int(np.argmin(w * h))
-    rot = np.array([[cos[k], sin[k]], [-sin[k], cos[k]]])
-    r = c @ rot.T
-    if h[k] > w[k]:
-        r = np.stack([-r[:, 1], r[:, 0]], axis=1)  # a quarter turn
-    return r
-
-
-def _rotate_small(uvs: list[np.ndarray], k: int) -> list[np.ndarray]:
-    """`_min_area_rotation` for many charts of <= k vertices in one array computation: the
-    candidate directions are all vertex pairs (a superset of the hull edges)."""
-    n = np.array([len(u) for u in uvs])
-    flat = np.concatenate(uvs)
-    start = np.concatenate([[0], np.cumsum(n)[:-1]])
-    # pad each chart to k points by repeating its first vertex (extents do not change)
-    slot = np.arange(k)[None, :]
-    c = flat[np.where(slot < n[:, None], start[:, None] + slot, start[:, None])]  # (C, k, 2)
-    c = c - c.mean(axis=1, keepdims=True)
-    i, j = np.triu_indices(k, 1)
-    d = c[:, j] - c[:, i]  # (C, P, 2)
-    ang = np.mod(np.arctan2(d[..., 1], d[..., 0]), np.pi / 2)
-    cos, sin = np.cos(ang), np.sin(ang)
-    x = c[:, None, :, 0] * cos[..., None] + c[:, None, :, 1] * sin[..., None]  # (C, P, k)
-    y = -c[:, None, :, 0] * sin[..., None] + c[:, None, :, 1] * cos[..., None]
-    w, h = np.ptp(x, axis=2), np.ptp(y, axis=2)
-    best = np.argmin(w * h, axis=1)
-    rows = np.arange(len(uvs))
-    cb, sb = cos[rows, best], sin[rows, best]
-    # rotate every vertex by its chart's best angle (plus a quarter turn where the box is tall)
-    ch = np.repeat(rows, n)
-    v = flat - np.repeat(flat[start], n, axis=0)
-    x = v[:, 0] * cb[ch] + v[:, 1] * sb[ch]
-    y = -v[:, 0] * sb[ch] + v[:, 1] * cb[ch]
-    tall = (h[rows, best] > w[rows, best])[ch]
-    r = np.stack([np.where(tall, -y, x), np.where(tall, x, y)], axis=1)
-    return np.split(r, np.cumsum(n)[:-1])
-
-
-def _rotate_all(uvs: list[np.ndarray], small: int = 8) -> list[np.ndarray]:
-    out: list[np.ndarray | None] = [None] * len(uvs)
-    few = [i for i, u in enumerate(uvs) if len(u) <= small]
-    if few:
-        for i, r in zip(few, _rotate_small([uvs[i] for i in few], small)):
-            out[i] = r
-    for i, u in enumerate(uvs):
-        if out[i] is None:
-            out[i] = _min_area_rotation(u)
+def _boundary_vertices(faces: np.ndarray, n: int) -> np.ndarray:
+    """(n,) bool: vertices on an edge that only one face uses (the convex hull of a flattened
+    disk lies on its boundary, so the rotation search needs only these)."""
+    e = np.sort(np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2), axis=1)
+    key, count = np.unique(e[:, 0] * n + e[:, 1], return_counts=True)
+    key = key[count == 1]
+    out = np.zeros(n, bool)
+    out[key // n] = True
+    out[key % n] = True
     return out
+
+
+def _rotate_all(uv: np.ndarray, faces: np.ndarray, vc: np.ndarray, n_c: int) -> np.ndarray:
+    """Every chart rotated (never mirrored) so that its minimum-area bounding rectangle is
+    axis-aligned, long side along u: xatlas then packs it without rotating it itself.
+
+    uv : (N, 2) float64 all charts' UVs, vertices grouped by chart; faces : (F, 3) int64 into uv
+    vc : (N,) int64 chart of each vertex, ascending; returns (N, 2) float64, each chart centred
+
+    All charts at once, no per-chart hull: the box area is scanned over 24 angles in [0, 90)
+    degrees on the boundary vertices, then refined twice around the best (to ~0.06 degrees; the
+    exact optimum, a hull edge's direction, is at most that far off).
+    """
+    cnt = np.bincount(vc, minlength=n_c)
+    cen = np.stack([np.bincount(vc, uv[:, 0], minlength=n_c), np.bincount(vc, uv[:, 1], minlength=n_c)], 1)
+    c = uv - (cen / np.maximum(cnt, 1)[:, None])[vc]
+    on_b = _boundary_vertices(faces, len(uv))
+    has_b = np.bincount(vc[on_b], minlength=n_c) > 0
+    on_b |= ~has_b[vc]  # no boundary found (cannot happen for a disk): every vertex counts
+    cb, vb = c[on_b], vc[on_b]
+    starts = np.searchsorted(vb, np.arange(n_c))
+
+    def box(theta: np.ndarray):  # theta (C, K) -> widths, heights (C, K)
+        cos, sin = np.cos(theta)[vb], np.sin(theta)[vb]  # (nb, K)
+        x = cb[:, [0]] * cos + cb[:, [1]] * sin
+        y = -cb[:, [0]] * sin + cb[:, [1]] * cos
+        w = np.maximum.reduceat(x, starts, axis=0) - np.minimum.reduceat(x, starts, axis=0)
+        h = np.maximum.reduceat(y, starts, axis=0) - np.minimum.reduceat(y, starts, axis=0)
+        return w, h
+
+    step = np.pi / 2 / 24
+    theta = np.broadcast_to(np.arange(24) * step, (n_c, 24))
+    rows = np.arange(n_c)
+    for k in range(3):
+        w, h = box(theta)
+        best = np.argmin(w * h, axis=1)
+        t_best = theta[rows, best]
+        if k < 2:
+            theta = t_best[:, None] + np.linspace(-step, step, 17)[None, :]
+            step = step / 8
+    t = t_best[vc]
+    x = c[:, 0] * np.cos(t) + c[:, 1] * np.sin(t)
+    y = -c[:, 0] * np.sin(t) + c[:, 1] * np.cos(t)
+    tall = (h[rows, best] > w[rows, best])[vc]
+    return np.stack([np.where(tall, -y, x), np.where(tall, x, y)], axis=1)  # a quarter turn where tall
+
+
+def _spread(uv: np.ndarray, vc: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """(N, 2) the charts translated apart, none touching another: rows of sqrt(C) charts by
+    decreasing size. xatlas merges charts whose corners coincide in position and UV, which
+    happens when many tiny charts all sit at the origin (chair_model.obj: 12747 one-face charts
+    came back as 12696); only the translation changes, so the layout stays compact and float32
+    keeps the small charts' shapes."""
+    lo, hi = np.minimum.reduceat(uv, starts, axis=0), np.maximum.reduceat(uv, starts, axis=0)
+    ext = hi - lo  # (C, 2)
+    n_c = len(ext)
+    gap = 0.05 * float(ext.max(1).mean()) + 1e-9 * float(ext.max()) + 1e-30
+    order = np.argsort(-ext.max(1), kind="stable")
+    per_row = max(1, int(np.ceil(np.sqrt(n_c))))
+    row = np.arange(n_c) // per_row
+    w = ext[order, 0] + gap
+    x_end = np.cumsum(w)
+    row_start = np.flatnonzero(np.r_[True, np.diff(row) > 0])
+    x = x_end - w - np.repeat(x_end[row_start] - w[row_start], np.diff(np.r_[row_start, n_c]))
+    row_h = np.maximum.reduceat(ext[order, 1], row_start) + gap
+    y = (np.cumsum(row_h) - row_h)[row]
+    pos = np.zeros((n_c, 2))
+    pos[order] = np.stack([x, y], 1)
+    return uv - lo[vc] + pos[vc]
 
 
 def xatlas_pack(positions: list[np.ndarray], uvs: list[np.ndarray], faces: list[np.ndarray], config: PackConfig) -> list[np.ndarray] | None:
     """Pack with xatlas; None when xatlas did not keep our charts as they are.
+
+    positions are not used (xatlas is shown the flat charts, see below); kept for the packers'
+    common signature.
 
     xatlas's own chart rotation may transpose a chart (a mirror image: every face flipped), so
     charts are pre-rotated here (minimum-area rectangle) and xatlas only translates and scales.
     """
     import xatlas
 
+    n_c = len(uvs)
+    nv = np.array([len(u) for u in uvs])
+    offs = np.concatenate([[0], np.cumsum(nv)])
+    starts = offs[:-1]
+    vc = np.repeat(np.arange(n_c), nv)
+    idx = np.concatenate([f + o for f, o in zip(faces, starts)]).astype(np.int64)
+    uv = np.concatenate(uvs).astype(np.float64)
     if config.rotate:
-        uvs = _rotate_all(uvs)
-    offs = np.cumsum([0] + [len(u) for u in uvs])
-    pos = np.concatenate(positions).astype(np.float32)
-    uv = np.concatenate(uvs)
-    # the charts go in already apart (a shelf layout, scaled back to their own units): xatlas
-    # merges charts whose corners coincide in position and UV, which happens when many tiny
-    # charts all start at the origin (chair_model.obj: 12747 one-face charts came back as 12696)
-    spread = shelf_pack(uvs, faces, 0.2 / np.sqrt(len(uvs) + 1))  # apart, never touching
-    side = max(float(np.sqrt(sum(np.ptp(u, axis=0).prod() for u in uvs))), 1e-12) * 2
-    uv32 = (np.concatenate(spread) * side).astype(np.float32)
-    idx = np.concatenate([f + o for f, o in zip(faces, offs[:-1])]).astype(np.uint32)
-    atlas = xatlas.Atlas()
-    atlas.add_mesh(pos, idx, uvs=uv32)
-    co = xatlas.ChartOptions()
-    co.use_input_mesh_uvs = True
-    po = xatlas.PackOptions()
+        uv = _rotate_all(uv, idx, vc, n_c)
     # resolution 0 asks xatlas for exactly one atlas (with a resolution it opens a second one
     # when the charts do not fit, e.g. thousands of one-face charts); texels per unit are set
     # so that the charts fill about 60% of a resolution x resolution square
+    total = float(np.abs(signed_areas(uv, idx)).sum())
+    tpu = float(config.resolution * np.sqrt(0.6 / max(total, 1e-300)))
+    plo, phi = np.minimum.reduceat(uv, starts, axis=0), np.maximum.reduceat(uv, starts, axis=0)
+    pc = (plo + phi) / 2
+    # a chart under MIN_TEXELS wide or high goes to xatlas stretched along that side (one-face
+    # charts and needles of chair_model.obj came back with zero area, or merged); its true-size
+    # copy is put in the middle of the slot xatlas gives it
+    grow = np.maximum(1.0, MIN_TEXELS / np.maximum((phi - plo) * tpu, 1e-300))  # (C, 2)
+    grown = (grow > 1).any(1)
+    big = pc[vc] + (uv - pc[vc]) * grow[vc]
+    # xatlas sees the spread charts as both positions and UVs, in units where the atlas is
+    # about 1e6 square units: it scales a chart by its 3D over UV area (1 here, as for the
+    # real charts, flattened at their 3D area) and takes faces of small absolute 3D area for
+    # degenerate (chair_model.obj: 32 faces of ~3e-8 came back at UV 0, in no chart)
+    unit = 1e3 / max(np.sqrt(total), 1e-300)
+    spread = _spread(big, vc, starts) * unit
+    tpu /= unit
+    flat = np.concatenate([spread, np.zeros((len(spread), 1))], axis=1).astype(np.float32)
+    atlas = xatlas.Atlas()
+    atlas.add_mesh(flat, idx.astype(np.uint32), uvs=spread.astype(np.float32))
+    co = xatlas.ChartOptions()
+    co.use_input_mesh_uvs = True
+    po = xatlas.PackOptions()
     po.resolution = 0
-    total = float(sum(np.abs(signed_areas(u, f)).sum() for u, f in zip(uvs, faces)))
-    po.texels_per_unit = float(config.resolution * np.sqrt(0.6 / max(total, 1e-300)))
+    po.texels_per_unit = tpu
     padding = int(round(config.margin * config.resolution))
     po.padding = padding
     po.rotate_charts = False
     po.rotate_charts_to_axis = False
     po.bruteForce = config.brute_force
     atlas.generate(co, po)
-    if atlas.atlas_count != 1 or atlas.chart_count != len(uvs):
+    if atlas.atlas_count != 1 or atlas.chart_count != n_c:
         return None
     vmap, out_idx, out_uv = atlas[0]
-    if not np.array_equal(vmap[out_idx].astype(np.int64), idx.astype(np.int64)):
+    if not np.array_equal(vmap[out_idx].astype(np.int64), idx):
         return None
     side = float(max(atlas.width, atlas.height))
     out_uv = out_uv.astype(np.float64) * np.array([atlas.width, atlas.height]) / side
     # per original vertex: every copy xatlas made carries the same UV inside one chart
     q = np.zeros_like(uv)
     q[vmap.astype(np.int64)] = out_uv
-    allf = idx.astype(np.int64)
-    if not np.isfinite(q).all() or not (signed_areas(q, allf) > 0).all():
+    if not np.isfinite(q).all():
         return None
     # xatlas scales each chart by its own texel-rounded factor per axis (up to ~1.5% apart at
     # 512 texels on small charts). Put every chart back to one common, isotropic scale about
     # its box centre: that moves a point by at most about one texel, so it is done only where
     # the move stays under half the padding (no chart can reach a neighbour).
-    n_c = len(uvs)
-    starts = offs[:-1]
-    plo, phi = np.minimum.reduceat(uv, starts, axis=0), np.maximum.reduceat(uv, starts, axis=0)
     qlo, qhi = np.minimum.reduceat(q, starts, axis=0), np.maximum.reduceat(q, starts, axis=0)
-    span = phi - plo
+    span = (phi - plo) * grow
     scale = np.where(span > 0, (qhi - qlo) / np.maximum(span, 1e-300), np.inf)
     s = scale.min(axis=1)
     s_common = float(np.median(s[np.isfinite(s)])) if np.isfinite(s).any() else 1.0
     s_common = min(s_common, float(s[np.isfinite(s)].min())) if np.isfinite(s).any() else 1.0
-    vc = np.repeat(np.arange(n_c), np.diff(offs))
-    pc, qc = (plo + phi) / 2, (qlo + qhi) / 2
+    qc = (qlo + qhi) / 2
     r = qc[vc] + (uv - pc[vc]) * s_common
     move = np.maximum.reduceat(np.linalg.norm(r - q, axis=1), starts) * side  # texels
-    keep = (move <= 0.5 * padding)[vc]
+    # an enlarged chart's true-size copy lies inside its slot, whatever the move
+    keep = ((move <= 0.5 * padding) | grown)[vc]
     out = np.where(keep[:, None], r, q)
-    return _into_unit_square([out[offs[i] : offs[i + 1]] for i in range(n_c)])
+    if not (signed_areas(out, idx) > 0).all():
+        return None
+    return _into_unit_square(np.split(out, offs[1:-1]))
 
 
 def _into_unit_square(uvs: list[np.ndarray]) -> list[np.ndarray]:
