@@ -104,18 +104,26 @@ def charts_from_cut(
     parent = np.arange(int(faces.max()) + 1 if len(faces) else 0) if parent is None else parent
     new_faces, new_parent = cut_faces(faces, topology, cut)
     labels = chart_labels(faces, topology, cut)
+    if not len(faces):
+        return []
     disk = disk_flags(new_faces, labels)
+    n_c = int(labels.max()) + 1
+    # charts share no vertex after the cut: number each chart's vertices 0.. in id order (what a
+    # per-chart np.unique gives), for all charts at once
+    n_v = len(new_parent)
+    v_chart = np.zeros(n_v, np.int64)
+    v_chart[new_faces.reshape(-1)] = np.repeat(labels, 3)
+    v_order = np.argsort(v_chart, kind="stable")  # ids ascending within a chart
+    v_bounds = np.concatenate([[0], np.cumsum(np.bincount(v_chart, minlength=n_c))])
+    local = np.empty(n_v, np.int64)
+    local[v_order] = np.arange(n_v) - v_bounds[v_chart[v_order]]
+    local_faces = local[new_faces]
+    v_parent = parent[new_parent[v_order]]
     order = np.argsort(labels, kind="stable")
-    bounds = np.flatnonzero(np.diff(labels[order])) + 1
-    charts = []
-    for group in np.split(order, bounds):
-        if not len(group):
-            continue
-        f = new_faces[group]
-        used, local = np.unique(f, return_inverse=True)
-        charts.append(Chart(face_ids[group], local.reshape(-1, 3).astype(np.int64), parent[new_parent[used]],
-                            bool(disk[labels[group[0]]])))
-    return charts
+    f_bounds = np.concatenate([[0], np.cumsum(np.bincount(labels, minlength=n_c))])
+    fid, lf = face_ids[order], local_faces[order]
+    return [Chart(fid[f_bounds[c]:f_bounds[c + 1]], lf[f_bounds[c]:f_bounds[c + 1]],
+                  v_parent[v_bounds[c]:v_bounds[c + 1]], bool(disk[c])) for c in range(n_c)]
 
 
 def disk_flags(faces: np.ndarray, labels: np.ndarray) -> np.ndarray:
