@@ -19,7 +19,8 @@ Two rows per mesh, each a ratio ours / xatlas measured side by side (alternating
   SEAMS.ply --no-previews --no-html` (it also writes OUT.obj, OUT_seams.ply and OUT.json, and
   measures distortion for its report: what the user waits for). xatlas: a minimal script
   (`XATLAS_SCRIPT`) that loads the file with the same loader, unwraps, writes a GLB with the
-  same writer.
+  same writer. Two interpreter start-ups per mesh and repeat: on a loaded 2-core box about 20 s a
+  mesh, so pair it with `--limit` (the README's figures: all 75 with `--no-process`, 6 with it).
 
 Prints one line per mesh and the medians; writes JSON (`--json`, default
 bench/results/bench_unwrap.json, git-ignored).
