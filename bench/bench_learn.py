@@ -96,29 +96,33 @@ def val_windows(src, cfg: RunConfig) -> list[dict]:
             if first >= o + len(win):
                 continue
             out.append({"asset": i, "tokens": win.astype(np.int64), "first": first - o, "points": s["points"],
-                        "r": s["r"], "offset": int(o)})
+                        "r": s["r"], "offset": int(o), **({"anchors": s["anchors"]} if "anchors" in s else {})})
             done = o + len(win)
     return out
 
 
 @torch.no_grad()
 def score_model(model, windows, *, batch_size: int, swap: bool = False) -> dict:
-    """CE and top-1 per slot over the windows; swap: each window gets the next asset's points."""
+    """CE and top-1 per slot over the windows; swap: each window gets the next asset's condition
+    (its points, and its vertices where the model's anchors are the mesh's vertices)."""
     from train.data import collate
 
     assets = sorted({w["asset"] for w in windows})
-    pts_of = {w["asset"]: w["points"] for w in windows}
+    cond_of = {w["asset"]: w for w in windows}
     nxt = {a: assets[(k + 1) % len(assets)] for k, a in enumerate(assets)}
     was_training = model.training
     model.eval()
     tot, cnt, hit = defaultdict(float), defaultdict(int), defaultdict(int)
     for i in range(0, len(windows), batch_size):
         chunk = windows[i : i + batch_size]
-        samples = [{"tokens": w["tokens"], "points": pts_of[nxt[w["asset"]]] if swap else w["points"], "r": w["r"]}
-                   for w in chunk]
+        samples = []
+        for w in chunk:
+            c = cond_of[nxt[w["asset"]]] if swap else w
+            samples.append({"tokens": w["tokens"], "points": c["points"], "r": w["r"],
+                            **({"anchors": c["anchors"]} if "anchors" in c else {})})
         b = collate(samples)
         tok = b["tokens"]
-        logits, _ = model(tok[:, :-1], b["points"], b["r"], sample=False)
+        logits, _ = model(tok[:, :-1], b["points"], b["r"], sample=False, anchors=b.get("anchors"))
         lp = torch.log_softmax(logits.float(), -1)
         tgt = tok[:, 1:]
         nll = -lp.gather(-1, tgt.clamp(max=lp.shape[-1] - 1)[..., None])[..., 0]

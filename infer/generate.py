@@ -22,7 +22,8 @@ import numpy as np
 import torch
 
 from infer.decoding import SeamConstraint, mesh_keys
-from tokenizer import BOS, EOS, N_BINS, PAD, decode, detokenize, fit_normalization, quantize, sample_point_condition
+from tokenizer import (BOS, EOS, N_BINS, PAD, decode, detokenize, fit_normalization, quantize, sample_point_condition,
+                       vertex_anchors)
 
 R_DEFAULT = 0.2  # middle of the range of valid artist seams (DESIGN.md: mostly 0.1 .. 0.35)
 
@@ -65,24 +66,26 @@ def _sample(logits: torch.Tensor, temperature: float, top_p: float, gen: torch.G
     return torch.multinomial(probs.cpu(), 1, generator=gen).squeeze(-1).to(logits.device)
 
 
-def generate_tokens(model, points, r, cfg: GenerateConfig, *, keys=None, device="cpu"):
+def generate_tokens(model, points, r, cfg: GenerateConfig, *, keys=None, anchors=None, device="cpu"):
     """Sample `cfg.n_samples` sequences for one point condition (see `_generate`)."""
     if torch.device(device).type != "cpu" or not cfg.threads:
-        return _generate(model, points, r, cfg, keys=keys, device=device)
+        return _generate(model, points, r, cfg, keys=keys, anchors=anchors, device=device)
     before = torch.get_num_threads()
     torch.set_num_threads(cfg.threads)
     try:
-        return _generate(model, points, r, cfg, keys=keys, device=device)
+        return _generate(model, points, r, cfg, keys=keys, anchors=anchors, device=device)
     finally:
         torch.set_num_threads(before)
 
 
 @torch.no_grad()
 def _generate(model, points: np.ndarray, r, cfg: GenerateConfig, *, keys: np.ndarray | None = None,
-                    device: str | torch.device = "cpu") -> tuple[list[np.ndarray], dict]:
+              anchors: np.ndarray | None = None, device: str | torch.device = "cpu") -> tuple[list[np.ndarray], dict]:
     """Sample `cfg.n_samples` sequences for one point condition.
 
-    points : (N, 7) float32, r : float or (n_samples,) ; keys : sorted vertex keys for on-mesh.
+    points : (N, 7) float32, r : float or (n_samples,) ; keys : sorted vertex keys for on-mesh;
+    anchors : (K, 3) the mesh's vertices for a model whose anchors are vertices
+    (`mesh_anchors`; by default those of the condition's vertex points).
     Returns (sequences, each (n,) int64 [BOS, coords..., EOS?], info with seconds and tokens)."""
     device = torch.device(device)
     b = cfg.n_samples
@@ -98,7 +101,12 @@ def _generate(model, points: np.ndarray, r, cfg: GenerateConfig, *, keys: np.nda
         mem, _ = model.memory(pts, rr, sample=False)
         seq = torch.full((b, max_len), PAD, dtype=torch.long, device=device)
         seq[:, 0] = BOS
-        anchors = model.anchors(pts) if hasattr(model, "anchors") else None
+        if anchors is None:  # the condition's vertex points are mesh vertices (unjittered here)
+            anchors = mesh_anchors(model, np.asarray(points)[np.asarray(points)[:, 6] > 0.5, :3], cfg.seed)
+        if anchors is not None:
+            a = torch.as_tensor(np.asarray(anchors), dtype=dtype, device=device)
+            anchors = torch.cat([a, torch.ones_like(a[:, :1])], dim=1)[None].expand(b, -1, -1)
+        anchors = model.anchors(pts, anchors) if hasattr(model, "anchors") else None
         cache = model.decoder.new_cache(mem, max_len, anchors) if cfg.use_cache else None
         length = 1
         for t in range(max_len - 1):
@@ -123,6 +131,15 @@ def _generate(model, points: np.ndarray, r, cfg: GenerateConfig, *, keys: np.nda
     n_generated = int(sum(len(s) - 1 for s in out))
     return out, {"seconds": seconds, "tokens_generated": n_generated,
                  "tokens_per_s": n_generated / max(seconds, 1e-9), "steps": length - 1}
+
+
+def mesh_anchors(model, normalised_vertices: np.ndarray, seed: int = 0) -> np.ndarray | None:
+    """The anchors a model reads from a mesh: its distinct vertices (normalised frame), up to the
+    decoder's anchor_max, for a model whose anchor_source is "vertices"; None otherwise."""
+    d = model.cfg.decoder if hasattr(model, "cfg") else None
+    if d is None or not (d.anchor_pointer and d.anchor_source == "vertices"):
+        return None
+    return vertex_anchors(normalised_vertices, d.anchor_max, seed)
 
 
 def default_r(mesh) -> float:
@@ -187,8 +204,9 @@ def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 
         max_tokens = int(min(model.cfg.decoder.max_positions, 6 * np.ceil(3 * r_target * mesh.n_vertices) + 8))
     cfg = GenerateConfig(temperature=temperature, top_p=top_p, n_samples=n_samples, seed=seed,
                          max_tokens=max_tokens, on_mesh=on_mesh, threads=threads)
-    seqs, gen_info = generate_tokens(model, pts, r_target, cfg, keys=mesh_keys(norm.apply(mesh.vertices)),
-                                     device=device)
+    vn = norm.apply(mesh.vertices)
+    seqs, gen_info = generate_tokens(model, pts, r_target, cfg, keys=mesh_keys(vn),
+                                     anchors=mesh_anchors(model, vn, seed), device=device)
     # info stays JSON-ready (the infer report embeds it): plain ints / floats / lists
     samples = []
     for s in seqs:

@@ -1,6 +1,6 @@
 """Seams <-> token sequences, and the point condition the model reads."""
 
-from tokenizer.points import PointCondition, sample_point_condition, sample_points
+from tokenizer.points import PointCondition, sample_point_condition, sample_points, vertex_anchors
 from tokenizer.tokens import (
     AXIS_ORDER,
     BOS,
@@ -29,5 +29,5 @@ __all__ = [
     "VOCAB_SIZE", "Normalization", "PointCondition", "TokenizedSeams", "canonical_segments",
     "decode", "dequantize", "detokenize", "encode", "fit_normalization", "quantize",
     "sample_point_condition", "sample_points", "segment_windows", "tokenize_mesh",
-    "tokenize_segments",
+    "tokenize_segments", "vertex_anchors",
 ]

@@ -13,6 +13,7 @@ import numpy as np
 
 from seam_extract.mesh import edge_topology
 from seam_extract.mesh import vertex_normals as _vertex_normals
+from tokenizer.tokens import dequantize, quantize
 
 N_VERTEX_POINTS = 30_720
 N_EDGE_POINTS = 30_720
@@ -101,3 +102,16 @@ def sample_point_condition(
         v, mesh.faces, n_vertex, n_edge, seed,
         edges=mesh.topology.edges, vertex_normals=mesh.vertex_normals,
     )
+
+
+def vertex_anchors(vertices: np.ndarray, k: int, seed: int | np.random.Generator = 0) -> np.ndarray:
+    """The vertices the decoder's anchor head may point at: (V, 3) in the normalised frame ->
+    (min(k, U), 3) float32 bin centres of the U distinct quantised vertices, in a seeded random
+    order (a random subset when U > k). Bin centres, so that the model's own quantisation of an
+    anchor gives back exactly the bin a seam endpoint on that vertex is written with."""
+    if k < 0:
+        raise ValueError(f"anchor count must be >= 0, got {k}")
+    q = np.unique(quantize(np.asarray(vertices, dtype=np.float64).reshape(-1, 3)), axis=0)
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    order = rng.permutation(len(q))[:k]
+    return dequantize(q[order]).astype(np.float32)

@@ -51,6 +51,7 @@ from tokenizer import (
     segment_windows,
     tokenize_mesh,
     tokenize_segments,
+    vertex_anchors,
 )
 
 SPLITS = ("pretrain", "finetune", "val", "test")
@@ -322,10 +323,13 @@ class SampleConfig:
     mask_prob: float = 0.5
     mask_max: float = 0.2
     seed: int = 0
+    # > 0: each sample also carries up to this many of its mesh's distinct vertices, clean (no
+    # jitter, no masking) at their bin centres, for the decoder's anchor head (`vertex_anchors`)
+    n_anchors: int = 0
 
     def __post_init__(self) -> None:
-        if self.n_vertex_points < 0 or self.n_edge_points < 0 or self.max_window < 7:
-            raise ValueError("SampleConfig: point counts >= 0 and max_window >= 7")
+        if self.n_vertex_points < 0 or self.n_edge_points < 0 or self.max_window < 7 or self.n_anchors < 0:
+            raise ValueError("SampleConfig: point and anchor counts >= 0 and max_window >= 7")
 
 
 def _augment(rec: Record, cfg: SampleConfig, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -367,20 +371,37 @@ def make_sample(rec: Record, cfg: SampleConfig, epoch: int, index: int) -> dict:
     offsets = segment_windows(len(tokens), cfg.max_window)
     start = int(rng.choice(offsets)) if cfg.augment else 0
     window = tokens[start : start + cfg.max_window]
-    return {"tokens": window.astype(np.int64), "points": pts, "r": np.float32(rec.r), "start": start}
+    out = {"tokens": window.astype(np.int64), "points": pts, "r": np.float32(rec.r), "start": start}
+    if cfg.n_anchors:
+        out["anchors"] = vertex_anchors(vertices, cfg.n_anchors, rng)
+    return out
 
 
 def collate(samples: list[dict]) -> dict:
-    """Pad windows with PAD: tokens (B, L) int64, points (B, N, 7) float32, r (B,) float32."""
+    """Pad windows with PAD: tokens (B, L) int64, points (B, N, 7) float32, r (B,) float32; with
+    anchors, anchors (B, K, 4) float32: xyz and a valid flag (0 on the padding)."""
     length = max(len(s["tokens"]) for s in samples)
     tokens = np.full((len(samples), length), PAD, dtype=np.int64)
     for i, s in enumerate(samples):
         tokens[i, : len(s["tokens"])] = s["tokens"]
-    return {
+    out = {
         "tokens": torch.from_numpy(tokens),
         "points": torch.from_numpy(np.stack([s["points"] for s in samples])),
         "r": torch.from_numpy(np.array([s["r"] for s in samples], dtype=np.float32)),
     }
+    if all("anchors" in s for s in samples):
+        out["anchors"] = torch.from_numpy(pad_anchors([s["anchors"] for s in samples]))
+    return out
+
+
+def pad_anchors(anchors: list[np.ndarray]) -> np.ndarray:
+    """Anchor sets (each (K_i, 3)) -> (B, max(1, max K_i), 4) float32, the 4th column 1 on real anchors."""
+    k = max([1] + [len(a) for a in anchors])
+    out = np.zeros((len(anchors), k, 4), dtype=np.float32)
+    for i, a in enumerate(anchors):
+        out[i, : len(a), :3] = a
+        out[i, : len(a), 3] = 1.0
+    return out
 
 
 class BatchStream(torch.utils.data.Dataset):

@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass, field
 
 import torch
 import torch.nn.functional as F
+import torch.utils.checkpoint
 from torch import nn
 
 VOCAB_SIZE = 1027  # 1024 coordinate bins + BOS, EOS, PAD (tokenizer.tokens); checked in tests
@@ -106,7 +107,19 @@ class DecoderConfig:
     anchor_pointer: bool = False
     anchor_radius: int = 16
     anchor_freqs: int = 10
-    anchor_max: int = 2048  # at most this many vertex points are anchors (the first ones)
+    anchor_max: int = 2048  # at most this many anchors
+    # where anchors come from: "points", the condition's vertex points (jittered in training);
+    # "vertices", the mesh's own distinct vertices at their bin centres, passed beside the points
+    # (train.data SampleConfig.n_anchors, tokenizer.vertex_anchors)
+    anchor_source: str = "points"
+    anchor_sigma: float = 4.0  # initial width of the anchor kernel, in bins (learned per coordinate)
+    # >= 0: an anchor stays a candidate for coordinate j of an endpoint only while each coordinate
+    # already written for that endpoint is within this many bins of the anchor's (the copy head's
+    # exact-prefix rule, with slack); -1: only the soft prior of `_anchor_prior`
+    anchor_match: int = -1
+    # the copy head's score tensors are (B, T, candidates): computed in chunks of this many
+    # positions (recomputed in the backward pass) so that paper-length windows fit in memory
+    pointer_chunk: int = 2048
 
     def __post_init__(self) -> None:
         self.shortening = tuple(int(k) for k in self.shortening)
@@ -133,6 +146,10 @@ class DecoderConfig:
             raise ValueError("DecoderConfig.anchor_pointer needs pointer")
         if self.anchor_radius < 0 or self.anchor_freqs < 0 or self.anchor_max < 1:
             raise ValueError("DecoderConfig: anchor_radius >= 0, anchor_freqs >= 0, anchor_max >= 1")
+        if self.anchor_source not in ("points", "vertices"):
+            raise ValueError(f"DecoderConfig.anchor_source must be 'points' or 'vertices', got {self.anchor_source!r}")
+        if self.anchor_match < -1 or self.pointer_chunk < 1 or not self.anchor_sigma > 0:
+            raise ValueError("DecoderConfig: anchor_match >= -1, pointer_chunk >= 1 and anchor_sigma > 0")
         if self.pointer and (self.vocab_size < N_COORD + 1 or self.n_slots not in (0, 6)):
             raise ValueError("DecoderConfig.pointer needs the coordinate vocabulary (1024 bins first)")
 
@@ -201,6 +218,11 @@ def named_model_config(name: str) -> ModelConfig:
     enc.logvar_init = -6.0
     dec.value_freqs, dec.pointer, dec.anchor_pointer = 32, True, True
     dec.pointer_dim = min(64, dec.width)
+    # anchors: the mesh's own vertices, unjittered at their bin centres, a narrow kernel and the
+    # exact-prefix rule with one bin of slack, so that a pointed-at endpoint lands on a vertex
+    # (issue 9 item 4; the jittered vertex points gave 0.3% of free-decoded endpoints on a vertex)
+    dec.anchor_source, dec.anchor_match, dec.anchor_radius, dec.anchor_sigma = "vertices", 1, 2, 0.5
+    dec.anchor_max = {"tiny": 1024, "small": 4096}.get(base, 8192)
     return ModelConfig(name=name, encoder=enc, decoder=_flat(dec) if flat else dec)
 
 
@@ -454,7 +476,7 @@ class HourglassDecoder(nn.Module):
         if cfg.anchor_pointer:
             self.anchor_key = nn.Sequential(nn.Linear(3 * (1 + 2 * cfg.anchor_freqs), w), nn.GELU(),
                                             nn.Linear(w, cfg.pointer_dim))
-            self.anchor_log_sigma = nn.Parameter(torch.full((3,), math.log(4.0)))  # per coordinate, in bins
+            self.anchor_log_sigma = nn.Parameter(torch.full((3,), math.log(cfg.anchor_sigma)))  # per coordinate, in bins
             # geometric prior of the anchor scores, per slot (log scales): an endpoint lies near the
             # one written before it (the segment's head for a tail, the previous head for a head),
             # and on the coordinates already written for it (see `_anchor_prior`)
@@ -484,7 +506,21 @@ class HourglassDecoder(nn.Module):
         logits = self._logits(h)
         if not self.cfg.pointer:
             return logits
-        return self._mix_pointer(logits, h, tokens, self._vertex_keys(tokens), 0, self._anchor_keys(anchors))
+        vkeys, akeys = self._vertex_keys(tokens), self._anchor_keys(anchors)
+        n, c = h.shape[1], self.cfg.pointer_chunk
+        if n <= c:
+            return self._mix_pointer(logits, h, tokens, vkeys, 0, akeys)
+        # chunks of positions; under autograd each chunk's scores are recomputed in the backward
+        # pass instead of kept (exact: the mixture of a position reads nothing of other chunks)
+        grad = torch.is_grad_enabled()
+        out = []
+        for t0 in range(0, n, c):
+            args = (logits[:, t0 : t0 + c], h[:, t0 : t0 + c], tokens, vkeys, t0, akeys)
+            if grad:
+                out.append(torch.utils.checkpoint.checkpoint(self._mix_pointer, *args, use_reentrant=False))
+            else:
+                out.append(self._mix_pointer(*args))
+        return torch.cat(out, dim=1)
 
     def _coord_values(self, tokens: torch.Tensor) -> torch.Tensor:
         """(...) int64 -> (..., 2F) value features; zero for the special tokens."""
@@ -570,7 +606,12 @@ class HourglassDecoder(nn.Module):
             ak, abins, avalid = akeys
             ascores = q @ ak.to(dt).transpose(1, 2) / math.sqrt(self.cfg.pointer_dim)  # (B, T, K)
             ascores = ascores + self._anchor_prior(abins, coords, cur, t)
-            parts.append(ascores.masked_fill(~avalid[:, None, :], float("-inf")))
+            aok = avalid[:, None, :]
+            if self.cfg.anchor_match >= 0:
+                for i in range(2):
+                    near = (abins[:, None, :, i] - cur[:, :, None, i]).abs() <= self.cfg.anchor_match
+                    aok = aok & ((j[None, :, None] <= i) | near)
+            parts.append(ascores.masked_fill(~aok, float("-inf")))
         pi = torch.softmax(torch.cat(parts, dim=-1), dim=-1)
         target = torch.gather(coords.transpose(1, 2), 1, j[None, :, None].expand(b, tq, nv)).clamp(min=0)
         ptr = torch.zeros(b, tq, logits.shape[-1], device=h.device, dtype=dt)
@@ -632,8 +673,10 @@ class HourglassDecoder(nn.Module):
         """Anchor shares pi_a (B, T, K) spread over the bins around each anchor's coordinate j(t):
         (B, T, V). Each anchor's kernel is a discrete Gaussian over the bins within anchor_radius,
         renormalised where it meets the ends of the range, so each row sums to its anchor share
-        and the mixture stays a distribution. Per coordinate, one (K, 1024) spread matrix and a
-        matmul: the (B, T, K, 2R+1) form costs far more on a CPU."""
+        and the mixture stays a distribution. The kernel is one per coordinate, so the spread is
+        a scatter of the shares onto their anchors' bins (divided by the kernel's in-range sum at
+        that bin) followed by a 1-D convolution over the bins: O(B T (K + V R)), not the
+        O(B T K V) of a (K, V) spread matrix."""
         b, tq, k = pi_a.shape
         rad = self.cfg.anchor_radius
         d = torch.arange(-rad, rad + 1, device=pi_a.device)
@@ -643,12 +686,14 @@ class HourglassDecoder(nn.Module):
             if len(rows) == 0:
                 continue
             sigma = self.anchor_log_sigma[jj].to(pi_a.dtype).exp()
-            idx = abins[..., jj, None] + d  # (B, K, 2R+1)
-            w = torch.exp(-0.5 * (d.to(pi_a.dtype) / sigma) ** 2) * ((idx >= 0) & (idx < N_COORD))
-            w = w / w.sum(-1, keepdim=True)
-            spread = torch.zeros(b, k, N_COORD, device=pi_a.device, dtype=pi_a.dtype)
-            spread = spread.scatter_add(-1, idx.clamp(0, N_COORD - 1), w)  # (B, K, 1024)
-            out[:, rows, :N_COORD] = pi_a[:, rows] @ spread
+            w = torch.exp(-0.5 * (d.to(pi_a.dtype) / sigma) ** 2)  # (2R+1,)
+            pos = torch.arange(N_COORD, device=pi_a.device)[:, None] + d  # (V, 2R+1)
+            inside = ((pos >= 0) & (pos < N_COORD)).to(pi_a.dtype) @ w  # (V,) in-range kernel sum per bin
+            share = pi_a[:, rows] / inside[abins[..., jj]][:, None, :]  # (B, Tr, K)
+            idx = abins[:, None, :, jj].expand(b, len(rows), k)
+            exact = torch.zeros(b, len(rows), N_COORD, device=pi_a.device, dtype=pi_a.dtype).scatter_add(-1, idx, share)
+            spread = F.conv1d(exact.reshape(-1, 1, N_COORD), w.flip(0)[None, None], padding=rad)
+            out[:, rows, :N_COORD] = spread.reshape(b, len(rows), N_COORD)
         return out
 
     # -- cached (generation) step ------------------------------------------------------------
@@ -779,17 +824,26 @@ class SeamGPT(nn.Module):
         return mem, kl
 
     def forward(self, tokens: torch.Tensor, points: torch.Tensor, r: torch.Tensor, *,
-                sample: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
-        """tokens : (B, L) int64, points : (B, N, 7) float32, r : (B,) -> (logits (B, L, V), kl)."""
+                sample: bool = True, anchors: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """tokens : (B, L) int64, points : (B, N, 7) float32, r : (B,), anchors : (B, K, 4) or None
+        (see `anchors`) -> (logits (B, L, V), kl)."""
         mem, kl = self.memory(points, r, sample=sample)
-        return self.decoder(tokens, mem, self.anchors(points)), kl
+        return self.decoder(tokens, mem, self.anchors(points, anchors)), kl
 
-    def anchors(self, points: torch.Tensor) -> torch.Tensor | None:
-        """The vertex points the anchor head points at: points (B, N, 7) -> (B, K, 4) xyz + vertex
-        flag (the sampler writes vertex points first), or None for a model without the head."""
-        if not self.cfg.decoder.anchor_pointer:
+    def anchors(self, points: torch.Tensor, anchors: torch.Tensor | None = None) -> torch.Tensor | None:
+        """What the anchor head points at, (B, K, 4) xyz + valid flag, or None for a model without
+        the head. anchor_source "points": the condition's vertex points (the sampler writes them
+        first; points (B, N, 7)); "vertices": `anchors` as given (train.data pad_anchors of
+        tokenizer.vertex_anchors), or without them the vertex points stand in (what the trainer
+        and the generator pass is the clean vertex set)."""
+        d = self.cfg.decoder
+        if not d.anchor_pointer:
             return None
-        k = min(self.cfg.encoder.n_vertex_points, self.cfg.decoder.anchor_max, points.shape[1])
+        if d.anchor_source == "vertices" and anchors is not None:
+            if anchors.ndim != 3 or anchors.shape[-1] != 4 or anchors.shape[0] != points.shape[0]:
+                raise ValueError(f"anchors must be (B={points.shape[0]}, K, 4), got {tuple(anchors.shape)}")
+            return anchors
+        k = min(self.cfg.encoder.n_vertex_points, d.anchor_max, points.shape[1])
         return points[:, :k, [0, 1, 2, 6]]
 
 

@@ -54,9 +54,15 @@ def _dist_env() -> tuple[int, int, int]:
 
 
 def sample_config(cfg: RunConfig, *, augment: bool) -> SampleConfig:
-    t, e = cfg.train, cfg.model.encoder
+    t, e, d = cfg.train, cfg.model.encoder, cfg.model.decoder
+    n_anchors = d.anchor_max if d.anchor_pointer and d.anchor_source == "vertices" else 0
     return SampleConfig(e.n_vertex_points, e.n_edge_points, t.max_window, augment, t.scale_range, t.rotate,
-                        t.jitter, t.mask_prob, t.mask_max, t.seed)
+                        t.jitter, t.mask_prob, t.mask_max, t.seed, n_anchors)
+
+
+def _anchors(batch: dict, device) -> torch.Tensor | None:
+    a = batch.get("anchors")
+    return None if a is None else a.to(device)
 
 
 def token_loss(logits: torch.Tensor, targets: torch.Tensor) -> tuple[torch.Tensor, int]:
@@ -154,7 +160,8 @@ def evaluate(model, batches, device, amp) -> tuple[float, int]:
     for b in batches:
         tok = b["tokens"].to(device)
         with amp:
-            logits, _ = model(tok[:, :-1], b["points"].to(device), b["r"].to(device), sample=False)
+            logits, _ = model(tok[:, :-1], b["points"].to(device), b["r"].to(device), sample=False,
+                              anchors=_anchors(b, device))
         loss, n = token_loss(logits, tok[:, 1:])
         total, count = total + float(loss) * n, count + n
     model.train()
@@ -267,7 +274,8 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
             sync = ddp.no_sync() if (world > 1 and m < len(micro) - 1) else nullcontext()
             with sync:
                 with amp:
-                    logits, kl = ddp(tok[:, :-1], batch["points"].to(device), batch["r"].to(device))
+                    logits, kl = ddp(tok[:, :-1], batch["points"].to(device), batch["r"].to(device),
+                                     anchors=_anchors(batch, device))
                 ce, n = token_loss(logits, tok[:, 1:])
                 loss = (ce + t.kl_weight * kl.float()) / len(micro)
                 loss.backward()
