@@ -125,3 +125,74 @@ def test_tiny_run_beats_the_offset_baseline_it_is_measured_against(tmp_path):
     assert end < offset["ce"], (end, offset["ce"])
     assert end < start - 0.3, (start, end)  # measured: 2.76 -> 2.19 (offset 4.59)
     assert end < copy["ce"], (end, copy["ce"])  # it also beats copying alone
+
+
+def _canonical_tokens(n_seq: int, seed: int = 0) -> torch.Tensor:
+    """BOS + the tokenizer's own sequences of random chains (sorted, tail > head), padded."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for _ in range(n_seq):
+        v = rng.integers(0, 40, (12, 3)) * 25  # few values: heads and tails repeat
+        seg = np.stack([v[:-1], v[1:]], 1).astype(np.float64) / 512.0 - 1.0
+        norm = tokenizer.Normalization(center=np.zeros(3), scale=1.0)
+        rows.append(tokenizer.tokenize_segments(seg, norm).tokens)
+    n = max(len(r) for r in rows)
+    out = np.full((n_seq, n), tokenizer.PAD)
+    for i, r in enumerate(rows):
+        out[i, : len(r)] = r
+    return torch.from_numpy(out)
+
+
+def test_pointer_order_never_excludes_a_target_the_tokenizer_writes():
+    """The order rule of the copy/anchor candidates bounds each endpoint from below; on the
+    tokenizer's sequences (and every window of them on segment boundaries) the target itself is
+    never below its bound, so the rule only removes endpoints the tokenizer never writes."""
+    dec = SeamGPT(named_model_config("tiny")).decoder
+    tok = _canonical_tokens(6)
+    for start in (0, 6, 12):  # windows start one token before a segment
+        w = tok[:, start:]
+        keys, coords = dec._vertex_keys(w)
+        t = torch.arange(w.shape[1] - 1)
+        u, j = t // 3, t % 3
+        thr = dec._order_threshold(coords, u)
+        target = w[:, 1:]
+        is_coord = target < tokenizer.N_BINS
+        nv = coords.shape[1]
+        # the endpoint the target completes, as the candidate of itself
+        own = coords[:, u.clamp(max=nv - 1)]  # (B, T, 3)
+        cur = torch.stack([w[:, (3 * u + 1 + i).clamp(max=w.shape[1] - 1)] for i in range(2)], -1)
+        ck = torch.stack([dec._candidate_keys(own[:, k : k + 1], cur[:, k : k + 1], j[k : k + 1])[:, 0, 0]
+                          for k in range(len(t))], 1)
+        ok = (own[..., 0] >= 0) & is_coord & (u < nv)[None]
+        assert ok.any()
+        assert (ck[ok] >= thr[ok]).all()
+        # and the rule bites: some vertex of the window is below some bound
+        assert (thr > 0).any()
+
+
+def test_chunked_pointer_equals_one_pass_and_vertex_anchors_are_used():
+    torch.manual_seed(0)
+    cfg = named_model_config("tiny")
+    model = SeamGPT(cfg).double().eval()
+    tok = _canonical_tokens(2, seed=3)
+    pts = torch.rand(2, cfg.encoder.n_points, 7, dtype=torch.float64) * 2 - 1
+    r = torch.full((2,), 0.2, dtype=torch.float64)
+    verts = np.random.default_rng(0).random((50, 3)) * 2 - 1
+    a = torch.from_numpy(np.stack([np.c_[tokenizer.vertex_anchors(verts, 64, s), np.ones(50)] for s in (0, 1)]))
+    with torch.no_grad():
+        one, _ = model(tok, pts, r, sample=False, anchors=a)
+        model.decoder.cfg.pointer_chunk = 7
+        chunked, _ = model(tok, pts, r, sample=False, anchors=a)
+        other, _ = model(tok, pts, r, sample=False, anchors=a.flip(1)[:, :10])
+    torch.testing.assert_close(chunked, one, rtol=0, atol=1e-10)
+    assert (other - one).abs().max() > 1e-6
+    # under autograd the chunks are recomputed in backward: same gradient as one pass
+    model.train()
+    grads = []
+    for chunk in (7, 4096):
+        model.zero_grad()
+        model.decoder.cfg.pointer_chunk = chunk
+        lp, _ = model(tok, pts, r, sample=False, anchors=a)
+        lp[..., :5].sum().backward()
+        grads.append(model.decoder.ptr_query.weight.grad.clone())
+    torch.testing.assert_close(grads[0], grads[1], rtol=1e-8, atol=1e-10)

@@ -117,6 +117,11 @@ class DecoderConfig:
     # already written for that endpoint is within this many bins of the anchor's (the copy head's
     # exact-prefix rule, with slack); -1: only the soft prior of `_anchor_prior`
     anchor_match: int = -1
+    # the copy and anchor candidates of an endpoint are only those that keep the tokenizer's
+    # order (infer/decoding.py): a tail above its head (and above the previous tail under the same
+    # head), a head not below the previous head. Every training target keeps it, so this only
+    # removes mass from endpoints the tokenizer never writes
+    pointer_order: bool = False
     # the copy head's score tensors are (B, T, candidates): computed in chunks of this many
     # positions (recomputed in the backward pass) so that paper-length windows fit in memory
     pointer_chunk: int = 2048
@@ -222,6 +227,7 @@ def named_model_config(name: str) -> ModelConfig:
     # exact-prefix rule with one bin of slack, so that a pointed-at endpoint lands on a vertex
     # (issue 9 item 4; the jittered vertex points gave 0.3% of free-decoded endpoints on a vertex)
     dec.anchor_source, dec.anchor_match, dec.anchor_radius, dec.anchor_sigma = "vertices", 1, 2, 0.5
+    dec.pointer_order = True
     dec.anchor_max = {"tiny": 1024, "small": 4096}.get(base, 8192)
     return ModelConfig(name=name, encoder=enc, decoder=_flat(dec) if flat else dec)
 
@@ -596,6 +602,9 @@ class HourglassDecoder(nn.Module):
         ok = (coords[:, None, :, 0] >= 0) & (v[None, None, :] < u[None, :, None])  # (B, T, Nv)
         for i in range(2):
             ok = ok & ((j[None, :, None] <= i) | (coords[:, None, :, i] == cur[:, :, None, i]))
+        if self.cfg.pointer_order:
+            thr = self._order_threshold(coords, u)  # (B, T)
+            ok = ok & (self._candidate_keys(coords, cur, j) >= thr[..., None])
         dt = torch.promote_types(h.dtype, torch.float32)  # fp32 under bf16 autocast, fp64 in tests
         q = self.ptr_query(h).to(dt)
         scores = q @ keys.to(dt).transpose(1, 2) / math.sqrt(self.cfg.pointer_dim)  # (B, T, Nv)
@@ -611,6 +620,8 @@ class HourglassDecoder(nn.Module):
                 for i in range(2):
                     near = (abins[:, None, :, i] - cur[:, :, None, i]).abs() <= self.cfg.anchor_match
                     aok = aok & ((j[None, :, None] <= i) | near)
+            if self.cfg.pointer_order:
+                aok = aok & (self._candidate_keys(abins, cur, j) >= thr[..., None])
             parts.append(ascores.masked_fill(~aok, float("-inf")))
         pi = torch.softmax(torch.cat(parts, dim=-1), dim=-1)
         target = torch.gather(coords.transpose(1, 2), 1, j[None, :, None].expand(b, tq, nv)).clamp(min=0)
@@ -622,6 +633,44 @@ class HourglassDecoder(nn.Module):
         lp_ptr = torch.where(ptr > 0, ptr.clamp_min(1e-38).log(), torch.full_like(ptr, float("-inf")))
         lp_gen = torch.log_softmax(logits.to(dt), dim=-1) + pi[..., :1].clamp_min(1e-38).log()
         return torch.logaddexp(lp_gen, lp_ptr)
+
+    @staticmethod
+    def _candidate_keys(cand: torch.Tensor, cur: torch.Tensor, j: torch.Tensor) -> torch.Tensor:
+        """Vertex keys (y * 1024 + z) * 1024 + x (int32; the tokenizer's order) of the endpoint that
+        each candidate would complete: the coordinates already written for it (cur (B, T, 2),
+        coordinates < j) and the candidate's own from j on. cand (B, K, 3) in y, z, x order,
+        j (T,) -> (B, T, K)."""
+        c = cand.to(torch.int32)[:, None]  # (B, 1, K, 3)
+        w = cur.to(torch.int32)[:, :, None]  # (B, T, 1, 2)
+        jj = j[None, :, None]
+        y = torch.where(jj > 0, w[..., 0], c[..., 0])
+        z = torch.where(jj > 1, w[..., 1], c[..., 1])
+        return (y * N_COORD + z) * N_COORD + c[..., 2]
+
+    @staticmethod
+    def _order_threshold(coords: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """(B, T) smallest vertex key endpoint u(t) may take under the tokenizer's order: a tail
+        (u odd) above its head u-1, and above the previous tail u-2 when head u-3 equals u-1; a
+        head (u even) not below the previous head u-2. A reference outside the window (or
+        incomplete) gives no bound (0). coords (B, Nv, 3) complete window vertices (-1 if not)."""
+        b, nv = coords.shape[:2]
+        c = coords.to(torch.int32)
+        key = torch.where(c[..., 0] >= 0, (c[..., 0] * N_COORD + c[..., 1]) * N_COORD + c[..., 2],
+                          torch.full_like(c[..., 0], -1))  # (B, Nv)
+
+        def at(i: torch.Tensor) -> torch.Tensor:  # key of vertex i (T,) per sequence, -1 if none
+            if nv == 0:
+                return torch.full((b, len(i)), -1, dtype=torch.int32, device=coords.device)
+            k = torch.gather(key, 1, i.clamp(0, nv - 1)[None].expand(b, -1))
+            return torch.where((i >= 0)[None] & (i < nv)[None], k, torch.full_like(k, -1))
+
+        tail = (u % 2 == 1)[None]
+        head_k, prev2, prev3 = at(u - 1), at(u - 2), at(u - 3)
+        tail_thr = torch.where(head_k >= 0, head_k + 1, 0)
+        tail_thr = torch.where((prev3 >= 0) & (prev3 == head_k) & (prev2 >= 0),
+                               torch.maximum(tail_thr, prev2 + 1), tail_thr)
+        head_thr = torch.where(prev2 >= 0, prev2, 0)
+        return torch.where(tail, tail_thr, head_thr)
 
     def _run(self, layers: nn.ModuleList, x: torch.Tensor, mem: torch.Tensor) -> torch.Tensor:
         if len(layers) == 0:
