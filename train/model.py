@@ -558,6 +558,12 @@ class HourglassDecoder(nn.Module):
     # a proper distribution over the vocabulary, so the loss, the order mask and the sampler
     # work on it unchanged (it is returned as log-probabilities in place of logits). Everything
     # it reads is at positions <= t: causality holds, and the cached step computes the same sum.
+    # Anchors join the same softmax: the mesh's vertices (anchor_source "vertices", at their bin
+    # centres), each spreading its share over the bins near its coordinate j by a narrow learned
+    # kernel; with anchor_match >= 0 an anchor stays a candidate only while the coordinates
+    # written for u are within anchor_match bins of its own, so that y, z and x of a pointed-at
+    # endpoint come from one vertex. With pointer_order, copies and anchors that would break the
+    # tokenizer's order (`_order_threshold`) are no candidates either.
     def _vertex_keys(self, tokens: torch.Tensor, v0: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
         """Keys of vertices from their coordinates: tokens (B, L) (positions 3*v0 .. 3*v0+L-1) ->
         (keys (B, Nv, P), coords (B, Nv, 3) int64 with -1 for a vertex that is not 3 coordinates)."""
