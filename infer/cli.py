@@ -39,7 +39,7 @@ def _add_unwrap_args(p) -> None:
 
 
 def _load(path):
-    from seamgpt.cli import CLIError
+    from seam_extract.errors import CLIError
     from seam_extract.io import load_mesh
 
     if Path(path).is_dir():
@@ -71,7 +71,7 @@ def _add_model_args(p) -> None:
 
 
 def _infer(args) -> int:
-    from seamgpt.cli import CLIError
+    from seam_extract.errors import CLIError
 
     if args.output is None:
         args.output = str(OUT_DIR / (Path(args.mesh).stem + ".glb"))
@@ -100,7 +100,7 @@ def _model_on_gpu(device: str | None) -> bool:
 
 def _infer_body(args) -> int:
     from infer.inference import InferConfig, infer_mesh
-    from seamgpt.cli import CLIError
+    from seam_extract.errors import CLIError
 
     mesh = _load(args.mesh)
     compare = tuple(c.strip() for c in args.compare.split(",") if c.strip()) if args.compare else ()
@@ -121,7 +121,7 @@ def _infer_body(args) -> int:
 def _eval(args) -> int:
     from infer.evaluate import DEFAULT_METHODS, EvalConfig, run_eval
 
-    from seamgpt.cli import CLIError
+    from seam_extract.errors import CLIError
 
     if Path(args.bench_dir).is_file():
         raise CLIError(f"{args.bench_dir}: is a file; eval takes a benchmark folder of meshes (seamgpt infer takes one mesh)")

@@ -17,7 +17,7 @@ from pathlib import Path
 
 
 def _cli_error(msg: str):
-    from seamgpt.cli import CLIError
+    from seam_extract.errors import CLIError
 
     return CLIError(msg)
 

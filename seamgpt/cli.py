@@ -20,12 +20,10 @@ import argparse
 import importlib
 import sys
 
+from seam_extract.errors import CLIError  # re-exported: the type every command raises
+
 # Packages that contribute subcommands, in help order.
-_COMMAND_MODULES = ("seam_extract.cli", "pipeline.cli", "train.cli", "infer.cli", "seamgpt.blender_addon.cli")
-
-
-class CLIError(Exception):
-    """An error meant for the user: printed as one line, exit status 2, no traceback."""
+_COMMAND_MODULES = ("seam_extract.cli", "tokenizer.cli", "pipeline.cli", "train.cli", "infer.cli", "seamgpt.blender_addon.cli")
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):

@@ -47,7 +47,7 @@ def build_config(args):
 
 
 def run_train(args) -> int:
-    from seamgpt.cli import CLIError
+    from seam_extract.errors import CLIError
     from train.trainer import read_run_record, resolve_device, train
 
     out = Path(args.out)
