@@ -4,6 +4,7 @@
 
 Every filter is a pure function `f(mesh, cfg, facts) -> FilterResult` (STYLE.md 7): keep or
 reject, one reason code from `REASONS`, and the metrics it measured (floats/ints, JSON-able).
+`facts` is the `MeshFacts` of the mesh, the quantities several filters share, computed once.
 The same codes become counters in the build summary and the `reason` column of reject rows.
 """
 
@@ -11,6 +12,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field, fields
+from functools import cached_property
+
+import numpy as np
+
+from seam_extract.geometry import signed_uv_areas
+from seam_extract.mesh import Mesh
+from seam_extract.seams import seam_edge_mask, uv_islands
 
 # Reason codes of the filters. The pipeline adds its own stage codes (see pipeline.stages).
 OK = "ok"
@@ -126,3 +134,55 @@ class FilterConfig:
             if k in d:
                 d[k] = tuple(d[k])
         return cls(**d)
+
+
+@dataclass(eq=False)
+class MeshFacts:
+    """Per-mesh quantities several filters share, computed once and lazily."""
+
+    mesh: Mesh
+
+    @cached_property
+    def uv_valid(self) -> np.ndarray:
+        """(F,) bool: faces whose three corner UVs are finite."""
+        if self.mesh.corner_uv is None:
+            return np.zeros(self.mesh.n_faces, dtype=bool)
+        return np.isfinite(self.mesh.corner_uv).all(axis=(1, 2))
+
+    @cached_property
+    def uv_signed_area(self) -> np.ndarray:
+        """(F,) float64 signed UV area (NaN where UVs are missing)."""
+        if self.mesh.corner_uv is None:
+            return np.full(self.mesh.n_faces, np.nan)
+        return signed_uv_areas(self.mesh.corner_uv)
+
+    @cached_property
+    def uv_zero_area(self) -> np.ndarray:
+        """(F,) bool: valid-UV faces whose UV triangle has (numerically) zero area."""
+        area = np.abs(self.uv_signed_area)
+        valid = self.uv_valid
+        if not valid.any():
+            return np.zeros(self.mesh.n_faces, dtype=bool)
+        uv = self.mesh.corner_uv[valid].reshape(-1, 2).astype(np.float64)
+        span = float(np.max(uv.max(0) - uv.min(0)))
+        # relative to the UV extent: a palette texel is a point or a line at any scale
+        eps = 1e-12 + 1e-10 * span * span
+        return valid & ~(area > eps)
+
+    @cached_property
+    def seam_mask(self) -> np.ndarray:
+        return seam_edge_mask(self.mesh)
+
+    @cached_property
+    def islands(self) -> np.ndarray:
+        return uv_islands(self.mesh)
+
+    @cached_property
+    def n_islands(self) -> int:
+        return int(self.islands.max() + 1) if len(self.islands) else 0
+
+
+def is_disabled(cfg: FilterConfig, reason: str, group: str) -> bool:
+    """Whether `cfg.disabled` names the reason or its filter group ("topology", "uv", ...):
+    the filter then measures but never rejects."""
+    return reason in cfg.disabled or group in cfg.disabled

@@ -8,8 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from filters.base import OK, FilterConfig, FilterResult
-from filters.uv import MeshFacts, _disabled
+from filters.base import OK, FilterConfig, FilterResult, MeshFacts, is_disabled
 from seam_extract.mesh import Mesh
 
 
@@ -34,7 +33,7 @@ def poor_topology(mesh: Mesh, cfg: FilterConfig, facts: MeshFacts | None = None)
         ("nonmanifold", m["nonmanifold_edge_frac"] > cfg.max_nonmanifold_frac),
     )
     for reason, bad in checks:
-        if bad and not _disabled(cfg, reason, "topology"):
+        if bad and not is_disabled(cfg, reason, "topology"):
             return FilterResult(False, reason, m)
     return FilterResult(True, OK, m)
 
@@ -63,6 +62,6 @@ def scan_like(mesh: Mesh, cfg: FilterConfig, facts: MeshFacts | None = None) -> 
     fragmented = (not mesh.has_uv) or per_k >= cfg.scan_min_islands_per_kface
     score = (float(dense) + float(uniform) + float(fragmented)) / 3.0
     m = {"scan_edge_cv": cv, "islands_per_kface": per_k, "scan_score": score}
-    if dense and uniform and fragmented and not _disabled(cfg, "scan_like", "scan_like"):
+    if dense and uniform and fragmented and not is_disabled(cfg, "scan_like", "scan_like"):
         return FilterResult(False, "scan_like", m)
     return FilterResult(True, OK, m)

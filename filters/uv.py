@@ -9,66 +9,11 @@ segments / vertices.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from functools import cached_property
-
 import numpy as np
 
-from filters.base import OK, FilterConfig, FilterResult
+from filters.base import OK, FilterConfig, FilterResult, MeshFacts, is_disabled
+from seam_extract.geometry import signed_uv_areas
 from seam_extract.mesh import Mesh
-from seam_extract.seams import seam_edge_mask, uv_islands
-
-
-@dataclass(eq=False)
-class MeshFacts:
-    """Per-mesh quantities several filters share, computed once and lazily."""
-
-    mesh: Mesh
-
-    @cached_property
-    def uv_valid(self) -> np.ndarray:
-        """(F,) bool: faces whose three corner UVs are finite."""
-        if self.mesh.corner_uv is None:
-            return np.zeros(self.mesh.n_faces, dtype=bool)
-        return np.isfinite(self.mesh.corner_uv).all(axis=(1, 2))
-
-    @cached_property
-    def uv_signed_area(self) -> np.ndarray:
-        """(F,) float64 signed UV area (NaN where UVs are missing)."""
-        if self.mesh.corner_uv is None:
-            return np.full(self.mesh.n_faces, np.nan)
-        uv = self.mesh.corner_uv.astype(np.float64)
-        a, b = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
-        return 0.5 * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
-
-    @cached_property
-    def uv_zero_area(self) -> np.ndarray:
-        """(F,) bool: valid-UV faces whose UV triangle has (numerically) zero area."""
-        area = np.abs(self.uv_signed_area)
-        valid = self.uv_valid
-        if not valid.any():
-            return np.zeros(self.mesh.n_faces, dtype=bool)
-        uv = self.mesh.corner_uv[valid].reshape(-1, 2).astype(np.float64)
-        span = float(np.max(uv.max(0) - uv.min(0)))
-        # relative to the UV extent: a palette texel is a point or a line at any scale
-        eps = 1e-12 + 1e-10 * span * span
-        return valid & ~(area > eps)
-
-    @cached_property
-    def seam_mask(self) -> np.ndarray:
-        return seam_edge_mask(self.mesh)
-
-    @cached_property
-    def islands(self) -> np.ndarray:
-        return uv_islands(self.mesh)
-
-    @cached_property
-    def n_islands(self) -> int:
-        return int(self.islands.max() + 1) if len(self.islands) else 0
-
-
-def _disabled(cfg: FilterConfig, reason: str, group: str) -> bool:
-    return reason in cfg.disabled or group in cfg.disabled
 
 
 def no_uv(mesh: Mesh, cfg: FilterConfig, facts: MeshFacts | None = None) -> FilterResult:
@@ -77,7 +22,7 @@ def no_uv(mesh: Mesh, cfg: FilterConfig, facts: MeshFacts | None = None) -> Filt
     missing = 1.0 - float(facts.uv_valid.mean()) if mesh.n_faces else 1.0
     m = {"has_uv": bool(mesh.has_uv), "uv_missing_frac": missing}
     bad = (not mesh.has_uv) or missing > cfg.max_missing_uv_frac
-    if bad and not _disabled(cfg, "no_uv", "uv"):
+    if bad and not is_disabled(cfg, "no_uv", "uv"):
         return FilterResult(False, "no_uv", m)
     return FilterResult(True, OK, m)
 
@@ -91,7 +36,7 @@ def palette_uv(mesh: Mesh, cfg: FilterConfig, facts: MeshFacts | None = None) ->
     uv = mesh.corner_uv[valid] if mesh.has_uv else np.zeros((0, 3, 2), np.float32)
     outside = float((((uv < -1e-4) | (uv > 1 + 1e-4)).any(axis=(1, 2))).mean()) if len(uv) else 0.0
     m = {"uv_zero_area_frac": frac, "uv_outside_unit_frac": outside}
-    if frac > cfg.max_zero_area_uv_frac and not _disabled(cfg, "palette_uv", "uv"):
+    if frac > cfg.max_zero_area_uv_frac and not is_disabled(cfg, "palette_uv", "uv"):
         return FilterResult(False, "palette_uv", m)
     return FilterResult(True, OK, m)
 
@@ -147,7 +92,7 @@ def random_uv(mesh: Mesh, cfg: FilterConfig, facts: MeshFacts | None = None) -> 
         or not lo <= m["R"] <= hi
         or m["seam_junction_frac"] > cfg.max_seam_junction_frac
     )
-    if bad and not _disabled(cfg, "random_uv", "uv"):
+    if bad and not is_disabled(cfg, "random_uv", "uv"):
         return FilterResult(False, "random_uv", m)
     return FilterResult(True, OK, m)
 
@@ -274,8 +219,7 @@ def _overlap(corner_uv, islands, res, max_samples, groups, codes) -> dict:
     out["overlap_resolution"] = int(res_used)
     if not len(cell):
         return out
-    a, b = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
-    signed = 0.5 * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+    signed = signed_uv_areas(tri)
     # pieces: (island, orientation); the texture of a piece is its island's
     _, piece = np.unique(islands * 2 + (signed < 0), return_inverse=True)
     piece = piece.reshape(-1)
@@ -390,6 +334,6 @@ def overlapping_uv(mesh: Mesh, cfg: FilterConfig, facts: MeshFacts | None = None
     else:
         m = uv_overlap_metrics(np.zeros((0, 3, 2)), np.zeros(0, np.int64))
     bad = m["uv_damaged_overlap_frac"] > cfg.max_overlap_frac or m["uv_stacked_frac"] > cfg.max_stacked_frac
-    if bad and not _disabled(cfg, "overlapping_uv", "uv"):
+    if bad and not is_disabled(cfg, "overlapping_uv", "uv"):
         return FilterResult(False, "overlapping_uv", m)
     return FilterResult(True, OK, m)

@@ -15,6 +15,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from seam_extract.geometry import cross  # infer.flatten takes it from here too
+
 # A UV triangle this small relative to its 3D triangle is "collapsed": its energy is finite
 # (log of the floor) instead of infinite, so one palette face cannot make the mean inf.
 _SV_FLOOR = 1e-8
@@ -31,15 +33,6 @@ class DistortionStats:
 
     def to_dict(self) -> dict:
         return asdict(self)
-
-
-def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of (N, 3) arrays (np.cross costs ~40 us a call on small inputs,
-    which dominates when thousands of tiny charts are measured one by one)."""
-    return np.stack(
-        [a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2], a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]],
-        axis=1,
-    )
 
 
 def jacobian_singular_values(

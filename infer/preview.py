@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from seam_extract.geometry import signed_uv_areas, triangle_normals
+
 # (yaw degrees) of the four views around the vertical y axis: front, right, back, left
 VIEW_YAWS = (0.0, 90.0, 180.0, 270.0)
 VIEW_NAMES = ("front", "right", "back", "left")
@@ -98,8 +100,7 @@ def uv_layout_png(uv: np.ndarray, faces: np.ndarray, chart: np.ndarray, path: st
     faces = np.asarray(faces, np.int64)
     pts = np.asarray(uv, np.float64)[faces] * (size - 1)
     pts[..., 1] = (size - 1) - pts[..., 1]  # v up
-    t = np.asarray(uv, np.float64)[faces]
-    area = (t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1]) - (t[:, 1, 1] - t[:, 0, 1]) * (t[:, 2, 0] - t[:, 0, 0])
+    area = signed_uv_areas(np.asarray(uv, np.float64)[faces])
     if energy is not None:
         fill_rgb = (stretch_rgb(energy) * 255).astype(np.uint8)
     else:
@@ -145,7 +146,7 @@ def _render_view(vertices, faces, segments, yaw, size, Image, ImageDraw, colours
     cx, cy = size / 2, top + (size - top) / 2
     xy = np.stack([cx + p[:, 0] * scale, cy - p[:, 1] * scale], 1)
     tri = p[faces]
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n = triangle_normals(tri)
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-20)
     light = np.array([0.3, 0.5, 0.81])
     shade = np.clip(np.abs(n @ light), 0, 1) * 0.75 + 0.2  # two-sided: open meshes show both sides

@@ -22,6 +22,8 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
+from seam_extract.geometry import triangle_normals
+
 ACCEPTED = ("accepted", "ok")
 _TINT = np.array([[200, 200, 200], [60, 120, 230], [230, 40, 40]], np.uint8)  # none, stacked, damaged
 _SHOWN = ("n_faces", "islands", "uv_overlap_frac", "uv_damaged_overlap_frac", "uv_cross_overlap_frac",
@@ -79,7 +81,7 @@ def mesh_view(vertices: np.ndarray, faces: np.ndarray, seam_edges: np.ndarray, s
     p = p - (p.max(0) + p.min(0)) / 2 + size / 2
     p[:, 1] = size - p[:, 1]
     tri = v[faces]
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n = triangle_normals(tri)
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-20)
     shade = (60 + 170 * np.abs(n @ np.array([0.3, 0.5, 0.8]) / np.linalg.norm([0.3, 0.5, 0.8]))).astype(int)
     img = Image.new("RGB", (size, size), (255, 255, 255))

@@ -16,6 +16,8 @@ from functools import cached_property
 
 import numpy as np
 
+from seam_extract.geometry import triangle_areas, triangle_normals, unit_normals
+
 
 @dataclass(frozen=True)
 class EdgeTopology:
@@ -92,8 +94,7 @@ def edge_topology(faces: np.ndarray) -> EdgeTopology:
 
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(V, 3) float64 area-weighted unit vertex normals of `vertices (V, 3)`, `faces (F, 3)`."""
-    tri = vertices[faces]
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # length = 2 * area
+    n = triangle_normals(vertices[faces])  # length = 2 * area
     acc = np.zeros_like(vertices, dtype=np.float64)
     for c in range(3):
         np.add.at(acc, faces[:, c], n)
@@ -162,16 +163,12 @@ class Mesh:
     @cached_property
     def face_normals(self) -> np.ndarray:
         """(F, 3) float64 unit normals (zero for zero-area faces)."""
-        tri = self.vertices[self.faces]
-        n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        norm = np.linalg.norm(n, axis=1, keepdims=True)
-        return np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
+        return unit_normals(self.vertices[self.faces])
 
     @cached_property
     def face_areas(self) -> np.ndarray:
         """(F,) float64."""
-        tri = self.vertices[self.faces]
-        return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        return triangle_areas(self.vertices[self.faces])
 
     @cached_property
     def vertex_normals(self) -> np.ndarray:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from seam_extract.geometry import triangle_normals
 from seam_extract.mesh import Mesh
 from seam_extract.weld import weld_mesh
 
@@ -37,7 +38,7 @@ def _assemble(patches, name: str, outward_from: np.ndarray | None = None) -> Mes
     if outward_from is not None:
         # orient every face away from the given centre (per face, for closed convex-ish shapes)
         tri = p[f]
-        n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        n = triangle_normals(tri)
         inward = np.einsum("ij,ij->i", n, tri.mean(1) - outward_from) < 0
         f[inward] = f[inward][:, ::-1]
         uv[inward] = uv[inward][:, ::-1]
@@ -145,7 +146,7 @@ def uv_torus(n_major: int = 16, n_minor: int = 8, major: float = 0.35, minor: fl
     core = c.copy()
     core[:, 1] = 0
     core[:, [0, 2]] *= major / np.linalg.norm(c[:, [0, 2]], axis=1, keepdims=True)
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n = triangle_normals(tri)
     inward = np.einsum("ij,ij->i", n, c - core) < 0
     f[inward] = f[inward][:, ::-1]
     uv[inward] = uv[inward][:, ::-1]

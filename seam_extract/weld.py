@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from seam_extract.geometry import triangle_normals
 from seam_extract.mesh import Mesh
 
 
@@ -70,7 +71,7 @@ def weld_mesh(
     remap[used] = index
     wf = remap[f]
     tri = vertices[wf]
-    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    area2 = np.linalg.norm(triangle_normals(tri), axis=1)
     repeated = (wf[:, 0] == wf[:, 1]) | (wf[:, 1] == wf[:, 2]) | (wf[:, 2] == wf[:, 0])
     degenerate = repeated | (area2 <= 0)
     stats["degenerate_faces"] = int(degenerate.sum()) + int(stats.get("degenerate_faces", 0))
