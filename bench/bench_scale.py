@@ -178,6 +178,7 @@ def _write_shard(k: int) -> int:
     """Write synthetic shard k (samples, rejects, done marker); returns its sample bytes."""
     from pipeline.build import shard_done
     from pipeline.index import file_sha256
+    from seam_extract.files import write_text_atomic
     from pipeline.manifest import write_table_atomic
 
     st = _STATE
@@ -197,9 +198,7 @@ def _write_shard(k: int) -> int:
               "reasons": dict(Counter(rejects.column("reason").to_pylist())), "shard_bytes": sp.stat().st_size,
               "reject_bytes": rp.stat().st_size, "shard_sha256": file_sha256(sp), "reject_sha256": file_sha256(rp),
               "timing_s": {}, "synthetic": True}
-    tmp = out / "_done" / f".{t.name}.json.tmp-{os.getpid()}"
-    tmp.write_text(json.dumps(marker, indent=1, sort_keys=True))
-    os.replace(tmp, out / "_done" / f"{t.name}.json")
+    write_text_atomic(out / "_done" / f"{t.name}.json", json.dumps(marker, indent=1, sort_keys=True))
     return marker["shard_bytes"]
 
 

@@ -34,6 +34,7 @@ from infer.cut import chart_labels
 from infer.metrics import distortion, folded_fraction
 from infer.snap import SnapConfig, snap_segments
 from infer.unwrap import UnwrapConfig, unwrap
+from seam_extract.files import atomic_path
 from seam_extract.mesh import Mesh
 
 MESH_SUFFIXES = (".glb", ".gltf", ".obj", ".ply", ".off", ".stl")
@@ -415,12 +416,10 @@ meshes it has.</p>
 
 
 def _write_csv(path: Path, columns, rows) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", newline="") as fh:
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(columns))
         w.writeheader()
         w.writerows(rows)
-    tmp.replace(path)
 
 
 def _has_bpy() -> bool:

@@ -7,16 +7,11 @@ from seam_extract.procedural import uv_cube; r = unwrap(uv_cube()); write_uv_mes
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+from seam_extract.files import json_default, write_bytes_atomic
 
 
 def write_obj(path: str | Path, vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray) -> None:
@@ -27,7 +22,7 @@ def write_obj(path: str | Path, vertices: np.ndarray, faces: np.ndarray, uv: np.
     lines += [f"vt {u:.9g} {v:.9g}" for u, v in np.asarray(uv, np.float64)]
     f1 = np.asarray(faces, np.int64) + 1
     lines += [f"f {a}/{a} {b}/{b} {c}/{c}" for a, b, c in f1]
-    _atomic_write_bytes(path, ("\n".join(lines) + "\n").encode())
+    write_bytes_atomic(path, ("\n".join(lines) + "\n").encode())
 
 
 def write_glb(path: str | Path, vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray) -> None:
@@ -35,7 +30,7 @@ def write_glb(path: str | Path, vertices: np.ndarray, faces: np.ndarray, uv: np.
     from trimesh.visual import TextureVisuals
 
     mesh = trimesh.Trimesh(vertices=vertices, faces=faces, visual=TextureVisuals(uv=uv), process=False)
-    _atomic_write_bytes(Path(path), mesh.export(file_type="glb"))
+    write_bytes_atomic(Path(path), mesh.export(file_type="glb"))
 
 
 def write_uv_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray) -> None:
@@ -51,12 +46,5 @@ def write_uv_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray, uv:
 
 
 def write_json(path: str | Path, data: dict) -> None:
-    _atomic_write_bytes(Path(path), (json.dumps(data, indent=2, default=_jsonable) + "\n").encode())
+    write_bytes_atomic(Path(path), (json.dumps(data, indent=2, default=json_default) + "\n").encode())
 
-
-def _jsonable(x):
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    raise TypeError(f"not JSON serialisable: {type(x)}")

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from infer.cut import chart_labels
+from seam_extract.files import write_bytes_atomic
 from seam_extract.mesh import Mesh
 
 
@@ -89,6 +90,4 @@ def write_coloured(path: str | Path, mesh: Mesh, labels: np.ndarray) -> None:
     col = np.repeat(label_colours(labels), 3, axis=0)
     tm = trimesh.Trimesh(vertices=v, faces=f, vertex_colors=col, process=False)
     data = tm.export(file_type=path.suffix.lower()[1:])
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data if isinstance(data, bytes) else data.encode())
-    tmp.replace(path)
+    write_bytes_atomic(path, data if isinstance(data, bytes) else data.encode())

@@ -42,6 +42,7 @@ import pyarrow as pa
 from pipeline.index import file_sha256
 from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA, write_shard
 from pipeline.spec import BuildSpec, default_spec_for_manifest, load_spec
+from seam_extract.files import write_text_atomic
 
 
 # A shard whose Ray worker process or node died is rerun by Ray itself (task `max_retries`)
@@ -170,10 +171,7 @@ class ShardBuilder:
             "pid": os.getpid(),
         }
         marker = self.out / "_done" / f"{name}.json"
-        marker.parent.mkdir(parents=True, exist_ok=True)
-        tmp = marker.with_name(f".{marker.name}.tmp-{os.getpid()}")
-        tmp.write_text(json.dumps(summary, indent=1, sort_keys=True))
-        os.replace(tmp, marker)
+        write_text_atomic(marker, json.dumps(summary, indent=1, sort_keys=True))
         return summary
 
     def close(self) -> None:
@@ -259,9 +257,7 @@ def _check_out(spec: BuildSpec, out: Path) -> None:
             raise BuildError(f"{sp}: unreadable ({exc}); remove OUT or pick another") from None
         if old.get("content_hash") != spec.content_hash:
             raise BuildError(f"{out}: built with another spec (hash {old.get('content_hash')} != {spec.content_hash}); use a new OUT")
-    tmp = sp.with_name(f".spec.json.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(record, indent=1, sort_keys=True))
-    os.replace(tmp, sp)
+    write_text_atomic(sp, json.dumps(record, indent=1, sort_keys=True))
 
 
 def _remove_stale_temps(out: Path) -> None:
@@ -378,9 +374,7 @@ def run_build(
             "total_wall_s": round(time.perf_counter() - t_start, 3),
         }
     )
-    tmp = out / f".summary.json.tmp-{os.getpid()}"
-    tmp.write_text(json.dumps(summary, indent=1, sort_keys=True))
-    os.replace(tmp, out / "summary.json")
+    write_text_atomic(out / "summary.json", json.dumps(summary, indent=1, sort_keys=True))
     return summary
 
 

@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import struct
 from pathlib import Path
 
 import numpy as np
 
+from seam_extract.files import atomic_path, write_bytes_atomic
 from seam_extract.mesh import Mesh
 from seam_extract.procedural import PROCEDURAL
 
@@ -196,16 +196,12 @@ def make_demo_assets(folder: str | Path, n: int = 300, seed: int = 0) -> list[Pa
             data = tmp.read_bytes()
             tmp.unlink()
         if not (path.is_file() and path.read_bytes() == data):
-            tmp = folder / f".{path.name}.tmp-{os.getpid()}"
-            tmp.write_bytes(data)
-            os.replace(tmp, path)
+            write_bytes_atomic(path, data)
         out.append(path)
         inventory.append({"path": path.name, "license": DEMO_LICENSE, "variant": variant, "shape": kind})
     inv = folder / "INVENTORY.csv"
-    tmp = folder / f".INVENTORY.csv.tmp-{os.getpid()}"
-    with tmp.open("w", newline="", encoding="utf-8") as fh:
+    with atomic_path(inv) as tmp, tmp.open("w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, fieldnames=["path", "license", "variant", "shape"])
         w.writeheader()
         w.writerows(inventory)
-    os.replace(tmp, inv)
     return out

@@ -37,7 +37,6 @@ import hashlib
 import io
 import json
 import math
-import os
 import re
 import time
 from pathlib import Path
@@ -50,6 +49,7 @@ from pipeline.expr import ConditionError, column_types, compile_condition
 from pipeline.manifest import MISSING_SCHEMA, ManifestError, missing_path_for, read_manifest, read_missing
 from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA
 from pipeline.spec import SplitConfig
+from seam_extract.files import atomic_path
 
 SPLITS = ("pretrain", "finetune", "val", "test")
 LIST_COLUMNS = ("tokens", "vertices", "faces")  # per-sample arrays: in samples_full only
@@ -193,73 +193,72 @@ def build_index(out: str | Path, log=print, partial: bool = False, timings: dict
         )
     if unfinished:
         log(f"WARNING: partial index of an unfinished build: {len(names)} of {planned} shards; recorded in the build table (key 'partial')")
-    tmp = out / f".index.duckdb.tmp-{os.getpid()}"
-    for p in (tmp, Path(str(tmp) + ".wal")):
-        if p.exists():
-            p.unlink()
-    con = duckdb.connect(str(tmp))
-    try:
-        shard_files = [str(out / "shards" / f"{n}.parquet") for n in names]
-        reject_files = [str(out / "rejects" / f"{n.replace('shard', 'rejects', 1)}.parquet") for n in names]
-        if shard_files:
-            lst = ", ".join(_sql_str(f) for f in shard_files)
-            con.execute(f"CREATE VIEW samples_full AS SELECT * FROM read_parquet([{lst}])")
-        else:
-            con.register("empty_samples", SAMPLE_SCHEMA.empty_table())
-            con.execute("CREATE TABLE samples_full AS SELECT * FROM empty_samples")
-            con.unregister("empty_samples")
-        # one scan of the shards' scalar columns into a table: every query over `samples` then
-        # reads the index alone, not thousands of shard footers (a view over 4,900 shards spends
-        # seconds per query opening them) nor the list columns
-        con.execute(f"CREATE TABLE samples AS SELECT * EXCLUDE ({', '.join(LIST_COLUMNS)}) FROM samples_full ORDER BY asset_id")
-        mark("samples")
-        # through read_manifest: the typed metadata columns exist even in an older build's manifest
-        try:
-            assets_tbl = read_manifest(manifest)
-            missing_file = missing_path_for(manifest)
-            missing_tbl = read_missing(missing_file) if missing_file.is_file() else MISSING_SCHEMA.empty_table()
-        except ManifestError as exc:
-            raise DataIndexError(str(exc)) from None
-        for name, tbl in (("assets", assets_tbl), ("missing", missing_tbl)):
-            con.register(f"{name}_in", tbl)
-            order = "asset_id" if name == "assets" else "dataset, file_identifier"
-            con.execute(f"CREATE TABLE {name} AS SELECT * FROM {name}_in ORDER BY {order}")
-            con.unregister(f"{name}_in")
-        mark("assets")
-        rej = [f for f in reject_files if Path(f).is_file()]
-        if rej:
-            lst = ", ".join(_sql_str(f) for f in rej)
-            con.execute(f"CREATE TABLE rejects AS SELECT * FROM read_parquet([{lst}]) ORDER BY asset_id")
-        else:
-            con.register("empty_rejects", REJECT_SCHEMA.empty_table())
-            con.execute("CREATE TABLE rejects AS SELECT * FROM empty_rejects")
-            con.unregister("empty_rejects")
-        mark("rejects")
-        try:
-            # parsed and checked against the index's scalar columns, literals as parameters
-            # (pipeline.expr); its `?` placeholders become named ones beside the split parameters
-            cond, params = compile_condition(splits_cfg.finetune_where, {k: v for k, v in column_types(SAMPLE_SCHEMA).items() if k not in LIST_COLUMNS})
-            names_iter = iter(range(len(params)))
-            cond = re.sub(r"\?", lambda _m: f"$where{next(names_iter)}", cond)
-            con.execute(SPLITS_SQL.format(where=cond), {**split_params(splits_cfg), **{f"where{i}": v for i, v in enumerate(params)}})
-        except (duckdb.Error, ConditionError) as exc:
-            raise DataIndexError(f"{spec_file}: splits.finetune_where {splits_cfg.finetune_where!r} is not a valid condition over samples ({str(exc).splitlines()[0]})") from None
-        mark("splits")
-        summary = (out / "summary.json").read_text() if (out / "summary.json").is_file() else "{}"
-        con.execute("CREATE TABLE build (key VARCHAR, value VARCHAR)")
-        con.execute("INSERT INTO build VALUES ('spec', ?), ('summary', ?), ('out', ?), ('partial', ?)",
-                    [json.dumps(spec), summary, str(out), json.dumps({"partial": unfinished, "shards_done": len(names), "shards_planned": planned})])
-        counts = dict(con.execute("SELECT split, count(*) FROM splits GROUP BY split").fetchall())
-        n_rej = con.execute("SELECT count(*) FROM rejects").fetchone()[0]
-        n_assets = con.execute("SELECT count(*) FROM assets").fetchone()[0]
-        n_samples = con.execute("SELECT count(*) FROM samples").fetchone()[0]
-        missing_counts = con.execute("SELECT cause, count(*) FROM missing GROUP BY cause ORDER BY cause").fetchall()
-        con.execute("CHECKPOINT")
-        mark("checkpoint")
-    finally:
-        con.close()
     final = out / "index.duckdb"
-    os.replace(tmp, final)
+    with atomic_path(final) as tmp:  # readers never open a half-written index
+        for p in (tmp, Path(str(tmp) + ".wal")):
+            if p.exists():
+                p.unlink()
+        con = duckdb.connect(str(tmp))
+        try:
+            shard_files = [str(out / "shards" / f"{n}.parquet") for n in names]
+            reject_files = [str(out / "rejects" / f"{n.replace('shard', 'rejects', 1)}.parquet") for n in names]
+            if shard_files:
+                lst = ", ".join(_sql_str(f) for f in shard_files)
+                con.execute(f"CREATE VIEW samples_full AS SELECT * FROM read_parquet([{lst}])")
+            else:
+                con.register("empty_samples", SAMPLE_SCHEMA.empty_table())
+                con.execute("CREATE TABLE samples_full AS SELECT * FROM empty_samples")
+                con.unregister("empty_samples")
+            # one scan of the shards' scalar columns into a table: every query over `samples` then
+            # reads the index alone, not thousands of shard footers (a view over 4,900 shards spends
+            # seconds per query opening them) nor the list columns
+            con.execute(f"CREATE TABLE samples AS SELECT * EXCLUDE ({', '.join(LIST_COLUMNS)}) FROM samples_full ORDER BY asset_id")
+            mark("samples")
+            # through read_manifest: the typed metadata columns exist even in an older build's manifest
+            try:
+                assets_tbl = read_manifest(manifest)
+                missing_file = missing_path_for(manifest)
+                missing_tbl = read_missing(missing_file) if missing_file.is_file() else MISSING_SCHEMA.empty_table()
+            except ManifestError as exc:
+                raise DataIndexError(str(exc)) from None
+            for name, tbl in (("assets", assets_tbl), ("missing", missing_tbl)):
+                con.register(f"{name}_in", tbl)
+                order = "asset_id" if name == "assets" else "dataset, file_identifier"
+                con.execute(f"CREATE TABLE {name} AS SELECT * FROM {name}_in ORDER BY {order}")
+                con.unregister(f"{name}_in")
+            mark("assets")
+            rej = [f for f in reject_files if Path(f).is_file()]
+            if rej:
+                lst = ", ".join(_sql_str(f) for f in rej)
+                con.execute(f"CREATE TABLE rejects AS SELECT * FROM read_parquet([{lst}]) ORDER BY asset_id")
+            else:
+                con.register("empty_rejects", REJECT_SCHEMA.empty_table())
+                con.execute("CREATE TABLE rejects AS SELECT * FROM empty_rejects")
+                con.unregister("empty_rejects")
+            mark("rejects")
+            try:
+                # parsed and checked against the index's scalar columns, literals as parameters
+                # (pipeline.expr); its `?` placeholders become named ones beside the split parameters
+                cond, params = compile_condition(splits_cfg.finetune_where, {k: v for k, v in column_types(SAMPLE_SCHEMA).items() if k not in LIST_COLUMNS})
+                names_iter = iter(range(len(params)))
+                cond = re.sub(r"\?", lambda _m: f"$where{next(names_iter)}", cond)
+                con.execute(SPLITS_SQL.format(where=cond), {**split_params(splits_cfg), **{f"where{i}": v for i, v in enumerate(params)}})
+            except (duckdb.Error, ConditionError) as exc:
+                raise DataIndexError(f"{spec_file}: splits.finetune_where {splits_cfg.finetune_where!r} is not a valid condition over samples ({str(exc).splitlines()[0]})") from None
+            mark("splits")
+            summary = (out / "summary.json").read_text() if (out / "summary.json").is_file() else "{}"
+            con.execute("CREATE TABLE build (key VARCHAR, value VARCHAR)")
+            con.execute("INSERT INTO build VALUES ('spec', ?), ('summary', ?), ('out', ?), ('partial', ?)",
+                        [json.dumps(spec), summary, str(out), json.dumps({"partial": unfinished, "shards_done": len(names), "shards_planned": planned})])
+            counts = dict(con.execute("SELECT split, count(*) FROM splits GROUP BY split").fetchall())
+            n_rej = con.execute("SELECT count(*) FROM rejects").fetchone()[0]
+            n_assets = con.execute("SELECT count(*) FROM assets").fetchone()[0]
+            n_samples = con.execute("SELECT count(*) FROM samples").fetchone()[0]
+            missing_counts = con.execute("SELECT cause, count(*) FROM missing GROUP BY cause ORDER BY cause").fetchall()
+            con.execute("CHECKPOINT")
+            mark("checkpoint")
+        finally:
+            con.close()
     log(
         f"index {final}: {n_samples} samples in {len(names)} shards, {n_rej} rejects, {n_assets} assets, "
         f"{sum(n for _, n in missing_counts)} missing" + (f" ({', '.join(f'{c} {n}' for c, n in missing_counts)})" if missing_counts else "") + "; "

@@ -67,7 +67,8 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pipeline.archives import ArchiveError, RepoArchive, archive_suffix, split_archive_path
+from pipeline.archives import ArchiveError, RepoArchive, split_archive_path
+from seam_extract.files import atomic_path
 
 SOURCE_KINDS = ("objaverse", "objaverse-xl", "3d-future", "folder")
 MESH_SUFFIXES = (".glb", ".gltf", ".obj", ".ply", ".off", ".stl")
@@ -887,13 +888,8 @@ def manifest_summary(path, counts: dict, missing: list[dict]) -> str:
 
 def write_table_atomic(table: pa.Table, path: Path, **kw) -> None:
     """Write Parquet to a temporary name in the same folder, fsync, rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    pq.write_table(table, tmp, compression="zstd", **kw)
-    with open(tmp, "rb") as fh:
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    with atomic_path(path, fsync=True) as tmp:
+        pq.write_table(table, tmp, compression="zstd", **kw)
 
 
 def _read_table(path: Path) -> pa.Table:

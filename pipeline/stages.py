@@ -22,6 +22,7 @@ import numpy as np
 
 from filters import METRIC_COLUMNS, run_filters
 from pipeline.archives import ArchiveError, RepoArchive, split_archive_path
+from seam_extract.files import json_default
 from seam_extract.io import load_mesh
 from seam_extract.remesh import remesh_if_needed
 from seam_extract.seams import seam_stats, uv_islands
@@ -211,7 +212,7 @@ class RowStage:
             R=float(st.R),
             boundary_edges=int(st.boundary_edges),
             quality=float(row["quality"]),
-            metrics_json=json.dumps(_jsonable(m), sort_keys=True),
+            metrics_json=json.dumps(_metrics_record(m), sort_keys=True),
             spec_hash=self.spec_hash,
         )
         for k in METRIC_COLUMNS:
@@ -219,15 +220,17 @@ class RowStage:
         return out
 
 
-def _jsonable(m: dict) -> dict:
+def _metrics_record(m: dict) -> dict:
+    """Metrics as the `metrics_json` column holds them: numbers as JSON numbers (floats rounded
+    to 9 decimals), anything else as its str."""
     out = {}
     for k, v in m.items():
-        if isinstance(v, (bool, np.bool_)):
-            out[k] = bool(v)
-        elif isinstance(v, (int, np.integer)):
-            out[k] = int(v)
-        elif isinstance(v, (float, np.floating)):
-            out[k] = round(float(v), 9)
+        if isinstance(v, np.generic):
+            v = json_default(v)
+        if isinstance(v, float):
+            out[k] = round(v, 9)
+        elif isinstance(v, (bool, int)):
+            out[k] = v
         else:
             out[k] = str(v)
     return out
@@ -297,5 +300,5 @@ def reject_record(manifest_row: dict, stage: str, reason: str, detail: str, metr
         "reason": reason,
         "detail": str(detail)[:2000],
         "n_faces": int(mesh.n_faces) if mesh is not None else None,
-        "metrics_json": json.dumps(_jsonable(metrics or {}), sort_keys=True),
+        "metrics_json": json.dumps(_metrics_record(metrics or {}), sort_keys=True),
     }

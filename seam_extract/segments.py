@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from seam_extract.files import write_bytes_atomic
+
 _PLY_TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
     "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
@@ -33,12 +35,7 @@ def write_segments_ply(path: str | Path, segments: np.ndarray) -> None:
         f"element edge {n}\nproperty int vertex1\nproperty int vertex2\nend_header\n"
     ).encode("ascii")
     edges = np.arange(2 * n, dtype="<i4").reshape(n, 2)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(header)
-        fh.write(seg.reshape(-1, 3).astype("<f8").tobytes())
-        fh.write(edges.tobytes())
-    tmp.replace(path)
+    write_bytes_atomic(path, header + seg.reshape(-1, 3).astype("<f8").tobytes() + edges.tobytes())
 
 
 def _read_ply(path: Path, data: bytes) -> np.ndarray:

@@ -17,7 +17,6 @@ states are safetensors, everything else is JSON.
 from __future__ import annotations
 
 import json
-import os
 import random
 import shutil
 from dataclasses import dataclass
@@ -27,6 +26,8 @@ import numpy as np
 import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
+
+from seam_extract.files import atomic_path, json_default, write_text_atomic
 
 FORMAT = "seamgpt-checkpoint"
 VERSION = 1
@@ -64,21 +65,17 @@ def _optimizer_split(opt_state: dict) -> tuple[dict, dict]:
     return tensors, {"state": state_json, "param_groups": groups}
 
 
-def _jsonable(d: dict) -> dict:
+def _json_fields(d: dict) -> dict:
+    """The entries of `d` that JSON can hold; the rest (e.g. LambdaLR's lr_lambdas: code) is
+    rebuilt from the config on load."""
     out = {}
     for k, v in d.items():
         try:
-            json.dumps(v)
+            json.dumps(v, default=json_default)
         except TypeError:
-            continue  # e.g. LambdaLR's lr_lambdas: code, rebuilt from the config on load
+            continue
         out[k] = v
     return out
-
-
-def _write_json(path: Path, obj) -> None:
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=1))
-    os.replace(tmp, path)
 
 
 def save_checkpoint(run_dir: Path, *, step: int, config: dict, model: torch.nn.Module,
@@ -88,10 +85,15 @@ def save_checkpoint(run_dir: Path, *, step: int, config: dict, model: torch.nn.M
     root = Path(run_dir) / "checkpoints"
     root.mkdir(parents=True, exist_ok=True)
     final = root / f"step_{step:08d}"
-    tmp = root / f".tmp_step_{step:08d}_{os.getpid()}"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
+    with atomic_path(final, replace_dir=True) as tmp:
+        tmp.mkdir()
+        _write_step(tmp, step, config, model, optimizer, scheduler, data_position)
+    write_text_atomic(root / "latest", json.dumps({"step": step, "path": final.name}, indent=1))
+    _prune(root, keep)
+    return final
+
+
+def _write_step(tmp: Path, step: int, config: dict, model, optimizer, scheduler, data_position) -> None:
     meta = {"format": FORMAT, "version": str(VERSION), "step": str(step), "config": json.dumps(config)}
     weights = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
     save_file(weights, str(tmp / "model.safetensors"), metadata=meta)
@@ -109,25 +111,11 @@ def save_checkpoint(run_dir: Path, *, step: int, config: dict, model: torch.nn.M
         "step": step,
         "config": config,
         "optimizer": opt_json,
-        "scheduler": _jsonable(scheduler.state_dict()) if scheduler is not None else None,
+        "scheduler": _json_fields(scheduler.state_dict()) if scheduler is not None else None,
         "data_position": data_position or {},
         "rng": {"numpy": np.random.get_state(legacy=False), "python": [py_state[0], list(py_state[1]), py_state[2]]},
     }
-    (tmp / "state.json").write_text(json.dumps(state, indent=1, default=_np_default))
-    if final.exists():
-        shutil.rmtree(final)
-    os.replace(tmp, final)
-    _write_json(root / "latest", {"step": step, "path": final.name})
-    _prune(root, keep)
-    return final
-
-
-def _np_default(o):
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o).__name__)
+    (tmp / "state.json").write_text(json.dumps(state, indent=1, default=json_default))
 
 
 def _prune(root: Path, keep: int) -> None:

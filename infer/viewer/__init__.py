@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from infer.preview import STRETCH_MAX  # one colour scale for the PNGs and the page
+from seam_extract.files import write_text_atomic
 
 HERE = Path(__file__).resolve().parent
 THREE_DIR = HERE / "three"
@@ -147,9 +148,6 @@ def _html_escape(s: str) -> str:
 def write_viewer(path: str | Path, vertices: np.ndarray, faces: np.ndarray, variants: list[Variant], title: str = "mesh") -> Path:
     """Write the page to `path` (through a temporary name); returns the path."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(viewer_html(vertices, faces, variants, title), encoding="utf-8")
-    tmp.replace(path)
+    write_text_atomic(path, viewer_html(vertices, faces, variants, title))
     return path
 

@@ -14,6 +14,8 @@ from __future__ import annotations
 import zipfile
 from pathlib import Path
 
+from seam_extract.files import atomic_path
+
 ADDON_DIR = Path(__file__).resolve().parent
 ADDON_NAME = "seamgpt_blender"
 FILES = ("__init__.py", "bridge.py")
@@ -43,13 +45,10 @@ def write_zip(path: str | Path) -> Path:
     path = Path(path)
     if path.suffix.lower() != ".zip":
         raise ValueError(f"{path}: the add-on file must end in .zip")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+    with atomic_path(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
         for name in FILES:
             z.write(ADDON_DIR / name, f"{ADDON_NAME}/{name}")
         z.writestr(f"{ADDON_NAME}/blender_manifest.toml", manifest())
-    tmp.replace(path)
     return path
 
 
