@@ -35,9 +35,9 @@ from infer.metrics import distortion, folded_fraction
 from infer.snap import SnapConfig, snap_segments
 from infer.unwrap import UnwrapConfig, unwrap
 from seam_extract.files import atomic_path
+from seam_extract.io import MESH_SUFFIXES
 from seam_extract.mesh import Mesh
 
-MESH_SUFFIXES = (".glb", ".gltf", ".obj", ".ply", ".off", ".stl")
 METHODS = ("xatlas", "smartuv", "artist", "xatlas-seams", "disk-only", "seams", "model")
 DEFAULT_METHODS = ("xatlas", "smartuv", "artist", "xatlas-seams")
 # folded_frac (beyond the columns): faces flipped against their own chart's majority;

@@ -50,8 +50,8 @@ from pipeline.manifest import MISSING_SCHEMA, ManifestError, missing_path_for, r
 from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA
 from pipeline.spec import SplitConfig
 from seam_extract.files import atomic_path
+from tokenizer.splits import SPLITS
 
-SPLITS = ("pretrain", "finetune", "val", "test")
 LIST_COLUMNS = ("tokens", "vertices", "faces")  # per-sample arrays: in samples_full only
 
 

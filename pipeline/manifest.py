@@ -69,9 +69,9 @@ import pyarrow.parquet as pq
 
 from pipeline.archives import ArchiveError, RepoArchive, split_archive_path
 from seam_extract.files import atomic_path
+from seam_extract.io import MESH_SUFFIXES
 
 SOURCE_KINDS = ("objaverse", "objaverse-xl", "3d-future", "folder")
-MESH_SUFFIXES = (".glb", ".gltf", ".obj", ".ply", ".off", ".stl")
 ORIGINS = ("github", "thingiverse", "sketchfab", "smithsonian")
 
 MANIFEST_SCHEMA = pa.schema(

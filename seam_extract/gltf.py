@@ -20,6 +20,8 @@ from urllib.parse import unquote
 
 import numpy as np
 
+from seam_extract.scene import flatten_instances
+
 _COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
 _NORMALIZE_DIV = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
@@ -495,34 +497,9 @@ def read_gltf(path: str | Path, max_faces: int = DEFAULT_MAX_FACES) -> tuple[np.
     info["geometries"] = len(geo)
     # the material (so the texture) of each part: UV overlap is measured per texture
     info["part_material"] = [int(m) if isinstance(m, int) else -1 for m in (materials[instances[k][0]][pi] for k, pi in geo)]
-    if not geo:
-        return np.zeros((0, 3)), np.zeros((0, 3), np.int64), None, np.zeros(0, np.int32), info
-    nv = np.array([len(cache[instances[k][0]][pi][0]) for k, pi in geo], np.int64)
-    nf = np.array([len(cache[instances[k][0]][pi][1]) for k, pi in geo], np.int64)
-    voff = np.concatenate([[0], np.cumsum(nv)])
-    foff = np.concatenate([[0], np.cumsum(nf)])
-    positions = np.empty((int(voff[-1]), 3))
-    faces = np.empty((int(foff[-1]), 3), np.int64)
-    uv = np.full((int(voff[-1]), 2), np.nan)
-    parts = np.empty(int(foff[-1]), np.int32)
-    groups: dict[tuple[int, int], list[int]] = {}
-    for g, (k, pi) in enumerate(geo):
-        groups.setdefault((instances[k][0], pi), []).append(g)
-    for (mi, pi), gs in groups.items():
-        pos, f, puv, _ = cache[mi][pi]
-        gs = np.asarray(gs)
-        w = np.stack([instances[geo[g][0]][1] for g in gs])  # (K, 4, 4)
-        rows = voff[gs][:, None] + np.arange(len(pos))  # (K, N)
-        positions[rows.reshape(-1)] = (np.einsum("kij,nj->kni", w[:, :3, :3], pos) + w[:, None, :3, 3]).reshape(-1, 3)
-        if puv is not None and len(puv) == len(pos):
-            uv[rows.reshape(-1)] = np.tile(puv, (len(gs), 1))
-        mirror = np.linalg.det(w[:, :3, :3]) < 0  # a mirroring transform flips the winding back
-        fk = np.where(mirror[:, None, None], f[None, :, ::-1], f[None]) + voff[gs][:, None, None]  # (K, F, 3)
-        frows = (foff[gs][:, None] + np.arange(len(f))).reshape(-1)
-        faces[frows] = fk.reshape(-1, 3)
-        parts[frows] = np.repeat(gs.astype(np.int32), len(f))
-    if np.isnan(uv).all():
-        uv = None
-    else:
+    piece_of = {key: i for i, key in enumerate(dict.fromkeys((instances[k][0], pi) for k, pi in geo))}
+    pieces = [cache[mi][pi][:3] for mi, pi in piece_of]
+    positions, faces, uv, parts = flatten_instances(pieces, [(piece_of[instances[k][0], pi], instances[k][1]) for k, pi in geo])
+    if uv is not None:
         uv[:, 1] = 1.0 - uv[:, 1]
     return positions, faces, uv, parts, info

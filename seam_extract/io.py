@@ -18,6 +18,7 @@ import numpy as np
 
 from seam_extract.gltf import DEFAULT_MAX_FACES, GLTFError, read_gltf, safe_relative
 from seam_extract.mesh import Mesh
+from seam_extract.scene import flatten_instances
 from seam_extract.weld import weld_mesh
 
 MESH_SUFFIXES = (".glb", ".gltf", ".obj", ".ply", ".off", ".stl")
@@ -48,7 +49,9 @@ def _trimesh_raw(path: Path):
     logging.getLogger("trimesh").setLevel(logging.ERROR)
     resolver = _ConfinedResolver(str(path))
     loaded = trimesh.load(str(path), resolver=resolver, force="scene", process=False)
-    positions, faces, uvs, parts, offset, n_geom = [], [], [], [], 0, 0
+    pieces: list[tuple] = []
+    piece_of: dict[str, int] = {}
+    instances: list[tuple[int, np.ndarray]] = []
     part_material: list[int] = []
     materials: dict[str, int] = {}
     for node in loaded.graph.nodes_geometry:
@@ -56,28 +59,18 @@ def _trimesh_raw(path: Path):
         geom = loaded.geometry.get(name)
         if not isinstance(geom, trimesh.Trimesh) or not len(geom.faces):
             continue
-        v = np.asarray(geom.vertices, dtype=np.float64)
-        v = v @ transform[:3, :3].T + transform[:3, 3]
-        f = np.asarray(geom.faces, dtype=np.int64)
-        if np.linalg.det(transform[:3, :3]) < 0:
-            f = f[:, ::-1]
-        uv = getattr(geom.visual, "uv", None)
-        uv = np.asarray(uv, dtype=np.float64) if uv is not None and len(uv) == len(v) else np.full((len(v), 2), np.nan)
-        positions.append(v)
-        faces.append(f + offset)
-        uvs.append(uv[:, :2])
-        parts.append(np.full(len(f), n_geom, np.int32))
+        if name not in piece_of:
+            v = np.asarray(geom.vertices, dtype=np.float64)
+            uv = getattr(geom.visual, "uv", None)
+            uv = np.asarray(uv, dtype=np.float64)[:, :2] if uv is not None and len(uv) == len(v) else None
+            piece_of[name] = len(pieces)
+            pieces.append((v, np.asarray(geom.faces, dtype=np.int64), uv))
+        instances.append((piece_of[name], np.asarray(transform, dtype=np.float64)))
         # the material (so the texture) of each part: UV overlap is measured per texture
         mat = getattr(getattr(geom, "visual", None), "material", None)
         part_material.append(materials.setdefault(getattr(mat, "name", None) or f"#{id(mat)}", len(materials)) if mat is not None else -1)
-        offset += len(v)
-        n_geom += 1
-    info = {"geometries": n_geom, "part_material": part_material}
-    if not positions:
-        return np.zeros((0, 3)), np.zeros((0, 3), np.int64), None, np.zeros(0, np.int32), info
-    uv = np.concatenate(uvs)
-    uv = None if np.isnan(uv).all() else uv
-    return np.concatenate(positions), np.concatenate(faces), uv, np.concatenate(parts), info
+    info = {"geometries": len(instances), "part_material": part_material}
+    return (*flatten_instances(pieces, instances), info)
 
 
 def max_faces_limit() -> int:

@@ -52,8 +52,8 @@ from tokenizer import (
     tokenize_mesh,
     tokenize_segments,
 )
+from tokenizer.splits import SPLITS
 
-SPLITS = ("pretrain", "finetune", "val", "test")
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-VOCAB_SIZE = 1027  # 1024 coordinate bins + BOS, EOS, PAD (tokenizer.tokens); checked in tests
+from tokenizer.tokens import VOCAB_SIZE  # 1024 coordinate bins + BOS, EOS, PAD
 N_COORD = 1024  # tokens 0..1023 are coordinate bins
 
 
