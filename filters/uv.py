@@ -2,9 +2,7 @@
 
     python -m pytest tests/test_filters.py -q
 
-Glossary (seamgpt/__init__.py): a seam edge is an interior edge whose faces disagree on the UV
-of either endpoint; an island is a set of faces joined across non-seam edges; R = seam
-segments / vertices.
+Seam edge, island and R as in the glossary of seamgpt/__init__.py.
 """
 
 from __future__ import annotations

@@ -1,9 +1,7 @@
 """Ground-truth seams from per-corner UVs: seam edges, UV islands, chains and statistics.
 
-See the glossary in `seamgpt/__init__.py`: a seam edge is an interior edge whose faces disagree
-on the UV of either endpoint (on a non-manifold edge: any disagreeing pair); open boundaries
-are not seams; an island is a set of faces joined across edges where both endpoints agree in
-position and UV.
+Seam edge and island are defined in the glossary of `seamgpt/__init__.py`; this module is
+their implementation (`seam_edge_mask`, `uv_islands`).
 """
 
 from __future__ import annotations

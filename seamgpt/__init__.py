@@ -10,8 +10,9 @@ island
     A connected set of faces joined across edges where both endpoints agree in position and UV
     (i.e. across non-seam edges). Ground truth comes from the artist's UVs.
 chart
-    A connected piece of the mesh after cutting along the cut set, handed to the flattener.
-    Every chart the flattener sees is a topological disk.
+    A connected set of faces joined across uncut edges, after cutting along the cut set (the
+    snapped seams plus the back end's extra cuts, infer/__init__.py). Every chart handed to a
+    flattener is a topological disk: Euler characteristic 1, one boundary loop (`infer.disk`).
 segment
     One seam edge written as a 3D line segment; the model's unit of output (6 coordinate tokens).
 R

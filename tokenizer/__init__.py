@@ -22,6 +22,7 @@ from tokenizer.tokens import (
     segment_windows,
     tokenize_mesh,
     tokenize_segments,
+    vertex_keys,
 )
 
 __all__ = [
@@ -29,5 +30,5 @@ __all__ = [
     "VOCAB_SIZE", "Normalization", "PointCondition", "TokenizedSeams", "canonical_segments",
     "decode", "dequantize", "detokenize", "encode", "fit_normalization", "quantize",
     "sample_point_condition", "sample_points", "segment_windows", "tokenize_mesh",
-    "tokenize_segments",
+    "tokenize_segments", "vertex_keys",
 ]

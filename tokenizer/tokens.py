@@ -88,10 +88,11 @@ def dequantize(q: np.ndarray) -> np.ndarray:
     return (np.asarray(q, dtype=np.float64) + 0.5) * (2.0 / N_BINS) - 1.0
 
 
-def _vertex_keys(q: np.ndarray) -> np.ndarray:
-    """(..., 3) int bins xyz -> (...) int64 keys ordering vertices by (y, z, x)."""
-    y, z, x = q[..., 1], q[..., 2], q[..., 0]
-    return (y * N_BINS + z) * N_BINS + x
+def vertex_keys(q: np.ndarray) -> np.ndarray:
+    """(..., 3) int bins xyz -> (...) int64 keys (y * 1024 + z) * 1024 + x: comparing keys
+    compares vertices in the token order (y, z, x)."""
+    q = np.asarray(q, dtype=np.int64)
+    return (q[..., 1] * N_BINS + q[..., 2]) * N_BINS + q[..., 0]
 
 
 def canonical_segments(q: np.ndarray) -> tuple[np.ndarray, int, int]:
@@ -101,7 +102,7 @@ def canonical_segments(q: np.ndarray) -> tuple[np.ndarray, int, int]:
     returns (segments (S', 2, 3) int64, n_degenerate, n_duplicate)
     """
     q = np.asarray(q, dtype=np.int64).reshape(-1, 2, 3)
-    keys = _vertex_keys(q)  # (S, 2)
+    keys = vertex_keys(q)  # (S, 2)
     degenerate = keys[:, 0] == keys[:, 1]
     q, keys = q[~degenerate], keys[~degenerate]
     swap = keys[:, 1] < keys[:, 0]
