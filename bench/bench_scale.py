@@ -176,7 +176,7 @@ _STATE: dict = {}  # what forked writer processes share (set before the fork, ne
 
 def _write_shard(k: int) -> int:
     """Write synthetic shard k (samples, rejects, done marker); returns its sample bytes."""
-    from pipeline.build import shard_done
+    from pipeline.plan import shard_done
     from pipeline.index import file_sha256
     from seam_extract.files import write_text_atomic
     from pipeline.manifest import write_table_atomic
@@ -209,7 +209,7 @@ def write_synthetic_build(out: Path, n_samples: int, *, seed: int = 0, shard_row
     interruption skips the shards whose done marker is there."""
     import multiprocessing as mp
 
-    from pipeline.build import plan_shards
+    from pipeline.plan import plan_shards
     from pipeline.manifest import MANIFEST_SCHEMA, read_manifest, write_table_atomic
     from pipeline.spec import load_spec
 

@@ -19,6 +19,9 @@ seam_length, seconds), OUT/table.md (paper Table 1 layout: one column per mesh, 
 average), OUT/errors.csv for meshes a method could not handle, OUT/viewers/<mesh>.html (the web
 viewer of `infer.viewer`, one button per method) and OUT/report.html (the table, each cell
 linking to that mesh's viewer on that method; `--no-html` skips both).
+
+This module is the main path: `run_eval` over the meshes, `evaluate_mesh` dispatching the
+methods; the runners are infer/eval_methods.py, the tables and pages infer/eval_report.py.
 """
 
 from __future__ import annotations
@@ -28,21 +31,16 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
-from infer.cut import chart_labels
-from infer.metrics import distortion, folded_fraction
+from infer.eval_methods import COLUMNS, DEFAULT_METHODS, METHODS, has_bpy, run_ours, run_smartuv, run_xatlas
+from infer.eval_report import markdown_table, slug, write_csv, write_report_html, write_tables
 from infer.snap import SnapConfig, snap_segments
-from infer.unwrap import UnwrapConfig, unwrap
-from seam_extract.files import atomic_path
+from infer.unwrap import UnwrapConfig
 from seam_extract.io import MESH_SUFFIXES
 from seam_extract.mesh import Mesh
 
-METHODS = ("xatlas", "smartuv", "artist", "xatlas-seams", "disk-only", "seams", "model")
-DEFAULT_METHODS = ("xatlas", "smartuv", "artist", "xatlas-seams")
-# folded_frac (beyond the issue's columns): faces flipped against their own chart's majority;
-# flipped_frac also counts charts mirrored as a whole, which xatlas produces
-COLUMNS = ("mesh", "method", "faces", "mean", "median", "p95", "flipped_frac", "charts", "seam_length", "seconds", "folded_frac")
+# importable from here as before (tests, benches, infer.cli)
+__all__ = ["COLUMNS", "DEFAULT_METHODS", "METHODS", "EvalConfig", "benchmark_meshes", "evaluate_mesh",
+           "markdown_table", "run_eval", "run_ours", "run_smartuv", "run_xatlas"]
 
 
 @dataclass(frozen=True)
@@ -87,57 +85,6 @@ def benchmark_meshes(bench_dir: str | Path) -> list[tuple[str, Path]]:
         return out
     files = sorted(p for p in bench_dir.rglob("*") if p.suffix.lower() in MESH_SUFFIXES and p.is_file())
     return [(str(p.relative_to(bench_dir)), p) for p in files]
-
-
-def _seam_length(mesh: Mesh, mask: np.ndarray) -> float:
-    e = mesh.topology.edges[mask]
-    return float(np.linalg.norm(mesh.vertices[e[:, 0]] - mesh.vertices[e[:, 1]], axis=1).sum())
-
-
-def run_xatlas(mesh: Mesh) -> tuple[dict, np.ndarray]:
-    """xatlas alone; returns (row fields, its seam mask over mesh.topology.edges)."""
-    from infer.sources import xatlas_atlas
-
-    t = time.perf_counter()
-    atlas = xatlas_atlas(mesh)
-    seconds = time.perf_counter() - t
-    idx, uv, seams = atlas["faces"], atlas["uv"], atlas["seams"]
-    v = mesh.vertices[atlas["vmap"]]
-    st = distortion(v, idx, uv[idx])
-    chart = chart_labels(mesh.faces, mesh.topology, seams)
-    folded = folded_fraction(v, idx, uv[idx], chart)
-    row = dict(stats=st, charts=atlas["charts"], seam_length=_seam_length(mesh, seams), seconds=seconds, folded=folded,
-               corner_uv=uv[idx], chart=chart, seams=seams)  # the last three for the viewer
-    return row, seams
-
-
-def run_ours(mesh: Mesh, cut: np.ndarray, config: UnwrapConfig, seconds_before: float = 0.0) -> dict:
-    t = time.perf_counter()
-    r = unwrap(mesh, cut, config)
-    return dict(
-        stats=r.distortion, charts=r.n_charts, seam_length=r.seam_length,
-        seconds=seconds_before + time.perf_counter() - t, folded=folded_fraction(r.vertices, r.faces, r.corner_uv, r.chart),
-        result=r,  # for the viewer
-    )
-
-
-def run_smartuv(mesh: Mesh) -> dict:
-    from infer.blender import smart_uv_project
-
-    t = time.perf_counter()
-    corner_uv = smart_uv_project(mesh.vertices, mesh.faces)
-    seconds = time.perf_counter() - t
-    m2 = mesh.with_(corner_uv=corner_uv)
-    from seam_extract.seams import seam_edge_mask
-
-    seams = seam_edge_mask(m2)
-    labels = chart_labels(mesh.faces, mesh.topology, seams)
-    return dict(
-        stats=distortion(mesh.vertices, mesh.faces, corner_uv), charts=int(labels.max()) + 1,
-        seam_length=_seam_length(mesh, seams), seconds=seconds,
-        folded=folded_fraction(mesh.vertices, mesh.faces, corner_uv, labels),
-        corner_uv=corner_uv, chart=labels, seams=seams,  # for the viewer
-    )
 
 
 def _row(name: str, method: str, mesh: Mesh, r: dict) -> dict:
@@ -224,94 +171,12 @@ def evaluate_mesh(name: str, mesh: Mesh, config: EvalConfig, blender_ok: bool,
     return rows, errors
 
 
-def markdown_table(rows: list[dict], value: str = "mean", fmt: str = "{:.3f}", average: bool = True) -> str:
-    meshes = list(dict.fromkeys(r["mesh"] for r in rows))
-    methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
-    cell = {(r["mesh"], r["method"]): r[value] for r in rows}
-    head = "| method | " + " | ".join(meshes) + (" | Average |" if average else " |")
-    sep = "|---" * (len(meshes) + 1 + int(average)) + "|"
-    lines = [head, sep]
-    for m in methods:
-        vals = [cell.get((mesh, m)) for mesh in meshes]
-        cells = [fmt.format(float(v)) if v is not None else "-" for v in vals]
-        if average:
-            got = [float(v) for v in vals if v is not None]
-            cells.append(fmt.format(np.mean(got)) if got else "-")
-        lines.append(f"| {m} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
-def common_average(rows: list[dict], value: str = "mean") -> tuple[dict[str, float], int]:
-    """Average per method over the meshes that every method in `rows` has (a fair comparison)."""
-    methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
-    by_mesh: dict[str, dict[str, float]] = {}
-    for r in rows:
-        by_mesh.setdefault(r["mesh"], {})[r["method"]] = float(r[value])
-    common = [m for m, d in by_mesh.items() if all(k in d for k in methods)]
-    return {k: float(np.mean([by_mesh[m][k] for m in common])) for k in methods} if common else {}, len(common)
-
-
-def rows_table(rows: list[dict]) -> str:
-    """One row per mesh, one column per method: 'mean distortion (charts)'."""
-    methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
-    meshes = list(dict.fromkeys(r["mesh"] for r in rows))
-    cell = {(r["mesh"], r["method"]): r for r in rows}
-    faces = {r["mesh"]: r["faces"] for r in rows}
-    lines = ["| mesh | faces | " + " | ".join(methods) + " |", "|---" * (len(methods) + 2) + "|"]
-    for mesh in meshes:
-        cells = []
-        for m in methods:
-            r = cell.get((mesh, m))
-            cells.append(f"{float(r['mean']):.3f} ({r['charts']})" if r else "-")
-        lines.append(f"| {mesh} | {faces[mesh]} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
-def write_tables(out_dir: Path, rows: list[dict], bench: str) -> None:
-    avg, n_common = common_average(rows)
-    avg_charts, _ = common_average(rows, "charts")
-    summary = [
-        f"Average over the {n_common} meshes every method has (mean distortion / charts): "
-        + ", ".join(f"{k} {v:.3f} / {avg_charts[k]:.0f}" for k, v in avg.items())
-    ] if avg else []
-    text = [
-        f"# Distortion on {bench}",
-        "",
-        "Mean per-face distortion |log s1| + |log s2| after rescaling UV area to 3D area (lower is better).",
-        "A method's Average is over the meshes it has; " + (summary[0] if summary else ""),
-        "",
-        markdown_table(rows, "mean"),
-        "",
-        "## Per mesh: mean distortion (charts)",
-        "",
-        rows_table(rows),
-        "",
-        "## Flipped faces (fraction)",
-        "",
-        markdown_table(rows, "flipped_frac", "{:.4f}"),
-        "",
-        "## Folded faces (fraction flipped against their own chart; a chart mirrored as a whole is not folded)",
-        "",
-        markdown_table(rows, "folded_frac", "{:.4f}"),
-        "",
-        "## Charts",
-        "",
-        markdown_table(rows, "charts", "{:.0f}"),
-        "",
-        "## Seconds",
-        "",
-        markdown_table(rows, "seconds", "{:.2f}"),
-        "",
-    ]
-    (out_dir / "table.md").write_text("\n".join(text))
-
-
 def run_eval(bench_dir: str | Path, out_dir: str | Path, config: EvalConfig = EvalConfig(), log=print) -> list[dict]:
     from seam_extract.io import load_mesh
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    blender_ok = _has_bpy()
+    blender_ok = has_bpy()
     if "smartuv" in config.methods and not blender_ok:
         log("smartuv: Blender extra not installed (pip install 'seamgpt[blender]'), skipped")
     rows: list[dict] = []
@@ -339,7 +204,7 @@ def run_eval(bench_dir: str | Path, out_dir: str | Path, config: EvalConfig = Ev
         if variants:
             from infer.viewer import write_viewer
 
-            rel = f"viewers/{_slug(name)}.html"
+            rel = f"viewers/{slug(name)}.html"
             write_viewer(out_dir / rel, mesh.vertices, mesh.faces, variants, title=name)
             viewers[name] = rel
         log(f"[{i}/{len(meshes)}] {name}: {len(r)} methods, {len(e)} failed, {time.perf_counter() - t:.1f} s")
@@ -347,82 +212,9 @@ def run_eval(bench_dir: str | Path, out_dir: str | Path, config: EvalConfig = Ev
             log(f"{name:28s} {x['method']:13s} faces={x['faces']:7d} mean={x['mean']:.4f} flipped={x['flipped_frac']:.4f} folded={x['folded_frac']:.4f} charts={x['charts']:5d} s={x['seconds']:.2f}")
         for x in e:
             log(f"{name}: {x['method']} failed: {x['error']}")
-        _write_csv(out_dir / "results.csv", COLUMNS, rows)  # after every mesh: a killed run keeps its rows
-        _write_csv(out_dir / "errors.csv", ("mesh", "method", "error"), errors)
+        write_csv(out_dir / "results.csv", COLUMNS, rows)  # after every mesh: a killed run keeps its rows
+        write_csv(out_dir / "errors.csv", ("mesh", "method", "error"), errors)
     write_tables(out_dir, rows, str(bench_dir))
     if config.html:
         write_report_html(out_dir / "report.html", rows, errors, viewers, str(bench_dir))
     return rows
-
-
-def _slug(name: str) -> str:
-    """A file name for a mesh name ('common3d/spot.obj' -> 'common3d_spot.obj')."""
-    import re
-
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._") or "mesh"
-
-
-def write_report_html(path: Path, rows: list[dict], errors: list[dict], viewers: dict[str, str], bench: str) -> None:
-    """The table of table.md as one page: a row per method, a column per mesh, each cell the mean
-    distortion linking to that mesh's viewer with that method selected."""
-    from html import escape
-
-    meshes = list(dict.fromkeys(r["mesh"] for r in rows))
-    methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
-    cell = {(r["mesh"], r["method"]): r for r in rows}
-    order = {mesh: [m for m in METHODS if (mesh, m) in cell] for mesh in meshes}  # the viewer's buttons
-    avg, n_common = common_average(rows)
-
-    def link(mesh, text, method=None):
-        if mesh not in viewers:
-            return escape(text)
-        frag = f"#source={order[mesh].index(method)}" if method else ""
-        return f'<a href="{escape(viewers[mesh])}{frag}">{escape(text)}</a>'
-
-    head = "".join(f"<th>{link(m, m)}<br><small>{cell[(m, order[m][0])]['faces']} faces</small></th>" for m in meshes)
-    body = []
-    for meth in methods:
-        tds = []
-        for mesh in meshes:
-            r = cell.get((mesh, meth))
-            tds.append("<td>-</td>" if r is None else
-                       f'<td title="median {r["median"]:.3f}, p95 {r["p95"]:.3f}, flipped {r["flipped_frac"]:.4f}, '
-                       f'{r["charts"]} charts, {r["seconds"]:.2f} s">{link(mesh, "%.3f" % float(r["mean"]), meth)}'
-                       f'<br><small>{r["charts"]} charts</small></td>')
-        got = [float(cell[(mesh, meth)]["mean"]) for mesh in meshes if (mesh, meth) in cell]
-        tds.append(f"<td><b>{np.mean(got):.3f}</b></td>" if got else "<td>-</td>")
-        body.append(f"<tr><th>{escape(meth)}</th>{''.join(tds)}</tr>")
-    common = (f"<p>Average over the {n_common} meshes every method has: "
-              + ", ".join(f"{escape(k)} <b>{v:.3f}</b>" for k, v in avg.items()) + "</p>") if avg else ""
-    errs = "".join(f"<li>{escape(e['mesh'])}: {escape(e['method'])}: {escape(e['error'])}</li>" for e in errors)
-    page = f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>seamgpt eval: {escape(bench)}</title>
-<style>body{{font:13px/1.4 system-ui,sans-serif;margin:16px}} table{{border-collapse:collapse}}
-td,th{{border:1px solid #ccc;padding:3px 6px;text-align:right}} th{{background:#f4f4f4}} small{{color:#666}}</style>
-</head><body>
-<h1>Distortion on {escape(bench)}</h1>
-<p>Mean per-face distortion |log s1| + |log s2| after rescaling the UV area to the 3D area (0 is isometric;
-lower is better). Each cell opens that mesh's viewer on that method (checker, distortion colouring, seams,
-UV layout); hover a cell for median, p95, flipped fraction and seconds. A method's Average is over the
-meshes it has.</p>
-{common}
-<table><tr><th>method</th>{head}<th>Average</th></tr>
-{chr(10).join(body)}
-</table>
-{"<h2>Errors</h2><ul>" + errs + "</ul>" if errs else ""}
-</body></html>
-"""
-    path.write_text(page, encoding="utf-8")
-
-
-def _write_csv(path: Path, columns, rows) -> None:
-    with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(columns))
-        w.writeheader()
-        w.writerows(rows)
-
-
-def _has_bpy() -> bool:
-    import importlib.util
-
-    return importlib.util.find_spec("bpy") is not None

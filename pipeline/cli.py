@@ -33,7 +33,9 @@ def _manifest(args) -> int:
 
 
 def _build(args) -> int:
-    from pipeline.build import format_summary, read_spec_arg, run_build
+    from pipeline.build import run_build
+    from pipeline.plan import read_spec_arg
+    from pipeline.summary import format_summary
 
     if Path(args.spec).is_dir():
         raise _cli_error(f"{args.spec}: is a folder, not a spec or manifest; make a manifest of it first: "

@@ -43,7 +43,7 @@ def _losses(run: Path) -> list[tuple[int, float, float | None]]:
 def test_stop_and_resume_reproduces_the_uninterrupted_curve(tmp_path):
     cfg = _tiny(grad_accum=2)
     train(cfg, "procedural", tmp_path / "a", progress=False)
-    train(cfg, "procedural", tmp_path / "b", progress=False, stop_after=5)  # stops 2 steps past a checkpoint
+    train(cfg, "procedural", tmp_path / "b", progress=False, on_step=lambda done: done >= 5)  # stops 2 steps past a checkpoint
     assert [s for s, _, _ in _losses(tmp_path / "b")] == list(range(1, 6))
     summary = train(cfg, "procedural", tmp_path / "b", progress=False, resume=True)
     assert summary["start"] == 3
@@ -114,7 +114,7 @@ def test_resume_with_two_loader_workers_and_a_token_budget_is_exact(tmp_path):
     worker) continues both lanes where the checkpoint's data position says."""
     cfg = _tiny(max_steps=5, ckpt_every=2, workers=2, token_budget=150, batch_size=3)
     train(cfg, "procedural", tmp_path / "a", progress=False)
-    train(cfg, "procedural", tmp_path / "b", progress=False, stop_after=3)
+    train(cfg, "procedural", tmp_path / "b", progress=False, on_step=lambda done: done >= 3)
     summary = train(cfg, "procedural", tmp_path / "b", progress=False, resume=True)
     assert summary["start"] == 2
     assert _losses(tmp_path / "a") == _losses(tmp_path / "b")

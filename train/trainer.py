@@ -44,13 +44,17 @@ from train.checkpoint import (
 )
 from train.config import RunConfig
 from train.data import BatchStream, SampleConfig, eval_batches, open_source
+from train.distributed import dist_env, finish_ddp
 from train.model import SeamGPT
-
-
-def _dist_env() -> tuple[int, int, int]:
-    """(rank, world size, local rank) from torchrun's environment; (0, 1, 0) otherwise."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    return int(os.environ.get("RANK", "0")), world, int(os.environ.get("LOCAL_RANK", "0"))
+from train.run_folder import (  # noqa: F401  (read_run_record, resolve_device: train.cli takes them from here)
+    RESUME_MUTABLE,
+    check_out_folder,
+    contradictions,
+    data_key,
+    existing_run,
+    read_run_record,
+    resolve_device,
+)
 
 
 def sample_config(cfg: RunConfig, *, augment: bool) -> SampleConfig:
@@ -65,80 +69,6 @@ def token_loss(logits: torch.Tensor, targets: torch.Tensor) -> tuple[torch.Tenso
     ce = F.cross_entropy(logits.float().reshape(-1, logits.shape[-1]), targets.reshape(-1), ignore_index=PAD,
                          reduction="sum")
     return ce / max(n, 1), n
-
-
-# options that may change on --resume: they decide what is logged, evaluated and kept, not the
-# weights (every other TrainConfig field, the model, the data and the world size shape the run)
-RESUME_MUTABLE = ("max_steps", "eval_every", "eval_samples", "log_every", "ckpt_every", "keep_checkpoints")
-
-_RUN_FILES = ("config.json", "run.json", "metrics.jsonl", "checkpoints", "tb", "ddp_check.json")
-
-
-def resolve_device(device: str | None, local_rank: int = 0) -> torch.device:
-    """The torch device to train on; a CUDA request that this torch cannot serve is one clear error."""
-    if device is None:
-        return torch.device(f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu")
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, ValueError):
-        raise ValueError(f"--device {device!r}: not a torch device (cpu, cuda, cuda:N)") from None
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        if torch.version.cuda is None:
-            raise ValueError(f"--device {device}: this torch ({torch.__version__}) is a CPU-only build; install a "
-                             f"CUDA build of torch (README, 'Training on a GPU') or use --device cpu")
-        raise ValueError(f"--device {device}: torch {torch.__version__} has CUDA {torch.version.cuda} but sees no "
-                         f"GPU (driver, CUDA_VISIBLE_DEVICES)")
-    if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():
-        raise ValueError(f"--device {device}: only {torch.cuda.device_count()} CUDA device(s) visible")
-    return dev
-
-
-def existing_run(out: Path) -> list[str]:
-    """The run files already in `out` (empty for a new or empty folder)."""
-    return [n for n in _RUN_FILES if (out / n).exists()]
-
-
-def check_out_folder(out: Path, *, resume: bool, overwrite: bool) -> None:
-    if resume and overwrite:
-        raise ValueError("--resume and --overwrite are exclusive")
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"{out}: exists and is not a folder")
-    found = existing_run(out)
-    if found and not resume and not overwrite:
-        raise ValueError(f"{out}: already holds a run ({', '.join(found)}); continue it with --resume, or start "
-                         f"again with --overwrite (deletes its checkpoints, metrics and tb/)")
-
-
-def read_run_record(out: Path) -> dict | None:
-    """RUN_DIR/run.json ({"data", "init_from", "world_size"}), None when absent; clear error when unreadable."""
-    path = Path(out) / "run.json"
-    if not path.is_file():
-        return None
-    try:
-        rec = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"{path}: unreadable run record ({exc})") from None
-    if not isinstance(rec, dict) or not isinstance(rec.get("data"), str):
-        raise ValueError(f"{path}: run record must be a JSON object with a 'data' string")
-    return rec
-
-
-def data_key(data: str) -> str:
-    """A data source as compared on resume: procedural[:N] as written, folders by absolute path."""
-    return data if data == "procedural" or data.startswith("procedural:") else str(Path(data).resolve())
-
-
-def _contradictions(saved: dict, cfg: RunConfig) -> list[str]:
-    """Run-shaping train options where `cfg` differs from a checkpoint's saved config."""
-    from dataclasses import asdict
-
-    from train.config import TrainConfig
-
-    mine = cfg.to_dict()["train"]
-    defaults = json.loads(json.dumps(asdict(TrainConfig())))  # tuples as lists, as saved
-    theirs = {**defaults, **saved.get("train", {})}  # fields added since the run was saved: defaults
-    return [f"train.{k}={mine[k]!r} (the run has {theirs[k]!r})" for k in mine
-            if k not in RESUME_MUTABLE and mine[k] != theirs.get(k)]
 
 
 def _step_seed(seed: int, step: int, rank: int) -> int:
@@ -161,16 +91,10 @@ def evaluate(model, batches, device, amp) -> tuple[float, int]:
     return total, count
 
 
-def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_from: str | None = None,
-          device: str | None = None, progress: bool = True, stop_after: int | None = None,
-          overwrite: bool = False, time_limit_s: float | None = None) -> dict:
-    """Train per `cfg`; returns a summary. `stop_after` ends the process's loop early (tests use it
-    to simulate a kill right after a checkpoint) without changing anything else. `time_limit_s`
-    ends the run cleanly (logged, evaluated, checkpointed) after the step that reaches it."""
-    t = cfg.train
-    rank, world, local = _dist_env()
-    device = resolve_device(device, local)
-    out = Path(out)
+def _prepare_out(out: Path, data: str, device: torch.device, world: int, *, main: bool, resume: bool,
+                 overwrite: bool) -> dict | None:
+    """Check the run folder (and, resuming, its record against `data`), join the process group,
+    and let rank 0 clear (overwrite) and make the folder; returns the run record or None."""
     check_out_folder(out, resume=resume, overwrite=overwrite)
     run_rec = read_run_record(out) if resume else None
     if run_rec is not None and data_key(run_rec["data"]) != data_key(data):
@@ -181,23 +105,31 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
         dist.barrier()  # every rank has checked the folder before rank 0 writes into it
-    main = rank == 0
     if main:
         if overwrite:
             for name in existing_run(out):
                 (shutil.rmtree if (out / name).is_dir() else os.remove)(out / name)
         out.mkdir(parents=True, exist_ok=True)
+    return run_rec
 
-    torch.manual_seed(t.seed)  # identical initial weights on every rank
-    model = SeamGPT(cfg.model).to(device)
-    optimizer = torch.optim.Adam(model.parameters(), lr=t.lr, betas=t.betas, weight_decay=0.0)
-    warmup = max(1, t.warmup_steps)
-    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: min(1.0, (s + 1) / warmup))
 
-    train_src = open_source(data, t.split, procedural_assets=t.procedural_assets, seed=t.seed)
-    stream = BatchStream(train_src, sample_config(cfg, augment=True), batch_size=t.batch_size,
-                         grad_accum=t.grad_accum, rank=rank, world=world, workers=t.workers,
-                         shuffle_buffer=t.shuffle_buffer, token_budget=t.token_budget)
+def _open_logs(out: Path, metrics_path: Path, start: int):
+    """Rank 0's logs: metrics.jsonl cut back to the checkpoint a resume starts from (the steps
+    after it are replayed), and the TensorBoard writer; returns the writer."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    kept = []
+    if start and metrics_path.is_file():
+        kept = [ln for ln in metrics_path.read_text().splitlines() if ln.strip() and json.loads(ln)["step"] <= start]
+    metrics_path.write_text("".join(ln + "\n" for ln in kept) if start else "")
+    return SummaryWriter(str(out / "tb"), purge_step=start + 1 if start else None)
+
+
+def _restore(cfg: RunConfig, out: Path, model, optimizer, scheduler, stream: BatchStream, *, resume: bool,
+             init_from: str | None, main: bool) -> int:
+    """Load the run's latest checkpoint (resume: weights, optimizer, schedule, data position) or
+    the weights of `init_from` (finetuning: a fresh optimizer and schedule); returns the step to
+    start from. A checkpoint that contradicts `cfg` is refused."""
     start = 0
     ck_path = latest_checkpoint(out) if resume else None
     if resume and ck_path is None and main:
@@ -206,7 +138,7 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
         ck = load_checkpoint(ck_path)
         if ck.config.get("model") != cfg.model.to_dict():
             raise CheckpointError(f"{ck.path}: model config differs from --config; resume with the run's config.json")
-        bad = _contradictions(ck.config, cfg)
+        bad = contradictions(ck.config, cfg)
         if bad:
             raise CheckpointError(f"{ck.path}: resume contradicts the run: {'; '.join(bad)}; drop those options "
                                   f"(only {', '.join(RESUME_MUTABLE)} may change) or start a new run")
@@ -222,6 +154,34 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
     elif init_from:
         ck = load_checkpoint(Path(init_from), weights_only=True)
         load_weights(model, ck)  # finetuning: weights only, a fresh optimizer and schedule
+    return start
+
+
+def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_from: str | None = None,
+          device: str | None = None, progress: bool = True, on_step=None,
+          overwrite: bool = False, time_limit_s: float | None = None) -> dict:
+    """Train per `cfg`; returns a summary. `on_step(done)` is called after every step (its log
+    line and checkpoint written); returning True leaves the loop there, as a kill would, without
+    the final evaluation and checkpoint. `time_limit_s` ends the run cleanly (logged,
+    evaluated, checkpointed) after the step that reaches it."""
+    t = cfg.train
+    rank, world, local = dist_env()
+    device = resolve_device(device, local)
+    out = Path(out)
+    run_rec = _prepare_out(out, data, device, world, main=rank == 0, resume=resume, overwrite=overwrite)
+    main = rank == 0
+
+    torch.manual_seed(t.seed)  # identical initial weights on every rank
+    model = SeamGPT(cfg.model).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=t.lr, betas=t.betas, weight_decay=0.0)
+    warmup = max(1, t.warmup_steps)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: min(1.0, (s + 1) / warmup))
+
+    train_src = open_source(data, t.split, procedural_assets=t.procedural_assets, seed=t.seed)
+    stream = BatchStream(train_src, sample_config(cfg, augment=True), batch_size=t.batch_size,
+                         grad_accum=t.grad_accum, rank=rank, world=world, workers=t.workers,
+                         shuffle_buffer=t.shuffle_buffer, token_budget=t.token_budget)
+    start = _restore(cfg, out, model, optimizer, scheduler, stream, resume=resume, init_from=init_from, main=main)
     if main:
         (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1))
         run = {"data": data_key(data), "init_from": (run_rec or {}).get("init_from", init_from), "world_size": world}
@@ -237,19 +197,7 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
                                               num_workers=t.workers, persistent_workers=False))
 
     metrics_path = out / "metrics.jsonl"
-    writer = None
-    if main:
-        # a resumed run rewrites the log up to its checkpoint: steps after it are replayed
-        kept = []
-        if start and metrics_path.is_file():
-            kept = [ln for ln in metrics_path.read_text().splitlines() if ln.strip() and json.loads(ln)["step"] <= start]
-        metrics_path.write_text("".join(ln + "\n" for ln in kept) if start else "")
-        try:
-            from torch.utils.tensorboard import SummaryWriter
-
-            writer = SummaryWriter(str(out / "tb"), purge_step=start + 1 if start else None)
-        except ImportError:  # tensorboard is a declared dependency; keep training without it
-            writer = None
+    writer = _open_logs(out, metrics_path, start) if main else None
     from tqdm import tqdm
 
     bar = tqdm(total=t.max_steps, initial=start, disable=not (main and progress), desc="train", dynamic_ncols=True)
@@ -321,7 +269,7 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
             dist.barrier()
         if kill_after is not None and done == kill_after:
             os.kill(os.getpid(), signal.SIGKILL)  # test hook: a real kill, at a known step
-        if stop_after is not None and done >= stop_after:
+        if on_step is not None and on_step(done):
             break
         if stopping:
             break
@@ -331,14 +279,5 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
     summary = {"steps": done if start < t.max_steps else start, "start": start,
                "last": record, "val_loss": last_val, "world_size": world}
     if world > 1:
-        # every rank's weights, so the DDP test can check they ended identical
-        digest = torch.tensor([float(p.detach().double().sum()) for p in model.parameters()], dtype=torch.float64)
-        gathered = [torch.zeros_like(digest) for _ in range(world)]
-        dist.all_gather(gathered, digest)
-        summary["ranks_identical"] = all(torch.equal(gathered[0], g) for g in gathered[1:])
-        if main:
-            (out / "ddp_check.json").write_text(json.dumps({"ranks_identical": summary["ranks_identical"],
-                                                            "world_size": world}))
-        dist.barrier()
-        dist.destroy_process_group()
+        summary["ranks_identical"] = finish_ddp(model, out, world, main)
     return summary

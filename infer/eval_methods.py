@@ -1,0 +1,80 @@
+"""The methods of `seamgpt eval` and their runners: the baselines (xatlas alone, Blender Smart UV
+Project) and our back end on a given cut. Each runner returns the row fields of one method on
+one mesh (`stats`, `charts`, `seam_length`, `seconds`, `folded`) plus what the viewer shows.
+
+    python -c "from infer.eval_methods import run_xatlas; from seam_extract.procedural import uv_sphere; print(run_xatlas(uv_sphere())[0]['stats'])"
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from infer.cut import chart_labels
+from infer.metrics import distortion, folded_fraction
+from infer.unwrap import UnwrapConfig, unwrap
+from seam_extract.mesh import Mesh
+
+METHODS = ("xatlas", "smartuv", "artist", "xatlas-seams", "disk-only", "seams", "model")
+DEFAULT_METHODS = ("xatlas", "smartuv", "artist", "xatlas-seams")
+# folded_frac (beyond the issue's columns): faces flipped against their own chart's majority;
+# flipped_frac also counts charts mirrored as a whole, which xatlas produces
+COLUMNS = ("mesh", "method", "faces", "mean", "median", "p95", "flipped_frac", "charts", "seam_length", "seconds", "folded_frac")
+
+
+def _seam_length(mesh: Mesh, mask: np.ndarray) -> float:
+    e = mesh.topology.edges[mask]
+    return float(np.linalg.norm(mesh.vertices[e[:, 0]] - mesh.vertices[e[:, 1]], axis=1).sum())
+
+
+def run_xatlas(mesh: Mesh) -> tuple[dict, np.ndarray]:
+    """xatlas alone; returns (row fields, its seam mask over mesh.topology.edges)."""
+    from infer.sources import xatlas_atlas
+
+    t = time.perf_counter()
+    atlas = xatlas_atlas(mesh)
+    seconds = time.perf_counter() - t
+    idx, uv, seams = atlas["faces"], atlas["uv"], atlas["seams"]
+    v = mesh.vertices[atlas["vmap"]]
+    st = distortion(v, idx, uv[idx])
+    chart = chart_labels(mesh.faces, mesh.topology, seams)
+    folded = folded_fraction(v, idx, uv[idx], chart)
+    row = dict(stats=st, charts=atlas["charts"], seam_length=_seam_length(mesh, seams), seconds=seconds, folded=folded,
+               corner_uv=uv[idx], chart=chart, seams=seams)  # the last three for the viewer
+    return row, seams
+
+
+def run_ours(mesh: Mesh, cut: np.ndarray, config: UnwrapConfig, seconds_before: float = 0.0) -> dict:
+    t = time.perf_counter()
+    r = unwrap(mesh, cut, config)
+    return dict(
+        stats=r.distortion, charts=r.n_charts, seam_length=r.seam_length,
+        seconds=seconds_before + time.perf_counter() - t, folded=folded_fraction(r.vertices, r.faces, r.corner_uv, r.chart),
+        result=r,  # for the viewer
+    )
+
+
+def run_smartuv(mesh: Mesh) -> dict:
+    from infer.blender import smart_uv_project
+
+    t = time.perf_counter()
+    corner_uv = smart_uv_project(mesh.vertices, mesh.faces)
+    seconds = time.perf_counter() - t
+    m2 = mesh.with_(corner_uv=corner_uv)
+    from seam_extract.seams import seam_edge_mask
+
+    seams = seam_edge_mask(m2)
+    labels = chart_labels(mesh.faces, mesh.topology, seams)
+    return dict(
+        stats=distortion(mesh.vertices, mesh.faces, corner_uv), charts=int(labels.max()) + 1,
+        seam_length=_seam_length(mesh, seams), seconds=seconds,
+        folded=folded_fraction(mesh.vertices, mesh.faces, corner_uv, labels),
+        corner_uv=corner_uv, chart=labels, seams=seams,  # for the viewer
+    )
+
+
+def has_bpy() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("bpy") is not None

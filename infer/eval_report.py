@@ -1,0 +1,162 @@
+"""What `seamgpt eval` writes: results.csv / errors.csv, table.md (the paper's Table 1 layout:
+one column per mesh, an average) and report.html (each cell opening that mesh's viewer on
+that method). Pure functions of the result rows."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from infer.eval_methods import METHODS
+from seam_extract.files import atomic_path
+
+
+def markdown_table(rows: list[dict], value: str = "mean", fmt: str = "{:.3f}", average: bool = True) -> str:
+    meshes = list(dict.fromkeys(r["mesh"] for r in rows))
+    methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
+    cell = {(r["mesh"], r["method"]): r[value] for r in rows}
+    head = "| method | " + " | ".join(meshes) + (" | Average |" if average else " |")
+    sep = "|---" * (len(meshes) + 1 + int(average)) + "|"
+    lines = [head, sep]
+    for m in methods:
+        vals = [cell.get((mesh, m)) for mesh in meshes]
+        cells = [fmt.format(float(v)) if v is not None else "-" for v in vals]
+        if average:
+            got = [float(v) for v in vals if v is not None]
+            cells.append(fmt.format(np.mean(got)) if got else "-")
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def common_average(rows: list[dict], value: str = "mean") -> tuple[dict[str, float], int]:
+    """Average per method over the meshes that every method in `rows` has (a fair comparison)."""
+    methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
+    by_mesh: dict[str, dict[str, float]] = {}
+    for r in rows:
+        by_mesh.setdefault(r["mesh"], {})[r["method"]] = float(r[value])
+    common = [m for m, d in by_mesh.items() if all(k in d for k in methods)]
+    return {k: float(np.mean([by_mesh[m][k] for m in common])) for k in methods} if common else {}, len(common)
+
+
+def rows_table(rows: list[dict]) -> str:
+    """One row per mesh, one column per method: 'mean distortion (charts)'."""
+    methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
+    meshes = list(dict.fromkeys(r["mesh"] for r in rows))
+    cell = {(r["mesh"], r["method"]): r for r in rows}
+    faces = {r["mesh"]: r["faces"] for r in rows}
+    lines = ["| mesh | faces | " + " | ".join(methods) + " |", "|---" * (len(methods) + 2) + "|"]
+    for mesh in meshes:
+        cells = []
+        for m in methods:
+            r = cell.get((mesh, m))
+            cells.append(f"{float(r['mean']):.3f} ({r['charts']})" if r else "-")
+        lines.append(f"| {mesh} | {faces[mesh]} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def write_tables(out_dir: Path, rows: list[dict], bench: str) -> None:
+    avg, n_common = common_average(rows)
+    avg_charts, _ = common_average(rows, "charts")
+    summary = [
+        f"Average over the {n_common} meshes every method has (mean distortion / charts): "
+        + ", ".join(f"{k} {v:.3f} / {avg_charts[k]:.0f}" for k, v in avg.items())
+    ] if avg else []
+    text = [
+        f"# Distortion on {bench}",
+        "",
+        "Mean per-face distortion |log s1| + |log s2| after rescaling UV area to 3D area (lower is better).",
+        "A method's Average is over the meshes it has; " + (summary[0] if summary else ""),
+        "",
+        markdown_table(rows, "mean"),
+        "",
+        "## Per mesh: mean distortion (charts)",
+        "",
+        rows_table(rows),
+        "",
+        "## Flipped faces (fraction)",
+        "",
+        markdown_table(rows, "flipped_frac", "{:.4f}"),
+        "",
+        "## Folded faces (fraction flipped against their own chart; a chart mirrored as a whole is not folded)",
+        "",
+        markdown_table(rows, "folded_frac", "{:.4f}"),
+        "",
+        "## Charts",
+        "",
+        markdown_table(rows, "charts", "{:.0f}"),
+        "",
+        "## Seconds",
+        "",
+        markdown_table(rows, "seconds", "{:.2f}"),
+        "",
+    ]
+    (out_dir / "table.md").write_text("\n".join(text))
+
+
+def slug(name: str) -> str:
+    """A file name for a mesh name ('common3d/spot.obj' -> 'common3d_spot.obj')."""
+    import re
+
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._") or "mesh"
+
+
+def write_report_html(path: Path, rows: list[dict], errors: list[dict], viewers: dict[str, str], bench: str) -> None:
+    """The table of table.md as one page: a row per method, a column per mesh, each cell the mean
+    distortion linking to that mesh's viewer with that method selected."""
+    from html import escape
+
+    meshes = list(dict.fromkeys(r["mesh"] for r in rows))
+    methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
+    cell = {(r["mesh"], r["method"]): r for r in rows}
+    order = {mesh: [m for m in METHODS if (mesh, m) in cell] for mesh in meshes}  # the viewer's buttons
+    avg, n_common = common_average(rows)
+
+    def link(mesh, text, method=None):
+        if mesh not in viewers:
+            return escape(text)
+        frag = f"#source={order[mesh].index(method)}" if method else ""
+        return f'<a href="{escape(viewers[mesh])}{frag}">{escape(text)}</a>'
+
+    head = "".join(f"<th>{link(m, m)}<br><small>{cell[(m, order[m][0])]['faces']} faces</small></th>" for m in meshes)
+    body = []
+    for meth in methods:
+        tds = []
+        for mesh in meshes:
+            r = cell.get((mesh, meth))
+            tds.append("<td>-</td>" if r is None else
+                       f'<td title="median {r["median"]:.3f}, p95 {r["p95"]:.3f}, flipped {r["flipped_frac"]:.4f}, '
+                       f'{r["charts"]} charts, {r["seconds"]:.2f} s">{link(mesh, "%.3f" % float(r["mean"]), meth)}'
+                       f'<br><small>{r["charts"]} charts</small></td>')
+        got = [float(cell[(mesh, meth)]["mean"]) for mesh in meshes if (mesh, meth) in cell]
+        tds.append(f"<td><b>{np.mean(got):.3f}</b></td>" if got else "<td>-</td>")
+        body.append(f"<tr><th>{escape(meth)}</th>{''.join(tds)}</tr>")
+    common = (f"<p>Average over the {n_common} meshes every method has: "
+              + ", ".join(f"{escape(k)} <b>{v:.3f}</b>" for k, v in avg.items()) + "</p>") if avg else ""
+    errs = "".join(f"<li>{escape(e['mesh'])}: {escape(e['method'])}: {escape(e['error'])}</li>" for e in errors)
+    page = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>seamgpt eval: {escape(bench)}</title>
+<style>body{{font:13px/1.4 system-ui,sans-serif;margin:16px}} table{{border-collapse:collapse}}
+td,th{{border:1px solid #ccc;padding:3px 6px;text-align:right}} th{{background:#f4f4f4}} small{{color:#666}}</style>
+</head><body>
+<h1>Distortion on {escape(bench)}</h1>
+<p>Mean per-face distortion |log s1| + |log s2| after rescaling the UV area to the 3D area (0 is isometric;
+lower is better). Each cell opens that mesh's viewer on that method (checker, distortion colouring, seams,
+UV layout); hover a cell for median, p95, flipped fraction and seconds. A method's Average is over the
+meshes it has.</p>
+{common}
+<table><tr><th>method</th>{head}<th>Average</th></tr>
+{chr(10).join(body)}
+</table>
+{"<h2>Errors</h2><ul>" + errs + "</ul>" if errs else ""}
+</body></html>
+"""
+    path.write_text(page, encoding="utf-8")
+
+
+def write_csv(path: Path, columns, rows) -> None:
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(columns))
+        w.writeheader()
+        w.writerows(rows)

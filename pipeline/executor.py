@@ -1,0 +1,163 @@
+"""Executors of a build: one shard's work (`ShardBuilder`), in this process or as Ray tasks.
+
+    seamgpt data build manifests/demo.toml -o /tmp/smoke --no-ray      (ShardBuilder in-process)
+    seamgpt data build manifests/demo.toml -o data_out --workers 2     (run_shard_tasks on local Ray)
+
+Ray schedules the tasks and reruns one whose worker process or node died (`max_retries`);
+per-asset crashes and hangs never reach Ray: pipeline/isolate.py turns them into reject rows.
+Each shard's files are written under a temporary name and renamed, its marker last.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections import Counter
+from pathlib import Path
+
+import pyarrow as pa
+
+from pipeline.index import file_sha256
+from pipeline.plan import BuildError, ShardTask
+from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA, write_shard
+from pipeline.spec import BuildSpec
+from seam_extract.files import write_text_atomic
+
+# A shard whose Ray worker process or node died is rerun by Ray itself (task `max_retries`)
+# this many times in the same run; OSError (shared storage hiccups) is retried as well. Past
+# that the shard stays without a marker and the next run redoes it.
+SHARD_RETRIES = 3
+
+
+def _self_peak_rss_kb() -> int:
+    import resource
+
+    return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+
+
+class ShardBuilder:
+    """Builds one shard at a time (in a Ray task's worker process, or in-process). Its isolated
+    child process starts once and is reused across shards (STYLE.md 9: heavy state in __init__)."""
+
+    def __init__(self, spec_dict: dict, out: str, on_asset=None):
+        from pipeline.isolate import IsolatedRunner
+
+        self.on_asset = on_asset  # in-process builds: per-asset progress (kind, reason)
+        self.spec = BuildSpec.from_dict(spec_dict)
+        self.out = Path(out)
+        b = self.spec.build
+        self.runner = IsolatedRunner(spec_dict, b.asset_timeout_s, b.asset_memory_mb)
+        self.runner._start()  # the child's imports overlap with the other workers' start-up
+
+    def __call__(self, task: dict) -> dict:
+        t0 = time.perf_counter()
+        cpu0, child_cpu0 = time.process_time(), self.runner.cpu_s
+        name = task["name"]
+        samples, rejects = [], []
+        timing: Counter = Counter()
+        for row in task["rows"]:
+            kind, payload, tm = self.runner.run(row)
+            timing.update(tm)
+            if self.on_asset is not None:
+                self.on_asset(kind, payload.get("reason") if kind == "reject" else None)
+            (samples if kind == "sample" else rejects).append(payload)
+        t_write = time.perf_counter()
+        b = self.spec.build
+        shard_bytes = write_shard(samples, self.out / "shards" / f"{name}.parquet", SAMPLE_SCHEMA, b.row_group_rows)
+        reject_bytes = write_shard(rejects, self.out / "rejects" / f"{name.replace('shard', 'rejects', 1)}.parquet", REJECT_SCHEMA, b.row_group_rows)
+        timing["write"] += time.perf_counter() - t_write
+        summary = {
+            "shard": name,
+            "rows": len(task["rows"]),
+            "samples": len(samples),
+            "rejects": len(rejects),
+            "reasons": dict(Counter(r["reason"] for r in rejects)),
+            "shard_bytes": shard_bytes,
+            "reject_bytes": reject_bytes,
+            # checked by `data index` / `data stats` (pipeline.index.verify_shards)
+            "shard_sha256": file_sha256(self.out / "shards" / f"{name}.parquet"),
+            "reject_sha256": file_sha256(self.out / "rejects" / f"{name.replace('shard', 'rejects', 1)}.parquet"),
+            "timing_s": {k: round(v, 6) for k, v in timing.items()},
+            "wall_s": round(time.perf_counter() - t0, 6),
+            "child_cpu_s": round(self.runner.cpu_s - child_cpu0, 6),
+            "worker_cpu_s": round(time.process_time() - cpu0, 6),
+            "child_peak_rss_mb": round(self.runner.peak_rss_kb / 1024, 1),
+            "worker_peak_rss_mb": round(_self_peak_rss_kb() / 1024, 1),
+            "child_restarts": self.runner.restarts,
+            "pid": os.getpid(),
+        }
+        marker = self.out / "_done" / f"{name}.json"
+        write_text_atomic(marker, json.dumps(summary, indent=1, sort_keys=True))
+        return summary
+
+    def close(self) -> None:
+        self.runner.close()
+
+
+# One ShardBuilder per Ray worker process, built by the first shard task that lands there and
+# reused by the next ones (its isolated child starts once per process, STYLE.md 9).
+_BUILDERS: dict[tuple[str, str], ShardBuilder] = {}
+
+
+def build_shard_task(spec_dict: dict, out: str, task: dict) -> dict:
+    """The Ray task of one shard: build it with this process's ShardBuilder."""
+    key = (json.dumps(spec_dict, sort_keys=True), out)
+    builder = _BUILDERS.get(key)
+    if builder is None:
+        for old in _BUILDERS.values():  # another build ran in this worker before: its child goes
+            old.close()
+        _BUILDERS.clear()
+        builder = _BUILDERS[key] = ShardBuilder(spec_dict, out)
+    return builder(task)
+
+
+def ray_init(address: str | None, num_cpus: int, n_shards: int, log=print) -> None:
+    """Start a Ray instance of this build's own, or join a running cluster when asked to.
+
+    A plain `ray.init()` attaches to whatever cluster it finds on the machine; `address="local"`
+    always starts a new instance, sized to the work, even while another cluster runs here.
+    """
+    import ray
+
+    addr = address or os.environ.get("RAY_ADDRESS") or None
+    if addr and addr != "local":
+        how = "--address" if address else "RAY_ADDRESS"
+        try:
+            ray.init(address=addr, include_dashboard=False, log_to_driver=False, configure_logging=False)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            raise BuildError(f"cannot join the Ray cluster at {addr} (from {how}): {str(exc).splitlines()[0]}") from None
+        res = ray.cluster_resources()
+        nodes = [n for n in ray.nodes() if n.get("Alive")]
+        log(f"joined the Ray cluster at {addr} (from {how}): {len(nodes)} node(s), {res.get('CPU', 0):g} CPU(s); OUT must be on storage every node sees")
+        return
+    n = max(1, min(num_cpus, n_shards))
+    ray.init(address="local", num_cpus=n, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    log(f"started a local Ray instance of {n} CPU(s) for this build (join a cluster with --address or RAY_ADDRESS)")
+
+
+def run_shard_tasks(ray, spec_dict: dict, out: str, todo: list[ShardTask], manifest: pa.Table, max_in_flight: int):
+    """Yield (task, summary or the exception) as shards finish. Ray schedules and retries:
+    a task whose worker or node dies is rerun elsewhere (`max_retries`); at most `max_in_flight`
+    shards are submitted at a time, so a 1.9M-row manifest is never materialised at once."""
+    remote = ray.remote(num_cpus=1, max_retries=SHARD_RETRIES, retry_exceptions=[OSError])(build_shard_task)
+    spec_ref = ray.put(spec_dict)
+    queue = iter(todo)
+    inflight: dict = {}
+
+    def submit() -> None:
+        t = next(queue, None)
+        if t is not None:
+            inflight[remote.remote(spec_ref, out, {"name": t.name, "rows": t.rows(manifest)})] = t
+
+    for _ in range(max(1, max_in_flight)):
+        submit()
+    while inflight:
+        ready, _ = ray.wait(list(inflight), num_returns=1)
+        t = inflight.pop(ready[0])
+        try:
+            res = ray.get(ready[0])
+        except Exception as exc:  # noqa: BLE001 - a Ray error type per failure kind; all end here
+            res = exc
+        yield t, res
+        submit()
