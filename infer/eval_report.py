@@ -13,6 +13,15 @@ from infer.eval_methods import METHODS
 from seam_extract.files import atomic_path
 
 
+# the sections of table.md after the main table and the per-mesh one: (title, row field, format)
+_SECTIONS = (
+    ("Flipped faces (fraction)", "flipped_frac", "{:.4f}"),
+    ("Folded faces (fraction flipped against their own chart; a chart mirrored as a whole is not folded)", "folded_frac", "{:.4f}"),
+    ("Charts", "charts", "{:.0f}"),
+    ("Seconds", "seconds", "{:.2f}"),
+)
+
+
 def markdown_table(rows: list[dict], value: str = "mean", fmt: str = "{:.3f}", average: bool = True) -> str:
     meshes = list(dict.fromkeys(r["mesh"] for r in rows))
     methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
@@ -75,23 +84,9 @@ def write_tables(out_dir: Path, rows: list[dict], bench: str) -> None:
         "",
         rows_table(rows),
         "",
-        "## Flipped faces (fraction)",
-        "",
-        markdown_table(rows, "flipped_frac", "{:.4f}"),
-        "",
-        "## Folded faces (fraction flipped against their own chart; a chart mirrored as a whole is not folded)",
-        "",
-        markdown_table(rows, "folded_frac", "{:.4f}"),
-        "",
-        "## Charts",
-        "",
-        markdown_table(rows, "charts", "{:.0f}"),
-        "",
-        "## Seconds",
-        "",
-        markdown_table(rows, "seconds", "{:.2f}"),
-        "",
     ]
+    for title, value, fmt in _SECTIONS:
+        text += [f"## {title}", "", markdown_table(rows, value, fmt), ""]
     (out_dir / "table.md").write_text("\n".join(text))
 
 

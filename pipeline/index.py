@@ -202,13 +202,7 @@ def build_index(out: str | Path, log=print, partial: bool = False, timings: dict
         try:
             shard_files = [str(out / "shards" / f"{n}.parquet") for n in names]
             reject_files = [str(out / "rejects" / f"{n.replace('shard', 'rejects', 1)}.parquet") for n in names]
-            if shard_files:
-                lst = ", ".join(_sql_str(f) for f in shard_files)
-                con.execute(f"CREATE VIEW samples_full AS SELECT * FROM read_parquet([{lst}])")
-            else:
-                con.register("empty_samples", SAMPLE_SCHEMA.empty_table())
-                con.execute("CREATE TABLE samples_full AS SELECT * FROM empty_samples")
-                con.unregister("empty_samples")
+            _from_parquet(con, "samples_full", shard_files, SAMPLE_SCHEMA, view=True)
             # one scan of the shards' scalar columns into a table: every query over `samples` then
             # reads the index alone, not thousands of shard footers (a view over 4,900 shards spends
             # seconds per query opening them) nor the list columns
@@ -227,14 +221,7 @@ def build_index(out: str | Path, log=print, partial: bool = False, timings: dict
                 con.execute(f"CREATE TABLE {name} AS SELECT * FROM {name}_in ORDER BY {order}")
                 con.unregister(f"{name}_in")
             mark("assets")
-            rej = [f for f in reject_files if Path(f).is_file()]
-            if rej:
-                lst = ", ".join(_sql_str(f) for f in rej)
-                con.execute(f"CREATE TABLE rejects AS SELECT * FROM read_parquet([{lst}]) ORDER BY asset_id")
-            else:
-                con.register("empty_rejects", REJECT_SCHEMA.empty_table())
-                con.execute("CREATE TABLE rejects AS SELECT * FROM empty_rejects")
-                con.unregister("empty_rejects")
+            _from_parquet(con, "rejects", [f for f in reject_files if Path(f).is_file()], REJECT_SCHEMA, order=" ORDER BY asset_id")
             mark("rejects")
             try:
                 # parsed and checked against the index's scalar columns, literals as parameters
@@ -265,6 +252,18 @@ def build_index(out: str | Path, log=print, partial: bool = False, timings: dict
         + ", ".join(f"{s} {counts.get(s, 0)}" for s in SPLITS)
     )
     return final
+
+
+def _from_parquet(con, name: str, files: list[str], schema, *, view: bool = False, order: str = "") -> None:
+    """`name` over the Parquet files (a view, or a table in `order`); an empty table of `schema`
+    when there are none."""
+    if files:
+        lst = ", ".join(_sql_str(f) for f in files)
+        con.execute(f"CREATE {'VIEW' if view else 'TABLE'} {name} AS SELECT * FROM read_parquet([{lst}]){order}")
+    else:
+        con.register(f"empty_{name}", schema.empty_table())
+        con.execute(f"CREATE TABLE {name} AS SELECT * FROM empty_{name}")
+        con.unregister(f"empty_{name}")
 
 
 def _index_path(out: str | Path) -> Path:
