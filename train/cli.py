@@ -92,7 +92,7 @@ def resolve_threads(threads: int | str, device_type: str) -> int:
 
 
 def run_train(args) -> int:
-    from seamgpt.cli import CLIError
+    from seam_extract.errors import CLIError
     from train.trainer import read_run_record, resolve_device, train
 
     out = Path(args.out)

@@ -53,8 +53,8 @@ from tokenizer import (
     tokenize_segments,
     vertex_anchors,
 )
+from tokenizer.splits import SPLITS
 
-SPLITS = ("pretrain", "finetune", "val", "test")
 
 
 @dataclass(frozen=True)
