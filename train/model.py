@@ -730,7 +730,7 @@ class HourglassDecoder(nn.Module):
         renormalised where it meets the ends of the range, so each row sums to its anchor share
         and the mixture stays a distribution. The kernel is one per coordinate, so the spread is
         a scatter of the shares onto their anchors' bins (divided by the kernel's in-range sum at
-        that bin) followed by a 1-D convolution over the bins: O(B T (K + V R)), not the
+        that bin) followed by a 1-D convolution over the bins (shifted adds): O(B T (K + V R)), not the
         O(B T K V) of a (K, V) spread matrix."""
         b, tq, k = pi_a.shape
         rad = self.cfg.anchor_radius
@@ -747,8 +747,11 @@ class HourglassDecoder(nn.Module):
             share = pi_a[:, rows] / inside[abins[..., jj]][:, None, :]  # (B, Tr, K)
             idx = abins[:, None, :, jj].expand(b, len(rows), k)
             exact = torch.zeros(b, len(rows), N_COORD, device=pi_a.device, dtype=pi_a.dtype).scatter_add(-1, idx, share)
-            spread = F.conv1d(exact.reshape(-1, 1, N_COORD), w.flip(0)[None, None], padding=rad)
-            out[:, rows, :N_COORD] = spread.reshape(b, len(rows), N_COORD)
+            # out[v] = sum_d exact[v - d] w(d): 2R+1 shifted multiply-adds (a conv1d of one
+            # channel costs ~40% of a tiny training step in its CPU backward pass)
+            padded = F.pad(exact, (rad, rad))
+            spread = sum(w[2 * rad - k] * padded[..., k : k + N_COORD] for k in range(2 * rad + 1))
+            out[:, rows, :N_COORD] = spread
         return out
 
     # -- cached (generation) step ------------------------------------------------------------
