@@ -6,7 +6,7 @@
 
 Cached: greedy decoding of exactly L tokens (EOS masked so every run has the same length) through
 `HourglassDecoder.step` with the anchor head pointing at the condition's vertex points, the
-model path of `infer/generate.py`, timed end to end; CPU threads default to the inference
+model path of `train/generate.py`, timed end to end; CPU threads default to the inference
 tool's (`GenerateConfig.threads`). Uncached: every step re-runs the decoder on the whole
 prefix; running all L steps would take hours at 4K on a CPU, so its cost is the forward time at
 prefix lengths sampled at the midpoints of `--uncached-samples` equal slices of [1, L], averaged
@@ -55,7 +55,7 @@ def _worker(conf: dict, q) -> None:
 
     with torch.no_grad(), amp:
         mem, _ = model.memory(pts, torch.full((1,), 0.2, device=dev), sample=False)
-        # the anchor head points at the condition's vertex points, as in infer/generate.py
+        # the anchor head points at the condition's vertex points, as in train/generate.py
         anchors = model.anchors(pts)
         # cached: L greedy steps
         cache = model.decoder.new_cache(mem, length + 1, anchors)
@@ -106,7 +106,7 @@ def run_one(conf: dict) -> dict:
 
 
 def main(argv=None) -> int:
-    from infer.generate import GenerateConfig
+    from train.generate import GenerateConfig
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--configs", nargs="+", default=["tiny", "small"])
@@ -114,7 +114,7 @@ def main(argv=None) -> int:
     ap.add_argument("--uncached-samples", type=int, default=4)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, default=GenerateConfig().threads,
-                    help="torch CPU threads (default: the inference tool's, infer.generate.GenerateConfig; 0: torch's)")
+                    help="torch CPU threads (default: the inference tool's, train.generate.GenerateConfig; 0: torch's)")
     ap.add_argument("--smoke", action="store_true", help="tiny config, 128 and 256 tokens")
     ap.add_argument("--out", default=str(REPO / "bench" / "results" / "bench_decode.json"))
     args = ap.parse_args(argv)

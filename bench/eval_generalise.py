@@ -64,7 +64,7 @@ def main(argv=None) -> None:
         return
 
     from infer.evaluate import EvalConfig, run_eval
-    from infer.generate import generate_seams
+    from train.generate import generate_seams
     from seam_extract.io import load_mesh
 
     free, t0 = [], time.perf_counter()

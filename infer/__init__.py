@@ -16,8 +16,9 @@ charts), `disk` (disk guarantee), `flatten` (SLIM / LSCM / ARAP per chart, batch
 `blender` (+ `_blender_worker`: Smart UV Project and MINIMUM_STRETCH in a separate process),
 `pack` (xatlas as a packer of given charts), `unwrap` (the whole back end), `sources` (where
 seams come from: artist, file, model), `inference` (`seamgpt infer`), `export`, `preview`,
-`evaluate` (`seamgpt eval`), `partseg` (`seamgpt partseg`), `cli`; `generate` / `decoding`
-(model sampling) belong to the trainer.
+`evaluate` (`seamgpt eval`), `partseg` (`seamgpt partseg`), `cli`. The sampler the `model`
+source calls (`train.generate.generate_seams`, with the order mask of `train.decoding`) lives
+beside the model in train/.
 
     seamgpt infer ../shared/meshes/fam/common3d/spot.obj --seams artist -o spot_uv.glb
     python -m infer.unwrap          # CPU smoke run on the procedural meshes

@@ -53,7 +53,7 @@ def _load(path):
 
 
 def _generate_kwargs(args) -> dict:
-    """Keyword arguments of infer.generate.generate_seams from the model options."""
+    """Keyword arguments of train.generate.generate_seams from the model options."""
     return {"r": args.r, "temperature": args.temperature, "top_p": args.top_p, "n_samples": args.samples,
             "seed": args.seed, "on_mesh": args.on_mesh, "max_tokens": args.max_tokens, "device": args.device}
 

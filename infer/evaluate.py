@@ -51,7 +51,7 @@ class EvalConfig:
     seams_dir: str | None = None
     unwrap: UnwrapConfig = UnwrapConfig()
     ckpt: str | None = None  # model checkpoint for the `model` method
-    generate: dict = field(default_factory=dict)  # keyword arguments of infer.generate.generate_seams
+    generate: dict = field(default_factory=dict)  # keyword arguments of train.generate.generate_seams
     html: bool = True  # OUT/viewers/<mesh>.html and OUT/report.html
 
     def __post_init__(self) -> None:

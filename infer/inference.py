@@ -38,7 +38,7 @@ class InferConfig:
     compare: tuple[str, ...] = ()  # more seam sources unwrapped for the viewer's toggle (and the report)
     weld_tol: float = 1e-7
     remesh_faces: int = 20000  # the model source runs on a decimated copy above this
-    generate: dict = field(default_factory=dict)  # keyword arguments of infer.generate.generate_seams
+    generate: dict = field(default_factory=dict)  # keyword arguments of train.generate.generate_seams
 
     def __post_init__(self) -> None:
         if not self.seams:

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from infer.decoding import mesh_keys, sequence_admitted, vertex_keys
-from infer.generate import GenerateConfig, generate_seams, generate_tokens
+from train.decoding import mesh_keys, sequence_admitted
+from train.generate import GenerateConfig, generate_seams, generate_tokens
 from seam_extract.procedural import uv_cube, uv_torus
-from tokenizer import BOS, EOS, decode, fit_normalization, quantize, sample_point_condition
+from tokenizer import BOS, EOS, decode, fit_normalization, quantize, sample_point_condition, vertex_keys
 from train.model import SeamGPT, named_model_config
 
 

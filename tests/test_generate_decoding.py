@@ -7,9 +7,9 @@ import itertools
 import numpy as np
 import pytest
 
-from infer.decoding import SeamConstraint, mesh_keys, sequence_admitted, vertex_keys
+from train.decoding import SeamConstraint, mesh_keys, sequence_admitted
 from conftest import inventory_rows, shared_meshes_or_skip
-from tokenizer import BOS, EOS, N_BINS, PAD, VOCAB_SIZE, canonical_segments, decode, encode, tokenize_mesh
+from tokenizer import BOS, EOS, N_BINS, PAD, VOCAB_SIZE, canonical_segments, decode, encode, tokenize_mesh, vertex_keys
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

@@ -11,7 +11,7 @@ import json
 import numpy as np
 import pytest
 
-from infer.generate import GenerateConfig, generate_tokens
+from train.generate import GenerateConfig, generate_tokens
 from seam_extract.procedural import uv_cube, uv_sphere, uv_torus
 from test_train_trainer import _write_fake_out
 from tokenizer import fit_normalization, sample_points, tokenize_mesh

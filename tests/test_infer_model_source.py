@@ -11,7 +11,7 @@ import json
 import numpy as np
 import pytest
 
-import infer.generate
+import train.generate
 from infer.inference import InferConfig, infer_mesh
 from infer.sources import seams_for
 from seam_extract.procedural import uv_cylinder
@@ -34,7 +34,7 @@ def fake_model(monkeypatch):
         on_copy = igl.point_mesh_squared_distance(seg, mesh.vertices, mesh.faces)[2]  # closest points
         return on_copy.reshape(-1, 2, 3), {"R": 0.0, "stand_in": True}
 
-    monkeypatch.setattr(infer.generate, "generate_seams", fake_generate_seams)
+    monkeypatch.setattr(train.generate, "generate_seams", fake_generate_seams)
     return seen
 
 

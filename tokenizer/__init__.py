@@ -21,6 +21,7 @@ from tokenizer.tokens import (
     quantize,
     segment_windows,
     tokenize_mesh,
+    token_order_key,
     tokenize_segments,
     vertex_keys,
 )
@@ -30,5 +31,5 @@ __all__ = [
     "VOCAB_SIZE", "Normalization", "PointCondition", "TokenizedSeams", "canonical_segments",
     "decode", "dequantize", "detokenize", "encode", "fit_normalization", "quantize",
     "sample_point_condition", "sample_points", "segment_windows", "tokenize_mesh",
-    "tokenize_segments", "vertex_anchors", "vertex_keys",
+    "token_order_key", "tokenize_segments", "vertex_anchors", "vertex_keys",
 ]

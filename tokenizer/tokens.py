@@ -88,11 +88,17 @@ def dequantize(q: np.ndarray) -> np.ndarray:
     return (np.asarray(q, dtype=np.float64) + 0.5) * (2.0 / N_BINS) - 1.0
 
 
+def token_order_key(y, z, x):
+    """The vertex key of bins given in token order: (y * 1024 + z) * 1024 + x, so that comparing
+    keys compares vertices in the token order (y, z, x). Plain arithmetic: ints, numpy and torch
+    integer arrays alike (the decoder's order mask and the model's copy head use it on tensors)."""
+    return (y * N_BINS + z) * N_BINS + x
+
+
 def vertex_keys(q: np.ndarray) -> np.ndarray:
-    """(..., 3) int bins xyz -> (...) int64 keys (y * 1024 + z) * 1024 + x: comparing keys
-    compares vertices in the token order (y, z, x)."""
+    """(..., 3) int bins xyz -> (...) int64 keys (`token_order_key`)."""
     q = np.asarray(q, dtype=np.int64)
-    return (q[..., 1] * N_BINS + q[..., 2]) * N_BINS + q[..., 0]
+    return token_order_key(q[..., 1], q[..., 2], q[..., 0])
 
 
 def canonical_segments(q: np.ndarray) -> tuple[np.ndarray, int, int]:

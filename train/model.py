@@ -29,8 +29,7 @@ import torch.nn.functional as F
 import torch.utils.checkpoint
 from torch import nn
 
-from tokenizer.tokens import VOCAB_SIZE  # 1024 coordinate bins + BOS, EOS, PAD
-N_COORD = 1024  # tokens 0..1023 are coordinate bins
+from tokenizer.tokens import N_BINS, VOCAB_SIZE, token_order_key  # tokens 0..N_BINS-1 are coordinate bins, then BOS, EOS, PAD
 
 
 # ----------------------------------------------------------------------------------- configs
@@ -118,7 +117,7 @@ class DecoderConfig:
     # exact-prefix rule, with slack); -1: only the soft prior of `_anchor_prior`
     anchor_match: int = -1
     # the copy and anchor candidates of an endpoint are only those that keep the tokenizer's
-    # order (infer/decoding.py): a tail above its head (and above the previous tail under the same
+    # order (train/decoding.py): a tail above its head (and above the previous tail under the same
     # head), a head not below the previous head. Every training target keeps it, so this only
     # removes mass from endpoints the tokenizer never writes
     pointer_order: bool = False
@@ -155,7 +154,7 @@ class DecoderConfig:
             raise ValueError(f"DecoderConfig.anchor_source must be 'points' or 'vertices', got {self.anchor_source!r}")
         if self.anchor_match < -1 or self.pointer_chunk < 1 or not self.anchor_sigma > 0:
             raise ValueError("DecoderConfig: anchor_match >= -1, pointer_chunk >= 1 and anchor_sigma > 0")
-        if self.pointer and (self.vocab_size < N_COORD + 1 or self.n_slots not in (0, 6)):
+        if self.pointer and (self.vocab_size < N_BINS + 1 or self.n_slots not in (0, 6)):
             raise ValueError("DecoderConfig.pointer needs the coordinate vocabulary (1024 bins first)")
 
     @property
@@ -373,7 +372,7 @@ def farthest_point_sample(x: torch.Tensor, m: int) -> torch.Tensor:
 def value_features(bins: torch.Tensor, n_freqs: int) -> torch.Tensor:
     """(...) int bins in [0, 1024) -> (..., 2 n_freqs) float32: sin, cos of 2 pi f v, v = bin / 1024,
     f geometric from 1/2 (one half-turn over the range) to 512 (one turn per two bins)."""
-    v = bins.to(torch.float64)[..., None] / N_COORD
+    v = bins.to(torch.float64)[..., None] / N_BINS
     f = 0.5 * 1024.0 ** (torch.arange(n_freqs, dtype=torch.float64) / max(1, n_freqs - 1))
     a = 2 * math.pi * v * f
     return torch.cat([a.sin(), a.cos()], dim=-1).to(torch.float32)
@@ -471,7 +470,7 @@ class HourglassDecoder(nn.Module):
 
         self.embed = nn.Embedding(cfg.vocab_size, w)
         if cfg.value_freqs:
-            self.register_buffer("value_basis", value_features(torch.arange(N_COORD), cfg.value_freqs), persistent=False)
+            self.register_buffer("value_basis", value_features(torch.arange(N_BINS), cfg.value_freqs), persistent=False)
             self.value_in = nn.Linear(2 * cfg.value_freqs, w, bias=False)
             self.value_out = nn.Linear(w, 2 * cfg.value_freqs, bias=False)
         if cfg.pointer:
@@ -504,7 +503,7 @@ class HourglassDecoder(nn.Module):
     def forward(self, tokens: torch.Tensor, mem: torch.Tensor, anchors: torch.Tensor | None = None) -> torch.Tensor:
         """tokens : (B, L) int64, mem : (B, M, W), anchors : (B, K, 4) (xyz, vertex flag) or None
         -> logits (B, L, vocab); with the copy head, log-probabilities of the mixture. Without
-        anchors the anchor head is left out (SeamGPT.forward and infer.generate pass them)."""
+        anchors the anchor head is left out (SeamGPT.forward and train.generate pass them)."""
         if tokens.shape[1] > self.cfg.max_positions:
             raise ValueError(f"sequence of {tokens.shape[1]} tokens exceeds max_positions {self.cfg.max_positions}")
         x = self._embed(tokens, torch.arange(tokens.shape[1], device=tokens.device))
@@ -530,8 +529,8 @@ class HourglassDecoder(nn.Module):
 
     def _coord_values(self, tokens: torch.Tensor) -> torch.Tensor:
         """(...) int64 -> (..., 2F) value features; zero for the special tokens."""
-        is_coord = (tokens < N_COORD)[..., None]
-        return self.value_basis[tokens.clamp(0, N_COORD - 1)] * is_coord
+        is_coord = (tokens < N_BINS)[..., None]
+        return self.value_basis[tokens.clamp(0, N_BINS - 1)] * is_coord
 
     def _embed(self, tokens: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
         x = self.embed(tokens)
@@ -546,7 +545,7 @@ class HourglassDecoder(nn.Module):
         logits = self.head(h)
         if self.cfg.value_freqs:
             coord = self.value_out(h) @ self.value_basis.to(h.dtype).T  # (B, T, 1024)
-            logits = torch.cat([logits[..., :N_COORD] + coord, logits[..., N_COORD:]], dim=-1)
+            logits = torch.cat([logits[..., :N_BINS] + coord, logits[..., N_BINS:]], dim=-1)
         return logits
 
     # -- copy head ---------------------------------------------------------------------------
@@ -570,11 +569,11 @@ class HourglassDecoder(nn.Module):
         b, length = tokens.shape
         nv = max(0, (length - 1) // 3)
         c = tokens[:, 1 : 1 + 3 * nv].reshape(b, nv, 3)
-        ok = (c < N_COORD).all(-1)
+        ok = (c < N_BINS).all(-1)
         if self.cfg.value_freqs:
             f = self._coord_values(c).flatten(-2)  # (B, Nv, 3 * 2F)
         else:
-            f = self.embed(c.clamp(0, N_COORD - 1)).flatten(-2)
+            f = self.embed(c.clamp(0, N_BINS - 1)).flatten(-2)
         parity = ((torch.arange(nv, device=tokens.device) + v0) % 2).to(f.dtype)  # head (0) or tail (1)
         f = torch.cat([f, parity[None, :, None].expand(b, nv, 1)], dim=-1)
         keys = self.ptr_key(f.to(self.ptr_query.weight.dtype))
@@ -590,7 +589,7 @@ class HourglassDecoder(nn.Module):
         a = anchors[:, : self.cfg.anchor_max]
         xyz = a[..., :3]
         keys = self.anchor_key(fourier(xyz, self.cfg.anchor_freqs).to(self.ptr_query.weight.dtype))
-        bins = torch.floor((xyz.double() + 1.0) * (N_COORD / 2)).clamp(0, N_COORD - 1).long()[..., [1, 2, 0]]
+        bins = torch.floor((xyz.double() + 1.0) * (N_BINS / 2)).clamp(0, N_BINS - 1).long()[..., [1, 2, 0]]
         return keys, bins, a[..., 3] > 0.5
 
     def _mix_pointer(self, logits: torch.Tensor, h: torch.Tensor, tokens: torch.Tensor,
@@ -642,7 +641,7 @@ class HourglassDecoder(nn.Module):
 
     @staticmethod
     def _candidate_keys(cand: torch.Tensor, cur: torch.Tensor, j: torch.Tensor) -> torch.Tensor:
-        """Vertex keys (y * 1024 + z) * 1024 + x (int32; the tokenizer's order) of the endpoint that
+        """Vertex keys (`token_order_key`, int32; the tokenizer's order) of the endpoint that
         each candidate would complete: the coordinates already written for it (cur (B, T, 2),
         coordinates < j) and the candidate's own from j on. cand (B, K, 3) in y, z, x order,
         j (T,) -> (B, T, K)."""
@@ -651,7 +650,7 @@ class HourglassDecoder(nn.Module):
         jj = j[None, :, None]
         y = torch.where(jj > 0, w[..., 0], c[..., 0])
         z = torch.where(jj > 1, w[..., 1], c[..., 1])
-        return (y * N_COORD + z) * N_COORD + c[..., 2]
+        return token_order_key(y, z, c[..., 2])
 
     @staticmethod
     def _order_threshold(coords: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
@@ -661,7 +660,7 @@ class HourglassDecoder(nn.Module):
         incomplete) gives no bound (0). coords (B, Nv, 3) complete window vertices (-1 if not)."""
         b, nv = coords.shape[:2]
         c = coords.to(torch.int32)
-        key = torch.where(c[..., 0] >= 0, (c[..., 0] * N_COORD + c[..., 1]) * N_COORD + c[..., 2],
+        key = torch.where(c[..., 0] >= 0, token_order_key(c[..., 0], c[..., 1], c[..., 2]),
                           torch.full_like(c[..., 0], -1))  # (B, Nv)
 
         def at(i: torch.Tensor) -> torch.Tensor:  # key of vertex i (T,) per sequence, -1 if none
@@ -715,11 +714,11 @@ class HourglassDecoder(nn.Module):
             torch.full((b, len(t), 3), -1, dtype=torch.long, device=t.device)
         has_ref = (ref_i >= 0)[None, :] & (ref[..., 0] >= 0)  # (B, T)
         a = abins.to(self.anchor_prior.dtype)  # bins are exact in fp32
-        diff = (a[:, None, :, :] - ref[:, :, None, :].to(a.dtype)) / (N_COORD / 2)  # (B, T, K, 3)
+        diff = (a[:, None, :, :] - ref[:, :, None, :].to(a.dtype)) / (N_BINS / 2)  # (B, T, K, 3)
         d_ref = diff.pow(2).sum(-1) * has_ref[..., None]
         d_pre = torch.zeros_like(d_ref)
         for i in range(2):
-            di = (a[:, None, :, i] - cur[:, :, None, i].to(a.dtype)) / (N_COORD / 2)
+            di = (a[:, None, :, i] - cur[:, :, None, i].to(a.dtype)) / (N_BINS / 2)
             d_pre = d_pre + di.pow(2) * (j > i)[None, :, None]
         w = self.anchor_prior.exp()[:, slot]  # (2, T)
         return -(w[0][None, :, None] * d_ref + w[1][None, :, None] * d_pre)
@@ -742,13 +741,13 @@ class HourglassDecoder(nn.Module):
                 continue
             sigma = self.anchor_log_sigma[jj].to(pi_a.dtype).exp()
             w = torch.exp(-0.5 * (d.to(pi_a.dtype) / sigma) ** 2)  # (2R+1,)
-            pos = torch.arange(N_COORD, device=pi_a.device)[:, None] + d  # (V, 2R+1)
-            inside = ((pos >= 0) & (pos < N_COORD)).to(pi_a.dtype) @ w  # (V,) in-range kernel sum per bin
+            pos = torch.arange(N_BINS, device=pi_a.device)[:, None] + d  # (V, 2R+1)
+            inside = ((pos >= 0) & (pos < N_BINS)).to(pi_a.dtype) @ w  # (V,) in-range kernel sum per bin
             share = pi_a[:, rows] / inside[abins[..., jj]][:, None, :]  # (B, Tr, K)
             idx = abins[:, None, :, jj].expand(b, len(rows), k)
-            exact = torch.zeros(b, len(rows), N_COORD, device=pi_a.device, dtype=pi_a.dtype).scatter_add(-1, idx, share)
-            spread = F.conv1d(exact.reshape(-1, 1, N_COORD), w.flip(0)[None, None], padding=rad)
-            out[:, rows, :N_COORD] = spread.reshape(b, len(rows), N_COORD)
+            exact = torch.zeros(b, len(rows), N_BINS, device=pi_a.device, dtype=pi_a.dtype).scatter_add(-1, idx, share)
+            spread = F.conv1d(exact.reshape(-1, 1, N_BINS), w.flip(0)[None, None], padding=rad)
+            out[:, rows, :N_BINS] = spread.reshape(b, len(rows), N_BINS)
         return out
 
     # -- cached (generation) step ------------------------------------------------------------

@@ -2,12 +2,12 @@
 
     python -m pytest tests/test_generate_decoding.py -q
 
-A vertex is three coordinate tokens (y, z, x); its *key* is (y * 1024 + z) * 1024 + x, so
-comparing keys compares vertices in the tokenizer's order. The tokenizer only ever emits
-segments (H, T) with T > H (lower endpoint first, degenerate ones dropped) in strictly
-increasing (H, T) order (sorted, duplicates dropped). The order mask admits exactly the next
-tokens that keep the sequence a prefix of such a sequence, so it only removes tokens the
-tokenizer could never emit:
+A vertex is three coordinate tokens (y, z, x); its *key* is `tokenizer.token_order_key`,
+(y * 1024 + z) * 1024 + x, so comparing keys compares vertices in the tokenizer's order. The
+tokenizer only ever emits segments (H, T) with T > H (lower endpoint first, degenerate ones
+dropped) in strictly increasing (H, T) order (sorted, duplicates dropped). The order mask
+admits exactly the next tokens that keep the sequence a prefix of such a sequence, so it
+only removes tokens the tokenizer could never emit:
 
     head H of a new segment: H > H', or H == H' when some tail T > T' is still possible; and
                              some tail T > H must exist (H below the largest key)
@@ -23,16 +23,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from tokenizer import BOS, EOS, N_BINS, PAD, VOCAB_SIZE, quantize
+from tokenizer import BOS, EOS, N_BINS, PAD, VOCAB_SIZE, quantize, token_order_key, vertex_keys
 
 _SPAN = (N_BINS * N_BINS, N_BINS, 1)  # weight of coordinate j of a vertex key
 _FULL_MAX = N_BINS**3 - 1
-
-
-def vertex_keys(q: np.ndarray) -> np.ndarray:
-    """(..., 3) int bins xyz -> (...) int64 keys in (y, z, x) order."""
-    q = np.asarray(q, dtype=np.int64)
-    return (q[..., 1] * N_BINS + q[..., 2]) * N_BINS + q[..., 0]
 
 
 def mesh_keys(vertices_normalised: np.ndarray) -> np.ndarray:
@@ -107,7 +101,7 @@ class SeamConstraint:
                 lo = hp if tp < u.max else hp + 1
             hi, digits = u.max - 1, c
         else:
-            head = (c[0] * N_BINS + c[1]) * N_BINS + c[2]
+            head = token_order_key(*c[:3])
             lo = head + 1
             if prev is not None and prev[0] == head:
                 lo = max(lo, prev[1] + 1)
@@ -157,8 +151,8 @@ class SeamConstraint:
             c = self.coords[i]
             c.append(int(tok))
             if len(c) == 6:
-                head = (c[0] * N_BINS + c[1]) * N_BINS + c[2]
-                tail = (c[3] * N_BINS + c[4]) * N_BINS + c[5]
+                head = token_order_key(*c[:3])
+                tail = token_order_key(*c[3:])
                 self.prev[i] = (head, tail)
                 self.coords[i] = []
 
