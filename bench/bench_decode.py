@@ -36,7 +36,8 @@ def _worker(conf: dict, q) -> None:
     import torch
 
     from tokenizer import BOS, EOS, N_BINS
-    from train.model import KVCache, SeamGPT, named_model_config
+    from train.config import named_model_config
+    from train.model import KVCache, SeamGPT
 
     dev = torch.device(conf["device"])
     length = conf["length"]

@@ -66,7 +66,8 @@ def _worker(conf: dict, q) -> None:
     import torch
 
     from tokenizer import N_BINS
-    from train.model import SeamGPT, named_model_config
+    from train.config import named_model_config
+    from train.model import SeamGPT
     from train.trainer import token_loss
 
     dev = torch.device(conf["device"])

@@ -10,7 +10,8 @@ from train.decoding import mesh_keys, sequence_admitted
 from train.generate import GenerateConfig, generate_seams, generate_tokens
 from seam_extract.procedural import uv_cube, uv_torus
 from tokenizer import BOS, EOS, decode, fit_normalization, quantize, sample_point_condition, vertex_keys
-from train.model import SeamGPT, named_model_config
+from train.config import named_model_config
+from train.model import SeamGPT
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

@@ -15,7 +15,8 @@ import torch
 
 import tokenizer
 from train.baselines import CopyBaseline, OffsetBaseline, score
-from train.model import SeamGPT, named_model_config
+from train.config import named_model_config
+from train.model import SeamGPT
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

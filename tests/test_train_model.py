@@ -12,8 +12,8 @@ from train.model import (
     ModelConfig,
     SeamGPT,
     farthest_point_sample,
-    named_model_config,
 )
+from train.config import named_model_config
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

@@ -3,8 +3,9 @@
     seamgpt train --config tiny --data procedural --out runs/tiny --max-steps 300   # CPU smoke run
     seamgpt train --config my_run.json ...     # {"model": "small" | {...}, "train": {...}}
 
-Named run configs: tiny, small, paper, and flat-tiny / flat-small / flat-paper (the flat decoder
-of the same width and depth, for comparison).
+Named configs (`PRESETS`, one table per name: the model's encoder and decoder and the trainer's
+settings): tiny (CPU tests in seconds), small (CPU benchmarks), paper, and flat-tiny /
+flat-small / flat-paper (the flat decoder of the same width and depth, for comparison).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import json
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
-from train.model import ModelConfig, named_model_config
+from train.model import DecoderConfig, EncoderConfig, ModelConfig
 
 
 @dataclass
@@ -109,21 +110,64 @@ class RunConfig:
         return cls(model=model, train=TrainConfig(**t))
 
 
-_TRAIN_PRESETS = {
-    # tiny learns the procedural meshes on a CPU in minutes: larger lr, short warm-up
-    "tiny": dict(lr=2e-3, warmup_steps=20, batch_size=4, max_steps=300, max_window=384, eval_every=50,
-                 eval_samples=16, log_every=10, ckpt_every=100),
-    "small": dict(lr=3e-4, warmup_steps=200, batch_size=4, max_steps=5000, max_window=16384, eval_every=250,
-                  eval_samples=32, ckpt_every=500),
-    "paper": dict(),
+PRESETS: dict[str, dict[str, dict]] = {
+    "tiny": {
+        "encoder": dict(n_vertex_points=128, n_edge_points=128, n_latents=16, width=32, n_heads=2,
+                        n_self_layers=1, latent_dim=8, n_freqs=4),
+        "decoder": dict(width=64, n_heads=4, head_dim=16, pre=(1, 1), mid=2, post=(1, 1),
+                        max_positions=8192, mlp_ratio=2.0, anchor_max=1024),
+        # tiny learns the procedural meshes on a CPU in minutes: larger lr, short warm-up
+        "train": dict(lr=2e-3, warmup_steps=20, batch_size=4, max_steps=300, max_window=384, eval_every=50,
+                      eval_samples=16, log_every=10, ckpt_every=100),
+    },
+    "small": {
+        "encoder": dict(n_vertex_points=2048, n_edge_points=2048, n_latents=256, width=256, n_heads=4,
+                        n_self_layers=2, latent_dim=32, n_freqs=6),
+        "decoder": dict(width=384, n_heads=6, head_dim=64, pre=(1, 2), mid=6, post=(2, 1),
+                        max_positions=36864, anchor_max=4096),
+        "train": dict(lr=3e-4, warmup_steps=200, batch_size=4, max_steps=5000, max_window=16384, eval_every=250,
+                      eval_samples=32, ckpt_every=500),
+    },
+    "paper": {"encoder": {}, "decoder": dict(anchor_max=8192), "train": {}},
 }
+_NAMES = "tiny, small, paper, flat-tiny, flat-small, flat-paper"
+
+
+def _preset(name: str, what: str) -> tuple[dict, bool]:
+    """(PRESETS entry of `name`, whether it asks for the flat decoder)."""
+    flat = name.startswith("flat-")
+    base = name[5:] if flat else name
+    if base not in PRESETS:
+        raise ValueError(f"unknown {what} {name!r} ({_NAMES}{', or a JSON file' if what == 'config' else ''})")
+    return PRESETS[base], flat
+
+
+def _flat(dec: DecoderConfig) -> DecoderConfig:
+    """The flat comparison decoder: same width, heads and total depth, no shortening."""
+    return DecoderConfig(**{**asdict(dec), "shortening": (), "pre": (), "post": (), "mid": dec.n_layers})
+
+
+def named_model_config(name: str) -> ModelConfig:
+    """The model of preset `name`; prefix `flat-` for the flat decoder of the same width and depth."""
+    preset, flat = _preset(name, "model config")
+    enc, dec = EncoderConfig(**preset["encoder"]), DecoderConfig(**preset["decoder"])
+    # what makes the model learn (issue 9; measured by bench/bench_learn.py): coordinates as
+    # values, the copy head with its anchors, a low-noise latent (point_tokens: measured, no gain)
+    enc.logvar_init = -6.0
+    dec.value_freqs, dec.pointer, dec.anchor_pointer = 32, True, True
+    dec.pointer_dim = min(64, dec.width)
+    # anchors: the mesh's own vertices, unjittered at their bin centres, a narrow kernel and the
+    # exact-prefix rule with one bin of slack, so that a pointed-at endpoint lands on a vertex
+    # (issue 9 item 4; the jittered vertex points gave 0.3% of free-decoded endpoints on a vertex)
+    dec.anchor_source, dec.anchor_match, dec.anchor_radius, dec.anchor_sigma = "vertices", 1, 2, 0.5
+    dec.pointer_order = True
+    return ModelConfig(name=name, encoder=enc, decoder=_flat(dec) if flat else dec)
 
 
 def named_run_config(name: str) -> RunConfig:
-    base = name[5:] if name.startswith("flat-") else name
-    if base not in _TRAIN_PRESETS:
-        raise ValueError(f"unknown config {name!r} (tiny, small, paper, flat-tiny, flat-small, flat-paper, or a JSON file)")
-    return RunConfig(model=named_model_config(name), train=TrainConfig(**_TRAIN_PRESETS[base]))
+    """The model and the trainer settings of preset `name`."""
+    preset, _ = _preset(name, "config")
+    return RunConfig(model=named_model_config(name), train=TrainConfig(**preset["train"]))
 
 
 def load_run_config(name_or_path: str) -> RunConfig:

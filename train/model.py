@@ -193,44 +193,6 @@ class ModelConfig:
         return cls(name=d.get("name", "custom"), encoder=dict(d["encoder"]), decoder=dict(d["decoder"]))
 
 
-def _flat(dec: DecoderConfig) -> DecoderConfig:
-    """The flat comparison decoder: same width, heads and total depth, no shortening."""
-    return DecoderConfig(**{**asdict(dec), "shortening": (), "pre": (), "post": (), "mid": dec.n_layers})
-
-
-def named_model_config(name: str) -> ModelConfig:
-    """`tiny` (CPU tests in seconds), `small` (CPU benchmarks), `paper`; prefix `flat-` for the
-    flat decoder of the same width and depth."""
-    flat = name.startswith("flat-")
-    base = name[5:] if flat else name
-    if base == "tiny":
-        enc = EncoderConfig(n_vertex_points=128, n_edge_points=128, n_latents=16, width=32, n_heads=2,
-                            n_self_layers=1, latent_dim=8, n_freqs=4)
-        dec = DecoderConfig(width=64, n_heads=4, head_dim=16, pre=(1, 1), mid=2, post=(1, 1),
-                            max_positions=8192, mlp_ratio=2.0)
-    elif base == "small":
-        enc = EncoderConfig(n_vertex_points=2048, n_edge_points=2048, n_latents=256, width=256, n_heads=4,
-                            n_self_layers=2, latent_dim=32, n_freqs=6)
-        dec = DecoderConfig(width=384, n_heads=6, head_dim=64, pre=(1, 2), mid=6, post=(2, 1),
-                            max_positions=36864)
-    elif base == "paper":
-        enc, dec = EncoderConfig(), DecoderConfig()
-    else:
-        raise ValueError(f"unknown model config {name!r} (tiny, small, paper, flat-tiny, flat-small, flat-paper)")
-    # what makes the model learn (issue 9; measured by bench/bench_learn.py): coordinates as
-    # values, the copy head with its anchors, a low-noise latent (point_tokens: measured, no gain)
-    enc.logvar_init = -6.0
-    dec.value_freqs, dec.pointer, dec.anchor_pointer = 32, True, True
-    dec.pointer_dim = min(64, dec.width)
-    # anchors: the mesh's own vertices, unjittered at their bin centres, a narrow kernel and the
-    # exact-prefix rule with one bin of slack, so that a pointed-at endpoint lands on a vertex
-    # (issue 9 item 4; the jittered vertex points gave 0.3% of free-decoded endpoints on a vertex)
-    dec.anchor_source, dec.anchor_match, dec.anchor_radius, dec.anchor_sigma = "vertices", 1, 2, 0.5
-    dec.pointer_order = True
-    dec.anchor_max = {"tiny": 1024, "small": 4096}.get(base, 8192)
-    return ModelConfig(name=name, encoder=enc, decoder=_flat(dec) if flat else dec)
-
-
 # ------------------------------------------------------------------------------ building blocks
 
 
