@@ -164,6 +164,117 @@ def _restore(cfg: RunConfig, out: Path, model, optimizer, scheduler, stream: Bat
     return start
 
 
+def _model_and_optimizer(cfg: RunConfig, device: torch.device):
+    """(model, Adam, warm-up schedule); the weights are identical on every rank (one seed)."""
+    t = cfg.train
+    torch.manual_seed(t.seed)
+    model = SeamGPT(cfg.model).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=t.lr, betas=t.betas, weight_decay=0.0)
+    warmup = max(1, t.warmup_steps)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: min(1.0, (s + 1) / warmup))
+    return model, optimizer, scheduler
+
+
+def _write_run_files(out: Path, cfg: RunConfig, data: str, run_rec: dict | None, init_from: str | None,
+                     world: int) -> None:
+    """RUN_DIR/config.json and RUN_DIR/run.json (rank 0)."""
+    (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1))
+    run = {"data": data_key(data), "init_from": (run_rec or {}).get("init_from", init_from), "world_size": world}
+    (out / "run.json").write_text(json.dumps(run, indent=1))
+
+
+def _forward_backward(ddp, micro: list[dict], device, amp, kl_weight: float, world: int) -> tuple[float, float, int]:
+    """One step's gradients, accumulated over its micro-batches (DDP syncs on the last one only);
+    returns (mean ce, mean kl, tokens) over the micro-batches."""
+    ce_sum = kl_sum = 0.0
+    tokens = 0
+    for m, batch in enumerate(micro):
+        tok = batch["tokens"].to(device)
+        sync = ddp.no_sync() if (world > 1 and m < len(micro) - 1) else nullcontext()
+        with sync:
+            with amp:
+                logits, kl = ddp(tok[:, :-1], batch["points"].to(device), batch["r"].to(device),
+                                 anchors=_anchors(batch, device))
+            ce, n = token_loss(logits, tok[:, 1:])
+            loss = (ce + kl_weight * kl.float()) / len(micro)
+            loss.backward()
+        ce_sum, kl_sum, tokens = ce_sum + float(ce.detach()), kl_sum + float(kl.detach()), tokens + n
+    return ce_sum / len(micro), kl_sum / len(micro), tokens
+
+
+def _over_ranks(ce: float, kl: float, tokens: int, world: int) -> tuple[float, float, int]:
+    """(ce, kl) averaged and tokens summed over the ranks."""
+    if world == 1:
+        return ce, kl, tokens
+    red = torch.tensor([ce, kl, float(tokens)], dtype=torch.float64)
+    dist.all_reduce(red)
+    return float(red[0]) / world, float(red[1]) / world, int(red[2])
+
+
+def _time_up(time_limit_s: float | None, t_start: float, world: int) -> bool:
+    """Whether the run has reached `time_limit_s`; every rank gets the same answer."""
+    if time_limit_s is None:
+        return False
+    stopping = time.perf_counter() - t_start >= time_limit_s
+    if world > 1:
+        flag = torch.tensor([float(stopping)], dtype=torch.float64)
+        dist.all_reduce(flag, op=dist.ReduceOp.MAX)
+        stopping = bool(flag.item())
+    return stopping
+
+
+def _validate(model, val_src, val_cfg: SampleConfig, t, rank: int, world: int, device, amp) -> float:
+    """Mean token loss on the validation samples, over every rank's share."""
+    total, count = evaluate(model, eval_batches(val_src, val_cfg, n_samples=t.eval_samples, batch_size=t.batch_size,
+                                                rank=rank, world=world), device, amp)
+    if world > 1:
+        red = torch.tensor([total, float(count)], dtype=torch.float64)
+        dist.all_reduce(red)
+        total, count = float(red[0]), int(red[1])
+    return total / max(count, 1)
+
+
+class _Log:
+    """The run's log lines: metrics.jsonl, TensorBoard and the progress bar on rank 0; every rank
+    counts its tokens since the last line (`tokens`), which the line's tokens_per_s reads."""
+
+    def __init__(self, out: Path, start: int, max_steps: int, *, main: bool, progress: bool) -> None:
+        from tqdm import tqdm
+
+        self.main, self.path = main, out / "metrics.jsonl"
+        self.writer = _open_logs(out, self.path, start) if main else None
+        self.bar = tqdm(total=max_steps, initial=start, disable=not (main and progress), desc="train",
+                        dynamic_ncols=True)
+        self.t_start = self.t0 = time.perf_counter()
+        self.tokens = 0
+        self.record: dict = {}  # the last line written
+
+    def line(self, done: int, *, ce: float, kl: float, kl_weight: float, tokens_all: int, lr: float,
+             grad_norm: float, val_loss: float | None, last_val: float | None) -> None:
+        """Write the line of step `done` (rank 0); `val_loss` when this step evaluated."""
+        self.tokens = 0  # on every rank: the next line counts from here
+        if not self.main:
+            return
+        dt = time.perf_counter() - self.t0
+        record = {"step": done, "loss": ce + kl_weight * kl, "ce": ce, "kl": kl, "lr": lr, "grad_norm": grad_norm,
+                  "tokens_per_s": tokens_all / max(dt, 1e-9), "elapsed_s": round(time.perf_counter() - self.t_start, 3)}
+        if val_loss is not None:
+            record["val_loss"] = val_loss
+        with self.path.open("a") as fh:
+            fh.write(json.dumps(record) + "\n")
+        for k, v in record.items():
+            if k != "step":
+                self.writer.add_scalar(f"train/{k}" if k != "val_loss" else "val/loss", v, done)
+        self.t0 = time.perf_counter()
+        self.bar.set_postfix(loss=f"{record['loss']:.3f}", val=f"{last_val:.3f}" if last_val is not None else "-")
+        self.record = record
+
+    def close(self) -> None:
+        self.bar.close()
+        if self.writer is not None:
+            self.writer.close()
+
+
 def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_from: str | None = None,
           device: str | None = None, progress: bool = True, on_step=None,
           overwrite: bool = False, time_limit_s: float | None = None) -> dict:
@@ -174,106 +285,47 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
     t = cfg.train
     rank, world, local = dist_env()
     device = resolve_device(device, local)
-    out = Path(out)
-    run_rec = _prepare_out(out, data, device, world, main=rank == 0, resume=resume, overwrite=overwrite)
-    main = rank == 0
-
-    torch.manual_seed(t.seed)  # identical initial weights on every rank
-    model = SeamGPT(cfg.model).to(device)
-    optimizer = torch.optim.Adam(model.parameters(), lr=t.lr, betas=t.betas, weight_decay=0.0)
-    warmup = max(1, t.warmup_steps)
-    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: min(1.0, (s + 1) / warmup))
-
+    out, main = Path(out), rank == 0
+    run_rec = _prepare_out(out, data, device, world, main=main, resume=resume, overwrite=overwrite)
+    model, optimizer, scheduler = _model_and_optimizer(cfg, device)
     train_src = open_source(data, t.split, procedural_assets=t.procedural_assets, seed=t.seed)
     stream = BatchStream(train_src, sample_config(cfg, augment=True), batch_size=t.batch_size,
                          grad_accum=t.grad_accum, rank=rank, world=world, workers=t.workers,
                          shuffle_buffer=t.shuffle_buffer, token_budget=t.token_budget)
     start = _restore(cfg, out, model, optimizer, scheduler, stream, resume=resume, init_from=init_from, main=main)
     if main:
-        (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1))
-        run = {"data": data_key(data), "init_from": (run_rec or {}).get("init_from", init_from), "world_size": world}
-        (out / "run.json").write_text(json.dumps(run, indent=1))
-
+        _write_run_files(out, cfg, data, run_rec, init_from, world)
     amp = torch.autocast("cuda", dtype=torch.bfloat16) if device.type == "cuda" else nullcontext()
     ddp = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None) \
         if world > 1 else model
-
     val_src = open_source(data, t.val_split, procedural_assets=t.procedural_assets, seed=t.seed) if t.eval_samples else None
     val_cfg = sample_config(cfg, augment=False)
     loader = iter(torch.utils.data.DataLoader(stream, batch_size=None, sampler=range(start, t.max_steps),
                                               num_workers=t.workers, persistent_workers=False))
-
-    metrics_path = out / "metrics.jsonl"
-    writer = _open_logs(out, metrics_path, start) if main else None
-    from tqdm import tqdm
-
-    bar = tqdm(total=t.max_steps, initial=start, disable=not (main and progress), desc="train", dynamic_ncols=True)
+    log = _Log(out, start, t.max_steps, main=main, progress=progress)
     kill_after = os.environ.get("SEAMGPT_TRAIN_KILL_AFTER_STEP")
     kill_after = int(kill_after) if kill_after else None
-    last_val, t0, tokens_since, record = None, time.perf_counter(), 0, {}
-    t_start = t0
+    last_val = None
     model.train()
     for step in range(start, t.max_steps):
         torch.manual_seed(_step_seed(t.seed, step, rank))
-        micro = next(loader)
-        ce_sum = kl_sum = 0.0
-        for m, batch in enumerate(micro):
-            tok = batch["tokens"].to(device)
-            sync = ddp.no_sync() if (world > 1 and m < len(micro) - 1) else nullcontext()
-            with sync:
-                with amp:
-                    logits, kl = ddp(tok[:, :-1], batch["points"].to(device), batch["r"].to(device),
-                                     anchors=_anchors(batch, device))
-                ce, n = token_loss(logits, tok[:, 1:])
-                loss = (ce + t.kl_weight * kl.float()) / len(micro)
-                loss.backward()
-            ce_sum, kl_sum, tokens_since = ce_sum + float(ce.detach()), kl_sum + float(kl.detach()), tokens_since + n
+        ce, kl, n = _forward_backward(ddp, next(loader), device, amp, t.kl_weight, world)
         grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), t.grad_clip))
         optimizer.step()
         scheduler.step()
         optimizer.zero_grad(set_to_none=True)
         done = step + 1
-        ce_mean, kl_mean = ce_sum / len(micro), kl_sum / len(micro)
-        tokens_all = tokens_since  # every rank's tokens since the last log line
-        if world > 1:
-            red = torch.tensor([ce_mean, kl_mean, float(tokens_since)], dtype=torch.float64)
-            dist.all_reduce(red)
-            ce_mean, kl_mean, tokens_all = float(red[0]) / world, float(red[1]) / world, int(red[2])
-        stopping = time_limit_s is not None and time.perf_counter() - t_start >= time_limit_s
-        if world > 1 and time_limit_s is not None:  # every rank stops at the same step
-            flag = torch.tensor([float(stopping)], dtype=torch.float64)
-            dist.all_reduce(flag, op=dist.ReduceOp.MAX)
-            stopping = bool(flag.item())
+        log.tokens += n
+        ce, kl, tokens_all = _over_ranks(ce, kl, log.tokens, world)
+        stopping = _time_up(time_limit_s, log.t_start, world)
         final = done == t.max_steps or stopping
         evaluating = val_src is not None and (done % t.eval_every == 0 or final)
         if evaluating:
-            total, count = evaluate(model, eval_batches(val_src, val_cfg, n_samples=t.eval_samples,
-                                                        batch_size=t.batch_size, rank=rank, world=world), device, amp)
-            if world > 1:
-                red = torch.tensor([total, float(count)], dtype=torch.float64)
-                dist.all_reduce(red)
-                total, count = float(red[0]), int(red[1])
-            last_val = total / max(count, 1)
-        logging = done % t.log_every == 0 or evaluating or final  # the same on every rank
-        if logging:
-            tokens_since = 0  # on every rank: the next line counts from here
-        if main and logging:
-            dt = time.perf_counter() - t0
-            record = {"step": done, "loss": ce_mean + t.kl_weight * kl_mean, "ce": ce_mean, "kl": kl_mean,
-                      "lr": scheduler.get_last_lr()[0], "grad_norm": grad_norm,
-                      "tokens_per_s": tokens_all / max(dt, 1e-9),
-                      "elapsed_s": round(time.perf_counter() - t_start, 3)}
-            if evaluating:
-                record["val_loss"] = last_val
-            with metrics_path.open("a") as fh:
-                fh.write(json.dumps(record) + "\n")
-            if writer is not None:
-                for k, v in record.items():
-                    if k != "step":
-                        writer.add_scalar(f"train/{k}" if k != "val_loss" else "val/loss", v, done)
-            t0 = time.perf_counter()
-            bar.set_postfix(loss=f"{record['loss']:.3f}", val=f"{last_val:.3f}" if last_val is not None else "-")
-        bar.update(1)
+            last_val = _validate(model, val_src, val_cfg, t, rank, world, device, amp)
+        if done % t.log_every == 0 or evaluating or final:  # the same on every rank
+            log.line(done, ce=ce, kl=kl, kl_weight=t.kl_weight, tokens_all=tokens_all, lr=scheduler.get_last_lr()[0],
+                     grad_norm=grad_norm, val_loss=last_val if evaluating else None, last_val=last_val)
+        log.bar.update(1)
         if main and (done % t.ckpt_every == 0 or final):
             save_checkpoint(out, step=done, config=cfg.to_dict(), model=model, optimizer=optimizer,
                             scheduler=scheduler, data_position=stream.position(done), keep=t.keep_checkpoints)
@@ -281,15 +333,11 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
             dist.barrier()
         if kill_after is not None and done == kill_after:
             os.kill(os.getpid(), signal.SIGKILL)  # test hook: a real kill, at a known step
-        if on_step is not None and on_step(done):
+        if (on_step is not None and on_step(done)) or stopping:
             break
-        if stopping:
-            break
-    bar.close()
-    if writer is not None:
-        writer.close()
+    log.close()
     summary = {"steps": done if start < t.max_steps else start, "start": start,
-               "last": record, "val_loss": last_val, "world_size": world}
+               "last": log.record, "val_loss": last_val, "world_size": world}
     if world > 1:
         summary["ranks_identical"] = finish_ddp(model, out, world, main)
     return summary
