@@ -14,7 +14,7 @@ method, a result with a NaN or a flipped face is replaced by the next start in t
 that flips, `flatten_chart` returns None and the caller splits the chart.
 
     python -c "from infer.flatten import *; from seam_extract.procedural import uv_sphere; \
-m = uv_sphere(); print(signed_areas(flatten_chart(m.vertices[:0], m.faces[:0]) if False else None))"
+m = uv_sphere(); print(flatten_chart(m.vertices, m.faces[:40]).shape)"
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
 from infer.metrics import cross
+from seam_extract.geometry import signed_uv_areas, triangle_areas, triangle_normals
 
 METHODS = ("slim", "arap", "lscm", "blender")
 
@@ -53,27 +54,18 @@ class FlattenConfig:
         return asdict(self)
 
 
-def signed_areas(uv: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(F,) float64 signed UV area of each face; uv : (n, 2), faces : (F, 3) int64."""
-    t = np.asarray(uv, np.float64)[faces]
-    a = t[:, 1] - t[:, 0]
-    b = t[:, 2] - t[:, 0]
-    return 0.5 * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
-
-
 def is_valid(uv: np.ndarray | None, faces: np.ndarray) -> bool:
     """Finite and every face strictly positively oriented."""
-    return uv is not None and bool(np.isfinite(uv).all()) and bool((signed_areas(uv, faces) > 0).all())
+    return uv is not None and bool(np.isfinite(uv).all()) and bool((signed_uv_areas(uv[faces]) > 0).all())
 
 
 def _orient_and_scale(uv: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Mirror a map that came out clockwise and scale it to the chart's 3D area."""
-    a = signed_areas(uv, faces)
+    a = signed_uv_areas(uv[faces])
     if a.sum() < 0:
         uv = uv * np.array([-1.0, 1.0])
         a = -a
-    tri = vertices[faces]
-    area3 = 0.5 * np.linalg.norm(cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
+    area3 = triangle_areas(vertices[faces]).sum()
     total = np.abs(a).sum()
     if total > 0 and area3 > 0:
         uv = (uv - uv.mean(0)) * np.sqrt(area3 / total)
@@ -105,8 +97,7 @@ def _boundary_loop(faces: np.ndarray) -> np.ndarray:
 
 def _planar(vertices: np.ndarray, faces: np.ndarray, tol: float = 1e-6) -> np.ndarray | None:
     """The chart laid into its own plane when all its faces are coplanar, else None."""
-    tri = vertices[faces]
-    n = cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n = triangle_normals(vertices[faces])
     mean = n.sum(0)
     norm = np.linalg.norm(mean)
     if norm == 0:
@@ -286,13 +277,12 @@ def flatten_charts(charts: list[tuple[np.ndarray, np.ndarray]], config: FlattenC
     F = np.concatenate([np.asarray(f, np.int64) + o for (_, f), o in zip(charts, voff[:-1])])
     fc = np.repeat(np.arange(n_c), nf)  # chart of each face
     vc = np.repeat(np.arange(n_c), nv)  # chart of each vertex
-    tri = V[F]
-    n = cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n = triangle_normals(V[F])
     area3 = 0.5 * np.linalg.norm(n, axis=1)
     chart_area3 = np.bincount(fc, area3, minlength=n_c)
 
     def orient_scale(uv: np.ndarray) -> np.ndarray:
-        a = signed_areas(uv, F)
+        a = signed_uv_areas(uv[F])
         total = np.bincount(fc, a, minlength=n_c)
         sign = np.where(total < 0, -1.0, 1.0)
         uv = uv.copy()
@@ -303,7 +293,7 @@ def flatten_charts(charts: list[tuple[np.ndarray, np.ndarray]], config: FlattenC
         return (uv - centre[vc]) * k[vc, None]
 
     def valid(uv: np.ndarray) -> np.ndarray:
-        ok_f = signed_areas(uv, F) > 0
+        ok_f = signed_uv_areas(uv[F]) > 0
         ok_v = np.isfinite(uv).all(axis=1)
         return _group_ok(ok_f, fc, n_c) & _group_ok(ok_v, vc, n_c)
 

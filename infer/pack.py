@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from infer.flatten import signed_areas
+from seam_extract.geometry import signed_uv_areas
 
 
 MIN_TEXELS = 2.0  # charts narrower than this in the atlas are enlarged for xatlas (see xatlas_pack)
@@ -187,7 +187,7 @@ def xatlas_pack(positions: list[np.ndarray], uvs: list[np.ndarray], faces: list[
     # resolution 0 asks xatlas for exactly one atlas (with a resolution it opens a second one
     # when the charts do not fit, e.g. thousands of one-face charts); texels per unit are set
     # so that the charts fill about 60% of a resolution x resolution square
-    total = float(np.abs(signed_areas(uv, idx)).sum())
+    total = float(np.abs(signed_uv_areas(uv[idx])).sum())
     tpu = float(config.resolution * np.sqrt(0.6 / max(total, 1e-300)))
     plo, phi = np.minimum.reduceat(uv, starts, axis=0), np.maximum.reduceat(uv, starts, axis=0)
     pc = (plo + phi) / 2
@@ -246,7 +246,7 @@ def xatlas_pack(positions: list[np.ndarray], uvs: list[np.ndarray], faces: list[
     # an enlarged chart's true-size copy lies inside its slot, whatever the move
     keep = ((move <= 0.5 * padding) | grown)[vc]
     out = np.where(keep[:, None], r, q)
-    if not (signed_areas(out, idx) > 0).all():
+    if not (signed_uv_areas(out[idx]) > 0).all():
         return None
     return _into_unit_square(np.split(out, offs[1:-1]))
 

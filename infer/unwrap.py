@@ -20,7 +20,7 @@ from scipy.sparse.csgraph import breadth_first_order
 
 from infer.cut import orientation_cuts, seam_mask_from_split
 from infer.disk import KINDS, Chart, charts_from_cut, ensure_disks
-from infer.flatten import FlattenConfig, flatten_chart, flatten_charts, is_valid, signed_areas
+from infer.flatten import FlattenConfig, flatten_chart, flatten_charts, is_valid
 from infer.metrics import DistortionStats, distortion
 from infer.pack import PackConfig, pack_charts
 from seam_extract.mesh import Mesh, edge_topology
@@ -164,7 +164,7 @@ def _flatten_all(charts: list[Chart], vertices: np.ndarray, config: UnwrapConfig
                 u = flatten_chart(vertices[one.parent], one.faces)
                 if u is None:  # a zero-area triangle: give it a tiny right triangle
                     u = np.array([[0.0, 0.0], [1e-6, 0.0], [0.0, 1e-6]])[np.argsort(local)]
-                    if signed_areas(u, one.faces)[0] <= 0:
+                    if signed_uv_areas(u[one.faces])[0] <= 0:
                         u = u[:, ::-1].copy()
                 good_c.append(one)
                 good_u.append(u)
@@ -221,9 +221,9 @@ def unwrap(mesh: Mesh, cut: np.ndarray | None = None, config: UnwrapConfig = Unw
     parent = np.concatenate([c.parent for c in charts])
     uv = np.concatenate(packed)
     vertices = mesh.vertices[parent]
-    if not np.isfinite(uv).all() or not (signed_areas(uv, faces) > 0).all():
+    if not np.isfinite(uv).all() or not (signed_uv_areas(uv[faces]) > 0).all():
         raise UnwrapError(f"{mesh.source or 'mesh'}: unwrap produced {int((~np.isfinite(uv)).any(1).sum())} NaN UVs and "
-                          f"{int((signed_areas(uv, faces) <= 0).sum())} flipped or degenerate faces; nothing written")
+                          f"{int((signed_uv_areas(uv[faces]) <= 0).sum())} flipped or degenerate faces; nothing written")
     seams = seam_mask_from_split(topo, faces)
     e = topo.edges[seams]
     seam_length = float(np.linalg.norm(mesh.vertices[e[:, 0]] - mesh.vertices[e[:, 1]], axis=1).sum())

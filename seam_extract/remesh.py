@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from seam_extract.geometry import cross, signed_uv_areas, triangle_normals
 from seam_extract.mesh import Mesh, edge_topology
 from seam_extract.seams import seam_edge_mask, uv_islands
 
@@ -94,7 +95,7 @@ def _quadrics(v: np.ndarray, f: np.ndarray, topo, feature: np.ndarray, weight: f
     """(V, 4, 4) float64: area-weighted face-plane quadrics plus constraint planes along feature
     edges (through the edge, perpendicular to its face), summed per vertex."""
     tri = v[f]
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n = triangle_normals(tri)
     dbl_area = np.linalg.norm(n, axis=1)
     unit = np.divide(n, dbl_area[:, None], out=np.zeros_like(n), where=dbl_area[:, None] > 0)
     plane = np.concatenate([unit, -np.einsum("ij,ij->i", unit, tri[:, 0])[:, None]], 1)  # (F, 4)
@@ -110,7 +111,7 @@ def _quadrics(v: np.ndarray, f: np.ndarray, topo, feature: np.ndarray, weight: f
         b = f[rows, (cols + 1) % 3]
         d = v[b] - v[a]
         length2 = np.einsum("ij,ij->i", d, d)
-        m = np.cross(d, unit[rows])
+        m = cross(d, unit[rows])
         mn = np.linalg.norm(m, axis=1)
         ok = mn > 0
         m = np.divide(m, mn[:, None], out=np.zeros_like(m), where=mn[:, None] > 0)
@@ -148,6 +149,37 @@ def _classify(mesh: Mesh, feature: np.ndarray) -> np.ndarray:
     vclass[(fdeg == 0) & fan_ok & ~nm_vertex] = FREE
     vclass[(fdeg == 2) & fan_ok & ~nm_vertex] = CHAIN
     return vclass
+
+
+def _admissible(common: np.ndarray, link: np.ndarray, union: np.ndarray, removed: np.ndarray, removed_left: np.ndarray,
+                min_island: int, moved: np.ndarray, p_old: np.ndarray, p_new: np.ndarray, uv_old: np.ndarray | None,
+                uv_new: np.ndarray | None, cos_limit: float) -> np.ndarray:
+    """(K,) bool: which of K candidate collapses b -> a pass the admissibility checks.
+
+    The parallel rounds call it over thousands of candidates. The heap pass makes the same
+    checks on Python floats: calling this per popped candidate left its output identical but
+    took 2-2.6x its CPU time (numpy's per-call cost on 5-face inputs), see issue 14's note.
+
+    common, link, union : (K,) int  |N(a) & N(b)|; the number of vertices opposite edge (a, b)
+        in its faces (link condition: these are all the common neighbours, else the collapse
+        glues two sheets or pinches a handle); |N(a) | N(b)| (valence cap after the collapse)
+    removed : (S,) int64  candidate of each face on edge (a, b); removed_left : (S,) int faces
+        of that face's island, which must be at least `min_island`
+    moved : (M,) int64  candidate of each other face of b; p_old, p_new : (M, 3, 3) float64 its
+        corners before and after b moves onto a; uv_old, uv_new : (M, 3, 2) float64, or None
+        without UVs. A moved face must keep a nonzero area, turn its normal by less than
+        `cos_limit`, and keep its UV triangle's orientation and a nonzero UV area.
+    """
+    ok = (common == link) & (union - 2 <= MAX_VALENCE)
+    ok[removed[removed_left < min_island]] = False
+    n_old, n_new = triangle_normals(p_old), triangle_normals(p_new)
+    lo, ln = np.linalg.norm(n_old, axis=1), np.linalg.norm(n_new, axis=1)
+    bad = (lo == 0) | (ln <= 1e-14 * lo) | (np.einsum("ij,ij->i", n_old, n_new) < cos_limit * lo * ln)
+    if uv_old is not None:
+        ao, an = signed_uv_areas(uv_old), signed_uv_areas(uv_new)
+        bad |= (ao * an <= 0) | (np.abs(an) < 5e-15)
+    ok[moved[bad]] = False
+    return ok
 
 
 def decimate(mesh: Mesh, target_faces: int, cfg: RemeshConfig | None = None) -> Mesh:
@@ -471,7 +503,7 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig) -> tuple[
         adj = csr_matrix((np.ones(2 * len(e), np.int8), (np.concatenate([e[:, 0], e[:, 1]]), np.concatenate([e[:, 1], e[:, 0]]))), shape=(n_v, n_v))
         vb = sel_b[jb]
         common = np.asarray(adj[ja].multiply(adj[vb]).sum(1)).reshape(-1)
-        valid = (common == 2) & (deg[ja] + deg[vb] - common - 2 <= MAX_VALENCE) & (sel_nb[ja] == 1)
+        valid = sel_nb[ja] == 1
         # (candidate, face of its b, corner of b in that face) triples
         fs = slot[faces]
         fi, corner = np.nonzero(fs >= 0)
@@ -488,18 +520,12 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig) -> tuple[
         C = corner[ptr[jb[J]] + within]
         has_a = (faces[T] == ja[J][:, None]).any(1)
         sJ, sT = J[has_a], T[has_a]
-        valid &= np.bincount(sJ, minlength=n_j) == 2
-        isl_count = np.bincount(island)
-        valid[sJ[isl_count[island[sT]] < PARALLEL_MIN_ISLAND]] = False  # small islands: heap pass
+        valid &= np.bincount(sJ, minlength=n_j) == 2  # interior edge (a, b)
         mJ, mT, mC = J[~has_a], T[~has_a], C[~has_a]
         p_old = v[faces[mT]]
         p_new = p_old.copy()
         p_new[np.arange(len(mT)), mC] = v[ja[mJ]]
-        n_old = np.cross(p_old[:, 1] - p_old[:, 0], p_old[:, 2] - p_old[:, 0])
-        n_new = np.cross(p_new[:, 1] - p_new[:, 0], p_new[:, 2] - p_new[:, 0])
-        lo, ln = np.linalg.norm(n_old, axis=1), np.linalg.norm(n_new, axis=1)
-        bad = (lo == 0) | (ln <= 1e-14 * lo) | (np.einsum("ij,ij->i", n_old, n_new) < cos_limit * lo * ln)
-        uv_a = None
+        t_old = t_new = uv_a = None
         if uv is not None:
             corner_a = np.argmax(faces[sT] == ja[sJ][:, None], axis=1)
             uv_a = np.zeros((n_j, 2))
@@ -507,13 +533,11 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig) -> tuple[
             t_old = uv[mT]
             t_new = t_old.copy()
             t_new[np.arange(len(mT)), mC] = uv_a[mJ]
-
-            def area(t):
-                return (t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1]) - (t[:, 1, 1] - t[:, 0, 1]) * (t[:, 2, 0] - t[:, 0, 0])
-
-            ao, an = area(t_old), area(t_new)
-            bad |= (ao * an <= 0) | (np.abs(an) < 1e-14)
-        valid[mJ[bad]] = False
+        # two faces on the edge, so two opposite vertices (copies of one face, with one, wait for
+        # the heap pass); islands under PARALLEL_MIN_ISLAND faces are left to the heap pass too
+        isl_count = np.bincount(island)
+        valid &= _admissible(common, np.full(n_j, 2), deg[ja] + deg[vb] - common, sJ, isl_count[island[sT]],
+                             PARALLEL_MIN_ISLAND, mJ, p_old, p_new, t_old, t_new, cos_limit)
         # per selected b the cheapest valid candidate
         vj = np.flatnonzero(valid)
         vj = vj[np.lexsort((ja[vj], jcost[vj], jb[vj]))]

@@ -6,7 +6,8 @@ import pytest
 pytest.importorskip("bpy")
 
 from infer.blender import smart_uv_project  # noqa: E402
-from infer.flatten import FlattenConfig, signed_areas  # noqa: E402
+from infer.flatten import FlattenConfig  # noqa: E402
+from seam_extract.geometry import signed_uv_areas  # noqa: E402
 from infer.metrics import distortion  # noqa: E402
 from infer.unwrap import UnwrapConfig, unwrap  # noqa: E402
 from seam_extract.procedural import uv_cylinder, uv_torus  # noqa: E402
@@ -25,6 +26,6 @@ def test_smart_uv_project_gives_corner_uvs():
 def test_blender_min_stretch_flattener_is_flip_free():
     m = uv_cylinder()
     r = unwrap(m, seam_edge_mask(m), UnwrapConfig(flatten=FlattenConfig(method="blender")))
-    assert (signed_areas(r.uv, r.faces) > 0).all()
+    assert (signed_uv_areas(r.uv[r.faces]) > 0).all()
     assert r.n_charts == int(uv_islands(m).max()) + 1
     assert "blender_fallback" in r.extra_cuts

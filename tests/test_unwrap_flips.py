@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from infer.flatten import FlattenConfig, flatten_chart, is_valid, signed_areas
+from infer.flatten import FlattenConfig, flatten_chart, is_valid
+from seam_extract.geometry import signed_uv_areas
 from infer.metrics import distortion
 from infer.pack import PackConfig
 from infer.unwrap import UnwrapConfig, unwrap
@@ -14,7 +15,7 @@ from seam_extract.seams import seam_edge_mask, uv_islands
 
 def _check(mesh, r):
     assert np.isfinite(r.uv).all()
-    assert (signed_areas(r.uv, r.faces) > 0).all(), "a flipped UV face"
+    assert (signed_uv_areas(r.uv[r.faces]) > 0).all(), "a flipped UV face"
     assert r.distortion.flipped_frac == 0
     assert r.uv.min() >= -1e-9 and r.uv.max() <= 1 + 1e-9
     # same faces, same corners in 3D: vertices were only split, never moved or reordered

@@ -4,7 +4,7 @@ array-wide rotation finds each chart's minimum-area rectangle."""
 import numpy as np
 import pytest
 
-from infer.flatten import signed_areas
+from seam_extract.geometry import signed_uv_areas
 from infer.pack import PackConfig, _rotate_all, pack_charts
 
 pytest.importorskip("xatlas")
@@ -45,7 +45,7 @@ def test_rotation_finds_the_minimum_area_rectangle():
         side = sorted([np.linalg.norm(u[1] - u[0]), np.linalg.norm(u[3] - u[0])])
         assert w >= h - 1e-9  # long side along u
         assert w * h == pytest.approx(side[0] * side[1], rel=2e-3)  # rotated back to axis-aligned
-        assert (signed_areas(q, f) > 0).all()  # turned, never mirrored
+        assert (signed_uv_areas(q[f]) > 0).all()  # turned, never mirrored
 
 
 def test_tiny_and_needle_charts_are_packed_by_xatlas_without_overlap():
@@ -65,9 +65,9 @@ def test_tiny_and_needle_charts_are_packed_by_xatlas_without_overlap():
     packed, packer = pack_charts(positions, uvs, faces, PackConfig())
     assert packer == "xatlas"  # not the shelf fallback
     for u, p, f in zip(uvs, packed, faces):
-        assert (signed_areas(p, f) > 0).all()
+        assert (signed_uv_areas(p[f]) > 0).all()
         assert np.isfinite(p).all() and p.min() >= -1e-9 and p.max() <= 1 + 1e-9
     # one common scale for every chart (packing is rigid up to a single scale)
-    k = [np.sqrt(np.abs(signed_areas(p, f)).sum() / np.abs(signed_areas(u, f)).sum()) for u, p, f in zip(uvs, packed, faces)]
+    k = [np.sqrt(np.abs(signed_uv_areas(p[f])).sum() / np.abs(signed_uv_areas(u[f])).sum()) for u, p, f in zip(uvs, packed, faces)]
     assert np.ptp(k) / np.median(k) < 1e-6
     assert _overlap(packed[:60], faces[:60]) == 0

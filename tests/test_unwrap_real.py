@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from infer.flatten import signed_areas
+from seam_extract.geometry import signed_uv_areas
 from infer.sources import seams_for
 from infer.unwrap import unwrap
 from seam_extract.io import load_mesh
@@ -20,7 +20,7 @@ def test_spot_artist_seams_give_13_charts(shared_meshes):
     r = unwrap(m, s.cut)
     extra = sum(v["cuts"] for k, v in r.extra_cuts.items() if isinstance(v, dict))
     assert r.n_charts == 13 + extra
-    assert (signed_areas(r.uv, r.faces) > 0).all() and np.isfinite(r.uv).all()
+    assert (signed_uv_areas(r.uv[r.faces]) > 0).all() and np.isfinite(r.uv).all()
     # each chart is exactly one artist island
     isl = uv_islands(m)
     for c in range(r.n_charts):
@@ -31,7 +31,7 @@ def test_spot_artist_seams_give_13_charts(shared_meshes):
 def test_small_artist_meshes_unwrap_flip_free(shared_meshes, rel):
     m = load_mesh(shared_meshes / rel)
     r = unwrap(m, seams_for(m, "artist").cut)
-    assert (signed_areas(r.uv, r.faces) > 0).all()
+    assert (signed_uv_areas(r.uv[r.faces]) > 0).all()
     # charts never merge islands: the cut gives one chart per island, each final chart lies in
     # one island, and every island keeps at least one chart
     isl = uv_islands(m)
