@@ -23,6 +23,7 @@ from infer.disk import KINDS, Chart, charts_from_cut, ensure_disks
 from infer.flatten import FlattenConfig, flatten_chart, flatten_charts, is_valid
 from infer.metrics import DistortionStats, distortion
 from infer.pack import PackConfig, pack_charts
+from seam_extract.geometry import signed_uv_areas
 from seam_extract.mesh import Mesh, edge_topology
 
 
