@@ -13,8 +13,8 @@ method, a result with a NaN or a flipped face is replaced by the next start in t
 (LSCM -> harmonic -> Tutte, which is injective on a disk with a convex boundary); if even
 that flips, `flatten_chart` returns None and the caller splits the chart.
 
-    python -c "from infer.flatten import *; from seam_extract.procedural import uv_sphere; \
-m = uv_sphere(); print(flatten_chart(m.vertices, m.faces[:40]).shape)"
+    python -c "import numpy as np; from infer.flatten import flatten_chart; from seam_extract.procedural import uv_cube; \
+m = uv_cube(); u, f = np.unique(m.faces[:16], return_inverse=True); print(flatten_chart(m.vertices[u], f.reshape(-1, 3)))"
 """
 
 from __future__ import annotations
@@ -95,29 +95,6 @@ def _boundary_loop(faces: np.ndarray) -> np.ndarray:
     return np.asarray(loop, np.int64)
 
 
-def _planar(vertices: np.ndarray, faces: np.ndarray, tol: float = 1e-6) -> np.ndarray | None:
-    """The chart laid into its own plane when all its faces are coplanar, else None."""
-    n = triangle_normals(vertices[faces])
-    mean = n.sum(0)
-    norm = np.linalg.norm(mean)
-    if norm == 0:
-        return None
-    mean /= norm
-    unit = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-    if (unit @ mean).min() < 1 - tol:
-        return None
-    # coplanar too, not just parallel: distance of every vertex to the mean plane
-    d = (vertices - vertices.mean(0)) @ mean
-    if np.abs(d).max() > tol * max(float(np.ptp(vertices, axis=0).max()), 1e-300):
-        return None
-    x = np.cross(mean, [1.0, 0.0, 0.0])
-    if np.linalg.norm(x) < 0.1:
-        x = np.cross(mean, [0.0, 1.0, 0.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(mean, x)
-    return np.stack([vertices @ x, vertices @ y], axis=1)
-
-
 def _circle(vertices: np.ndarray, loop: np.ndarray) -> np.ndarray:
     """(b, 2) boundary positions on the unit circle, spaced by 3D arc length."""
     seg = np.linalg.norm(vertices[np.roll(loop, -1)] - vertices[loop], axis=1)
@@ -160,18 +137,6 @@ def _harmonic(vertices: np.ndarray, faces: np.ndarray, loop: np.ndarray, bc: np.
     )
 
 
-def _lscm(vertices: np.ndarray, faces: np.ndarray, loop: np.ndarray) -> np.ndarray:
-    import igl
-
-    # pin two boundary vertices far apart, at their 3D distance
-    d = np.linalg.norm(vertices[loop] - vertices[loop[0]], axis=1)
-    j = int(np.argmax(d))
-    b = np.array([loop[0], loop[j]], np.int64)
-    bc = np.array([[0.0, 0.0], [max(d[j], 1e-9), 0.0]])
-    uv, _ = igl.lscm(np.ascontiguousarray(vertices), np.ascontiguousarray(faces), b, bc)
-    return np.asarray(uv, np.float64)
-
-
 def _slim(vertices: np.ndarray, faces: np.ndarray, uv0: np.ndarray, iterations: int, energy: str) -> np.ndarray:
     import igl
 
@@ -187,43 +152,26 @@ def _slim(vertices: np.ndarray, faces: np.ndarray, uv0: np.ndarray, iterations: 
     return np.asarray(igl.slim_solve(data, iterations), np.float64)[:, :2]
 
 
-def _single_triangle(vertices: np.ndarray) -> np.ndarray:
-    e1 = vertices[1] - vertices[0]
-    e2 = vertices[2] - vertices[0]
-    l1 = np.linalg.norm(e1)
-    x = e1 / l1 if l1 > 0 else np.array([1.0, 0.0, 0.0])
-    px = float(e2 @ x)
-    py = float(np.linalg.norm(e2 - px * x))
-    return np.array([[0.0, 0.0], [l1, 0.0], [px, py]])
-
-
 def flatten_chart(vertices: np.ndarray, faces: np.ndarray, config: FlattenConfig = FlattenConfig()) -> np.ndarray | None:
-    """UVs for one disk chart, or None when no start in the chain is flip-free.
+    """UVs for one disk chart, or None when no start in the chain is flip-free: `flatten_charts`
+    with one chart.
 
     vertices : (n, 3) float64 chart positions; faces : (m, 3) int64 local indices
     returns (n, 2) float64, counter-clockwise faces, total UV area = 3D area
     """
+    return flatten_charts([(vertices, faces)], config)[0]
+
+
+def _per_chart_starts(vertices: np.ndarray, faces: np.ndarray, config: FlattenConfig) -> np.ndarray | None:
+    """The rest of the chain for a chart the batch left: harmonic, then Tutte, each optimised
+    by SLIM as configured; None when both flip."""
     vertices = np.asarray(vertices, np.float64)
     faces = np.asarray(faces, np.int64)
-    if len(faces) == 1:
-        uv = np.zeros((len(vertices), 2))
-        uv[faces[0]] = _single_triangle(vertices[faces[0]])
-        return uv if is_valid(uv, faces) else None
-    flat = _planar(vertices, faces)
-    if flat is not None:
-        flat = _orient_and_scale(flat, vertices, faces)
-        if is_valid(flat, faces):
-            return flat
     loop = _boundary_loop(faces)
     bc = _circle(vertices, loop)
-    starts = []
-    if config.method == "lscm" or config.init == "lscm":
-        starts.append(lambda: _lscm(vertices, faces, loop))
-    starts.append(lambda: _harmonic(vertices, faces, loop, bc))
-    starts.append(lambda: _tutte(vertices, faces, loop, bc))
-    for make in starts:
+    for make in (_harmonic, _tutte):
         try:
-            uv0 = make()
+            uv0 = make(vertices, faces, loop, bc)
         except Exception:  # a singular system on a degenerate chart: try the next start
             continue
         if not np.isfinite(uv0).all():
@@ -261,15 +209,14 @@ def flatten_charts(charts: list[tuple[np.ndarray, np.ndarray]], config: FlattenC
     charts : list of (vertices (n_i, 3) float64, faces (m_i, 3) int64 local)
     Charts are disjoint, so one LSCM solve and one SLIM solve over their union equal the
     per-chart solves; doing them together removes the per-call cost that dominates on meshes
-    with thousands of small charts. A chart the batch cannot flatten flip-free goes through
-    the per-chart chain.
+    with thousands of small charts. The chain: planar charts laid into their plane, then one
+    LSCM start (init or method "lscm") and one SLIM solve for all; a chart still not flip-free
+    goes on to the per-chart starts, harmonic then Tutte (`_per_chart_starts`).
     """
     n_c = len(charts)
     out: list[np.ndarray | None] = [None] * n_c
     if n_c == 0:
         return out
-    if config.init != "lscm" and config.method != "lscm":
-        return [flatten_chart(v, f, config) for v, f in charts]
     nv = np.array([len(v) for v, _ in charts])
     nf = np.array([len(f) for _, f in charts])
     voff = np.concatenate([[0], np.cumsum(nv)])
@@ -321,7 +268,7 @@ def flatten_charts(charts: list[tuple[np.ndarray, np.ndarray]], config: FlattenC
         flat = orient_scale(flat)
         take(flat, coplanar & valid(flat))
     todo = np.array([o is None for o in out])
-    if todo.any():
+    if todo.any() and (config.init == "lscm" or config.method == "lscm"):
         # one LSCM over the union of the remaining charts, two pins per chart
         sel_f = todo[fc]
         sel_v = todo[vc]
@@ -376,7 +323,8 @@ def flatten_charts(charts: list[tuple[np.ndarray, np.ndarray]], config: FlattenC
                         opt = orient_scale(opt)
                         take(opt, need & valid(opt))
                     take(full, need)  # SLIM failed for these: keep the flip-free start
+    rest = config if config.method != "blender" else FlattenConfig(iterations=config.iterations, skip_below=config.skip_below)
     for i in range(n_c):
         if out[i] is None:
-            out[i] = flatten_chart(charts[i][0], charts[i][1], FlattenConfig(method=config.method if config.method != "blender" else "slim", iterations=config.iterations, init="harmonic", skip_below=config.skip_below))
+            out[i] = _per_chart_starts(charts[i][0], charts[i][1], rest)
     return out
