@@ -137,6 +137,18 @@ def _harmonic(vertices: np.ndarray, faces: np.ndarray, loop: np.ndarray, bc: np.
     )
 
 
+def _lscm(vertices: np.ndarray, faces: np.ndarray, loop: np.ndarray) -> np.ndarray:
+    import igl
+
+    # pin two boundary vertices far apart, at their 3D distance
+    d = np.linalg.norm(vertices[loop] - vertices[loop[0]], axis=1)
+    j = int(np.argmax(d))
+    b = np.array([loop[0], loop[j]], np.int64)
+    bc = np.array([[0.0, 0.0], [max(d[j], 1e-9), 0.0]])
+    uv, _ = igl.lscm(np.ascontiguousarray(vertices), np.ascontiguousarray(faces), b, bc)
+    return np.asarray(uv, np.float64)
+
+
 def _slim(vertices: np.ndarray, faces: np.ndarray, uv0: np.ndarray, iterations: int, energy: str) -> np.ndarray:
     import igl
 
@@ -163,15 +175,19 @@ def flatten_chart(vertices: np.ndarray, faces: np.ndarray, config: FlattenConfig
 
 
 def _per_chart_starts(vertices: np.ndarray, faces: np.ndarray, config: FlattenConfig) -> np.ndarray | None:
-    """The rest of the chain for a chart the batch left: harmonic, then Tutte, each optimised
-    by SLIM as configured; None when both flip."""
+    """The rest of the chain for a chart the batch left: for the "lscm" method an LSCM pinned on
+    the chart's boundary (the batch pins any two far vertices), then harmonic, then Tutte, each
+    optimised by SLIM as configured; None when all flip."""
     vertices = np.asarray(vertices, np.float64)
     faces = np.asarray(faces, np.int64)
     loop = _boundary_loop(faces)
     bc = _circle(vertices, loop)
-    for make in (_harmonic, _tutte):
+    starts = [lambda: _harmonic(vertices, faces, loop, bc), lambda: _tutte(vertices, faces, loop, bc)]
+    if config.method == "lscm":
+        starts.insert(0, lambda: _lscm(vertices, faces, loop))
+    for make in starts:
         try:
-            uv0 = make(vertices, faces, loop, bc)
+            uv0 = make()
         except Exception:  # a singular system on a degenerate chart: try the next start
             continue
         if not np.isfinite(uv0).all():
