@@ -13,8 +13,8 @@ method, a result with a NaN or a flipped face is replaced by the next start in t
 (LSCM -> harmonic -> Tutte, which is injective on a disk with a convex boundary); if even
 that flips, `flatten_chart` returns None and the caller splits the chart.
 
-    python -c "from infer.flatten import *; from seam_extract.procedural import uv_sphere; \
-m = uv_sphere(); print(signed_areas(flatten_chart(m.vertices[:0], m.faces[:0]) if False else None))"
+    python -c "import numpy as np; from infer.flatten import flatten_chart; from seam_extract.procedural import uv_cube; \
+m = uv_cube(); u, f = np.unique(m.faces[:16], return_inverse=True); print(flatten_chart(m.vertices[u], f.reshape(-1, 3)))"
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
 from infer.metrics import cross
+from seam_extract.geometry import signed_uv_areas, triangle_areas, triangle_normals
 
 METHODS = ("slim", "arap", "lscm", "blender")
 
@@ -53,27 +54,18 @@ class FlattenConfig:
         return asdict(self)
 
 
-def signed_areas(uv: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(F,) float64 signed UV area of each face; uv : (n, 2), faces : (F, 3) int64."""
-    t = np.asarray(uv, np.float64)[faces]
-    a = t[:, 1] - t[:, 0]
-    b = t[:, 2] - t[:, 0]
-    return 0.5 * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
-
-
 def is_valid(uv: np.ndarray | None, faces: np.ndarray) -> bool:
     """Finite and every face strictly positively oriented."""
-    return uv is not None and bool(np.isfinite(uv).all()) and bool((signed_areas(uv, faces) > 0).all())
+    return uv is not None and bool(np.isfinite(uv).all()) and bool((signed_uv_areas(uv[faces]) > 0).all())
 
 
 def _orient_and_scale(uv: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Mirror a map that came out clockwise and scale it to the chart's 3D area."""
-    a = signed_areas(uv, faces)
+    a = signed_uv_areas(uv[faces])
     if a.sum() < 0:
         uv = uv * np.array([-1.0, 1.0])
         a = -a
-    tri = vertices[faces]
-    area3 = 0.5 * np.linalg.norm(cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
+    area3 = triangle_areas(vertices[faces]).sum()
     total = np.abs(a).sum()
     if total > 0 and area3 > 0:
         uv = (uv - uv.mean(0)) * np.sqrt(area3 / total)
@@ -101,30 +93,6 @@ def _boundary_loop(faces: np.ndarray) -> np.ndarray:
             break
         loop.append(v)
     return np.asarray(loop, np.int64)
-
-
-def _planar(vertices: np.ndarray, faces: np.ndarray, tol: float = 1e-6) -> np.ndarray | None:
-    """The chart laid into its own plane when all its faces are coplanar, else None."""
-    tri = vertices[faces]
-    n = cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    mean = n.sum(0)
-    norm = np.linalg.norm(mean)
-    if norm == 0:
-        return None
-    mean /= norm
-    unit = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-    if (unit @ mean).min() < 1 - tol:
-        return None
-    # coplanar too, not just parallel: distance of every vertex to the mean plane
-    d = (vertices - vertices.mean(0)) @ mean
-    if np.abs(d).max() > tol * max(float(np.ptp(vertices, axis=0).max()), 1e-300):
-        return None
-    x = np.cross(mean, [1.0, 0.0, 0.0])
-    if np.linalg.norm(x) < 0.1:
-        x = np.cross(mean, [0.0, 1.0, 0.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(mean, x)
-    return np.stack([vertices @ x, vertices @ y], axis=1)
 
 
 def _circle(vertices: np.ndarray, loop: np.ndarray) -> np.ndarray:
@@ -196,40 +164,27 @@ def _slim(vertices: np.ndarray, faces: np.ndarray, uv0: np.ndarray, iterations: 
     return np.asarray(igl.slim_solve(data, iterations), np.float64)[:, :2]
 
 
-def _single_triangle(vertices: np.ndarray) -> np.ndarray:
-    e1 = vertices[1] - vertices[0]
-    e2 = vertices[2] - vertices[0]
-    l1 = np.linalg.norm(e1)
-    x = e1 / l1 if l1 > 0 else np.array([1.0, 0.0, 0.0])
-    px = float(e2 @ x)
-    py = float(np.linalg.norm(e2 - px * x))
-    return np.array([[0.0, 0.0], [l1, 0.0], [px, py]])
-
-
 def flatten_chart(vertices: np.ndarray, faces: np.ndarray, config: FlattenConfig = FlattenConfig()) -> np.ndarray | None:
-    """UVs for one disk chart, or None when no start in the chain is flip-free.
+    """UVs for one disk chart, or None when no start in the chain is flip-free: `flatten_charts`
+    with one chart.
 
     vertices : (n, 3) float64 chart positions; faces : (m, 3) int64 local indices
     returns (n, 2) float64, counter-clockwise faces, total UV area = 3D area
     """
+    return flatten_charts([(vertices, faces)], config)[0]
+
+
+def _per_chart_starts(vertices: np.ndarray, faces: np.ndarray, config: FlattenConfig) -> np.ndarray | None:
+    """The rest of the chain for a chart the batch left: for the "lscm" method an LSCM pinned on
+    the chart's boundary (the batch pins any two far vertices), then harmonic, then Tutte, each
+    optimised by SLIM as configured; None when all flip."""
     vertices = np.asarray(vertices, np.float64)
     faces = np.asarray(faces, np.int64)
-    if len(faces) == 1:
-        uv = np.zeros((len(vertices), 2))
-        uv[faces[0]] = _single_triangle(vertices[faces[0]])
-        return uv if is_valid(uv, faces) else None
-    flat = _planar(vertices, faces)
-    if flat is not None:
-        flat = _orient_and_scale(flat, vertices, faces)
-        if is_valid(flat, faces):
-            return flat
     loop = _boundary_loop(faces)
     bc = _circle(vertices, loop)
-    starts = []
-    if config.method == "lscm" or config.init == "lscm":
-        starts.append(lambda: _lscm(vertices, faces, loop))
-    starts.append(lambda: _harmonic(vertices, faces, loop, bc))
-    starts.append(lambda: _tutte(vertices, faces, loop, bc))
+    starts = [lambda: _harmonic(vertices, faces, loop, bc), lambda: _tutte(vertices, faces, loop, bc)]
+    if config.method == "lscm":
+        starts.insert(0, lambda: _lscm(vertices, faces, loop))
     for make in starts:
         try:
             uv0 = make()
@@ -270,15 +225,14 @@ def flatten_charts(charts: list[tuple[np.ndarray, np.ndarray]], config: FlattenC
     charts : list of (vertices (n_i, 3) float64, faces (m_i, 3) int64 local)
     Charts are disjoint, so one LSCM solve and one SLIM solve over their union equal the
     per-chart solves; doing them together removes the per-call cost that dominates on meshes
-    with thousands of small charts. A chart the batch cannot flatten flip-free goes through
-    the per-chart chain.
+    with thousands of small charts. The chain: planar charts laid into their plane, then one
+    LSCM start (init or method "lscm") and one SLIM solve for all; a chart still not flip-free
+    goes on to the per-chart starts, harmonic then Tutte (`_per_chart_starts`).
     """
     n_c = len(charts)
     out: list[np.ndarray | None] = [None] * n_c
     if n_c == 0:
         return out
-    if config.init != "lscm" and config.method != "lscm":
-        return [flatten_chart(v, f, config) for v, f in charts]
     nv = np.array([len(v) for v, _ in charts])
     nf = np.array([len(f) for _, f in charts])
     voff = np.concatenate([[0], np.cumsum(nv)])
@@ -286,13 +240,12 @@ def flatten_charts(charts: list[tuple[np.ndarray, np.ndarray]], config: FlattenC
     F = np.concatenate([np.asarray(f, np.int64) + o for (_, f), o in zip(charts, voff[:-1])])
     fc = np.repeat(np.arange(n_c), nf)  # chart of each face
     vc = np.repeat(np.arange(n_c), nv)  # chart of each vertex
-    tri = V[F]
-    n = cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n = triangle_normals(V[F])
     area3 = 0.5 * np.linalg.norm(n, axis=1)
     chart_area3 = np.bincount(fc, area3, minlength=n_c)
 
     def orient_scale(uv: np.ndarray) -> np.ndarray:
-        a = signed_areas(uv, F)
+        a = signed_uv_areas(uv[F])
         total = np.bincount(fc, a, minlength=n_c)
         sign = np.where(total < 0, -1.0, 1.0)
         uv = uv.copy()
@@ -303,7 +256,7 @@ def flatten_charts(charts: list[tuple[np.ndarray, np.ndarray]], config: FlattenC
         return (uv - centre[vc]) * k[vc, None]
 
     def valid(uv: np.ndarray) -> np.ndarray:
-        ok_f = signed_areas(uv, F) > 0
+        ok_f = signed_uv_areas(uv[F]) > 0
         ok_v = np.isfinite(uv).all(axis=1)
         return _group_ok(ok_f, fc, n_c) & _group_ok(ok_v, vc, n_c)
 
@@ -331,7 +284,7 @@ def flatten_charts(charts: list[tuple[np.ndarray, np.ndarray]], config: FlattenC
         flat = orient_scale(flat)
         take(flat, coplanar & valid(flat))
     todo = np.array([o is None for o in out])
-    if todo.any():
+    if todo.any() and (config.init == "lscm" or config.method == "lscm"):
         # one LSCM over the union of the remaining charts, two pins per chart
         sel_f = todo[fc]
         sel_v = todo[vc]
@@ -386,7 +339,8 @@ def flatten_charts(charts: list[tuple[np.ndarray, np.ndarray]], config: FlattenC
                         opt = orient_scale(opt)
                         take(opt, need & valid(opt))
                     take(full, need)  # SLIM failed for these: keep the flip-free start
+    rest = config if config.method != "blender" else FlattenConfig(iterations=config.iterations, skip_below=config.skip_below)
     for i in range(n_c):
         if out[i] is None:
-            out[i] = flatten_chart(charts[i][0], charts[i][1], FlattenConfig(method=config.method if config.method != "blender" else "slim", iterations=config.iterations, init="harmonic", skip_below=config.skip_below))
+            out[i] = _per_chart_starts(charts[i][0], charts[i][1], rest)
     return out
