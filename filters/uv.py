@@ -128,8 +128,7 @@ def _raster_cells(tri: np.ndarray, res: int, max_samples: int) -> tuple[np.ndarr
     sx, sy = cx + off, cy + off
     pt = p[t]  # (K, 3, 2)
     inside = np.ones(total, dtype=bool)
-    area = (pt[:, 1, 0] - pt[:, 0, 0]) * (pt[:, 2, 1] - pt[:, 0, 1]) - (pt[:, 1, 1] - pt[:, 0, 1]) * (pt[:, 2, 0] - pt[:, 0, 0])
-    sign = np.sign(area)
+    sign = np.sign(signed_uv_areas(pt))
     for i in range(3):
         a, b = pt[:, i], pt[:, (i + 1) % 3]
         edge = (b[:, 0] - a[:, 0]) * (sy - a[:, 1]) - (b[:, 1] - a[:, 1]) * (sx - a[:, 0])

@@ -25,8 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
-from infer.metrics import cross
-from seam_extract.geometry import signed_uv_areas, triangle_areas, triangle_normals
+from seam_extract.geometry import cross, signed_uv_areas, triangle_areas, triangle_normals
 
 METHODS = ("slim", "arap", "lscm", "blender")
 

@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from seam_extract.geometry import cross  # infer.flatten takes it from here too
+from seam_extract.geometry import cross
 
 # A UV triangle this small relative to its 3D triangle is "collapsed": its energy is finite
 # (log of the floor) instead of infinite, so one palette face cannot make the mean inf.
