@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from train.data import pad_anchors
 from train.decoding import SeamConstraint, mesh_keys
 from tokenizer import (BOS, EOS, N_BINS, PAD, decode, detokenize, fit_normalization, quantize, sample_point_condition,
                        vertex_anchors)
@@ -102,10 +103,10 @@ def _generate(model, points: np.ndarray, r, cfg: GenerateConfig, *, keys: np.nda
         seq = torch.full((b, max_len), PAD, dtype=torch.long, device=device)
         seq[:, 0] = BOS
         if anchors is None:  # the condition's vertex points are mesh vertices (unjittered here)
-            anchors = mesh_anchors(model, np.asarray(points)[np.asarray(points)[:, 6] > 0.5, :3], cfg.seed)
-        if anchors is not None:
-            a = torch.as_tensor(np.asarray(anchors), dtype=dtype, device=device)
-            anchors = torch.cat([a, torch.ones_like(a[:, :1])], dim=1)[None].expand(b, -1, -1)
+            p = np.asarray(points)
+            anchors = mesh_anchors(model, p[p[:, 6] > 0.5, :3], cfg.seed)
+        if anchors is not None:  # the trainer's padded (1, K, 4) layout, one copy per sample
+            anchors = torch.as_tensor(pad_anchors([np.asarray(anchors)]), dtype=dtype, device=device).expand(b, -1, -1)
         anchors = model.anchors(pts, anchors) if hasattr(model, "anchors") else None
         cache = model.decoder.new_cache(mem, max_len, anchors) if cfg.use_cache else None
         length = 1
