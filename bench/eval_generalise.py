@@ -11,8 +11,9 @@ beyond the training ranges with their cuts turned away from the training angle; 
 construction's own seams (the meshes carry their UVs) are the reference.
 
 Reports:
-- without on-mesh decoding (greedy): the fraction of generated endpoints within one bin of a
-  quantised mesh vertex (target >= 0.9), over all endpoints of all meshes;
+- without on-mesh decoding (greedy, token-wise and with infer's segment beam, `--beam`): the
+  fraction of generated endpoints within one bin of a quantised mesh vertex (target >= 0.9),
+  over all endpoints of all meshes;
 - with on-mesh decoding: `seamgpt eval` rows for xatlas, the construction seams (`artist`) and
   the model through the same back end; per mesh whether the model's charts are valid (unwrapped,
   no flipped face), charts <= 3x the construction's islands, distortion <= 1.5x the artist row's.
@@ -54,34 +55,43 @@ def main(argv=None) -> None:
     p.add_argument("--n", type=int, default=12)
     p.add_argument("--seed", type=int, default=1009)
     p.add_argument("--write-only", action="store_true")
+    p.add_argument("--beam", type=int, default=None, help="segment beam of greedy decoding (default: infer's, 2)")
     p.add_argument("--json", type=Path, default=REPO / "bench" / "results" / "eval_generalise.json")
     args = p.parse_args(argv)
     if not args.write_only and not args.ckpt:
         p.error("--ckpt is required (or --write-only)")
+    if args.beam is not None and args.beam < 1:
+        p.error(f"--beam must be >= 1, got {args.beam}")
     meshes = write_set(args.out, args.n, args.seed)
     print(f"wrote {len(meshes)} meshes to {args.out / 'meshes'}")
     if args.write_only:
         return
+    from train.generate import BEAM_DEFAULT, generate_seams
+
+    args.beam = args.beam or BEAM_DEFAULT
 
     from infer.evaluate import EvalConfig, run_eval
-    from train.generate import generate_seams
     from seam_extract.io import load_mesh
 
-    free, t0 = [], time.perf_counter()
-    for name, path, _ in meshes:
-        mesh = load_mesh(path)
-        _, info = generate_seams(mesh, args.ckpt, on_mesh=False)
-        frac = info["endpoint_on_vertex_fraction"]
-        free.append({"mesh": name, "segments": info["n_segments"], "ended": info["samples"][0]["ended"],
-                     "endpoint_on_vertex_fraction": frac})
-        print(f"{name:22s} free decoding: {info['n_segments']:4d} segments, endpoints on a vertex "
-              f"{'-' if frac is None else f'{frac:.3f}'}", flush=True)
-    n_end = sum(2 * r["segments"] for r in free if r["endpoint_on_vertex_fraction"] is not None)
-    on_vertex = sum(2 * r["segments"] * r["endpoint_on_vertex_fraction"] for r in free
-                    if r["endpoint_on_vertex_fraction"] is not None) / max(n_end, 1)
-    t_free = time.perf_counter() - t0
+    free_runs = {}
+    for beam in sorted({1, args.beam}):  # token-wise greedy, and the beam that infer uses
+        free, t0 = [], time.perf_counter()
+        for name, path, _ in meshes:
+            mesh = load_mesh(path)
+            _, info = generate_seams(mesh, args.ckpt, on_mesh=False, beam=beam)
+            frac = info["endpoint_on_vertex_fraction"]
+            free.append({"mesh": name, "segments": info["n_segments"], "ended": info["samples"][0]["ended"],
+                         "endpoint_on_vertex_fraction": frac, "seconds": info["seconds"]})
+            print(f"{name:22s} free decoding, beam {beam}: {info['n_segments']:4d} segments, endpoints on a vertex "
+                  f"{'-' if frac is None else f'{frac:.3f}'}", flush=True)
+        n_end = sum(2 * r["segments"] for r in free if r["endpoint_on_vertex_fraction"] is not None)
+        on_vertex = sum(2 * r["segments"] * r["endpoint_on_vertex_fraction"] for r in free
+                        if r["endpoint_on_vertex_fraction"] is not None) / max(n_end, 1)
+        free_runs[beam] = {"beam": beam, "endpoints": n_end, "endpoint_on_vertex_fraction": on_vertex,
+                           "seconds": time.perf_counter() - t0, "per_mesh": free}
 
-    cfg = EvalConfig(methods=("xatlas", "artist", "model"), ckpt=args.ckpt, generate={"on_mesh": True})
+    cfg = EvalConfig(methods=("xatlas", "artist", "model"), ckpt=args.ckpt,
+                     generate={"on_mesh": True, "beam": args.beam})
     rows = run_eval(args.out / "meshes", args.out / "eval", cfg)
     by = {(Path(r["mesh"]).stem, r["method"]): r for r in rows}  # eval names rows by file name
     per_mesh = []
@@ -99,13 +109,16 @@ def main(argv=None) -> None:
     n = len(per_mesh)
     res = {
         "ckpt": str(args.ckpt), "meshes": n, "seed": args.seed,
-        "free_endpoint_on_vertex_fraction": on_vertex, "free_decoding": free, "free_seconds": t_free,
+        "beam": args.beam, "free_endpoint_on_vertex_fraction": free_runs[args.beam]["endpoint_on_vertex_fraction"],
+        "free_decoding": list(free_runs.values()),
         "on_mesh_valid_frac": sum(r["model_valid"] for r in per_mesh) / max(n, 1),
         "on_mesh_charts_ok_frac": sum(r["charts_ok"] for r in per_mesh) / max(n, 1),
         "on_mesh_distortion_ok_frac": sum(r["distortion_ok"] for r in per_mesh) / max(n, 1),
         "per_mesh": per_mesh,
     }
-    print(f"free decoding: {on_vertex:.3f} of {n_end} endpoints within one bin of a mesh vertex (target >= 0.9)")
+    for run in free_runs.values():
+        print(f"free decoding, beam {run['beam']}: {run['endpoint_on_vertex_fraction']:.3f} of {run['endpoints']} endpoints "
+              f"within one bin of a mesh vertex (target >= 0.9), {run['seconds']:.0f} s")
     print(f"on-mesh: valid charts {res['on_mesh_valid_frac']:.2f}, charts <= 3x islands "
           f"{res['on_mesh_charts_ok_frac']:.2f}, distortion <= 1.5x construction seams "
           f"{res['on_mesh_distortion_ok_frac']:.2f} of {n} meshes; table: {args.out / 'eval' / 'table.md'}")

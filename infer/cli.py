@@ -55,7 +55,8 @@ def _load(path):
 def _generate_kwargs(args) -> dict:
     """Keyword arguments of train.generate.generate_seams from the model options."""
     return {"r": args.r, "temperature": args.temperature, "top_p": args.top_p, "n_samples": args.samples,
-            "seed": args.seed, "on_mesh": args.on_mesh, "max_tokens": args.max_tokens, "device": args.device}
+            "seed": args.seed, "on_mesh": args.on_mesh, "max_tokens": args.max_tokens, "device": args.device,
+            "beam": args.beam}
 
 
 def _add_model_args(p) -> None:
@@ -64,6 +65,8 @@ def _add_model_args(p) -> None:
     p.add_argument("--temperature", type=float, default=0.0, help="model: sampling temperature (0: greedy)")
     p.add_argument("--top-p", type=float, default=1.0, help="model: nucleus sampling mass")
     p.add_argument("--samples", type=int, default=1, help="model: samples drawn, the one closest to R kept")
+    p.add_argument("--beam", type=int, default=None,
+                   help="model: segment beam width of greedy decoding (default 2; 1: token-wise greedy; sampling: 1)")
     p.add_argument("--seed", type=int, default=0, help="model: point sampling and sampling seed")
     p.add_argument("--on-mesh", action="store_true", help="model: every endpoint on a quantised mesh vertex")
     p.add_argument("--max-tokens", type=int, default=None, help="model: generation length limit")

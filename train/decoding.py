@@ -138,6 +138,13 @@ class SeamConstraint:
         mask[:, BOS] = False
         return mask
 
+    def select(self, rows) -> None:
+        """Sequence i takes the state of old sequence rows[i] (beam search)."""
+        rows = [int(r) for r in np.asarray(rows).reshape(-1)]
+        self.coords = [list(self.coords[r]) for r in rows]
+        self.prev = [self.prev[r] for r in rows]
+        self.done = self.done[rows].copy()
+
     def update(self, tokens: np.ndarray) -> None:
         """Advance every sequence by one token. tokens : (n_seq,) int."""
         for i, tok in enumerate(np.asarray(tokens).reshape(-1).tolist()):

@@ -27,6 +27,10 @@ from tokenizer import (BOS, EOS, N_BINS, PAD, decode, detokenize, fit_normalizat
                        vertex_anchors)
 
 R_DEFAULT = 0.2  # middle of the range of valid artist seams (DESIGN.md: mostly 0.1 .. 0.35)
+# segment beam of greedy decoding in generate_seams / infer / eval. On the 12 held-out shapes
+# (bench/eval_generalise.py, tiny run), endpoints within one bin of a vertex: 64.5% token-wise
+# greedy, 97.0% beam 2, 98.1% beam 4 (1.4x the time of beam 2)
+BEAM_DEFAULT = 2
 
 
 @dataclass
@@ -42,6 +46,10 @@ class GenerateConfig:
     # CPU intra-op threads while decoding. One-token steps are latency-bound: on a loaded 2-core
     # box, 2 threads made the tiny model's steps 50x slower than 1 (spin/sync cost). 0: leave as is
     threads: int = 1
+    # segment beam search (greedy only): each segment is chosen among `beam` partial segments
+    # by the model's own log-probability of its six tokens, before any mask (so a token the
+    # mask forces, and the model gave little mass, costs what it cost); 1: token-wise greedy
+    beam: int = 1
 
     def __post_init__(self) -> None:
         if self.temperature < 0 or not (0 < self.top_p <= 1):
@@ -52,6 +60,10 @@ class GenerateConfig:
             raise ValueError(f"max_tokens must be >= 2, got {self.max_tokens}")
         if self.threads < 0:
             raise ValueError(f"threads must be >= 0, got {self.threads}")
+        if self.beam < 1:
+            raise ValueError(f"beam must be >= 1, got {self.beam}")
+        if self.beam > 1 and (self.temperature != 0 or not self.use_cache):
+            raise ValueError("beam search is a greedy search over the KV cache: it needs temperature 0 and use_cache")
 
 
 def _sample(logits: torch.Tensor, temperature: float, top_p: float, gen: torch.Generator) -> torch.Tensor:
@@ -89,12 +101,13 @@ def _generate(model, points: np.ndarray, r, cfg: GenerateConfig, *, keys: np.nda
     (`mesh_anchors`; by default those of the condition's vertex points).
     Returns (sequences, each (n,) int64 [BOS, coords..., EOS?], info with seconds and tokens)."""
     device = torch.device(device)
-    b = cfg.n_samples
+    b = cfg.n_samples * cfg.beam  # rows: the beams of sample g are rows g*beam .. g*beam+beam-1
     max_len = min(cfg.max_tokens or model.cfg.decoder.max_positions, model.cfg.decoder.max_positions)
     amp = torch.autocast("cuda", dtype=torch.bfloat16) if device.type == "cuda" else nullcontext()
     dtype = next(model.parameters()).dtype  # fp32 weights (bf16 comes from autocast), fp64 in tests
     pts = torch.as_tensor(np.asarray(points), dtype=dtype, device=device)[None].expand(b, -1, -1)
-    rr = torch.as_tensor(np.broadcast_to(np.asarray(r, dtype=np.float64), (b,)).copy(), dtype=dtype, device=device)
+    rr = np.broadcast_to(np.asarray(r, dtype=np.float64), (cfg.n_samples,)).repeat(cfg.beam)
+    rr = torch.as_tensor(rr, dtype=dtype, device=device)
     gen = torch.Generator().manual_seed(int(cfg.seed))
     con = SeamConstraint(b, keys if cfg.on_mesh else None, order=cfg.order_mask)
     t0 = time.perf_counter()
@@ -110,7 +123,10 @@ def _generate(model, points: np.ndarray, r, cfg: GenerateConfig, *, keys: np.nda
         anchors = model.anchors(pts, anchors) if hasattr(model, "anchors") else None
         cache = model.decoder.new_cache(mem, max_len, anchors) if cfg.use_cache else None
         length = 1
-        for t in range(max_len - 1):
+        if cfg.beam > 1:
+            length = _segment_beam(model, cache, con, seq, cfg.beam, device)
+            seq = seq[:: cfg.beam]
+        for t in range(max_len - 1 if cfg.beam == 1 else 0):
             if cache is not None:
                 logits = model.decoder.step(seq[:, t], cache)
             else:
@@ -132,6 +148,64 @@ def _generate(model, points: np.ndarray, r, cfg: GenerateConfig, *, keys: np.nda
     n_generated = int(sum(len(s) - 1 for s in out))
     return out, {"seconds": seconds, "tokens_generated": n_generated,
                  "tokens_per_s": n_generated / max(seconds, 1e-9), "steps": length - 1}
+
+
+def _segment_beam(model, cache, con: SeamConstraint, seq: torch.Tensor, k: int, device) -> int:
+    """Segment beam search in place: seq (n*k, max_len) [BOS, PAD...] -> written rows; row g*k holds
+    sample g's sequence. Returns the length written.
+
+    At a segment boundary a sample ends if EOS is its most likely allowed token (the greedy
+    rule); otherwise its k beams start from its k most likely allowed first tokens and grow
+    token by token, keeping the k best (sum of raw log-probabilities, the model's own
+    distribution before the order / on-mesh mask) of the k x V allowed continuations. After
+    the sixth token the best beam is copied into all k rows. Every sample writes its segments
+    in step (6 tokens each), so all live samples reach a boundary together."""
+    n_rows, max_len = seq.shape
+    n = n_rows // k
+    groups = torch.arange(n, device=device)
+    lp = torch.log_softmax(model.decoder.step(seq[:, 0], cache).float(), -1)
+    score = torch.zeros(n, k, dtype=torch.float64, device=device)
+    t = 1
+    while t < max_len and not con.done.all():
+        allowed = torch.from_numpy(con.allowed()).to(device)
+        lpm = lp.masked_fill(~allowed, float("-inf")).view(n, k, -1)
+        j = (t - 1) % 6  # slot of the token written now
+        if j == 0:  # boundary: beams of a sample are equal here, start them from row 0's top k
+            first = lpm[:, 0]
+            ends = first.argmax(-1) == EOS
+            first = first.clone()
+            first[:, EOS] = float("-inf")
+            top = first.topk(k, dim=-1)
+            tok = torch.where(ends[:, None], torch.full_like(top.indices, EOS), top.indices)
+            done = torch.from_numpy(con.done).to(device).view(n, k)
+            tok = torch.where(done, torch.full_like(tok, PAD), tok)
+            score = top.values.double()
+            rows = None
+        else:
+            cand = (score[:, :, None] + lpm.double()).view(n, -1)  # (n, k*V)
+            top = cand.topk(k, dim=-1)
+            parent, tok = top.indices // lpm.shape[-1], top.indices % lpm.shape[-1]
+            rows = (groups[:, None] * k + parent).view(-1)
+            score = top.values
+            # a beam whose row is done writes PAD (its mask admits PAD only); keep it
+        if rows is not None:
+            cache.select(rows)
+            con.select(rows.cpu().numpy())
+            seq.copy_(seq[rows])
+            lp = lp[rows]
+        tok = tok.reshape(-1)
+        seq[:, t] = tok
+        con.update(tok.cpu().numpy())
+        t += 1
+        lp = torch.log_softmax(model.decoder.step(tok, cache).float(), -1) if t < max_len else lp
+        if j == 5 or t == max_len:  # segment complete (or no room left): keep each sample's best beam
+            best = score.nan_to_num(float("-inf")).argmax(-1)
+            rows = (groups * k + best).repeat_interleave(k)
+            cache.select(rows)
+            con.select(rows.cpu().numpy())
+            seq.copy_(seq[rows])
+            lp = lp[rows]
+    return t
 
 
 def mesh_anchors(model, normalised_vertices: np.ndarray, seed: int = 0) -> np.ndarray | None:
@@ -183,8 +257,10 @@ def _load(ckpt_path, device):
 
 def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 1, temperature: float = 0.0,
                    top_p: float = 0.95, seed: int = 0, on_mesh: bool = False, max_tokens: int | None = None,
-                   device: str | None = None, model=None, threads: int = 1) -> tuple[np.ndarray, dict]:
-    """Model-generated seams of `mesh` (a seam_extract.Mesh).
+                   device: str | None = None, model=None, threads: int = 1,
+                   beam: int | None = None) -> tuple[np.ndarray, dict]:
+    """Model-generated seams of `mesh` (a seam_extract.Mesh). beam: segment beam width of greedy
+    decoding (default BEAM_DEFAULT at temperature 0, 1 when sampling).
 
     Returns (segments (S, 2, 3) float64 in the mesh's input frame, info). With several samples,
     the one whose R is closest to the requested R is returned; info["samples"] has them all."""
@@ -197,6 +273,8 @@ def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 
         model, _ = _load(ckpt_path, device)
     enc = model.cfg.encoder
     r_target = float(r) if r is not None else default_r(mesh)
+    if beam is None:
+        beam = BEAM_DEFAULT if temperature == 0 else 1
     norm = fit_normalization(mesh.vertices)
     pts = sample_point_condition(mesh, enc.n_vertex_points, enc.n_edge_points, seed, norm).as_array()
     vq = quantize(norm.apply(mesh.vertices))
@@ -204,7 +282,7 @@ def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 
         # room for 3x the segments R asks for: a model that never says EOS stops in bounded time
         max_tokens = int(min(model.cfg.decoder.max_positions, 6 * np.ceil(3 * r_target * mesh.n_vertices) + 8))
     cfg = GenerateConfig(temperature=temperature, top_p=top_p, n_samples=n_samples, seed=seed,
-                         max_tokens=max_tokens, on_mesh=on_mesh, threads=threads)
+                         max_tokens=max_tokens, on_mesh=on_mesh, threads=threads, beam=beam)
     vn = norm.apply(mesh.vertices)
     seqs, gen_info = generate_tokens(model, pts, r_target, cfg, keys=mesh_keys(vn),
                                      anchors=mesh_anchors(model, vn, seed), device=device)
@@ -221,6 +299,6 @@ def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 
     info = {**gen_info, "generation_seconds": gen_info["seconds"], "r_target": r_target, "max_tokens": max_tokens, "sample": best, "tokens": [int(x) for x in seqs[best]],
             "n_tokens": chosen["n_tokens"], "n_segments": chosen["n_segments"], "r_generated": chosen["r"],
             "endpoint_on_vertex_fraction": chosen["endpoint_on_vertex_fraction"], "on_mesh": on_mesh,
-            "temperature": temperature, "top_p": top_p, "seed": seed, "device": str(device),
+            "temperature": temperature, "top_p": top_p, "seed": seed, "beam": beam, "device": str(device),
             "samples": samples, "n_bins": N_BINS}
     return detokenize(seqs[best], norm), info

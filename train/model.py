@@ -420,6 +420,27 @@ class DecoderCache:
         self.levels, self.mid, self.mem_kv = levels, mid, mem_kv
         self.t = 0
 
+    def select(self, rows: torch.Tensor) -> None:
+        """Row i of every per-sequence state becomes old row rows[i], in place (beam search:
+        rows (B,) int64 parent indices). Rows must share the memory and anchors they were
+        built from (beams of one sample), which are therefore left as they are."""
+        def take(x: torch.Tensor | None, length: int | None = None) -> None:
+            if x is None:
+                return
+            if length is None:
+                x.copy_(x[rows])
+            elif length:
+                x[:, :, :length] = x[rows, :, :length]
+
+        for lv in self.levels:
+            for kvc in lv.pre + lv.post:
+                take(kvc.k, kvc.length), take(kvc.v, kvc.length)
+            take(lv.hist), take(lv.up)
+        for kvc in self.mid:
+            take(kvc.k, kvc.length), take(kvc.v, kvc.length)
+        for name in ("tokens", "ptr_keys", "ptr_coords"):
+            take(getattr(self, name, None))
+
 
 class HourglassDecoder(nn.Module):
     def __init__(self, cfg: DecoderConfig) -> None:

@@ -1,0 +1,155 @@
+"""Segment beam search: the cache's row selection is exact, k = 1 is greedy, a forced tail is
+avoided, and what beam search writes passes the order and on-mesh masks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from seam_extract.procedural import uv_cube, uv_torus
+from tokenizer import BOS, EOS, N_BINS, PAD, VOCAB_SIZE, decode, fit_normalization, sample_point_condition, vertex_keys
+from train.config import named_model_config
+from train.decoding import SeamConstraint, mesh_keys, sequence_admitted
+from train.data import pad_anchors
+from train.generate import GenerateConfig, _segment_beam, generate_tokens, mesh_anchors
+from train.model import SeamGPT
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
+def _model(seed=0):
+    torch.manual_seed(seed)
+    m = SeamGPT(named_model_config("tiny")).eval()
+    with torch.no_grad():
+        m.decoder.head.weight[EOS] = 0.0  # untrained: keep EOS unlikely so sequences run long
+    return m.double()
+
+
+def _points(model, mesh):
+    e = model.cfg.encoder
+    norm = fit_normalization(mesh.vertices)
+    return sample_point_condition(mesh, e.n_vertex_points, e.n_edge_points, 0, norm).as_array(), norm
+
+
+def test_cache_row_selection_equals_recomputing_the_selected_sequences():
+    model = _model()
+    pts, _ = _points(model, uv_torus())
+    p = torch.as_tensor(pts, dtype=torch.float64)[None].expand(3, -1, -1)
+    gen = torch.Generator().manual_seed(0)
+    tok = torch.cat([torch.full((3, 1), BOS), torch.randint(0, N_BINS, (3, 20), generator=gen)], 1)
+    with torch.no_grad():
+        mem, _ = model.memory(p, torch.full((3,), 0.2, dtype=torch.float64), sample=False)
+        anchors = model.anchors(p)
+        cache = model.decoder.new_cache(mem, 40, anchors)
+        for t in range(14):  # mid-segment, mid-vertex: every level holds a partial group
+            model.decoder.step(tok[:, t], cache)
+        rows = torch.tensor([2, 0, 2])
+        cache.select(rows)
+        tok = tok[rows]
+        stepped = torch.stack([model.decoder.step(tok[:, t], cache) for t in range(14, 21)], 1)
+        full = model.decoder(tok, mem, anchors)[:, 14:21]
+    assert torch.allclose(stepped, full, atol=1e-9)
+
+
+@pytest.mark.parametrize("on_mesh", [False, True])
+def test_beam_of_one_is_token_wise_greedy(on_mesh):
+    model = _model(seed=3)
+    pts, norm = _points(model, uv_cube())
+    keys = mesh_keys(norm.apply(uv_cube().vertices)) if on_mesh else None
+    cfg = GenerateConfig(max_tokens=50, on_mesh=on_mesh)
+    greedy, _ = generate_tokens(model, pts, 0.2, cfg, keys=keys)
+    p = torch.as_tensor(pts, dtype=torch.float64)[None]
+    with torch.no_grad():
+        mem, _ = model.memory(p, torch.tensor([0.2], dtype=torch.float64), sample=False)
+        a = pad_anchors([mesh_anchors(model, pts[pts[:, 6] > 0.5, :3])])  # what generate_tokens passes
+        cache = model.decoder.new_cache(mem, 50, model.anchors(p, torch.as_tensor(a, dtype=torch.float64)))
+        seq = torch.full((1, 50), PAD)
+        seq[:, 0] = BOS
+        n = _segment_beam(model, cache, SeamConstraint(1, keys), seq, 1, "cpu")
+    row = seq[0, :n].numpy()
+    stop = np.flatnonzero(row == EOS)
+    row = row[: stop[0] + 1] if len(stop) else row[row != PAD]
+    assert len(greedy[0]) > 13 and np.array_equal(row, greedy[0])
+
+
+@pytest.mark.parametrize("on_mesh", [False, True])
+def test_beam_output_passes_the_masks(on_mesh):
+    model = _model(seed=5)
+    mesh = uv_cube()
+    pts, norm = _points(model, mesh)
+    keys = mesh_keys(norm.apply(mesh.vertices))
+    cfg = GenerateConfig(max_tokens=62, on_mesh=on_mesh, beam=3, n_samples=2)
+    seqs, _ = generate_tokens(model, pts, 0.2, cfg, keys=keys)
+    assert len(seqs) == 2 and np.array_equal(seqs[0], seqs[1])  # greedy: samples agree
+    for s in seqs:
+        assert len(s) > 13 and sequence_admitted(s, keys if on_mesh else None)
+        if on_mesh:
+            assert np.isin(vertex_keys(decode(s)).reshape(-1), keys).all()
+
+
+def test_beam_needs_greedy_cached_decoding():
+    with pytest.raises(ValueError, match="temperature 0"):
+        GenerateConfig(beam=2, temperature=1.0)
+    with pytest.raises(ValueError, match="beam must be"):
+        GenerateConfig(beam=0)
+
+
+class _TrapDecoder:
+    """A stand-in decoder whose next-token law is a table over the tokens written so far.
+
+    Segment 1 is (10,10,10)-(20,20,20). At the next head, repeating (10,10,10) is likelier (0.6)
+    than (30,30,30) (0.4), but a repeated head's likely tail is (20,20,20) again, which the order
+    mask forbids: the allowed tails have 1e-3 of the mass between them. After (30,30,30) the tail
+    (40,40,40) is near certain. Then EOS."""
+
+    def __init__(self) -> None:
+        self.hist: list[list[int]] = []
+
+    def new_cache(self, rows):
+        cache = _TrapCache()
+        cache.hist = [[] for _ in range(rows)]
+        return cache
+
+    def step(self, tok, cache):
+        out = torch.full((len(cache.hist), VOCAB_SIZE), 1e-9, dtype=torch.float64)
+        for i, (h, t) in enumerate(zip(cache.hist, tok.tolist())):
+            if t != BOS:
+                h.append(t)
+            c = [x for x in h if x < N_BINS]
+            n = len(c)
+            if n < 6:
+                out[i, (10, 10, 10, 20, 20, 20)[n]] = 1.0
+            elif n == 6:
+                out[i, 10], out[i, 30] = 0.6, 0.4
+            elif n < 9:
+                out[i, c[6]] = 1.0  # finish the head begun
+            elif n < 12 and c[6] == 10:
+                out[i, 20] = 1.0 - 1e-3  # the repeat's tail wants (20, 20, 20) again
+                out[i, 21:N_BINS] = 1e-3 / (N_BINS - 21)
+            elif n < 12:
+                out[i, 40] = 1.0
+            else:
+                out[i, EOS] = 1.0
+        return out.log()
+
+
+class _TrapCache:
+    def select(self, rows):
+        self.hist = [list(self.hist[int(r)]) for r in rows]
+
+
+def test_beam_avoids_a_head_whose_likely_tails_the_order_forbids():
+    dec = _TrapDecoder()
+    model = type("M", (), {"decoder": dec})()
+
+    def run(k):
+        cache = dec.new_cache(k)
+        seq = torch.full((k, 40), PAD)
+        seq[:, 0] = BOS
+        n = _segment_beam(model, cache, SeamConstraint(k), seq, k, "cpu")
+        return decode(seq[0, :n].numpy())
+
+    greedy, beam = run(1), run(2)
+    assert greedy[1, 0].tolist() == [10, 10, 10] and greedy[1, 1].tolist() != [40, 40, 40]  # trapped
+    assert beam.tolist() == [[[10, 10, 10], [20, 20, 20]], [[30, 30, 30], [40, 40, 40]]]
