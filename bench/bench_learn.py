@@ -152,9 +152,11 @@ def score_model(model, windows, *, batch_size: int, swap: bool = False) -> dict:
 
 def run(args) -> dict:
     import train.trainer as trainer
+    from train.cli import parse_threads, resolve_threads
     from train.data import open_source
     from train.model import SeamGPT, count_parameters
 
+    args.threads = resolve_threads(parse_threads(str(args.threads)), "cpu") or torch.get_num_threads()
     torch.set_num_threads(args.threads)
     sets = list(args.model_set) + (list(LEGACY) if args.legacy else [])
     cfg = configure(args.config, args.steps, sets, args.set, args.eval_every)
@@ -277,7 +279,7 @@ def main(argv=None) -> None:
     p.add_argument("--steps", type=int, default=300)
     p.add_argument("--minutes", type=float, default=0.0, help="time budget: stop at the first val point after it")
     p.add_argument("--eval-every", type=int, default=50)
-    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--threads", default="auto", help="torch CPU threads: auto (seamgpt train's default) or N")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="TrainConfig override")
     p.add_argument("--model-set", action="append", default=[], metavar="encoder|decoder.FIELD=VALUE")
     p.add_argument("--legacy", action="store_true", help="the model before issue 9: " + " ".join(LEGACY))

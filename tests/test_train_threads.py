@@ -1,5 +1,5 @@
-"""`seamgpt train --threads`: auto (the default) picks from the CPUs this process may use and the
-torchrun ranks sharing them; 0 leaves torch's choice; anything else is refused with a clear line."""
+"""`seamgpt train --threads`: auto (the default) picks from the CPUs this process may use, the
+load on them and the torchrun ranks sharing them; 0 leaves torch's choice; anything else is refused with a clear line."""
 
 from __future__ import annotations
 
@@ -11,10 +11,12 @@ from seamgpt.cli import build_parser
 from train import cli as train_cli
 
 
-@pytest.mark.parametrize("cpus, ranks, want", [(1, 1, 1), (2, 1, 1), (2, 2, 1), (3, 1, 1), (4, 1, 2),
-                                               (16, 1, 8), (16, 2, 4), (16, 8, 1), (16, 32, 1)])
-def test_auto_threads_is_half_the_share_at_least_one(cpus, ranks, want):
-    assert train_cli.auto_threads(cpus, ranks) == want
+@pytest.mark.parametrize("cpus, ranks, load, want", [
+    (1, 1, 0.0, 1), (2, 1, 0.0, 2), (2, 1, 0.4, 2), (2, 1, 0.6, 1), (2, 1, 1.0, 1), (2, 1, 9.0, 1),
+    (2, 2, 0.0, 1), (4, 1, 1.4, 3), (16, 1, 0.0, 16), (16, 2, 0.0, 8), (16, 2, 4.2, 6), (16, 32, 0.0, 1),
+    (2, 1, float("nan"), 2), (2, 1, -1.0, 2)])
+def test_auto_threads_takes_the_idle_cpus_of_its_share(cpus, ranks, load, want):
+    assert train_cli.auto_threads(cpus, ranks, load) == want
 
 
 def test_auto_threads_refuses_nonsense():
@@ -35,8 +37,9 @@ def test_threads_flag_default_auto_and_values():
             train_cli.parse_threads(bad)
 
 
-def test_resolve_threads_uses_cpus_and_local_ranks(monkeypatch):
+def test_resolve_threads_uses_cpus_load_and_local_ranks(monkeypatch):
     monkeypatch.setattr(train_cli, "cpus_available", lambda: 8)
+    monkeypatch.setattr(train_cli, "load_average", lambda: 4.0)
     monkeypatch.delenv("LOCAL_WORLD_SIZE", raising=False)
     assert train_cli.resolve_threads("auto", "cpu") == 4
     monkeypatch.setenv("LOCAL_WORLD_SIZE", "2")  # torchrun: two ranks on this machine
@@ -67,11 +70,12 @@ def test_train_sets_the_resolved_thread_count(tmp_path, monkeypatch):
 
     monkeypatch.setattr(train.trainer, "train", fake_train)
     monkeypatch.setattr(train_cli, "cpus_available", lambda: 4)
+    monkeypatch.setattr(train_cli, "load_average", lambda: 2.2)
     monkeypatch.delenv("LOCAL_WORLD_SIZE", raising=False)
     before = torch.get_num_threads()
     try:
         args = build_parser().parse_args(["train", "--out", str(tmp_path / "r"), "--device", "cpu"])
-        assert args.func(args) == 0 and seen["threads"] == 2  # auto: half of 4
+        assert args.func(args) == 0 and seen["threads"] == 2  # auto: the 2 of 4 CPUs a load of 2.2 leaves
         args = build_parser().parse_args(["train", "--out", str(tmp_path / "r"), "--device", "cpu",
                                           "--threads", "1"])
         assert args.func(args) == 0 and seen["threads"] == 1

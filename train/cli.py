@@ -55,15 +55,27 @@ def cpus_available() -> int:
         return os.cpu_count() or 1
 
 
-def auto_threads(cpus: int, local_ranks: int) -> int:
-    """The default CPU threads per training process: half of this process's share of the CPUs,
-    at least 1. bench/bench_train.py --launch on the project's shared 2-core box: a second thread
-    gained at most 1.06x when the box was fairly quiet, and gave 0.32x (tiny) and 0.58x (small) of
-    one thread's tokens/s when other jobs held the cores (its hand-offs wait on them), so a thread
-    is only added where there are cores to spare (README, "Training")."""
+def auto_threads(cpus: int, local_ranks: int, load: float = 0.0) -> int:
+    """The default CPU threads per training process: the CPUs other jobs leave idle (`load`, the
+    1-minute load average when the run starts, rounded), shared among torchrun's ranks on the
+    machine, at least 1. bench/bench_train.py --launch on the project's 2-core box: on the quiet
+    box 2 threads made a tiny step 1.27x faster than 1, while with other jobs holding the cores a
+    second thread gave 0.32x (tiny) and 0.58x (small) of one thread's tokens/s (its hand-offs
+    wait on them), so threads go only to cores that are free (README, "Training")."""
     if cpus < 1 or local_ranks < 1:
         raise ValueError(f"auto_threads: cpus and local_ranks must be >= 1, got {cpus}, {local_ranks}")
-    return max(1, cpus // local_ranks // 2)
+    if not (load >= 0):  # NaN or negative: no reading, assume quiet
+        load = 0.0
+    free = max(0, cpus - int(load + 0.5))
+    return max(1, free // local_ranks)
+
+
+def load_average() -> float:
+    """The 1-minute load average (runnable threads, ours included), 0 where the OS has none."""
+    try:
+        return float(os.getloadavg()[0])
+    except (AttributeError, OSError):
+        return 0.0
 
 
 def parse_threads(raw: str) -> int | str:
@@ -83,12 +95,12 @@ def parse_threads(raw: str) -> int | str:
 
 def resolve_threads(threads: int | str, device_type: str) -> int:
     """The thread count to set (0: leave torch's). 'auto' on CPU: `auto_threads` over this
-    machine's CPUs and torchrun's ranks on it; on a GPU the CPU only feeds it: torch's choice."""
+    machine's CPUs, its load and torchrun's ranks on it; on a GPU the CPU only feeds it: torch's choice."""
     if threads != "auto":
         return int(threads)
     if device_type != "cpu":
         return 0
-    return auto_threads(cpus_available(), int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
+    return auto_threads(cpus_available(), int(os.environ.get("LOCAL_WORLD_SIZE", "1")), load_average())
 
 
 def run_train(args) -> int:
@@ -158,7 +170,7 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int)
     p.add_argument("--workers", type=int, help="data loader worker processes")
     p.add_argument("--threads", type=parse_threads, default="auto",
-                   help="torch CPU threads per process: auto (default: half the CPUs per process, at least 1; "
+                   help="torch CPU threads per process: auto (default: the CPUs the load leaves idle, per process, at least 1; "
                         "torch's choice on a GPU), 0 (torch's choice: one per core) or N")
     p.add_argument("--device", default=None, help="cpu | cuda | cuda:N (default: cuda when present)")
     p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
