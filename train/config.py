@@ -161,6 +161,7 @@ def named_model_config(name: str) -> ModelConfig:
     # (issue 9 item 4; the jittered vertex points gave 0.3% of free-decoded endpoints on a vertex)
     dec.anchor_source, dec.anchor_match, dec.anchor_radius, dec.anchor_sigma = "vertices", 1, 2, 0.5
     dec.pointer_order = True
+    dec.anchor_closed = True
     return ModelConfig(name=name, encoder=enc, decoder=_flat(dec) if flat else dec)
 
 

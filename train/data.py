@@ -47,8 +47,10 @@ from tokenizer import (
     decode,
     dequantize,
     fit_normalization,
+    quantize,
     sample_points,
     segment_windows,
+    token_order_key,
     tokenize_mesh,
     tokenize_segments,
     vertex_anchors,
@@ -334,18 +336,39 @@ class SampleConfig:
 
 def _augment(rec: Record, cfg: SampleConfig, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Scale and rotate the mesh and its seams together, then re-normalise and re-tokenize.
-    Returns (vertices (V, 3) float64, tokens (N,) int64)."""
-    seg = dequantize(decode(rec.tokens))  # (S, 2, 3) normalised frame
+    Returns (vertices (V, 3) float64, tokens (N,) int64).
+
+    The tokens hold bin centres, not the vertices: each endpoint is carried as the mesh vertex
+    it quantises from (its bin centre where none does), so that the new tokens and the new
+    vertex anchors quantise one and the same transformed point (a bin centre moved by the
+    transform lands up to a bin away from its vertex's new bin)."""
+    q = decode(rec.tokens)  # (S, 2, 3) bins, normalised frame
+    vertices = rec.vertices.astype(np.float64)
+    src = _endpoint_vertices(q.reshape(-1, 3), quantize(vertices))  # (2S,) vertex index or -1
     scale = rng.uniform(*cfg.scale_range, size=3)
     m = np.diag(scale)
     if cfg.rotate == "y":
         a = rng.uniform(0.0, 2 * np.pi)
         c, s = np.cos(a), np.sin(a)
         m = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]) @ m
-    v = rec.vertices.astype(np.float64) @ m.T
+    v = vertices @ m.T
+    seg = dequantize(q).reshape(-1, 3) @ m.T
+    seg[src >= 0] = v[src[src >= 0]]  # the transformed vertex itself, row for row
     norm = fit_normalization(v)
-    tokens = tokenize_segments(seg @ m.T, norm).tokens
+    tokens = tokenize_segments(seg.reshape(-1, 2, 3), norm).tokens
     return norm.apply(v), tokens
+
+
+def _endpoint_vertices(endpoints_q: np.ndarray, vertices_q: np.ndarray) -> np.ndarray:
+    """Index of a vertex whose quantised bins equal each endpoint's (N, 3) int64, -1 where none."""
+    if len(vertices_q) == 0 or len(endpoints_q) == 0:
+        return np.full(len(endpoints_q), -1, dtype=np.int64)
+    kv = token_order_key(vertices_q[:, 1], vertices_q[:, 2], vertices_q[:, 0]).astype(np.int64)
+    ke = token_order_key(endpoints_q[:, 1], endpoints_q[:, 2], endpoints_q[:, 0]).astype(np.int64)
+    order = np.argsort(kv, kind="stable")
+    pos = np.searchsorted(kv[order], ke).clip(0, len(kv) - 1)
+    hit = kv[order][pos] == ke
+    return np.where(hit, order[pos], -1)
 
 
 def make_sample(rec: Record, cfg: SampleConfig, epoch: int, index: int) -> dict:

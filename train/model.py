@@ -121,6 +121,14 @@ class DecoderConfig:
     # head), a head not below the previous head. Every training target keeps it, so this only
     # removes mass from endpoints the tokenizer never writes
     pointer_order: bool = False
+    # anchors from "vertices" that number fewer than anchor_max are the mesh's whole vertex set,
+    # so every seam endpoint is one of them (tokenizer.vertex_anchors: bin centres of the distinct
+    # quantised vertices): the token distribution then gets no share of an endpoint wherever a
+    # copy or an anchor is a candidate (it stays the fallback where none is, and for a subset)
+    anchor_closed: bool = False
+    # ... beyond a floor: its score there is lowered by this many nats (not to -inf, so that a
+    # target the untrained anchor prior nearly rules out keeps a finite loss and a gradient)
+    anchor_closed_nats: float = 12.0
     # the copy head's score tensors are (B, T, candidates): computed in chunks of this many
     # positions (recomputed in the backward pass) so that paper-length windows fit in memory
     pointer_chunk: int = 2048
@@ -599,6 +607,9 @@ class HourglassDecoder(nn.Module):
         scores = scores.masked_fill(~ok, float("-inf"))
         null = self.ptr_null(h).to(dt)  # (B, T, 1)
         parts = [null, scores]
+        closed = None
+        if akeys is not None and self.cfg.anchor_closed and self.cfg.anchor_source == "vertices":
+            closed = (akeys[2].sum(-1) < self.cfg.anchor_max)[:, None]  # (B, 1): the whole vertex set
         if akeys is not None:
             ak, abins, avalid = akeys
             ascores = q @ ak.to(dt).transpose(1, 2) / math.sqrt(self.cfg.pointer_dim)  # (B, T, K)
@@ -611,6 +622,9 @@ class HourglassDecoder(nn.Module):
             if self.cfg.pointer_order:
                 aok = aok & (self._candidate_keys(abins, cur, j) >= thr[..., None])
             parts.append(ascores.masked_fill(~aok, float("-inf")))
+            if closed is not None:  # (almost) no share for the token head where a candidate exists
+                off = closed & (ok.any(-1) | aok.any(-1))  # (B, T)
+                parts[0] = null - self.cfg.anchor_closed_nats * off[..., None].to(dt)
         pi = torch.softmax(torch.cat(parts, dim=-1), dim=-1)
         target = torch.gather(coords.transpose(1, 2), 1, j[None, :, None].expand(b, tq, nv)).clamp(min=0)
         ptr = torch.zeros(b, tq, logits.shape[-1], device=h.device, dtype=dt)
