@@ -36,22 +36,23 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from seam_extract.geometry import cross, signed_uv_areas, triangle_normals
-from seam_extract.mesh import Mesh, edge_topology
-from seam_extract.seams import seam_edge_mask, uv_islands
+from seam_extract.mesh import Mesh
+from seam_extract.seams import _half_edge_groups, seam_edge_mask, uv_islands
 
 
 # Flat regions have zero quadric error everywhere: a small edge-length term (same units as the
 # quadric, length^4) makes short edges go first there, and a valence cap keeps fans bounded.
 LENGTH_WEIGHT = 1e-2
 MAX_VALENCE = 14
-# Reductions by more than PARALLEL_START x go through vectorised rounds down to
-# PARALLEL_STOP x target before the (exact, slower) heap pass finishes the job.
-PARALLEL_START = 3.0
-PARALLEL_STOP = 2.0
-PARALLEL_QUANTILE = 0.7  # share of the cheapest candidates a round may pick from
-PARALLEL_MIN_ISLAND = 64  # islands with fewer faces are left to the exact heap pass
+# Vectorised collapse rounds do the bulk; the exact greedy heap pass (pure Python, slower per
+# collapse) removes the last HEAP_TAIL_SHARE x target faces (at least HEAP_TAIL_MIN).
+HEAP_TAIL_SHARE = 0.02
+HEAP_TAIL_MIN = 200
+ROUND_POOL = 1.0  # a round picks from the (ROUND_POOL x collapses still needed) cheapest candidates
 BACKENDS = ("ours", "pymeshlab")
 SIMPLIFY_DIAGONAL = 100.0  # bbox diagonal the shape-only simplifier works at (see simplify_shape)
 
@@ -91,18 +92,21 @@ class RemeshConfig:
         return cls(**d)
 
 
+_SYM_I = np.array([0, 0, 0, 0, 1, 1, 1, 2, 2, 3])
+_SYM_J = np.array([0, 1, 2, 3, 1, 2, 3, 2, 3, 3])
+
+
 def _quadrics(v: np.ndarray, f: np.ndarray, topo, feature: np.ndarray, weight: float) -> np.ndarray:
-    """(V, 4, 4) float64: area-weighted face-plane quadrics plus constraint planes along feature
-    edges (through the edge, perpendicular to its face), summed per vertex."""
+    """(V, 10) float64: area-weighted face-plane quadrics plus constraint planes along feature
+    edges (through the edge, perpendicular to its face), summed per vertex, as the upper
+    triangle of each 4x4 quadric (`_SYM_I`, `_SYM_J`)."""
     tri = v[f]
     n = triangle_normals(tri)
     dbl_area = np.linalg.norm(n, axis=1)
     unit = np.divide(n, dbl_area[:, None], out=np.zeros_like(n), where=dbl_area[:, None] > 0)
     plane = np.concatenate([unit, -np.einsum("ij,ij->i", unit, tri[:, 0])[:, None]], 1)  # (F, 4)
-    kf = 0.5 * dbl_area[:, None, None] * plane[:, :, None] * plane[:, None, :]
-    q = np.zeros((len(v), 4, 4))
-    for c in range(3):
-        np.add.at(q, f[:, c], kf)
+    kf = 0.5 * dbl_area[:, None] * plane[:, _SYM_I] * plane[:, _SYM_J]  # (F, 10)
+    at, w = [f.reshape(-1)], [np.repeat(kf, 3, axis=0)]
     if weight > 0 and feature.any():
         # one constraint plane per (feature edge, incident face)
         fe = topo.face_edges  # (F, 3)
@@ -116,20 +120,22 @@ def _quadrics(v: np.ndarray, f: np.ndarray, topo, feature: np.ndarray, weight: f
         ok = mn > 0
         m = np.divide(m, mn[:, None], out=np.zeros_like(m), where=mn[:, None] > 0)
         p = np.concatenate([m, -np.einsum("ij,ij->i", m, v[a])[:, None]], 1)
-        kc = (weight * length2 * ok)[:, None, None] * p[:, :, None] * p[:, None, :]
-        np.add.at(q, a, kc)
-        np.add.at(q, b, kc)
-    return q
+        kc = (weight * length2 * ok)[:, None] * p[:, _SYM_I] * p[:, _SYM_J]
+        at += [a, b]
+        w += [kc, kc]
+    at, w = np.concatenate(at), np.concatenate(w)
+    # bincount per coefficient: far cheaper than np.add.at on (V, 4, 4)
+    return np.stack([np.bincount(at, weights=w[:, k], minlength=len(v)) for k in range(10)], 1)
 
 
-def _features(mesh: Mesh) -> np.ndarray:
+def _features(mesh: Mesh, groups: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """(E,) bool feature edges: seams, open boundaries, non-manifold edges."""
     topo = mesh.topology
-    seam = seam_edge_mask(mesh) if mesh.corner_uv is not None else np.zeros(len(topo.edges), bool)
+    seam = seam_edge_mask(mesh, groups) if mesh.corner_uv is not None else np.zeros(len(topo.edges), bool)
     return seam | (topo.face_count != 2)
 
 
-FREE, CHAIN, LOCKED = 0, 1, 2
+FREE, CHAIN, LOCKED, DEAD = 0, 1, 2, -1
 
 
 def _classify(mesh: Mesh, feature: np.ndarray) -> np.ndarray:
@@ -207,40 +213,56 @@ def decimate(mesh: Mesh, target_faces: int, cfg: RemeshConfig | None = None) -> 
         out, birth = _decimate_pymeshlab(mesh, target_faces)
         stats.update(remesh_faces_after=out.n_faces, birth_face=birth)
         return out.with_(stats=stats)
-    q = None
+    state = None
     birth = np.arange(n_f0, dtype=np.int64)
     work = mesh
-    if n_f0 > PARALLEL_START * target_faces:
-        work, q, birth = _parallel_rounds(mesh, target_faces, cfg)
-    out, keep = _heap_pass(work, q, target_faces, cfg)
+    tail = max(HEAP_TAIL_MIN, int(HEAP_TAIL_SHARE * target_faces))
+    if n_f0 - target_faces > tail:
+        work, birth, state = _parallel_rounds(mesh, target_faces, cfg, tail)
+    out, keep = _heap_pass(work, target_faces, cfg, state)
     stats.update(remesh_faces_after=out.n_faces, birth_face=birth[keep])
     return out.with_(stats=stats)
 
 
-def _heap_pass(mesh: Mesh, q: np.ndarray | None, target_faces: int, cfg: RemeshConfig) -> tuple[Mesh, np.ndarray]:
-    """Greedy half-edge collapses by quadric cost (a heap); returns (mesh, kept face indices)."""
+def _heap_pass(mesh: Mesh, target_faces: int, cfg: RemeshConfig, state: dict | None = None) -> tuple[Mesh, np.ndarray]:
+    """Greedy half-edge collapses by quadric cost (a heap); returns (mesh, kept face indices).
+    `state` is what `_parallel_rounds` carried (quadrics, vertex classes, islands, feature
+    edges); without it they are computed from `mesh`."""
     v = mesh.vertices
     f = mesh.faces
     topo = mesh.topology
     n_f0 = mesh.n_faces
-    has_uv = mesh.corner_uv is not None
-    feature = _features(mesh)
-    island = uv_islands(mesh)
-    if q is None:
-        q = _quadrics(v, f, topo, feature, cfg.feature_weight)
     n_v = len(v)
-    vclass = _classify(mesh, feature).tolist()
+    has_uv = mesh.corner_uv is not None
+    if state is None:
+        groups = _half_edge_groups(mesh)
+        feature = _features(mesh, groups)
+        island = uv_islands(mesh, groups)
+        q10 = _quadrics(v, f, topo, feature, cfg.feature_weight)
+        vclass_arr = _classify(mesh, feature)
+        feat = {(int(a), int(b)) for a, b in topo.edges[feature]}
+    else:
+        island, q10, vclass_arr = state["island"], state["q10"], state["vclass"]
+        fp = np.sort(state["feat_pairs"], axis=1)
+        feat = set(map(tuple, fp.tolist()))
+        feature = np.isin(topo.edges[:, 0] * n_v + topo.edges[:, 1], fp[:, 0] * n_v + fp[:, 1])
+    vclass = vclass_arr.tolist()
 
     P = v.tolist()
     F = f.tolist()
     UV = mesh.corner_uv.astype(np.float64).tolist() if has_uv else None
     alive = [True] * n_f0
-    vf: list[set] = [set() for _ in range(n_v)]
-    for i, (x, y, z) in enumerate(F):
-        vf[x].add(i)
-        vf[y].add(i)
-        vf[z].add(i)
-    feat = {(int(a), int(b)) for a, b in topo.edges[feature]}
+    # vertex -> faces as sets made on first use: the pass touches a small part of the mesh
+    flat = f.reshape(-1)
+    vf_idx = (np.argsort(flat, kind="stable") // 3).tolist()
+    vf_ptr = np.concatenate([[0], np.cumsum(np.bincount(flat, minlength=n_v))]).tolist()
+
+    class _VF(dict):
+        def __missing__(self, x):
+            s = self[x] = set(vf_idx[vf_ptr[x]:vf_ptr[x + 1]])
+            return s
+
+    vf = _VF()
     isl_count = np.bincount(island, minlength=int(island.max()) + 1 if len(island) else 0).tolist()
     island = island.tolist()
     cos_limit = math.cos(math.radians(cfg.max_normal_turn_deg))
@@ -256,7 +278,7 @@ def _heap_pass(mesh: Mesh, q: np.ndarray | None, target_faces: int, cfg: RemeshC
         return out
 
     # quadrics as 10 upper-triangle coefficients per vertex: python floats beat tiny numpy calls
-    Q = q[:, [0, 0, 0, 0, 1, 1, 1, 2, 2, 3], [0, 1, 2, 3, 1, 2, 3, 2, 3, 3]].tolist()
+    Q = q10.tolist()
 
     def cost(b, a):
         x, y, z = P[a]
@@ -274,21 +296,26 @@ def _heap_pass(mesh: Mesh, q: np.ndarray | None, target_faces: int, cfg: RemeshC
             return True
         return cb == CHAIN and ekey(a, b) in feat
 
-    heap: list = []
     stamp = [0] * n_v
     # initial costs and the candidate test, vectorised over both directions of every edge
     e = topo.edges
-    vclass_arr = np.asarray(vclass)
-    for b_idx, a_idx in ((e[:, 0], e[:, 1]), (e[:, 1], e[:, 0])):
-        cb = vclass_arr[b_idx]
-        ok = (cb == FREE) | ((cb == CHAIN) & feature)  # candidate(b, a) at the start
-        b_idx, a_idx = b_idx[ok], a_idx[ok]
-        pa = np.concatenate([v[a_idx], np.ones((len(a_idx), 1))], 1)
-        d2 = ((v[a_idx] - v[b_idx]) ** 2).sum(1)
-        c = np.einsum("ni,nij,nj->n", pa, q[a_idx] + q[b_idx], pa) + LENGTH_WEIGHT * d2 * d2
-        zero = [0] * len(c)
-        heap.extend(zip(c.tolist(), b_idx.tolist(), a_idx.tolist(), zero, zero))
+    cb = vclass_arr[np.concatenate([e[:, 0], e[:, 1]])]
+    ok = (cb == FREE) | ((cb == CHAIN) & np.concatenate([feature, feature]))  # candidate(b, a) at the start
+    b_idx, a_idx = np.concatenate([e[:, 0], e[:, 1]])[ok], np.concatenate([e[:, 1], e[:, 0]])[ok]
+    d2 = ((v[a_idx] - v[b_idx]) ** 2).sum(1)
+    c0 = _sym_eval(q10[a_idx] + q10[b_idx], v[a_idx]) + LENGTH_WEIGHT * d2 * d2
+    # only the cheapest entries go into the heap at first; the rest joins it before anything
+    # at or above its cheapest cost is popped, so the pops come in exactly the full heap's order
+    n_first = min(len(c0), max(4096, 16 * (n_f0 - target_faces)))
+    part_idx = np.argpartition(c0, n_first - 1) if n_first < len(c0) else np.arange(len(c0))
+    first, rest = part_idx[:n_first], part_idx[n_first:]
+    heap = list(zip(c0[first].tolist(), b_idx[first].tolist(), a_idx[first].tolist(), [0] * len(first), [0] * len(first)))
     heapq.heapify(heap)
+    rest_min = float(c0[rest].min()) if len(rest) else math.inf
+
+    def merge_rest():
+        heap.extend(zip(c0[rest].tolist(), b_idx[rest].tolist(), a_idx[rest].tolist(), [0] * len(rest), [0] * len(rest)))
+        heapq.heapify(heap)
 
     def tri_normal(p0, p1, p2):
         ux, uy, uz = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
@@ -299,7 +326,12 @@ def _heap_pass(mesh: Mesh, q: np.ndarray | None, target_faces: int, cfg: RemeshC
         return (t1[0] - t0[0]) * (t2[1] - t0[1]) - (t1[1] - t0[1]) * (t2[0] - t0[0])
 
     n_alive = n_f0
-    while n_alive > target_faces and heap:
+    while n_alive > target_faces:
+        if not heap or heap[0][0] >= rest_min:
+            if rest_min == math.inf:
+                break
+            merge_rest()
+            rest_min = math.inf
         _, b, a, sb, sa = heapq.heappop(heap)
         if sb != stamp[b] or sa != stamp[a] or vclass[b] == -1 or vclass[a] == -1:
             continue
@@ -401,7 +433,7 @@ def _heap_pass(mesh: Mesh, q: np.ndarray | None, target_faces: int, cfg: RemeshC
                 if x != a:
                     feat.add(ekey(a, x))
         vf[b] = set()
-        vclass[b] = -1
+        vclass[b] = DEAD
         Q[a] = [qa + qb for qa, qb in zip(Q[a], Q[b])]
         stamp[a] += 1
         for x in neighbours(a):
@@ -420,10 +452,6 @@ def _heap_pass(mesh: Mesh, q: np.ndarray | None, target_faces: int, cfg: RemeshC
                 face_part=part), keep.astype(np.int64)
 
 
-_SYM_I = np.array([0, 0, 0, 0, 1, 1, 1, 2, 2, 3])
-_SYM_J = np.array([0, 1, 2, 3, 1, 2, 3, 2, 3, 3])
-
-
 def _sym_eval(c: np.ndarray, p: np.ndarray) -> np.ndarray:
     """c (N, 10) upper-triangle quadric coefficients, p (N, 3) -> (N,) [p 1]^T Q [p 1]."""
     x, y, z = p[:, 0], p[:, 1], p[:, 2]
@@ -431,140 +459,224 @@ def _sym_eval(c: np.ndarray, p: np.ndarray) -> np.ndarray:
             + c[:, 4] * y * y + 2 * c[:, 5] * y * z + 2 * c[:, 6] * y + c[:, 7] * z * z + 2 * c[:, 8] * z + c[:, 9])
 
 
-def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig) -> tuple[Mesh, np.ndarray, np.ndarray]:
-    """Vectorised rounds of half-edge collapses of FREE vertices (no seam, boundary or
-    non-manifold edge), each round an independent set: among the cheaper half of the
-    candidates, b collapses onto its cheapest neighbour a when b wins a random priority against
-    its neighbours and a touches no other selected vertex, so each collapse sees the mesh
-    exactly as the checks did (link condition, normal
-    turn, UV orientation, valence, island survival, as in the heap pass). Seams are untouched
-    here: the heap pass simplifies them. Returns (mesh, quadrics, birth face per face)."""
+def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_faces: int) -> tuple[Mesh, np.ndarray, dict]:
+    """Vectorised rounds of half-edge collapses, each an independent set, until at most
+    `tail_faces` faces are left to remove (or a round finds too little to do).
+
+    A round takes the `ROUND_POOL x (collapses still needed)` cheapest candidates (free vertices
+    onto any neighbour, chain vertices along their seam or boundary, as in the heap pass),
+    thins them to an independent set by a random priority (Luby), and lets a selected b
+    collapse onto its cheapest admissible neighbour a when a touches no other selected vertex:
+    the collapses then touch disjoint faces, so each sees the mesh exactly as its checks did
+    (link condition, valence, normal turn, UV orientation, UV fans, island survival: those of
+    the heap pass). Returns (mesh, birth face per face, state for `_heap_pass`)."""
     v = mesh.vertices
     n_v = len(v)
     faces = mesh.faces.copy()
     uv = mesh.corner_uv.astype(np.float64) if mesh.corner_uv is not None else None
-    feature = _features(mesh)
-    free = _classify(mesh, feature) == FREE
-    q = _quadrics(v, faces, mesh.topology, feature, cfg.feature_weight)
-    q10 = q[:, _SYM_I, _SYM_J]  # (V, 10) upper triangle, kept in step with q
-    island = uv_islands(mesh)
+    topo = mesh.topology
+    groups = _half_edge_groups(mesh)  # seams and islands both come from it
+    feature = _features(mesh, groups)
+    vclass = _classify(mesh, feature)
+    q10 = _quadrics(v, faces, topo, feature, cfg.feature_weight)  # (V, 10)
+    island = uv_islands(mesh, groups)
+    isl_count = np.bincount(island)
     birth = np.arange(len(faces), dtype=np.int64)
     part = mesh.face_part.copy() if mesh.face_part is not None else None
-    stop = int(PARALLEL_STOP * target_faces)
+    # the two feature neighbours of each chain vertex; vertex classes never change under these
+    # collapses (a chain keeps two feature edges, a free vertex gains none), only these pairs do
+    fe = topo.edges[feature]
+    ends, other = np.concatenate([fe[:, 0], fe[:, 1]]), np.concatenate([fe[:, 1], fe[:, 0]])
+    o = np.argsort(ends, kind="stable")
+    ends, other = ends[o], other[o]
+    ch = vclass[ends] == CHAIN
+    feat_nb = np.full((n_v, 2), -1, np.int64)
+    feat_nb[ends[ch][0::2], 0] = other[ch][0::2]
+    feat_nb[ends[ch][1::2], 1] = other[ch][1::2]
+    fixed_feat = fe[(vclass[fe[:, 0]] != CHAIN) & (vclass[fe[:, 1]] != CHAIN)]  # never touched
+    new_feat = []  # feature edges a chain collapse made between two non-chain vertices
     cos_limit = math.cos(math.radians(cfg.max_normal_turn_deg))
     rng = np.random.default_rng(0)  # fixed: the same mesh always decimates the same way
-    from scipy.sparse import csr_matrix
-
-    while len(faces) > stop:
-        topo = edge_topology(faces)
-        e = topo.edges
-        cb = np.concatenate([e[:, 0], e[:, 1]])
-        ca = np.concatenate([e[:, 1], e[:, 0]])
-        ok = free[cb]
-        cb, ca = cb[ok], ca[ok]
+    ar = np.arange(n_v)
+    while len(faces) - target_faces > tail_faces:
+        n_f = len(faces)
+        hb = faces.reshape(-1)
+        ha = faces[:, [1, 2, 0]].reshape(-1)  # half-edge hb -> ha of each corner
+        key = np.sort(np.minimum(hb, ha) * n_v + np.maximum(hb, ha))
+        first = np.ones(len(key), bool)
+        first[1:] = key[1:] != key[:-1]
+        ukey = key[first]  # (E,) sorted undirected edges
+        # candidates b -> a: each face's half-edges (a closed fan names every neighbour once),
+        # plus the reverse of chain ones (boundary edges have one half-edge)
+        cls = vclass[hb]
+        fwd = (cls == FREE) | ((cls == CHAIN) & ((feat_nb[hb, 0] == ha) | (feat_nb[hb, 1] == ha)))
+        rev = (vclass[ha] == CHAIN) & ((feat_nb[ha, 0] == hb) | (feat_nb[ha, 1] == hb))
+        cb = np.concatenate([hb[fwd], ha[rev]])
+        ca = np.concatenate([ha[fwd], hb[rev]])
         if not len(cb):
             break
         pa = v[ca]
         d2 = ((pa - v[cb]) ** 2).sum(1)
         # Q_a(a) is per vertex; only Q_b(a) needs evaluating per candidate (10 coefficients)
-        self_cost = _sym_eval(q10, v)
-        cost = self_cost[ca] + _sym_eval(q10[cb], pa) + LENGTH_WEIGHT * d2 * d2
-        order = np.argsort(cb, kind="stable")
-        cbs = cb[order]
-        starts = np.flatnonzero(np.concatenate([[True], cbs[1:] != cbs[:-1]]))
-        bb, cc = cbs[starts], np.minimum.reduceat(cost[order], starts)  # cheapest target per b
-        # the cheapest part of the candidates, thinned to an independent set by a random
-        # priority (Luby): local minima of the cost alone would be few on smooth cost fields
-        eligible = cc <= np.quantile(cc, PARALLEL_QUANTILE)
-        prio = rng.permutation(n_v).astype(np.float64)
+        cost = _sym_eval(q10, v)[ca] + _sym_eval(q10[cb], pa) + LENGTH_WEIGHT * d2 * d2
+        best = np.full(n_v, np.inf)
+        np.minimum.at(best, cb, cost)
+        cand = np.flatnonzero(best < np.inf)
+        pool = min(len(cand), max(1, int(ROUND_POOL * (n_f - target_faces) / 2)))
+        thr = np.partition(best[cand], pool - 1)[pool - 1]
+        el = cand[best[cand] <= thr]
         score = np.full(n_v, np.inf)
-        score[bb[eligible]] = prio[bb[eligible]]
-        m1 = score.copy()
-        np.minimum.at(m1, e[:, 0], score[e[:, 1]])
-        np.minimum.at(m1, e[:, 1], score[e[:, 0]])
-        sel_b = np.flatnonzero(np.isfinite(score) & (score == m1))  # no two selected are adjacent
-        if not len(sel_b):
-            break
-        k_n = len(sel_b)
-        is_sel = np.zeros(n_v, np.int64)
-        is_sel[sel_b] = 1
-        slot = np.full(n_v, -1, np.int64)
-        slot[sel_b] = np.arange(k_n)
-        # every candidate target of every selected b is checked; b takes the cheapest valid one
-        jm = is_sel[cb] == 1
-        jb, ja, jcost = slot[cb[jm]], ca[jm], cost[jm]
-        n_j = len(jb)
+        score[el] = rng.permutation(len(el))
+        e0, e1 = ukey // n_v, ukey % n_v
+        s0, s1 = score[e0], score[e1]
+        deg = np.bincount(e0, minlength=n_v) + np.bincount(e1, minlength=n_v)
+        lower = np.bincount(e0, weights=s1 < s0, minlength=n_v) + np.bincount(e1, weights=s0 < s1, minlength=n_v)
+        sel = (score < np.inf) & (lower == 0)  # no two selected are adjacent
         # a target next to a second selected vertex would see its neighbourhood change under
         # the checks' feet: such collapses wait for a later round
-        sel_nb = np.zeros(n_v, np.int64)
-        np.add.at(sel_nb, e[:, 0], is_sel[e[:, 1]])
-        np.add.at(sel_nb, e[:, 1], is_sel[e[:, 0]])
-        deg = np.bincount(e.reshape(-1), minlength=n_v)
-        adj = csr_matrix((np.ones(2 * len(e), np.int8), (np.concatenate([e[:, 0], e[:, 1]]), np.concatenate([e[:, 1], e[:, 0]]))), shape=(n_v, n_v))
-        vb = sel_b[jb]
-        common = np.asarray(adj[ja].multiply(adj[vb]).sum(1)).reshape(-1)
-        valid = sel_nb[ja] == 1
-        # (candidate, face of its b, corner of b in that face) triples
+        n_sel = np.bincount(e0, weights=sel[e1], minlength=n_v) + np.bincount(e1, weights=sel[e0], minlength=n_v)
+        jm = sel[cb] & (n_sel[ca] == 1)
+        _, ju = np.unique(cb[jm] * n_v + ca[jm], return_index=True)
+        jv, ja, jcost = cb[jm][ju], ca[jm][ju], cost[jm][ju]  # (J,) candidate collapses jv -> ja
+        sel_b = np.flatnonzero(sel)
+        k_n, n_j = len(sel_b), len(jv)
+        if not n_j:
+            break
+        slot = np.full(n_v, -1, np.int64)
+        slot[sel_b] = np.arange(k_n)
+        jb = slot[jv]
+        # nodes: (selected b, one of its faces), grouped by b
         fs = slot[faces]
         fi, corner = np.nonzero(fs >= 0)
         fk = fs[fi, corner]
         o = np.argsort(fk, kind="stable")
         fi, corner, fk = fi[o], corner[o], fk[o]
-        n_f = np.bincount(fk, minlength=k_n)
         ptr = np.zeros(k_n + 1, np.int64)
-        np.cumsum(n_f, out=ptr[1:])
-        rep = n_f[jb]
+        np.cumsum(np.bincount(fk, minlength=k_n), out=ptr[1:])
+        nxt = faces[fi, (corner + 1) % 3]
+        prv = faces[fi, (corner + 2) % 3]
+        # N(b) per selected b, each neighbour once
+        nbk = np.unique(np.concatenate([fk * n_v + nxt, fk * n_v + prv]))
+        nb_k, nb_x = nbk // n_v, nbk % n_v
+        nb_ptr = np.zeros(k_n + 1, np.int64)
+        np.cumsum(np.bincount(nb_k, minlength=k_n), out=nb_ptr[1:])
+        n_nb = np.diff(nb_ptr)
+        # (candidate, neighbour x of b) pairs: link condition counts the x that are also next to a
+        rep = n_nb[jb]
+        L = np.repeat(np.arange(n_j), rep)
+        x = nb_x[nb_ptr[jb[L]] + np.arange(len(L)) - np.repeat(np.cumsum(rep) - rep, rep)]
+        xa = ja[L]
+        k2 = np.minimum(x, xa) * n_v + np.maximum(x, xa)
+        pos = np.minimum(np.searchsorted(ukey, k2), len(ukey) - 1)
+        common = np.bincount(L[(ukey[pos] == k2) & (x != xa)], minlength=n_j)
+        # (candidate, face of its b) rows
+        rep = np.diff(ptr)[jb]
         J = np.repeat(np.arange(n_j), rep)
-        within = np.arange(len(J)) - np.repeat(np.cumsum(rep) - rep, rep)
-        T = fi[ptr[jb[J]] + within]
-        C = corner[ptr[jb[J]] + within]
-        has_a = (faces[T] == ja[J][:, None]).any(1)
-        sJ, sT = J[has_a], T[has_a]
-        valid &= np.bincount(sJ, minlength=n_j) == 2  # interior edge (a, b)
-        mJ, mT, mC = J[~has_a], T[~has_a], C[~has_a]
+        node = ptr[jb[J]] + np.arange(len(J)) - np.repeat(np.cumsum(rep) - rep, rep)
+        T, C = fi[node], corner[node]
+        has_a = (nxt[node] == ja[J]) | (prv[node] == ja[J])
+        sJ, sN = J[has_a], node[has_a]
+        n_rem = np.bincount(sJ, minlength=n_j)
+        at = np.searchsorted(sJ, np.arange(n_j))
+        r0 = sN[np.minimum(at, len(sN) - 1)]
+        r1 = np.where(n_rem >= 2, sN[np.minimum(at + 1, len(sN) - 1)], -1)
+        opp0 = np.where(nxt[r0] == ja, prv[r0], nxt[r0])
+        opp1 = np.where(nxt[r1] == ja, prv[r1], nxt[r1])
+        chain_j = vclass[jv] == CHAIN
+        ok = np.where(chain_j, (n_rem == 1) | (n_rem == 2), n_rem == 2) & ((n_rem == 1) | (opp0 != opp1))
+        mJ, mN = J[~has_a], node[~has_a]
+        mT, mC = T[~has_a], C[~has_a]
         p_old = v[faces[mT]]
         p_new = p_old.copy()
         p_new[np.arange(len(mT)), mC] = v[ja[mJ]]
-        t_old = t_new = uv_a = None
+        t_old = t_new = None
         if uv is not None:
-            corner_a = np.argmax(faces[sT] == ja[sJ][:, None], axis=1)
-            uv_a = np.zeros((n_j, 2))
-            uv_a[sJ] = uv[sT, corner_a]  # both removed faces agree: (a, b) is not a seam
+            # UV fans around b: its faces joined across non-feature edges (b, x); a free vertex
+            # has one, a chain vertex two (one per side of its seam), or one on a boundary
+            comp = fk.copy()
+            cn = np.flatnonzero(vclass[sel_b[fk]] == CHAIN)
+            if len(cn):
+                xs, ns = np.concatenate([nxt[cn], prv[cn]]), np.concatenate([cn, cn])
+                bb = sel_b[fk[ns]]
+                keep_e = (feat_nb[bb, 0] != xs) & (feat_nb[bb, 1] != xs)
+                ks, ns = fk[ns][keep_e] * n_v + xs[keep_e], ns[keep_e]
+                o = np.argsort(ks, kind="stable")
+                ks, ns = ks[o], ns[o]
+                same = ks[1:] == ks[:-1]
+                g = coo_matrix((np.ones(int(same.sum()), np.int8), (ns[1:][same], ns[:-1][same])), shape=(len(fi), len(fi)))
+                lab = connected_components(g, directed=False)[1]
+                comp[cn] = k_n + lab[cn]
+            c_m = comp[mN]
+            use0 = c_m == comp[r0[mJ]]
+            use1 = ~use0 & (r1[mJ] >= 0) & (c_m == comp[np.maximum(r1[mJ], 0)])
+            ok &= np.bincount(mJ[~(use0 | use1)], minlength=n_j) == 0  # a fan without a removed face
+            src = fi[np.where(use0, r0[mJ], np.maximum(r1[mJ], 0))]  # the removed face that gives a's UV
+            ca_corner = np.argmax(faces[src] == ja[mJ][:, None], axis=1)
+            uv_a = uv[src, ca_corner]  # (M, 2) the UV each moved corner takes
             t_old = uv[mT]
             t_new = t_old.copy()
-            t_new[np.arange(len(mT)), mC] = uv_a[mJ]
-        # two faces on the edge, so two opposite vertices (copies of one face, with one, wait for
-        # the heap pass); islands under PARALLEL_MIN_ISLAND faces are left to the heap pass too
-        isl_count = np.bincount(island)
-        valid &= _admissible(common, np.full(n_j, 2), deg[ja] + deg[vb] - common, sJ, isl_count[island[sT]],
-                             PARALLEL_MIN_ISLAND, mJ, p_old, p_new, t_old, t_new, cos_limit)
-        # per selected b the cheapest valid candidate
-        vj = np.flatnonzero(valid)
+            t_new[np.arange(len(mT)), mC] = uv_a
+        sT = fi[sN]
+        ok &= _admissible(common, n_rem, deg[ja] + n_nb[jb] - common, sJ, isl_count[island[sT]], 2,
+                          mJ, p_old, p_new, t_old, t_new, cos_limit)
+        # per selected b the cheapest admissible target
+        vj = np.flatnonzero(ok)
         vj = vj[np.lexsort((ja[vj], jcost[vj], jb[vj]))]
         firstj = np.ones(len(vj), bool)
         firstj[1:] = jb[vj][1:] != jb[vj][:-1]
         chosen = vj[firstj]
-        budget = (len(faces) - target_faces) // 2
-        if len(chosen) > budget:
-            chosen = chosen[np.argsort(jcost[chosen], kind="stable")[:budget]]
-        if len(chosen) < max(1, 0.001 * len(faces)):
+        chosen = chosen[np.argsort(jcost[chosen], kind="stable")]
+        chosen = chosen[np.cumsum(n_rem[chosen]) <= n_f - target_faces]
+        # every island keeps a face: within an island, collapses in cost order until one is left
+        is_ch = np.zeros(n_j, bool)
+        is_ch[chosen] = True
+        rr = np.flatnonzero(is_ch[sJ])
+        r_isl, r_j = island[sT[rr]], sJ[rr]
+        rank = np.empty(n_j, np.int64)
+        rank[chosen] = np.arange(len(chosen))
+        o = np.lexsort((rank[r_j], r_isl))
+        r_isl, r_j = r_isl[o], r_j[o]
+        start = np.searchsorted(r_isl, r_isl)  # first row of the same island
+        over = (np.arange(len(r_isl)) - start) >= isl_count[r_isl] - 1
+        is_ch[r_j[over]] = False
+        chosen = np.flatnonzero(is_ch)
+        if len(chosen) < max(1, 0.002 * n_f):
             break  # stalled: leave the rest to the heap pass
-        applied = np.zeros(n_j, bool)
-        applied[chosen] = True
-        keep = np.ones(len(faces), bool)
-        keep[sT[applied[sJ]]] = False
-        mv = applied[mJ]
+        keep = np.ones(n_f, bool)
+        gone = sT[is_ch[sJ]]
+        keep[gone] = False
+        np.subtract.at(isl_count, island[gone], 1)
+        mv = is_ch[mJ]
         faces[mT[mv], mC[mv]] = ja[mJ[mv]]
         if uv is not None:
-            uv[mT[mv], mC[mv]] = uv_a[mJ[mv]]
-        np.add.at(q, ja[chosen], q[vb[chosen]])
-        np.add.at(q10, ja[chosen], q10[vb[chosen]])
+            uv[mT[mv], mC[mv]] = uv_a[mv]
+        b_c, a_c = jv[chosen], ja[chosen]
+        q10[a_c] += q10[b_c]  # targets are distinct: each touches one selected vertex
+        cc = vclass[b_c] == CHAIN
+        if cc.any():
+            b2, a2 = b_c[cc], a_c[cc]
+            x2 = np.where(feat_nb[b2, 0] == a2, feat_nb[b2, 1], feat_nb[b2, 0])  # b's other feature neighbour
+            for u, old, new in ((a2, b2, x2), (x2, b2, a2)):
+                uc = vclass[u] == CHAIN
+                s = (feat_nb[u[uc], 1] == old[uc]).astype(np.int64)
+                feat_nb[u[uc], s] = new[uc]
+            both = (vclass[a2] != CHAIN) & (vclass[x2] != CHAIN)
+            if both.any():
+                new_feat.append(np.stack([a2[both], x2[both]], 1))
+            feat_nb[b2] = -1
+        vclass[b_c] = DEAD
         faces, birth, island = faces[keep], birth[keep], island[keep]
         if part is not None:
             part = part[keep]
         if uv is not None:
             uv = uv[keep]
     used, inv = np.unique(faces.reshape(-1), return_inverse=True)
+    remap = np.full(n_v, -1, np.int64)
+    remap[used] = np.arange(len(used))
+    chain_v = np.flatnonzero(vclass == CHAIN)
+    feat_pairs = np.concatenate([fixed_feat, *new_feat,
+                                 np.stack([np.repeat(chain_v, 2), feat_nb[chain_v].reshape(-1)], 1)]).reshape(-1, 2)
+    feat_pairs = remap[feat_pairs]
     out = Mesh(
         vertices=v[used],
         faces=inv.reshape(-1, 3).astype(np.int64),
@@ -573,7 +685,8 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig) -> tuple[
         stats=dict(mesh.stats),
         face_part=part,
     )
-    return out, q[used], birth
+    state = {"q10": q10[used], "vclass": vclass[used], "island": island, "feat_pairs": feat_pairs}
+    return out, birth, state
 
 
 def _decimate_pymeshlab(mesh: Mesh, target_faces: int) -> tuple[Mesh, np.ndarray]:

@@ -48,12 +48,13 @@ def _half_edge_groups(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
     return edge, group
 
 
-def seam_edge_mask(mesh: Mesh) -> np.ndarray:
-    """(E,) bool over mesh.topology.edges: interior edges whose faces disagree on UVs."""
+def seam_edge_mask(mesh: Mesh, groups: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """(E,) bool over mesh.topology.edges: interior edges whose faces disagree on UVs.
+    `groups`: `_half_edge_groups(mesh)` when the caller already has it (it is most of the cost)."""
     topo = mesh.topology
     if mesh.corner_uv is None or not len(topo.edges):
         return np.zeros(len(topo.edges), dtype=bool)
-    edge, group = _half_edge_groups(mesh)
+    edge, group = groups if groups is not None else _half_edge_groups(mesh)
     # number of distinct UV groups per edge
     n_groups = np.zeros(len(topo.edges), np.int64)
     first_of_group = np.unique(group, return_index=True)[1]
@@ -61,12 +62,13 @@ def seam_edge_mask(mesh: Mesh) -> np.ndarray:
     return topo.interior & (n_groups > 1)
 
 
-def uv_islands(mesh: Mesh) -> np.ndarray:
-    """(F,) int64 island label per face, labels 0..n-1 in order of first face."""
+def uv_islands(mesh: Mesh, groups: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """(F,) int64 island label per face, labels 0..n-1 in order of first face (`groups`: as
+    for `seam_edge_mask`)."""
     n_faces = mesh.n_faces
     if n_faces == 0:
         return np.zeros(0, np.int64)
-    edge, group = _half_edge_groups(mesh)
+    edge, group = groups if groups is not None else _half_edge_groups(mesh)
     face = np.repeat(np.arange(n_faces, dtype=np.int64), 3)
     order = np.argsort(group, kind="stable")
     g, fo = group[order], face[order]

@@ -140,14 +140,26 @@ def test_large_real_meshes_to_20k(shared_meshes, rel):
     check_seams_survive(mesh, out)
 
 
-def test_vectorised_rounds_alone_keep_the_invariants():
-    from seam_extract.remesh import PARALLEL_STOP, _parallel_rounds
+@pytest.mark.parametrize("mesh", [uv_cylinder(120, 60), _plane(90)], ids=["cylinder", "plane"])
+def test_vectorised_rounds_alone_keep_the_invariants(mesh):
+    """cylinder: 14.6K faces, 3 islands joined by seam loops; plane: 16.2K faces, one island
+    inside an open boundary loop."""
+    from seam_extract.remesh import _classify, _features, _parallel_rounds
 
-    mesh = uv_cylinder(120, 60)  # 14.6K faces, 3 islands
-    mid, q, birth = _parallel_rounds(mesh, 1000, RemeshConfig(max_faces=1000, target_faces=1000))
-    assert mid.n_faces <= 0.5 * mesh.n_faces  # the rounds did the bulk of the work
-    assert mid.n_faces >= 1000 and len(q) == mid.n_vertices and len(birth) == mid.n_faces
+    cfg = RemeshConfig(max_faces=1000, target_faces=1000)
+    mid, birth, state = _parallel_rounds(mesh, 1000, cfg, 100)
+    assert 1000 <= mid.n_faces <= 1300  # the rounds did nearly all the work
+    assert len(state["q10"]) == mid.n_vertices and len(birth) == len(state["island"]) == mid.n_faces
     check_seams_survive(mesh, mid.with_(stats={"birth_face": birth}))
-    # free vertices only: every seam edge of the input is still there, unsimplified
-    assert seam_stats(mid).seam_edges == seam_stats(mesh).seam_edges
-    assert mid.n_faces <= PARALLEL_STOP * 1000 * 1.2 or mid.n_faces < 0.5 * mesh.n_faces
+    # seam and boundary polylines were simplified too, not only the free interior
+    s0, s1 = seam_stats(mesh).seam_edges, seam_stats(mid).seam_edges
+    assert 0 < s1 < s0 or s0 == 0
+    b0, b1 = mesh.topology.boundary.sum(), mid.topology.boundary.sum()
+    assert 0 < b1 < b0 or b0 == 0
+    # the state the rounds carried is what the heap pass would compute from scratch
+    feature = _features(mid)
+    got = {tuple(sorted(p)) for p in state["feat_pairs"].tolist()}
+    assert got == {tuple(p) for p in mid.topology.edges[feature].tolist()}
+    np.testing.assert_array_equal(state["vclass"], _classify(mid, feature))
+    isl = uv_islands(mid)
+    assert len(np.unique(np.stack([isl, state["island"]], 1), axis=0)) == isl.max() + 1 == len(np.unique(state["island"]))
