@@ -249,8 +249,18 @@ def _heap_pass(mesh: Mesh, target_faces: int, cfg: RemeshConfig, state: dict | N
     vclass = vclass_arr.tolist()
 
     P = v.tolist()
-    F = f.tolist()
-    UV = mesh.corner_uv.astype(np.float64).tolist() if has_uv else None
+
+    class _Rows(dict):  # rows of an array as lists, converted on first use
+        def __init__(self, arr):
+            super().__init__()
+            self.arr = arr
+
+        def __missing__(self, t):
+            r = self[t] = self.arr[t].tolist()
+            return r
+
+    F = _Rows(f)
+    UV = _Rows(mesh.corner_uv) if has_uv else None
     alive = [True] * n_f0
     # vertex -> faces as sets made on first use: the pass touches a small part of the mesh
     flat = f.reshape(-1)
@@ -442,21 +452,35 @@ def _heap_pass(mesh: Mesh, target_faces: int, cfg: RemeshConfig, state: dict | N
                     heapq.heappush(heap, (cost(bb, aa), bb, aa, stamp[bb], stamp[aa]))
 
     keep = np.flatnonzero(np.asarray(alive))
-    nf = np.asarray(F, dtype=np.int64)[keep]
+    nf = f.copy()
+    if F:
+        touched = np.fromiter(F.keys(), np.int64, len(F))
+        nf[touched] = np.asarray(list(F.values()), np.int64)
+    nf = nf[keep]
     used, inv = np.unique(nf.reshape(-1), return_inverse=True)
     new_faces = inv.reshape(-1, 3).astype(np.int64)
-    new_uv = np.asarray(UV, dtype=np.float32)[keep] if UV is not None else None
+    new_uv = None
+    if UV is not None:
+        new_uv = mesh.corner_uv.copy()
+        if UV:
+            touched = np.fromiter(UV.keys(), np.int64, len(UV))
+            new_uv[touched] = np.asarray(list(UV.values()), np.float32)
+        new_uv = new_uv[keep]
     # face_part separates islands that share continuous UVs (glTF primitives): dropping it merges them
     part = mesh.face_part[keep] if mesh.face_part is not None else None
     return Mesh(vertices=v[used], faces=new_faces, corner_uv=new_uv, source=mesh.source, stats=dict(mesh.stats),
                 face_part=part), keep.astype(np.int64)
 
 
+def _monomials(p: np.ndarray) -> np.ndarray:
+    """p (N, 3) -> (N, 10) the terms of [p 1]^T Q [p 1] that multiply Q's upper triangle."""
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    return np.stack([x * x, 2 * x * y, 2 * x * z, 2 * x, y * y, 2 * y * z, 2 * y, z * z, 2 * z, np.ones_like(x)], 1)
+
+
 def _sym_eval(c: np.ndarray, p: np.ndarray) -> np.ndarray:
     """c (N, 10) upper-triangle quadric coefficients, p (N, 3) -> (N,) [p 1]^T Q [p 1]."""
-    x, y, z = p[:, 0], p[:, 1], p[:, 2]
-    return (c[:, 0] * x * x + 2 * c[:, 1] * x * y + 2 * c[:, 2] * x * z + 2 * c[:, 3] * x
-            + c[:, 4] * y * y + 2 * c[:, 5] * y * z + 2 * c[:, 6] * y + c[:, 7] * z * z + 2 * c[:, 8] * z + c[:, 9])
+    return np.einsum("ij,ij->i", c, _monomials(p))
 
 
 def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_faces: int) -> tuple[Mesh, np.ndarray, dict]:
@@ -497,7 +521,7 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
     new_feat = []  # feature edges a chain collapse made between two non-chain vertices
     cos_limit = math.cos(math.radians(cfg.max_normal_turn_deg))
     rng = np.random.default_rng(0)  # fixed: the same mesh always decimates the same way
-    ar = np.arange(n_v)
+    mono = _monomials(v)  # (V, 10): positions never move
     while len(faces) - target_faces > tail_faces:
         n_f = len(faces)
         hb = faces.reshape(-1)
@@ -515,10 +539,10 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
         ca = np.concatenate([ha[fwd], hb[rev]])
         if not len(cb):
             break
-        pa = v[ca]
-        d2 = ((pa - v[cb]) ** 2).sum(1)
+        d = v[ca] - v[cb]
+        d2 = np.einsum("ij,ij->i", d, d)
         # Q_a(a) is per vertex; only Q_b(a) needs evaluating per candidate (10 coefficients)
-        cost = _sym_eval(q10, v)[ca] + _sym_eval(q10[cb], pa) + LENGTH_WEIGHT * d2 * d2
+        cost = np.einsum("ij,ij->i", q10, mono)[ca] + np.einsum("ij,ij->i", q10[cb], mono[ca]) + LENGTH_WEIGHT * d2 * d2
         best = np.full(n_v, np.inf)
         np.minimum.at(best, cb, cost)
         cand = np.flatnonzero(best < np.inf)
