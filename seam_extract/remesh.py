@@ -52,6 +52,8 @@ MAX_VALENCE = 14
 # collapse) removes the last HEAP_TAIL_SHARE x target faces (at least HEAP_TAIL_MIN).
 HEAP_TAIL_SHARE = 0.02
 HEAP_TAIL_MIN = 200
+_DEBUG = False
+_CHAIN_OK = True
 ROUND_POOL = 1.0  # a round picks from the (ROUND_POOL x collapses still needed) cheapest candidates
 BACKENDS = ("ours", "pymeshlab")
 SIMPLIFY_DIAGONAL = 100.0  # bbox diagonal the shape-only simplifier works at (see simplify_shape)
@@ -230,11 +232,12 @@ def _heap_pass(mesh: Mesh, target_faces: int, cfg: RemeshConfig, state: dict | N
     edges); without it they are computed from `mesh`."""
     v = mesh.vertices
     f = mesh.faces
-    topo = mesh.topology
     n_f0 = mesh.n_faces
     n_v = len(v)
     has_uv = mesh.corner_uv is not None
     if state is None:
+        topo = mesh.topology
+        edges = topo.edges
         groups = _half_edge_groups(mesh)
         feature = _features(mesh, groups)
         island = uv_islands(mesh, groups)
@@ -245,7 +248,11 @@ def _heap_pass(mesh: Mesh, target_faces: int, cfg: RemeshConfig, state: dict | N
         island, q10, vclass_arr = state["island"], state["q10"], state["vclass"]
         fp = np.sort(state["feat_pairs"], axis=1)
         feat = set(map(tuple, fp.tolist()))
-        feature = np.isin(topo.edges[:, 0] * n_v + topo.edges[:, 1], fp[:, 0] * n_v + fp[:, 1])
+        # the unique edges are all this pass needs of the topology
+        hb, ha = f.reshape(-1), f[:, [1, 2, 0]].reshape(-1)
+        ekeys = np.unique(np.minimum(hb, ha) * n_v + np.maximum(hb, ha))
+        edges = np.stack([ekeys // n_v, ekeys % n_v], 1)
+        feature = np.isin(ekeys, fp[:, 0] * n_v + fp[:, 1])
     vclass = vclass_arr.tolist()
 
     P = v.tolist()
@@ -308,7 +315,7 @@ def _heap_pass(mesh: Mesh, target_faces: int, cfg: RemeshConfig, state: dict | N
 
     stamp = [0] * n_v
     # initial costs and the candidate test, vectorised over both directions of every edge
-    e = topo.edges
+    e = edges
     cb = vclass_arr[np.concatenate([e[:, 0], e[:, 1]])]
     ok = (cb == FREE) | ((cb == CHAIN) & np.concatenate([feature, feature]))  # candidate(b, a) at the start
     b_idx, a_idx = np.concatenate([e[:, 0], e[:, 1]])[ok], np.concatenate([e[:, 1], e[:, 0]])[ok]
@@ -522,6 +529,7 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
     cos_limit = math.cos(math.radians(cfg.max_normal_turn_deg))
     rng = np.random.default_rng(0)  # fixed: the same mesh always decimates the same way
     mono = _monomials(v)  # (V, 10): positions never move
+    import time; _t0 = time.process_time()
     while len(faces) - target_faces > tail_faces:
         n_f = len(faces)
         hb = faces.reshape(-1)
@@ -533,8 +541,8 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
         # candidates b -> a: each face's half-edges (a closed fan names every neighbour once),
         # plus the reverse of chain ones (boundary edges have one half-edge)
         cls = vclass[hb]
-        fwd = (cls == FREE) | ((cls == CHAIN) & ((feat_nb[hb, 0] == ha) | (feat_nb[hb, 1] == ha)))
-        rev = (vclass[ha] == CHAIN) & ((feat_nb[ha, 0] == hb) | (feat_nb[ha, 1] == hb))
+        fwd = (cls == FREE) | (_CHAIN_OK & (cls == CHAIN) & ((feat_nb[hb, 0] == ha) | (feat_nb[hb, 1] == ha)))
+        rev = _CHAIN_OK & (vclass[ha] == CHAIN) & ((feat_nb[ha, 0] == hb) | (feat_nb[ha, 1] == hb))
         cb = np.concatenate([hb[fwd], ha[rev]])
         ca = np.concatenate([ha[fwd], hb[rev]])
         if not len(cb):
@@ -552,8 +560,8 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
         score = np.full(n_v, np.inf)
         score[el] = rng.permutation(len(el))
         e0, e1 = ukey // n_v, ukey % n_v
-        s0, s1 = score[e0], score[e1]
         deg = np.bincount(e0, minlength=n_v) + np.bincount(e1, minlength=n_v)
+        s0, s1 = score[e0], score[e1]
         lower = np.bincount(e0, weights=s1 < s0, minlength=n_v) + np.bincount(e1, weights=s0 < s1, minlength=n_v)
         sel = (score < np.inf) & (lower == 0)  # no two selected are adjacent
         # a target next to a second selected vertex would see its neighbourhood change under
@@ -644,7 +652,7 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
         ok &= _admissible(common, n_rem, deg[ja] + n_nb[jb] - common, sJ, isl_count[island[sT]], 2,
                           mJ, p_old, p_new, t_old, t_new, cos_limit)
         # per selected b the cheapest admissible target
-        vj = np.flatnonzero(ok)
+        vj = np.flatnonzero(ok & (jcost <= thr))  # a dearer target than the pool allows waits
         vj = vj[np.lexsort((ja[vj], jcost[vj], jb[vj]))]
         firstj = np.ones(len(vj), bool)
         firstj[1:] = jb[vj][1:] != jb[vj][:-1]
@@ -664,6 +672,7 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
         over = (np.arange(len(r_isl)) - start) >= isl_count[r_isl] - 1
         is_ch[r_j[over]] = False
         chosen = np.flatnonzero(is_ch)
+        if _DEBUG: print("round", n_f, len(el), k_n, n_j, len(chosen), round(time.process_time() - _t0, 3))
         if len(chosen) < max(1, 0.002 * n_f):
             break  # stalled: leave the rest to the heap pass
         keep = np.ones(n_f, bool)
