@@ -529,6 +529,8 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
     cos_limit = math.cos(math.radians(cfg.max_normal_turn_deg))
     rng = np.random.default_rng(0)  # fixed: the same mesh always decimates the same way
     mono = _monomials(v)  # (V, 10): positions never move
+    best = np.full(n_v, np.inf)  # (V,) cheapest collapse cost of each vertex
+    dirty = np.ones(n_v, bool)  # vertices whose collapse costs or neighbours changed
     import time; _t0 = time.process_time()
     while len(faces) - target_faces > tail_faces:
         n_f = len(faces)
@@ -547,12 +549,18 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
         ca = np.concatenate([ha[fwd], hb[rev]])
         if not len(cb):
             break
-        d = v[ca] - v[cb]
-        d2 = np.einsum("ij,ij->i", d, d)
-        # Q_a(a) is per vertex; only Q_b(a) needs evaluating per candidate (10 coefficients)
-        cost = np.einsum("ij,ij->i", q10, mono)[ca] + np.einsum("ij,ij->i", q10[cb], mono[ca]) + LENGTH_WEIGHT * d2 * d2
-        best = np.full(n_v, np.inf)
-        np.minimum.at(best, cb, cost)
+        self_cost = np.einsum("ij,ij->i", q10, mono)
+
+        def cost_of(b, a):
+            # Q_a(a) is per vertex; only Q_b(a) needs evaluating per candidate (10 coefficients)
+            d = v[a] - v[b]
+            d2 = np.einsum("ij,ij->i", d, d)
+            return self_cost[a] + np.einsum("ij,ij->i", q10[b], mono[a]) + LENGTH_WEIGHT * d2 * d2
+
+        # the cheapest collapse of each b changes only where the last round touched it
+        dm = dirty[cb]
+        best[dirty] = np.inf
+        np.minimum.at(best, cb[dm], cost_of(cb[dm], ca[dm]))
         cand = np.flatnonzero(best < np.inf)
         pool = min(len(cand), max(1, int(ROUND_POOL * (n_f - target_faces) / 2)))
         thr = np.partition(best[cand], pool - 1)[pool - 1]
@@ -569,7 +577,8 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
         n_sel = np.bincount(e0, weights=sel[e1], minlength=n_v) + np.bincount(e1, weights=sel[e0], minlength=n_v)
         jm = sel[cb] & (n_sel[ca] == 1)
         _, ju = np.unique(cb[jm] * n_v + ca[jm], return_index=True)
-        jv, ja, jcost = cb[jm][ju], ca[jm][ju], cost[jm][ju]  # (J,) candidate collapses jv -> ja
+        jv, ja = cb[jm][ju], ca[jm][ju]  # (J,) candidate collapses jv -> ja
+        jcost = cost_of(jv, ja)
         sel_b = np.flatnonzero(sel)
         k_n, n_j = len(sel_b), len(jv)
         if not n_j:
@@ -698,7 +707,14 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
                 new_feat.append(np.stack([a2[both], x2[both]], 1))
             feat_nb[b2] = -1
         vclass[b_c] = DEAD
+        best[b_c] = np.inf
         faces, birth, island = faces[keep], birth[keep], island[keep]
+        # dirty: the targets (new quadric) and everything now next to one (new costs, new
+        # neighbours in place of the removed vertex, moved feature edges)
+        hit = np.zeros(n_v, bool)
+        hit[a_c] = True
+        dirty = np.zeros(n_v, bool)
+        dirty[faces[hit[faces].any(1)]] = True
         if part is not None:
             part = part[keep]
         if uv is not None:
