@@ -52,8 +52,6 @@ MAX_VALENCE = 14
 # collapse) removes the last HEAP_TAIL_SHARE x target faces (at least HEAP_TAIL_MIN).
 HEAP_TAIL_SHARE = 0.02
 HEAP_TAIL_MIN = 200
-_DEBUG = False
-_CHAIN_OK = True
 ROUND_POOL = 1.0  # a round picks from the (ROUND_POOL x collapses still needed) cheapest candidates
 BACKENDS = ("ours", "pymeshlab")
 SIMPLIFY_DIAGONAL = 100.0  # bbox diagonal the shape-only simplifier works at (see simplify_shape)
@@ -255,7 +253,6 @@ def _heap_pass(mesh: Mesh, target_faces: int, cfg: RemeshConfig, state: dict | N
         feature = np.isin(ekeys, fp[:, 0] * n_v + fp[:, 1])
     vclass = vclass_arr.tolist()
 
-    P = v.tolist()
 
     class _Rows(dict):  # rows of an array as lists, converted on first use
         def __init__(self, arr):
@@ -266,17 +263,19 @@ def _heap_pass(mesh: Mesh, target_faces: int, cfg: RemeshConfig, state: dict | N
             r = self[t] = self.arr[t].tolist()
             return r
 
+    P = _Rows(v)
+
     F = _Rows(f)
     UV = _Rows(mesh.corner_uv) if has_uv else None
     alive = [True] * n_f0
     # vertex -> faces as sets made on first use: the pass touches a small part of the mesh
     flat = f.reshape(-1)
-    vf_idx = (np.argsort(flat, kind="stable") // 3).tolist()
-    vf_ptr = np.concatenate([[0], np.cumsum(np.bincount(flat, minlength=n_v))]).tolist()
+    vf_idx = np.argsort(flat, kind="stable") // 3
+    vf_ptr = np.concatenate([[0], np.cumsum(np.bincount(flat, minlength=n_v))])
 
     class _VF(dict):
         def __missing__(self, x):
-            s = self[x] = set(vf_idx[vf_ptr[x]:vf_ptr[x + 1]])
+            s = self[x] = set(vf_idx[vf_ptr[x]:vf_ptr[x + 1]].tolist())
             return s
 
     vf = _VF()
@@ -295,7 +294,7 @@ def _heap_pass(mesh: Mesh, target_faces: int, cfg: RemeshConfig, state: dict | N
         return out
 
     # quadrics as 10 upper-triangle coefficients per vertex: python floats beat tiny numpy calls
-    Q = q10.tolist()
+    Q = _Rows(q10)
 
     def cost(b, a):
         x, y, z = P[a]
@@ -319,8 +318,10 @@ def _heap_pass(mesh: Mesh, target_faces: int, cfg: RemeshConfig, state: dict | N
     cb = vclass_arr[np.concatenate([e[:, 0], e[:, 1]])]
     ok = (cb == FREE) | ((cb == CHAIN) & np.concatenate([feature, feature]))  # candidate(b, a) at the start
     b_idx, a_idx = np.concatenate([e[:, 0], e[:, 1]])[ok], np.concatenate([e[:, 1], e[:, 0]])[ok]
-    d2 = ((v[a_idx] - v[b_idx]) ** 2).sum(1)
-    c0 = _sym_eval(q10[a_idx] + q10[b_idx], v[a_idx]) + LENGTH_WEIGHT * d2 * d2
+    d = v[a_idx] - v[b_idx]
+    d2 = np.einsum("ij,ij->i", d, d)
+    mono = _monomials(v)
+    c0 = np.einsum("ij,ij->i", q10, mono)[a_idx] + np.einsum("ij,ij->i", q10[b_idx], mono[a_idx]) + LENGTH_WEIGHT * d2 * d2
     # only the cheapest entries go into the heap at first; the rest joins it before anything
     # at or above its cheapest cost is popped, so the pops come in exactly the full heap's order
     n_first = min(len(c0), max(4096, 16 * (n_f0 - target_faces)))
@@ -485,11 +486,6 @@ def _monomials(p: np.ndarray) -> np.ndarray:
     return np.stack([x * x, 2 * x * y, 2 * x * z, 2 * x, y * y, 2 * y * z, 2 * y, z * z, 2 * z, np.ones_like(x)], 1)
 
 
-def _sym_eval(c: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """c (N, 10) upper-triangle quadric coefficients, p (N, 3) -> (N,) [p 1]^T Q [p 1]."""
-    return np.einsum("ij,ij->i", c, _monomials(p))
-
-
 def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_faces: int) -> tuple[Mesh, np.ndarray, dict]:
     """Vectorised rounds of half-edge collapses, each an independent set, until at most
     `tail_faces` faces are left to remove (or a round finds too little to do).
@@ -531,7 +527,6 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
     mono = _monomials(v)  # (V, 10): positions never move
     best = np.full(n_v, np.inf)  # (V,) cheapest collapse cost of each vertex
     dirty = np.ones(n_v, bool)  # vertices whose collapse costs or neighbours changed
-    import time; _t0 = time.process_time()
     while len(faces) - target_faces > tail_faces:
         n_f = len(faces)
         hb = faces.reshape(-1)
@@ -543,8 +538,8 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
         # candidates b -> a: each face's half-edges (a closed fan names every neighbour once),
         # plus the reverse of chain ones (boundary edges have one half-edge)
         cls = vclass[hb]
-        fwd = (cls == FREE) | (_CHAIN_OK & (cls == CHAIN) & ((feat_nb[hb, 0] == ha) | (feat_nb[hb, 1] == ha)))
-        rev = _CHAIN_OK & (vclass[ha] == CHAIN) & ((feat_nb[ha, 0] == hb) | (feat_nb[ha, 1] == hb))
+        fwd = (cls == FREE) | ((cls == CHAIN) & ((feat_nb[hb, 0] == ha) | (feat_nb[hb, 1] == ha)))
+        rev = (vclass[ha] == CHAIN) & ((feat_nb[ha, 0] == hb) | (feat_nb[ha, 1] == hb))
         cb = np.concatenate([hb[fwd], ha[rev]])
         ca = np.concatenate([ha[fwd], hb[rev]])
         if not len(cb):
@@ -681,7 +676,6 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
         over = (np.arange(len(r_isl)) - start) >= isl_count[r_isl] - 1
         is_ch[r_j[over]] = False
         chosen = np.flatnonzero(is_ch)
-        if _DEBUG: print("round", n_f, len(el), k_n, n_j, len(chosen), round(time.process_time() - _t0, 3))
         if len(chosen) < max(1, 0.002 * n_f):
             break  # stalled: leave the rest to the heap pass
         keep = np.ones(n_f, bool)
