@@ -36,7 +36,7 @@ def _half_edge_groups(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
     uv_hi = np.where(lo_first, uv_b, uv_a)
     four = np.concatenate([uv_lo, uv_hi], axis=1) + np.float32(0.0)  # -0.0 -> 0.0
     four[np.isnan(four)] = np.nan  # one NaN bit pattern: parts without UVs agree with each other
-    bits = np.ascontiguousarray(four).view(np.uint32).astype(np.int64)  # (3F, 4)
+    bits = np.ascontiguousarray(four).view(np.int64)  # (3F, 2): the four float32 patterns, two per key (fewer sort keys)
     if mesh.face_part is not None:
         bits = np.concatenate([bits, np.repeat(mesh.face_part.astype(np.int64), 3)[:, None]], axis=1)
     order = np.lexsort((*bits.T[::-1], edge))
