@@ -4,10 +4,12 @@ shape-only simplifier (fast-simplification) against ours on a 1M-face mesh.
     python bench/bench_remesh.py                          # shared meshes with UVs over 20K faces + the 1M row
     python bench/bench_remesh.py --smoke                  # CPU smoke run (~1 min): procedural meshes only
     python bench/bench_remesh.py --scans                  # + the UV-less FAM scans over 20K (fast vs ours)
+    python bench/bench_remesh.py --repeat 1               # one run per method (default 3, fastest kept)
     python bench/bench_remesh.py --json bench/results/bench_remesh_backends.json
 
 Per mesh and method, in one run: CPU seconds (process time, steadier than wall time on a
-shared machine; wall beside it), faces after, islands before/after, island pairs (output
+shared machine; wall beside it; the fastest of --repeat runs, the methods alternating, each on
+a fresh copy of the mesh so that its edge topology is timed too), faces after, islands before/after, island pairs (output
 island, input island of its birth face), islands lost (input islands with no output face),
 seam edges before/after, and the sampled Hausdorff distance both ways (fractions of the input's
 bbox diagonal; 20K area-uniform samples, exact closest points via libigl's AABB tree).
@@ -56,13 +58,22 @@ def _islands_row(mesh, out) -> dict:
     return row
 
 
-def run_one(name: str, mesh, methods: dict, n_samples: int) -> dict:
+def run_one(name: str, mesh, methods: dict, n_samples: int, repeat: int = 1) -> dict:
     from seam_extract.remesh import surface_distance
 
     res = {"faces_in": mesh.n_faces}
-    for meth, fn in methods.items():
-        out, cpu, wall = _timed(lambda: fn(mesh))
-        row = {"cpu_s": round(cpu, 3), "wall_s": round(wall, 3), **_islands_row(mesh, out)}
+    times: dict = {meth: [] for meth in methods}
+    outs = {}
+    for _ in range(repeat):  # methods alternate, so a load spike on the shared box hits both
+        for meth, fn in methods.items():
+            # a fresh copy each time: the mesh's cached edge topology is part of the work
+            outs[meth], cpu, wall = _timed(lambda: fn(mesh.with_()))
+            times[meth].append((cpu, wall))
+    for meth in methods:
+        out = outs[meth]
+        cpu, wall = min(c for c, _ in times[meth]), min(w for _, w in times[meth])
+        row = {"cpu_s": round(cpu, 3), "wall_s": round(wall, 3), "cpu_s_all": [round(c, 3) for c, _ in times[meth]],
+               **_islands_row(mesh, out)}
         row.update({k: round(v, 6) for k, v in surface_distance(mesh, out, n_samples).items()})
         res[meth] = row
         isl = (f"islands {row['islands'][0]}->{row['islands'][1]} pairs {row['island_pairs']} lost {row['islands_lost']} "
@@ -78,6 +89,7 @@ def main() -> int:
     ap.add_argument("--smoke", action="store_true", help="procedural meshes only, smaller; no ../shared/meshes needed")
     ap.add_argument("--scans", action="store_true", help="also the UV-less FAM scans over 20K faces (fast vs ours)")
     ap.add_argument("--samples", type=int, default=20_000, help="surface samples per direction for the Hausdorff distance")
+    ap.add_argument("--repeat", type=int, default=3, help="runs per method and mesh, alternating; the fastest is reported")
     ap.add_argument("--json", default=str(REPO / "bench" / "results" / "bench_remesh_backends.json"))
     args = ap.parse_args()
 
@@ -97,7 +109,7 @@ def main() -> int:
     fast = lambda m: simplify_shape(m, TARGET)  # noqa: E731
     seam_methods = {"ours": ours, **({"pymeshlab": pml} if have_pml else {})}
 
-    result = {"load_avg_start": os.getloadavg(), "target_faces": TARGET, "seam_preserving": {}, "shape_only": {}}
+    result = {"load_avg_start": os.getloadavg(), "target_faces": TARGET, "repeat": args.repeat, "seam_preserving": {}, "shape_only": {}}
     print(f"seam-preserving remesh to {TARGET} faces (load average {os.getloadavg()[0]:.1f}):")
     if args.smoke:
         seam_meshes = [("procedural:uv_sphere(200,120)", lambda: uv_sphere(200, 120))]
@@ -113,7 +125,7 @@ def main() -> int:
         seam_meshes = [(r["path"], lambda r=r: load_mesh(SHARED / r["path"])) for r in big if r["has_uv"] == "True"]
         scans = [(r["path"], lambda r=r: load_mesh(SHARED / r["path"])) for r in big if r["has_uv"] != "True"]
     for name, make in seam_meshes:
-        result["seam_preserving"][name] = r = run_one(name, make(), seam_methods, args.samples)
+        result["seam_preserving"][name] = r = run_one(name, make(), seam_methods, args.samples, args.repeat)
         if have_pml:
             r["ours_over_pymeshlab_cpu"] = round(r["ours"]["cpu_s"] / max(r["pymeshlab"]["cpu_s"], 1e-9), 2)
             print(f"  {'':34s} ours / pymeshlab CPU: {r['ours_over_pymeshlab_cpu']:.2f}x")
