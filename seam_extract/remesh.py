@@ -20,6 +20,10 @@ b (faces around b joined across non-seam edges), so faces on each side of a seam
 island's UVs, and the seam edges of the result are exactly the images of the original seams.
 Each output face inherits the island of the input face it came from (`stats["birth_face"]`).
 
+Speed: the bulk runs as numpy rounds, each an independent set of collapses chosen among the
+cheapest candidates (a parallel, multiple-choice form of the greedy order); a short greedy
+heap pass in Python finishes at the exact face count (`decimate`).
+
 Two other decimators, for other needs:
 
 - `simplify_shape` (fast-simplification, a core dependency): for meshes with no seams to keep
@@ -196,9 +200,9 @@ def decimate(mesh: Mesh, target_faces: int, cfg: RemeshConfig | None = None) -> 
     birth_face ((F',) int64 index of the input face each output face descends from).
     Stops early (above target) when no admissible collapse is left.
 
-    Large reductions first run vectorised rounds of independent collapses of free vertices
-    (`_parallel_rounds`) down to PARALLEL_STOP x target, then the exact greedy heap pass
-    (`_heap_pass`), which also simplifies seam and boundary polylines.
+    Vectorised rounds of independent collapses (`_parallel_rounds`, free and chain vertices)
+    do all but the last HEAP_TAIL_SHARE x target faces (at least HEAP_TAIL_MIN); the exact
+    greedy heap pass (`_heap_pass`) removes those, with the same checks one collapse at a time.
     """
     cfg = cfg or RemeshConfig(max_faces=max(target_faces, 1), target_faces=max(target_faces, 1))
     if target_faces < 1:
