@@ -504,7 +504,7 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
     v = mesh.vertices
     n_v = len(v)
     faces = mesh.faces.copy()
-    uv = mesh.corner_uv.astype(np.float64) if mesh.corner_uv is not None else None
+    uv = mesh.corner_uv.copy() if mesh.corner_uv is not None else None  # float32, as stored
     topo = mesh.topology
     groups = _half_edge_groups(mesh)  # seams and islands both come from it
     feature = _features(mesh, groups)
@@ -542,8 +542,11 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
         # candidates b -> a: each face's half-edges (a closed fan names every neighbour once),
         # plus the reverse of chain ones (boundary edges have one half-edge)
         cls = vclass[hb]
-        fwd = (cls == FREE) | ((cls == CHAIN) & ((feat_nb[hb, 0] == ha) | (feat_nb[hb, 1] == ha)))
-        rev = (vclass[ha] == CHAIN) & ((feat_nb[ha, 0] == hb) | (feat_nb[ha, 1] == hb))
+        fwd = cls == FREE
+        rev = np.zeros(len(hb), bool)
+        for mask, x, y in ((fwd, hb, ha), (rev, ha, hb)):  # chain: along a feature edge only
+            c = np.flatnonzero((cls if x is hb else vclass[ha]) == CHAIN)
+            mask[c] = (feat_nb[x[c], 0] == y[c]) | (feat_nb[x[c], 1] == y[c])
         cb = np.concatenate([hb[fwd], ha[rev]])
         ca = np.concatenate([ha[fwd], hb[rev]])
         if not len(cb):
@@ -566,7 +569,8 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
         el = cand[best[cand] <= thr]
         score = np.full(n_v, np.inf)
         score[el] = rng.permutation(len(el))
-        e0, e1 = ukey // n_v, ukey % n_v
+        e0 = ukey // n_v
+        e1 = ukey - e0 * n_v
         deg = np.bincount(e0, minlength=n_v) + np.bincount(e1, minlength=n_v)
         s0, s1 = score[e0], score[e1]
         lower = np.bincount(e0, weights=s1 < s0, minlength=n_v) + np.bincount(e1, weights=s0 < s1, minlength=n_v)
@@ -653,7 +657,7 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
             src = fi[np.where(use0, r0[mJ], np.maximum(r1[mJ], 0))]  # the removed face that gives a's UV
             ca_corner = np.argmax(faces[src] == ja[mJ][:, None], axis=1)
             uv_a = uv[src, ca_corner]  # (M, 2) the UV each moved corner takes
-            t_old = uv[mT]
+            t_old = uv[mT].astype(np.float64)
             t_new = t_old.copy()
             t_new[np.arange(len(mT)), mC] = uv_a
         sT = fi[sN]
