@@ -56,7 +56,10 @@ MAX_VALENCE = 14
 # collapse) removes the last HEAP_TAIL_SHARE x target faces (at least HEAP_TAIL_MIN).
 HEAP_TAIL_SHARE = 0.02
 HEAP_TAIL_MIN = 200
+HEAP_FIRST_MIN = 4096  # entries the heap starts with: at least this many,
+HEAP_FIRST_PER_FACE = 16  # and this many per face to remove (see _heap_pass)
 ROUND_POOL = 1.0  # a round picks from the (ROUND_POOL x collapses still needed) cheapest candidates
+ROUND_POOL_FLOOR = 0.2  # ... and at least this share of all candidates (late rounds would be tiny)
 BACKENDS = ("ours", "pymeshlab")
 SIMPLIFY_DIAGONAL = 100.0  # bbox diagonal the shape-only simplifier works at (see simplify_shape)
 
@@ -223,7 +226,10 @@ def decimate(mesh: Mesh, target_faces: int, cfg: RemeshConfig | None = None) -> 
     tail = max(HEAP_TAIL_MIN, int(HEAP_TAIL_SHARE * target_faces))
     if n_f0 - target_faces > tail:
         work, birth, state = _parallel_rounds(mesh, target_faces, cfg, tail)
-    out, keep = _heap_pass(work, target_faces, cfg, state)
+    if work.n_faces > target_faces:
+        out, keep = _heap_pass(work, target_faces, cfg, state)
+    else:
+        out, keep = work, np.arange(work.n_faces, dtype=np.int64)
     stats.update(remesh_faces_after=out.n_faces, birth_face=birth[keep])
     return out.with_(stats=stats)
 
@@ -328,7 +334,7 @@ def _heap_pass(mesh: Mesh, target_faces: int, cfg: RemeshConfig, state: dict | N
     c0 = np.einsum("ij,ij->i", q10, mono)[a_idx] + np.einsum("ij,ij->i", q10[b_idx], mono[a_idx]) + LENGTH_WEIGHT * d2 * d2
     # only the cheapest entries go into the heap at first; the rest joins it before anything
     # at or above its cheapest cost is popped, so the pops come in exactly the full heap's order
-    n_first = min(len(c0), max(4096, 16 * (n_f0 - target_faces)))
+    n_first = min(len(c0), max(HEAP_FIRST_MIN, HEAP_FIRST_PER_FACE * (n_f0 - target_faces)))
     part_idx = np.argpartition(c0, n_first - 1) if n_first < len(c0) else np.arange(len(c0))
     first, rest = part_idx[:n_first], part_idx[n_first:]
     heap = list(zip(c0[first].tolist(), b_idx[first].tolist(), a_idx[first].tolist(), [0] * len(first), [0] * len(first)))
@@ -494,11 +500,13 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
     """Vectorised rounds of half-edge collapses, each an independent set, until at most
     `tail_faces` faces are left to remove (or a round finds too little to do).
 
-    A round takes the `ROUND_POOL x (collapses still needed)` cheapest candidates (free vertices
-    onto any neighbour, chain vertices along their seam or boundary, as in the heap pass),
-    thins them to an independent set by a random priority (Luby), and lets a selected b
-    collapse onto its cheapest admissible neighbour a when a touches no other selected vertex:
-    the collapses then touch disjoint faces, so each sees the mesh exactly as its checks did
+    A round takes the `ROUND_POOL x (collapses still needed)` cheapest candidates (at least a
+    ROUND_POOL_FLOOR share of them all; free vertices onto any neighbour, chain vertices along
+    their seam or boundary, as in the heap pass), thins them to an independent set by a random
+    priority (Luby), and lets a selected b collapse onto its cheapest admissible neighbour a
+    when a touches no other selected vertex and the collapse costs no more than the pool's
+    dearest (a dearer second choice waits: taking it cost 8x in Hausdorff distance on boat).
+    The collapses then touch disjoint faces, so each sees the mesh exactly as its checks did
     (link condition, valence, normal turn, UV orientation, UV fans, island survival: those of
     the heap pass). Returns (mesh, birth face per face, state for `_heap_pass`)."""
     v = mesh.vertices
@@ -564,7 +572,7 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
         best[dirty] = np.inf
         np.minimum.at(best, cb[dm], cost_of(cb[dm], ca[dm]))
         cand = np.flatnonzero(best < np.inf)
-        pool = min(len(cand), max(1, int(ROUND_POOL * (n_f - target_faces) / 2)))
+        pool = min(len(cand), max(1, int(ROUND_POOL * (n_f - target_faces) / 2), int(ROUND_POOL_FLOOR * len(cand))))
         thr = np.partition(best[cand], pool - 1)[pool - 1]
         el = cand[best[cand] <= thr]
         score = np.full(n_v, np.inf)

@@ -163,3 +163,23 @@ def test_vectorised_rounds_alone_keep_the_invariants(mesh):
     np.testing.assert_array_equal(state["vclass"], _classify(mid, feature))
     isl = uv_islands(mid)
     assert len(np.unique(np.stack([isl, state["island"]], 1), axis=0)) == isl.max() + 1 == len(np.unique(state["island"]))
+
+
+def test_heap_pass_started_small_pops_in_the_full_heaps_order(monkeypatch):
+    """The heap pass starts from the cheapest entries only and merges the rest in before
+    anything dearer is popped: the result equals a heap that held every entry from the start."""
+    import seam_extract.remesh as remesh
+
+    mesh = uv_torus(64, 24)  # 3K faces, ~9K candidate entries
+    cfg = RemeshConfig(max_faces=1500, target_faces=1500)
+    runs = []
+    for first_min, per_face in ((10**9, 0), (1, 0), (300, 0)):  # all entries; merge at once; merge later
+        monkeypatch.setattr(remesh, "HEAP_FIRST_MIN", first_min)
+        monkeypatch.setattr(remesh, "HEAP_FIRST_PER_FACE", per_face)
+        runs.append(remesh._heap_pass(mesh, 1500, cfg))
+    (full, keep), *others = runs
+    assert full.n_faces <= 1500
+    for out, k in others:
+        np.testing.assert_array_equal(k, keep)
+        np.testing.assert_array_equal(out.faces, full.faces)
+        np.testing.assert_array_equal(out.corner_uv, full.corner_uv)
