@@ -572,6 +572,8 @@ def _parallel_rounds(mesh: Mesh, target_faces: int, cfg: RemeshConfig, tail_face
         best[dirty] = np.inf
         np.minimum.at(best, cb[dm], cost_of(cb[dm], ca[dm]))
         cand = np.flatnonzero(best < np.inf)
+        if not len(cand):
+            break
         pool = min(len(cand), max(1, int(ROUND_POOL * (n_f - target_faces) / 2), int(ROUND_POOL_FLOOR * len(cand))))
         thr = np.partition(best[cand], pool - 1)[pool - 1]
         el = cand[best[cand] <= thr]
