@@ -1,5 +1,13 @@
 """Packing flattened charts into [0, 1]^2.
 
+Packers (`PackConfig.packer`):
+    skyline  ours, the default: each chart turned to its minimum-area rectangle, the rectangles
+             placed bottom-left on a skyline (a quarter turn allowed), the strip width chosen so
+             that the atlas comes out square. A Python loop over charts with array work inside:
+             a few ms for a hundred charts, where one xatlas packing call costs 50-400 ms.
+    xatlas   xatlas's bitmap packer (below)
+    shelf    rows of bounding boxes, the simplest fallback
+
 xatlas is used as a packer only: the charts arrive with their UVs (`use_input_mesh_uvs`), so
 xatlas neither re-cuts nor re-flattens them, it translates and scales them into one atlas
 (we rotate them beforehand: xatlas's own rotation can mirror a chart). Its output UVs are
@@ -22,12 +30,14 @@ import numpy as np
 from seam_extract.geometry import signed_uv_areas
 
 
+PACKERS = ("skyline", "xatlas", "shelf")
+FEW = 8  # charts with at most this many boundary vertices get the exact rotation (see _rotate_all)
 MIN_TEXELS = 2.0  # charts narrower than this in the atlas are enlarged for xatlas (see xatlas_pack)
 
 
 @dataclass(frozen=True)
 class PackConfig:
-    packer: str = "xatlas"  # xatlas | shelf
+    packer: str = "skyline"  # skyline | xatlas | shelf
     margin: float = 0.004  # gap around each chart, as a fraction of the atlas side
     # xatlas atlas size in texels (margin in texels = margin * resolution); 512 packs about 3x
     # faster than 1024 and fills the square within a few percent of it (spot, Duck, barracks)
@@ -36,8 +46,8 @@ class PackConfig:
     brute_force: bool = False
 
     def __post_init__(self) -> None:
-        if self.packer not in ("xatlas", "shelf"):
-            raise ValueError(f"packer must be xatlas or shelf, got {self.packer!r}")
+        if self.packer not in PACKERS:
+            raise ValueError(f"packer must be one of {PACKERS}, got {self.packer!r}")
         if not (0 <= self.margin < 0.25):
             raise ValueError(f"margin must be in [0, 0.25), got {self.margin}")
         if not (16 <= self.resolution <= 16384):
@@ -97,14 +107,18 @@ def _boundary_vertices(faces: np.ndarray, n: int) -> np.ndarray:
 
 def _rotate_all(uv: np.ndarray, faces: np.ndarray, vc: np.ndarray, n_c: int) -> np.ndarray:
     """Every chart rotated (never mirrored) so that its minimum-area bounding rectangle is
-    axis-aligned, long side along u: xatlas then packs it without rotating it itself.
+    axis-aligned, long side along u: a packer then places it as a box.
 
     uv : (N, 2) float64 all charts' UVs, vertices grouped by chart; faces : (F, 3) int64 into uv
     vc : (N,) int64 chart of each vertex, ascending; returns (N, 2) float64, each chart centred
 
-    All charts at once, no per-chart hull: the box area is scanned over 24 angles in [0, 90)
-    degrees on the boundary vertices, then refined twice around the best (to ~0.06 degrees; the
-    exact optimum, a hull edge's direction, is at most that far off).
+    All charts at once, no per-chart hull. The optimum is aligned with a hull edge, so a chart
+    with at most `FEW` boundary vertices (triangles, quads: most charts of a many-chart mesh)
+    tries the direction of every pair of them, exactly. Larger charts scan 24 angles in [0, 90)
+    degrees, then refine twice around the best (to ~0.06 degrees), on the boundary vertices
+    extreme along one of 32 directions (the hull's corners, or next to them: a vertex missed
+    there could only shift the angle found, never let a chart out of its box, which comes from
+    all vertices).
     """
     cnt = np.bincount(vc, minlength=n_c)
     cen = np.stack([np.bincount(vc, uv[:, 0], minlength=n_c), np.bincount(vc, uv[:, 1], minlength=n_c)], 1)
@@ -112,31 +126,77 @@ def _rotate_all(uv: np.ndarray, faces: np.ndarray, vc: np.ndarray, n_c: int) -> 
     on_b = _boundary_vertices(faces, len(uv))
     has_b = np.bincount(vc[on_b], minlength=n_c) > 0
     on_b |= ~has_b[vc]  # no boundary found (cannot happen for a disk): every vertex counts
-    cb, vb = c[on_b], vc[on_b]
-    starts = np.searchsorted(vb, np.arange(n_c))
+    n_b = np.bincount(vc[on_b], minlength=n_c)
+    t_best = np.zeros(n_c)
+    tall = np.zeros(n_c, bool)
 
-    def box(theta: np.ndarray):  # theta (C, K) -> widths, heights (C, K)
-        cos, sin = np.cos(theta)[vb], np.sin(theta)[vb]  # (nb, K)
-        x = cb[:, [0]] * cos + cb[:, [1]] * sin
-        y = -cb[:, [0]] * sin + cb[:, [1]] * cos
-        w = np.maximum.reduceat(x, starts, axis=0) - np.minimum.reduceat(x, starts, axis=0)
-        h = np.maximum.reduceat(y, starts, axis=0) - np.minimum.reduceat(y, starts, axis=0)
-        return w, h
-
-    step = np.pi / 2 / 24
-    theta = np.broadcast_to(np.arange(24) * step, (n_c, 24))
-    rows = np.arange(n_c)
-    for k in range(3):
-        w, h = box(theta)
+    few = n_b <= FEW
+    lo_b = 0
+    for size in (3, 4, 6, FEW):  # buckets by boundary size: a triangle tries 3 pairs, not 28
+        bucket = few & (n_b > lo_b) & (n_b <= size)
+        lo_b = size
+        if not bucket.any():
+            continue
+        # dense (C', size) boundary points, short charts padded with their first point
+        sel = on_b & bucket[vc]
+        pts, ch = c[sel], vc[sel]
+        ids = np.flatnonzero(bucket)
+        row = np.searchsorted(ids, ch)
+        first = np.searchsorted(ch, ids)
+        dense = np.repeat(pts[first][:, None, :], size, axis=1)
+        dense[row, np.arange(len(ch)) - first[row]] = pts
+        i, j = np.triu_indices(size, 1)
+        d = dense[:, j] - dense[:, i]  # (C', P, 2) every pair's direction
+        theta = np.mod(np.arctan2(d[..., 1], d[..., 0]), np.pi / 2)
+        cos, sin = np.cos(theta)[..., None], np.sin(theta)[..., None]  # (C', P, 1)
+        x = dense[:, None, :, 0] * cos + dense[:, None, :, 1] * sin  # (C', P, size)
+        y = dense[:, None, :, 1] * cos - dense[:, None, :, 0] * sin
+        w = x.max(2) - x.min(2)
+        h = y.max(2) - y.min(2)
         best = np.argmin(w * h, axis=1)
-        t_best = theta[rows, best]
-        if k < 2:
-            theta = t_best[:, None] + np.linspace(-step, step, 17)[None, :]
-            step = step / 8
+        r = np.arange(len(ids))
+        t_best[ids] = theta[r, best]
+        tall[ids] = h[r, best] > w[r, best]
+
+    many = np.flatnonzero(~few)
+    if len(many):
+        sel = on_b & ~few[vc]
+        cb, vb = c[sel], np.searchsorted(many, vc[sel])  # chart ids 0..len(many)-1
+        m = len(many)
+        starts = np.searchsorted(vb, np.arange(m))
+        ang = np.arange(16) * (np.pi / 16)
+        proj = np.cos(ang)[:, None] * cb[:, 0] + np.sin(ang)[:, None] * cb[:, 1]  # (16, nb)
+        hi = np.maximum.reduceat(proj, starts, axis=1)[:, vb]
+        lo = np.minimum.reduceat(proj, starts, axis=1)[:, vb]
+        ext = ((proj == hi) | (proj == lo)).any(0)
+        cb, vb = cb[ext], vb[ext]
+        starts = np.searchsorted(vb, np.arange(m))
+        cx, cy = cb[:, 0], cb[:, 1]
+
+        def box(theta: np.ndarray):  # theta (m, K) -> widths, heights (m, K)
+            cos, sin = np.cos(theta).T[:, vb], np.sin(theta).T[:, vb]  # (K, nb)
+            x = cx * cos + cy * sin
+            y = cy * cos - cx * sin
+            w = np.maximum.reduceat(x, starts, axis=1) - np.minimum.reduceat(x, starts, axis=1)
+            h = np.maximum.reduceat(y, starts, axis=1) - np.minimum.reduceat(y, starts, axis=1)
+            return w.T, h.T
+
+        step = np.pi / 2 / 24
+        theta = np.broadcast_to(np.arange(24) * step, (m, 24))
+        rows = np.arange(m)
+        for k in range(3):
+            w, h = box(theta)
+            best = np.argmin(w * h, axis=1)
+            tb = theta[rows, best]
+            if k < 2:
+                theta = tb[:, None] + np.linspace(-step, step, 17)[None, :]
+                step = step / 8
+        t_best[many] = tb
+        tall[many] = h[rows, best] > w[rows, best]
     t = t_best[vc]
     x = c[:, 0] * np.cos(t) + c[:, 1] * np.sin(t)
     y = -c[:, 0] * np.sin(t) + c[:, 1] * np.cos(t)
-    tall = (h[rows, best] > w[rows, best])[vc]
+    tall = tall[vc]
     return np.stack([np.where(tall, -y, x), np.where(tall, x, y)], axis=1)  # a quarter turn where tall
 
 
@@ -263,8 +323,149 @@ def _into_unit_square(uvs: list[np.ndarray]) -> list[np.ndarray]:
     return [(u - shift) * k for u in uvs]
 
 
+def _skyline(size: np.ndarray, width: float, turnable: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Bottom-left skyline placement of boxes in a strip of `width`.
+
+    size : (C, 2) float64 box sizes (gaps included), each fitting the strip in an allowed
+    orientation; turnable : (C,) bool, may be placed a quarter-turned. Boxes go largest side
+    first; each takes, over its orientations, the position where its top ends lowest (then
+    leftmost). returns (pos (C, 2) lower-left corners, turned (C,) bool, height)
+    """
+    n_c = len(size)
+    pos = np.zeros((n_c, 2))
+    turned = np.zeros(n_c, bool)
+    # skyline segment k spans [xs[k], xs[k + 1]) (the last one to width) at height ys[k]
+    xs, ys = [0.0], [0.0]
+    order = np.lexsort((-size.min(1), -size.max(1)))
+    eps = 1e-12 * width
+    for i, a, b, t in zip(order.tolist(), size[order, 0].tolist(), size[order, 1].tolist(), turnable[order].tolist()):
+        best_top, best = np.inf, None
+        for w, h, turn in ((a, b, False), (b, a, True)) if (t and a != b) else ((a, b, False),):
+            k = len(xs)
+            for s in range(k):
+                x_end = xs[s] + w
+                if x_end > width + eps:
+                    break  # starts only grow
+                y, j = ys[s], s
+                while j + 1 < k and xs[j + 1] < x_end - eps:
+                    j += 1
+                    if ys[j] > y:
+                        y = ys[j]
+                if y + h < best_top - eps:
+                    best_top, best = y + h, (s, j, w, h, turn)
+        s, j, w, h, turn = best
+        x0, x1 = xs[s], xs[s] + w
+        pos[i] = (x0, best_top - h)
+        turned[i] = turn
+        seg_end = xs[j + 1] if j + 1 < len(xs) else width
+        nx, ny = [x0], [best_top]
+        if x1 < seg_end - eps:  # the last covered segment sticks out on the right
+            nx.append(x1)
+            ny.append(ys[j])
+        if s > 0 and ys[s - 1] == best_top:  # merge with an equal left neighbour
+            nx, ny = nx[1:], ny[1:]
+        xs[s : j + 1] = nx
+        ys[s : j + 1] = ny
+    height = float((pos[:, 1] + np.where(turned, size[:, 0], size[:, 1])).max()) if n_c else 0.0
+    return pos, turned, height
+
+
+def _tiles(size: np.ndarray, small: np.ndarray, tile: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Small boxes gathered into tiles of width `tile` by rows (tallest first), so that the
+    skyline places a few tiles instead of thousands of specks (chair_model.obj: 12747 charts).
+
+    size : (C, 2) box sizes; small : (C,) bool, the boxes to gather (each at most `tile` wide)
+    returns (tile of each box (C,) int64, -1 for the others; offset of each box in its tile
+    (C, 2); tile sizes (T, 2))
+    """
+    which = np.full(len(size), -1, np.int64)
+    off = np.zeros((len(size), 2))
+    idx = np.flatnonzero(small)
+    idx = idx[np.argsort(-size[idx, 1], kind="stable")]
+    tiles = []
+    x = y = row_h = width = 0.0
+    for i, w, h in zip(idx.tolist(), size[idx, 0].tolist(), size[idx, 1].tolist()):
+        if x + w > tile:  # next row
+            y += row_h
+            x = row_h = 0.0
+        if y + h > tile and y > 0:  # next tile
+            tiles.append((width, y + row_h if x > 0 else y))
+            x = y = row_h = width = 0.0
+        which[i] = len(tiles)
+        off[i] = (x, y)
+        x += w
+        row_h = max(row_h, h)
+        width = max(width, x)
+    if len(idx):
+        tiles.append((width, y + row_h))
+    return which, off, np.array(tiles, np.float64).reshape(-1, 2)
+
+
+def skyline_pack(uvs: list[np.ndarray], faces: list[np.ndarray], margin: float, rotate: bool = True) -> list[np.ndarray]:
+    """Our packer: charts turned to their minimum-area rectangle (`_rotate_all`), then placed on
+    a skyline (`_skyline`) in a strip whose width is searched so that the atlas is about square;
+    charts much smaller than the atlas go in tiles first (`_tiles`).
+
+    uvs : list of (n_i, 2) float64; faces : list of (m_i, 3) int64
+    margin : gap between charts and around the atlas, as a fraction of the final side
+    returns the moved UVs in [0, 1]^2: a rotation and translation per chart, one common scale
+    """
+    n_c = len(uvs)
+    if n_c == 0:
+        return []
+    nv = np.array([len(u) for u in uvs])
+    offs = np.concatenate([[0], np.cumsum(nv)])
+    starts = offs[:-1]
+    vc = np.repeat(np.arange(n_c), nv)
+    uv = np.concatenate(uvs).astype(np.float64)
+    if rotate:
+        idx = np.concatenate([f + o for f, o in zip(faces, starts)]).astype(np.int64)
+        uv = _rotate_all(uv, idx, vc, n_c)
+    lo = np.minimum.reduceat(uv, starts, axis=0)
+    ext = np.maximum(np.maximum.reduceat(uv, starts, axis=0) - lo, 0.0)  # (C, 2)
+    side = max(np.sqrt(float(ext.prod(1).sum())) / 0.8, float(ext.min(1).max()), 1e-300)
+    best = None
+    # the gap is a fraction of the side it produces, and the side depends on the strip width:
+    # a few passes, each from the last pass's side and aspect, the smallest atlas kept
+    width = None
+    for _ in range(4):
+        gap = margin * side
+        size = ext + gap
+        tile = side / 8
+        small = size.max(1) <= tile / 3
+        if small.sum() < 32:
+            small[:] = False
+        which, t_off, t_size = _tiles(size, small, tile)
+        boxes = np.concatenate([size[~small], t_size])
+        turnable = np.r_[np.ones(int((~small).sum()), bool), np.zeros(len(t_size), bool)]
+        width = max(width or side - gap, float(np.where(turnable, boxes.min(1), boxes[:, 0]).max()))
+        b_pos, b_turn, height = _skyline(boxes, width, turnable)
+        new_side = max(width, height) + gap
+        pos = np.zeros((n_c, 2))
+        turned = np.zeros(n_c, bool)
+        pos[~small] = b_pos[: int((~small).sum())]
+        turned[~small] = b_turn[: int((~small).sum())]
+        t_pos = b_pos[int((~small).sum()):]
+        pos[small] = t_pos[which[small]] + t_off[small]
+        if best is None or new_side < best[0]:
+            best = (new_side, gap, pos, turned)
+        if abs(new_side - side) <= 0.01 * side and abs(height - width) <= 0.05 * width:
+            break
+        width = float(np.sqrt(width * height))
+        side = new_side
+    side, gap, pos, turned = best
+    local = uv - lo[vc]
+    t = turned[vc]
+    # a quarter turn (x, y) -> (h - y, x) keeps the box at the origin and never mirrors
+    local = np.where(t[:, None], np.stack([ext[vc, 1] - local[:, 1], local[:, 0]], 1), local)
+    out = (local + pos[vc] + gap) / side
+    return np.split(out, offs[1:-1])
+
+
 def pack_charts(positions: list[np.ndarray], uvs: list[np.ndarray], faces: list[np.ndarray], config: PackConfig = PackConfig()) -> tuple[list[np.ndarray], str]:
     """Pack charts into [0, 1]^2; returns (packed UVs per chart, packer actually used)."""
+    if config.packer == "skyline":
+        return skyline_pack(uvs, faces, config.margin, config.rotate), "skyline"
     if config.packer == "xatlas":
         try:
             out = xatlas_pack(positions, uvs, faces, config)

@@ -40,7 +40,7 @@ def test_no_flips_on_procedural(name, seams):
 @pytest.mark.parametrize("method", ["slim", "arap", "lscm"])
 def test_flatteners_and_packers(method):
     m = PROCEDURAL["torus"]()
-    for packer in ("xatlas", "shelf"):
+    for packer in ("skyline", "xatlas", "shelf"):
         cfg = UnwrapConfig(flatten=FlattenConfig(method=method), pack=PackConfig(packer=packer, margin=0.01))
         r = unwrap(m, seam_edge_mask(m), cfg)
         _check(m, r)
@@ -76,7 +76,7 @@ def _overlap_pixels(uv, faces, chart, size=512):
     return int((count > 1).sum())
 
 
-@pytest.mark.parametrize("packer", ["xatlas", "shelf"])
+@pytest.mark.parametrize("packer", ["skyline", "xatlas", "shelf"])
 def test_packing_is_rigid_and_overlap_free(packer):
     """Packing moves whole charts (rotation, translation, one common scale): distortion is the
     same as before packing, and no two charts share a pixel."""

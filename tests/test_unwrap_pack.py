@@ -62,7 +62,7 @@ def test_tiny_and_needle_charts_are_packed_by_xatlas_without_overlap():
         uvs.append(u)
         faces.append(f)
     positions = [np.c_[u, np.zeros(len(u))] for u in uvs]
-    packed, packer = pack_charts(positions, uvs, faces, PackConfig())
+    packed, packer = pack_charts(positions, uvs, faces, PackConfig(packer="xatlas"))
     assert packer == "xatlas"  # not the shelf fallback
     for u, p, f in zip(uvs, packed, faces):
         assert (signed_uv_areas(p[f]) > 0).all()
