@@ -126,8 +126,27 @@ def charts_from_cut(
                   v_parent[v_bounds[c]:v_bounds[c + 1]], bool(disk[c])) for c in range(n_c)]
 
 
-def disk_flags(faces: np.ndarray, labels: np.ndarray) -> np.ndarray:
-    """(C,) bool per chart label: is it a disk? All charts at once, without a per-chart loop.
+@dataclass
+class _CutStats:
+    """Per-chart counts of a cut mesh, for all charts at once (see `chart_stats`)."""
+
+    topo: EdgeTopology  # of the cut mesh's faces
+    v_chart: np.ndarray  # (V',) chart of each vertex, -1 unused
+    e_chart: np.ndarray  # (E',) chart of each edge
+    euler: np.ndarray  # (C,) V - E + F
+    loops: np.ndarray  # (C,) boundary loops
+    bad: np.ndarray  # (C,) bool, an edge with > 2 faces inside the chart
+    bverts: np.ndarray  # (B,) boundary vertices, ascending
+    loop_of: np.ndarray  # (B,) boundary loop id of each
+
+    @property
+    def is_disk(self) -> np.ndarray:
+        # non-manifold leftovers are never called disks
+        return (self.euler == 1) & (self.loops == 1) & ~self.bad
+
+
+def chart_stats(faces: np.ndarray, labels: np.ndarray) -> _CutStats:
+    """Euler characteristic, boundary loops and non-manifold edges of every chart of a cut mesh.
 
     faces  : (F, 3) int64 of a cut mesh (charts share no vertex)
     labels : (F,) int64 chart id per face, 0..C-1
@@ -147,16 +166,26 @@ def disk_flags(faces: np.ndarray, labels: np.ndarray) -> np.ndarray:
         g = coo_matrix((np.ones(len(be), np.int8), (be[:, 0], be[:, 1])), shape=(n_v, n_v))
         _, comp = connected_components(g, directed=False)
         bverts = np.unique(be)
-        loop_ids = np.unique(comp[bverts])
+        _, loop_of = np.unique(comp[bverts], return_inverse=True)
+        loop_of = loop_of.reshape(-1)
         # a loop's chart: the chart of any of its vertices
-        first = np.zeros(comp.max() + 1, np.int64)
-        first[comp[bverts]] = bverts
-        loops = np.bincount(v_chart[first[loop_ids]], minlength=n_c)
+        first = np.zeros(int(loop_of.max()) + 1, np.int64)
+        first[loop_of] = bverts
+        loops = np.bincount(v_chart[first], minlength=n_c)
     else:
+        bverts = loop_of = np.zeros(0, np.int64)
         loops = np.zeros(n_c, np.int64)
-    # non-manifold leftovers (an edge with > 2 faces inside a chart) are never called disks
     bad = np.bincount(e_chart[topo.face_count > 2], minlength=n_c) > 0
-    return (nv - ne + nf == 1) & (loops == 1) & ~bad
+    return _CutStats(topo, v_chart, e_chart, nv - ne + nf, loops, bad, bverts, loop_of)
+
+
+def disk_flags(faces: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """(C,) bool per chart label: is it a disk? All charts at once, without a per-chart loop.
+
+    faces  : (F, 3) int64 of a cut mesh (charts share no vertex)
+    labels : (F,) int64 chart id per face, 0..C-1
+    """
+    return chart_stats(faces, labels).is_disk
 
 
 def _edge_graph(vertices: np.ndarray, edges: np.ndarray, n: int):
@@ -175,64 +204,92 @@ def _path_edges(pred: np.ndarray, target: int) -> list[tuple[int, int]]:
     return out
 
 
-def _mark(topology: EdgeTopology, n: int, pairs: list[tuple[int, int]], cut: np.ndarray) -> int:
-    if not pairs:
-        return 0
-    p = np.sort(np.asarray(pairs, np.int64), axis=1)
-    key = topology.edges[:, 0] * n + topology.edges[:, 1]
-    idx = np.searchsorted(key, p[:, 0] * n + p[:, 1])
-    new = ~cut[idx]
-    cut[idx] = True
-    return int(new.sum())
+def _first_per_group(group: np.ndarray, key: np.ndarray, largest: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(groups, index of the element with the smallest (or largest) key in each group)."""
+    order = np.lexsort((-key if largest else key, group))
+    g = group[order]
+    head = np.r_[True, g[1:] != g[:-1]]
+    return g[head], order[head]
 
 
-def disk_cuts(vertices: np.ndarray, faces: np.ndarray, topology: EdgeTopology, info: ChartTopology) -> tuple[np.ndarray, str, int]:
-    """Extra cut edges for one non-disk chart.
+def _round_cuts(vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray, st: _CutStats, todo: np.ndarray,
+                last: bool) -> list[tuple[int, str, np.ndarray]]:
+    """Extra cut paths for every non-disk chart of a cut mesh, all charts in one pass.
 
-    vertices : (n, 3) float64 local positions; faces : (m, 3) int64 local
-    returns (cut (E,) bool, kind, number of cut paths added)
+    vertices : (V', 3) positions of the cut mesh's vertices; faces : (F, 3) its faces;
+    labels : (F,) chart per face; todo : (C,) bool charts to open
+    last     : the final round: cut every todo chart into its triangles
+    returns [(chart, kind, (K, 2) vertex pairs of one path)]
     """
-    n = len(vertices)
-    cut = np.zeros(len(topology.edges), bool)
-    interior = topology.edges[topology.face_count == 2]
-    if info.genus2 == 0 and info.n_loops == 0:
-        graph = _edge_graph(vertices, interior, n)
-        d0 = dijkstra(graph, directed=False, indices=0)
-        a = int(np.argmax(np.where(np.isfinite(d0), d0, -1)))
-        da, pred = dijkstra(graph, directed=False, indices=a, return_predecessors=True)
-        b = int(np.argmax(np.where(np.isfinite(da), da, -1)))
-        path = _path_edges(pred, b)
-        if len(path) < 2:
-            # a one-edge slit cannot open (no vertex to split): go one edge further from b
-            e = topology.edges
-            nb = np.concatenate([e[e[:, 0] == b, 1], e[e[:, 1] == b, 0]])
-            nb = nb[nb != a]
-            if len(nb):
-                path = [(a, b), (b, int(nb[0]))] if a != b else [(b, int(nb[0]))]
-        if not _mark(topology, n, path, cut):
-            cut[0] = True
-        return cut, "closed", 1
-    if info.genus2 != 0:
+    topo = st.topo
+    genus2 = 2 - st.euler - st.loops
+    interior = topo.face_count == 2
+    kinds = np.full(len(todo), "", dtype=object)
+    if last:
+        kinds[todo] = "fallback"
+    else:
+        kinds[todo & (genus2 == 0) & (st.loops == 0)] = "closed"
+        kinds[todo & (genus2 == 0) & (st.loops >= 2)] = "loops"
+        kinds[todo & (genus2 != 0)] = "genus"
+    out: list[tuple[int, str, np.ndarray]] = []
+    n_v = len(st.v_chart)
+    graph = None
+    if (kinds == "closed").any() or (kinds == "loops").any():
+        graph = _edge_graph(vertices, topo.edges[interior], n_v)
+
+    closed = np.flatnonzero(kinds == "closed")
+    if len(closed):
+        # double sweep: the farthest vertex from any start, then the farthest from that one
+        vs = np.flatnonzero(np.isin(st.v_chart, closed))
+        vch = st.v_chart[vs]
+        _, first = _first_per_group(vch, vs, largest=False)
+        d0 = dijkstra(graph, directed=False, indices=vs[first], min_only=True)
+        _, ia = _first_per_group(vch, np.where(np.isfinite(d0[vs]), d0[vs], -1.0), largest=True)
+        a_v = vs[ia]
+        da, pred, _ = dijkstra(graph, directed=False, indices=a_v, min_only=True, return_predecessors=True)
+        ch_b, ib = _first_per_group(vch, np.where(np.isfinite(da[vs]), da[vs], -1.0), largest=True)
+        e = topo.edges
+        for c, a, b in zip(ch_b.tolist(), a_v.tolist(), vs[ib].tolist()):
+            path = _path_edges(pred, b)
+            if len(path) < 2:
+                # a one-edge slit cannot open (no vertex to split): go one edge further from b
+                nb = np.concatenate([e[e[:, 0] == b, 1], e[e[:, 1] == b, 0]])
+                nb = nb[nb != a]
+                if len(nb):
+                    path = [(a, b), (b, int(nb[0]))] if a != b else [(b, int(nb[0]))]
+            out.append((c, "closed", np.asarray(path, np.int64).reshape(-1, 2)))
+
+    loopy = np.flatnonzero(kinds == "loops")
+    if len(loopy):
+        # shortest paths through the interior join every other loop to the chart's largest
+        on = np.isin(st.v_chart[st.bverts], loopy)
+        bv, lp = st.bverts[on], st.loop_of[on]
+        size = np.bincount(lp)
+        loop_chart = np.zeros(len(size), np.int64)
+        loop_chart[lp] = st.v_chart[bv]
+        loop_ids = np.unique(lp)
+        _, imain = _first_per_group(loop_chart[loop_ids], size[loop_ids], largest=True)
+        main = np.zeros(len(size), bool)
+        main[loop_ids[imain]] = True
+        dist, pred, _ = dijkstra(graph, directed=False, indices=bv[main[lp]], min_only=True, return_predecessors=True)
+        rest = ~main[lp]
+        d = dist[bv[rest]]
+        _, it = _first_per_group(lp[rest], np.where(np.isfinite(d), d, np.inf), largest=False)
+        for t in bv[rest][it].tolist():
+            if np.isfinite(dist[t]):
+                out.append((int(st.v_chart[t]), "loops", np.asarray(_path_edges(pred, t), np.int64).reshape(-1, 2)))
+
+    for c in np.flatnonzero(kinds == "genus").tolist():
         import igl
 
-        paths = igl.cut_to_disk(np.ascontiguousarray(faces, np.int64))
-        pairs = [(p[i], p[i + 1]) for p in paths for i in range(len(p) - 1)]
-        _mark(topology, n, pairs, cut)
-        cut &= ~topology.boundary
-        return cut, "genus", len(paths)
-    loops = boundary_loops(topology, n)
-    loops.sort(key=len, reverse=True)
-    graph = _edge_graph(vertices, interior, n)
-    dist, pred, _ = dijkstra(graph, directed=False, indices=loops[0], return_predecessors=True, min_only=True)
-    added = 0
-    for loop in loops[1:]:
-        d = dist[loop]
-        if not np.isfinite(d).any():
-            continue
-        target = int(loop[np.argmin(d)])
-        if _mark(topology, n, _path_edges(pred, target), cut):
-            added += 1
-    return cut, "loops", added
+        used, local = np.unique(faces[labels == c], return_inverse=True)
+        for p in igl.cut_to_disk(np.ascontiguousarray(local.reshape(-1, 3), np.int64)):
+            p = np.asarray(p, np.int64)
+            out.append((c, "genus", np.stack([used[p[:-1]], used[p[1:]]], 1)))
+
+    for c in np.flatnonzero(kinds == "fallback").tolist():
+        out.append((c, "fallback", topo.edges[interior & (st.e_chart == c)]))
+    return out
 
 
 def ensure_disks(charts: list[Chart], vertices: np.ndarray, max_rounds: int = 6) -> tuple[list[Chart], dict]:
@@ -240,38 +297,64 @@ def ensure_disks(charts: list[Chart], vertices: np.ndarray, max_rounds: int = 6)
 
     vertices : (V, 3) float64 input-mesh positions
     returns (disk charts, extra cuts {kind: {"cuts": paths added, "edges": edges cut}})
+
+    Charts already known to be disks pass through; the others are cut as one mesh (they share
+    no vertex), each round one pass over all of them: one cut, one count of Euler
+    characteristics and loops, one multi-source Dijkstra per kind (the charts are disconnected,
+    so each vertex's nearest source lies in its own chart). Only libigl's cut graph for a chart
+    of higher genus is per chart. A chart that no path opens is cut into its triangles.
     """
     extra = {k: {"cuts": 0, "edges": 0} for k in KINDS}
-    done: list[Chart] = []
-    work = list(charts)
+    done = [c for c in charts if c.is_disk]
+    work = [c for c in charts if not c.is_disk]
+    if not work:
+        return done, extra
+    nv = np.array([len(c.parent) for c in work])
+    offs = np.concatenate([[0], np.cumsum(nv)])
+    faces = np.concatenate([c.faces + o for c, o in zip(work, offs[:-1])]).astype(np.int64)
+    parent = np.concatenate([c.parent for c in work])
+    face_ids = np.concatenate([c.face_ids for c in work])
+    pos = vertices[parent]
+    topo = edge_topology(faces)
+    n_u = len(parent)
+    key = topo.edges[:, 0] * n_u + topo.edges[:, 1]  # ascending: edges are sorted pairs
+    cut = np.zeros(len(topo.edges), bool)
+    e_face = topo.edge_face_idx[topo.edge_face_ptr[:-1]]
+
+    def mark(pairs: np.ndarray) -> int:
+        """Cut the union edges under cut-mesh vertex pairs; returns how many were not cut yet."""
+        if not len(pairs):
+            return 0
+        q = np.sort(new_parent[pairs], axis=1)
+        k = q[:, 0] * n_u + q[:, 1]
+        idx = np.minimum(np.searchsorted(key, k), len(key) - 1)
+        idx = idx[(key[idx] == k) & (topo.face_count[idx] == 2)]  # never an open boundary
+        new = int((~cut[idx]).sum())
+        cut[idx] = True
+        return new
+
     for round_ in range(max_rounds + 1):
-        nxt: list[Chart] = []
-        for ch in work:
-            if ch.is_disk:
-                done.append(ch)
-                continue
-            topo = edge_topology(ch.faces)
-            info = chart_topology(ch.faces, len(ch.parent), topo)
-            if info.is_disk:
-                done.append(ch)
-                continue
-            if round_ == max_rounds:
-                cut = topo.face_count == 2
-                kind, n_paths = "fallback", 1
-            else:
-                cut, kind, n_paths = disk_cuts(vertices[ch.parent], ch.faces, topo, info)
-            if not cut.any():
-                cut = topo.face_count == 2
-                kind, n_paths = "fallback", 1
-            extra[kind]["cuts"] += n_paths
-            extra[kind]["edges"] += int(cut.sum())
-            nxt.extend(charts_from_cut(vertices, ch.faces, cut, ch.face_ids, ch.parent, topo))
-        work = nxt
-        if not work:
+        new_faces, new_parent = cut_faces(faces, topo, cut)
+        labels = chart_labels(faces, topo, cut)
+        st = chart_stats(new_faces, labels)
+        # Euler characteristic 1 and one loop with a non-manifold edge inside passes, as it
+        # always has: the flattener's chain, then the split, deal with it
+        todo = ~st.is_disk & ~((st.euler == 1) & (st.loops == 1))
+        if not todo.any():
             break
-    # the last round cut the stragglers into triangles: those are disks
-    for ch in work:
-        for i in range(len(ch.faces)):
-            used, local = np.unique(ch.faces[i], return_inverse=True)
-            done.append(Chart(ch.face_ids[i : i + 1], local.reshape(1, 3).astype(np.int64), ch.parent[used], True))
-    return done, extra
+        opened = np.zeros(len(todo), bool)
+        for c, kind, pairs in _round_cuts(pos[new_parent], new_faces, labels, st, todo, last=round_ == max_rounds):
+            new = mark(pairs)
+            if new:
+                opened[c] = True
+                extra[kind]["cuts"] += 1
+                extra[kind]["edges"] += new
+        for c in np.flatnonzero(todo & ~opened).tolist():
+            # nothing this round opened it: its triangles (every interior union edge of the chart)
+            e = (labels[e_face] == c) & (topo.face_count == 2) & ~cut
+            if e.any():
+                cut[e] = True
+                extra["fallback"]["cuts"] += 1
+                extra["fallback"]["edges"] += int(e.sum())
+    pieces = charts_from_cut(vertices, faces, cut, face_ids=face_ids, parent=parent, topology=topo)
+    return done + pieces, extra
