@@ -88,7 +88,18 @@ def time_xatlas(mesh: Mesh):
     atlas.generate()
     vmap, faces, uv = atlas[0]
     seconds = time.perf_counter() - t
-    return seconds, (vmap.astype(np.int64), faces.astype(np.int64), uv.astype(np.float64), int(atlas.chart_count))
+    aspect = np.array([atlas.width, atlas.height], np.float64) / max(atlas.width, atlas.height, 1)
+    return seconds, (vmap.astype(np.int64), faces.astype(np.int64), uv.astype(np.float64), int(atlas.chart_count), aspect)
+
+
+def atlas_fill(tri_uv: np.ndarray) -> float:
+    """Share of the atlas square covered by charts: total UV area over the square on the
+    atlas's longer side (a texture is square; the margin and each packer's gaps are the rest)."""
+    from seam_extract.geometry import signed_uv_areas
+
+    p = tri_uv.reshape(-1, 2)
+    side = float((p.max(0) - p.min(0)).max())
+    return float(np.abs(signed_uv_areas(tri_uv)).sum() / max(side, 1e-300) ** 2)
 
 
 def in_memory_rows(mesh: Mesh, segments: np.ndarray, config: UnwrapConfig, repeat: int) -> tuple[dict, dict]:
@@ -101,11 +112,13 @@ def in_memory_rows(mesh: Mesh, segments: np.ndarray, config: UnwrapConfig, repea
         t_xa.append(s)
     d = r.distortion  # measured here, outside the timer
     ours = {"seconds": min(t_ours), "stages": r.timings, "mean": d.mean, "median": d.median,
-            "flipped_frac": d.flipped_frac, "charts": r.n_charts, "packer": r.packer,
+            "flipped_frac": d.flipped_frac, "charts": r.n_charts, "packer": r.packer, "fill": atlas_fill(r.uv[r.faces]),
             "extra_cuts": sum(v["cuts"] for v in r.extra_cuts.values() if isinstance(v, dict))}
-    vmap, faces, uv, charts = out
+    vmap, faces, uv, charts, aspect = out
     dx = distortion(mesh.vertices[vmap], faces, uv[faces])
-    xa = {"seconds": min(t_xa), "mean": dx.mean, "median": dx.median, "flipped_frac": dx.flipped_frac, "charts": charts}
+    # xatlas hands back UVs divided by atlas width and height apiece: its fill is measured in texels
+    xa = {"seconds": min(t_xa), "mean": dx.mean, "median": dx.median, "flipped_frac": dx.flipped_frac, "charts": charts,
+          "fill": atlas_fill(uv[faces] * aspect)}
     return ours, xa
 
 
@@ -196,6 +209,11 @@ def summarise(ok: list[dict], rows: tuple[str, ...]) -> dict:
         "meshes_ours_lower": int(sum(m["ours"]["mean"] < m["xatlas"]["mean"] for m in mem)),
         "max_flipped_frac_ours": float(max(m["ours"]["flipped_frac"] for m in mem)),
     }
+    s["fill"] = {
+        "median_ours": float(np.median([m["ours"]["fill"] for m in mem])),
+        "median_xatlas": float(np.median([m["xatlas"]["fill"] for m in mem])),
+        "meshes_ours_higher": int(sum(m["ours"]["fill"] > m["xatlas"]["fill"] for m in mem)),
+    }
     return s
 
 
@@ -267,7 +285,8 @@ def main(argv=None) -> int:
             im = rec["in_memory"]
             line = (f"{name:58.58s} F={mesh.n_faces:6d} | mem ours {im['ours']['seconds']:.3f}s xatlas "
                     f"{im['xatlas']['seconds']:.3f}s x{im['ratio']:.2f} | charts {im['ours']['charts']:4d}/"
-                    f"{im['xatlas']['charts']:4d} | d {im['ours']['mean']:.4f}/{im['xatlas']['mean']:.4f}")
+                    f"{im['xatlas']['charts']:4d} | d {im['ours']['mean']:.4f}/{im['xatlas']['mean']:.4f} | fill "
+                    f"{im['ours']['fill']:.2f}/{im['xatlas']['fill']:.2f}")
             if "process" in rec:
                 pr = rec["process"]
                 line += f" | proc {pr['ours']['seconds']:.2f}s/{pr['xatlas']['seconds']:.2f}s x{pr['ratio']:.2f}"

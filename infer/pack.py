@@ -426,30 +426,33 @@ def skyline_pack(uvs: list[np.ndarray], faces: list[np.ndarray], margin: float, 
     side = max(np.sqrt(float(ext.prod(1).sum())) / 0.8, float(ext.min(1).max()), 1e-300)
     best = None
     # the gap is a fraction of the side it produces, and the side depends on the strip width:
-    # a few passes, each from the last pass's side and aspect, the smallest atlas kept
+    # up to three passes, each from the last one's side and aspect, the smallest atlas kept
     width = None
-    for _ in range(4):
-        gap = margin * side
-        size = ext + gap
-        tile = side / 8
-        small = size.max(1) <= tile / 3
-        if small.sum() < 32:
-            small[:] = False
-        which, t_off, t_size = _tiles(size, small, tile)
+    gap = None
+    for _ in range(3):
+        if gap is None or abs(margin * side - gap) > 0.1 * gap:  # else the last pass's tiles still do
+            gap = margin * side
+            size = ext + gap
+            tile = side / 8
+            small = size.max(1) <= tile / 3
+            if small.sum() < 32:
+                small[:] = False
+            which, t_off, t_size = _tiles(size, small, tile)
+        n_big = int((~small).sum())
         boxes = np.concatenate([size[~small], t_size])
-        turnable = np.r_[np.ones(int((~small).sum()), bool), np.zeros(len(t_size), bool)]
+        turnable = np.r_[np.ones(n_big, bool), np.zeros(len(t_size), bool)]
         width = max(width or side - gap, float(np.where(turnable, boxes.min(1), boxes[:, 0]).max()))
         b_pos, b_turn, height = _skyline(boxes, width, turnable)
         new_side = max(width, height) + gap
         pos = np.zeros((n_c, 2))
         turned = np.zeros(n_c, bool)
-        pos[~small] = b_pos[: int((~small).sum())]
-        turned[~small] = b_turn[: int((~small).sum())]
-        t_pos = b_pos[int((~small).sum()):]
-        pos[small] = t_pos[which[small]] + t_off[small]
+        pos[~small] = b_pos[:n_big]
+        turned[~small] = b_turn[:n_big]
+        pos[small] = b_pos[n_big:][which[small]] + t_off[small]
         if best is None or new_side < best[0]:
             best = (new_side, gap, pos, turned)
-        if abs(new_side - side) <= 0.01 * side and abs(height - width) <= 0.05 * width:
+        # square within 5%, and the gap within 10% of what the side asks for
+        if abs(height - width) <= 0.05 * width and abs(margin * new_side - gap) <= 0.1 * gap:
             break
         width = float(np.sqrt(width * height))
         side = new_side
@@ -462,8 +465,10 @@ def skyline_pack(uvs: list[np.ndarray], faces: list[np.ndarray], margin: float, 
     return np.split(out, offs[1:-1])
 
 
-def pack_charts(positions: list[np.ndarray], uvs: list[np.ndarray], faces: list[np.ndarray], config: PackConfig = PackConfig()) -> tuple[list[np.ndarray], str]:
-    """Pack charts into [0, 1]^2; returns (packed UVs per chart, packer actually used)."""
+def pack_charts(positions: list[np.ndarray] | None, uvs: list[np.ndarray], faces: list[np.ndarray], config: PackConfig = PackConfig()) -> tuple[list[np.ndarray], str]:
+    """Pack charts into [0, 1]^2; returns (packed UVs per chart, packer actually used).
+
+    positions (the charts' 3D vertices) are read by no packer: None is fine."""
     if config.packer == "skyline":
         return skyline_pack(uvs, faces, config.margin, config.rotate), "skyline"
     if config.packer == "xatlas":

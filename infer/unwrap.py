@@ -206,19 +206,20 @@ def unwrap(mesh: Mesh, cut: np.ndarray | None = None, config: UnwrapConfig = Unw
     timings["flatten"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    packed, packer = pack_charts([mesh.vertices[c.parent] for c in charts], uvs, [c.faces for c in charts], config.pack)
+    # positions: only the packers' common signature (none of them reads them)
+    packed, packer = pack_charts(None, uvs, [c.faces for c in charts], config.pack)
     timings["pack"] = time.perf_counter() - t
 
     # assemble: faces keep their input order, each chart's vertices become output vertices
     covered = np.concatenate([c.face_ids for c in charts])
     if len(covered) != mesh.n_faces or len(np.unique(covered)) != mesh.n_faces:
         raise UnwrapError(f"{mesh.source or 'mesh'}: unwrap lost or duplicated a face ({len(np.unique(covered))} of {mesh.n_faces} faces in {len(covered)} chart faces)")
+    nf = np.array([len(c.face_ids) for c in charts])
     offs = np.cumsum([0] + [len(c.parent) for c in charts])
     faces = np.zeros_like(mesh.faces)
     chart = np.zeros(mesh.n_faces, np.int64)
-    for i, c in enumerate(charts):
-        faces[c.face_ids] = c.faces + offs[i]
-        chart[c.face_ids] = i
+    faces[covered] = np.concatenate([c.faces for c in charts]) + np.repeat(offs[:-1], nf)[:, None]
+    chart[covered] = np.repeat(np.arange(len(charts)), nf)
     parent = np.concatenate([c.parent for c in charts])
     uv = np.concatenate(packed)
     vertices = mesh.vertices[parent]
