@@ -5,6 +5,7 @@
     python bench/bench_unwrap.py --smoke                # CPU smoke run: procedural meshes + spot, seconds
     python bench/bench_unwrap.py --meshes a.glb b.obj --repeat 3 --json bench/results/unwrap.json
     python bench/bench_unwrap.py --no-process --flattener lscm   # in-memory row only, another flattener
+    python bench/bench_unwrap.py --no-process --packer xatlas    # xatlas as our packer instead of the skyline
 
 Two rows per mesh, each a ratio ours / xatlas measured side by side (alternating runs, best of
 `--repeat` each):
@@ -13,7 +14,8 @@ Two rows per mesh, each a ratio ours / xatlas measured side by side (alternating
   segments (what a seam file or the model hands the back end) snapped onto the mesh, cut,
   disks, flatten, pack (`infer.snap.snap_segments` + `infer.unwrap.unwrap`). xatlas:
   `Atlas.add_mesh` + `generate` + reading its output. Neither timer holds a metric or an
-  export; distortion and chart counts are measured afterwards, outside both.
+  export; distortion, chart counts and atlas fill (chart area over the atlas square) are
+  measured afterwards, outside both.
   Where `bpy` is installed, Blender's Minimum Stretch on our charts joins this row.
 * **process**: one process each, file in -> GLB out. Ours: `seamgpt infer MESH --seams
   SEAMS.ply --no-previews --no-html` (it also writes OUT.obj, OUT_seams.ply and OUT.json, and
@@ -227,10 +229,12 @@ def main(argv=None) -> int:
     ap.add_argument("--no-process", action="store_true", help="skip the process-to-process row")
     ap.add_argument("--smoke", action="store_true")
     ap.add_argument("--flattener", default="slim", choices=("slim", "arap", "lscm"), help="our back end's flattener")
+    ap.add_argument("--packer", default="skyline", choices=("skyline", "xatlas", "shelf"), help="our back end's packer")
     ap.add_argument("--json", "--out", dest="json", default=str(REPO / "bench" / "results" / "bench_unwrap.json"))
     args = ap.parse_args(argv)
 
     from infer.flatten import FlattenConfig
+    from infer.pack import PackConfig
     from seam_extract.io import load_mesh
     from seam_extract.procedural import PROCEDURAL
 
@@ -256,8 +260,8 @@ def main(argv=None) -> int:
                 name = str(p.relative_to(SHARED)) if str(p).startswith(str(SHARED)) else str(p)
                 items.append((name, p, m))
         items = spread(items, args.limit, key=lambda it: it[2].n_faces)
-    config = UnwrapConfig(flatten=FlattenConfig(method=args.flattener))
-    config_args = ["--flattener", args.flattener]
+    config = UnwrapConfig(flatten=FlattenConfig(method=args.flattener), pack=PackConfig(packer=args.packer))
+    config_args = ["--flattener", args.flattener, "--packer", args.packer]
     rows = ("in_memory",) if args.no_process else ("in_memory", "process")
     results = []
     with tempfile.TemporaryDirectory(prefix="bench_unwrap_") as tmp:
@@ -299,7 +303,7 @@ def main(argv=None) -> int:
     out.write_text(json.dumps({
         "machine": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count(),
         "load_avg": os.getloadavg(), "repeat": args.repeat, "process_repeat": args.process_repeat,
-        "flattener": args.flattener, "config": config.to_dict(), "summary": summary, "results": results,
+        "flattener": args.flattener, "packer": args.packer, "config": config.to_dict(), "summary": summary, "results": results,
     }, indent=2))
     print(f"wrote {out}")
     return 0

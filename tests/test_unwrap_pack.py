@@ -71,3 +71,54 @@ def test_tiny_and_needle_charts_are_packed_by_xatlas_without_overlap():
     k = [np.sqrt(np.abs(signed_uv_areas(p[f])).sum() / np.abs(signed_uv_areas(u[f])).sum()) for u, p, f in zip(uvs, packed, faces)]
     assert np.ptp(k) / np.median(k) < 1e-6
     assert _overlap(packed[:60], faces[:60]) == 0
+
+
+def _box_overlaps_and_gap(packed: list[np.ndarray]) -> tuple[int, float]:
+    """Pairs of chart bounding boxes that overlap, and the smallest gap between two boxes."""
+    lo = np.array([p.min(0) for p in packed])
+    hi = np.array([p.max(0) for p in packed])
+    # separation along the better axis for every pair (negative: the boxes overlap)
+    sep = np.maximum(np.maximum(lo[:, None, 0] - hi[None, :, 0], lo[None, :, 0] - hi[:, None, 0]),
+                     np.maximum(lo[:, None, 1] - hi[None, :, 1], lo[None, :, 1] - hi[:, None, 1]))
+    np.fill_diagonal(sep, np.inf)
+    return int((sep < 0).sum() // 2), float(sep.min())
+
+
+def test_skyline_is_rigid_gapped_and_overlap_free():
+    rng = np.random.default_rng(2)
+    uvs, faces = [], []
+    for k in range(400):  # big charts, tiny specks (tiled) and needles, turned at random
+        w, h = (rng.uniform(1, 5, 2) if k < 40 else rng.uniform(1e-3, 5e-2, 2)) if k % 7 else (3.0, 0.01)
+        u, f = _rect(w, h, rng.uniform(0, 2 * np.pi), at=rng.uniform(-9, 9, 2))
+        uvs.append(u)
+        faces.append(f)
+    margin = 0.004
+    packed, packer = pack_charts(None, uvs, faces, PackConfig(margin=margin))
+    assert packer == "skyline"
+    allp = np.concatenate(packed)
+    assert allp.min() >= -1e-12 and allp.max() <= 1 + 1e-12
+    for u, p, f in zip(uvs, packed, faces):
+        assert (signed_uv_areas(p[f]) > 0).all()  # turned, never mirrored
+    k = [np.sqrt(np.abs(signed_uv_areas(p[f])).sum() / np.abs(signed_uv_areas(u[f])).sum()) for u, p, f in zip(uvs, packed, faces)]
+    assert np.ptp(k) / np.median(k) < 1e-9  # one common scale
+    overlaps, gap = _box_overlaps_and_gap(packed)
+    assert overlaps == 0
+    assert gap >= 0.9 * margin  # the margin, within the side's settling tolerance
+    assert allp.min() >= 0.9 * margin  # and around the atlas
+
+
+def test_skyline_fills_a_square_better_than_shelves():
+    rng = np.random.default_rng(4)
+    charts = [_rect(w, h, rng.uniform(0, np.pi)) for w, h in zip(rng.uniform(0.1, 2, 150), rng.uniform(0.1, 2, 150))]
+    uvs, faces = [u for u, _ in charts], [f for _, f in charts]
+
+    def fill(packed):
+        area = sum(np.abs(signed_uv_areas(p[f])).sum() for p, f in zip(packed, faces))
+        p = np.concatenate(packed)
+        return area / np.ptp(p, axis=0).max() ** 2
+
+    sky, _ = pack_charts(None, uvs, faces, PackConfig(margin=0.002))
+    shelf, _ = pack_charts(None, uvs, faces, PackConfig(packer="shelf", margin=0.002))
+    assert fill(sky) > 0.7 and fill(sky) > fill(shelf)
+    w, h = np.ptp(np.concatenate(sky), axis=0)
+    assert min(w, h) / max(w, h) > 0.85  # about square: a texture is
