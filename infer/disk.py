@@ -106,7 +106,13 @@ def charts_from_cut(
     labels = chart_labels(faces, topology, cut)
     if not len(faces):
         return []
-    disk = disk_flags(new_faces, labels)
+    return _charts(new_faces, new_parent, labels, disk_flags(new_faces, labels), face_ids, parent)
+
+
+def _charts(new_faces: np.ndarray, new_parent: np.ndarray, labels: np.ndarray, disk: np.ndarray,
+            face_ids: np.ndarray, parent: np.ndarray) -> list[Chart]:
+    """The Chart list of a cut mesh: `new_faces`, `new_parent` from `cut_faces`, `labels` from
+    `chart_labels`, `disk (C,)` flags; face_ids / parent map to the input mesh."""
     n_c = int(labels.max()) + 1
     # charts share no vertex after the cut: number each chart's vertices 0.. in id order (what a
     # per-chart np.unique gives), for all charts at once
@@ -341,7 +347,8 @@ def ensure_disks(charts: list[Chart], vertices: np.ndarray, max_rounds: int = 6)
         # always has: the flattener's chain, then the split, deal with it
         todo = ~st.is_disk & ~((st.euler == 1) & (st.loops == 1))
         if not todo.any():
-            break
+            # this round's cut is the last: its split and counts give the charts
+            return done + _charts(new_faces, new_parent, labels, st.is_disk, face_ids, parent), extra
         opened = np.zeros(len(todo), bool)
         for c, kind, pairs in _round_cuts(pos[new_parent], new_faces, labels, st, todo, last=round_ == max_rounds):
             new = mark(pairs)
