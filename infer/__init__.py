@@ -14,7 +14,7 @@ extra cut   a cut the back end adds on top of the given seams so that a chart be
 Modules: `metrics` (distortion), `snap` (segments -> cut set), `cut` (vertex splitting,
 charts), `disk` (disk guarantee), `flatten` (SLIM / LSCM / ARAP per chart, batched),
 `blender` (+ `_blender_worker`: Smart UV Project and MINIMUM_STRETCH in a separate process),
-`pack` (xatlas as a packer of given charts), `unwrap` (the whole back end), `sources` (where
+`pack` (our skyline packer; xatlas or shelves as choices), `unwrap` (the whole back end), `sources` (where
 seams come from: artist, file, model), `inference` (`seamgpt infer`), `export`, `preview`,
 `evaluate` (`seamgpt eval`), `partseg` (`seamgpt partseg`), `cli`. The sampler the `model`
 source calls (`train.generate.generate_seams`, with the order mask of `train.decoding`) lives

@@ -35,7 +35,7 @@ def _add_unwrap_args(p) -> None:
     p.add_argument("--init", default="lscm", choices=("lscm", "harmonic"), help="start of the SLIM / ARAP solve")
     p.add_argument("--packer", default="skyline", choices=("skyline", "xatlas", "shelf"), help="chart packer")
     p.add_argument("--margin", type=float, default=0.004, help="gap around charts, fraction of the atlas side")
-    p.add_argument("--resolution", type=int, default=512, help="packing resolution in texels")
+    p.add_argument("--resolution", type=int, default=512, help="xatlas packer: atlas resolution in texels")
 
 
 def _load(path):
