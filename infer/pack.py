@@ -4,7 +4,8 @@ Packers (`PackConfig.packer`):
     skyline  ours, the default: each chart turned to its minimum-area rectangle, the rectangles
              placed bottom-left on a skyline (a quarter turn allowed), the strip width chosen so
              that the atlas comes out square. A Python loop over charts with array work inside:
-             a few ms for a hundred charts, where one xatlas packing call costs 50-400 ms.
+             on the shared meshes about 5 ms for 10 charts, 25 ms for 160 and 60 ms for 1,000,
+             where the xatlas packing call took 50-120, 140 and 200-400 ms for the same charts.
     xatlas   xatlas's bitmap packer (below)
     shelf    rows of bounding boxes, the simplest fallback
 
@@ -18,7 +19,7 @@ common). If xatlas does not keep our charts (a different chart count, a flipped 
 shelf packer of our own places them instead.
 
     python -c "from infer.pack import *; import numpy as np; \
-print(shelf_pack([np.array([[0,0],[1,0],[0,1.]])], [np.array([[0,1,2]])], 0.01)[0])"
+print(skyline_pack([np.array([[0,0],[1,0],[0,1.]])], [np.array([[0,1,2]])], 0.01)[0])"
 """
 
 from __future__ import annotations
