@@ -5,6 +5,7 @@
     python bench/bench_unwrap.py --smoke                # CPU smoke run: procedural meshes + spot, seconds
     python bench/bench_unwrap.py --meshes a.glb b.obj --repeat 3 --json bench/results/unwrap.json
     python bench/bench_unwrap.py --no-process --flattener lscm   # in-memory row only, another flattener
+    python bench/bench_unwrap.py --no-process --packer xatlas    # xatlas as our packer instead of the skyline
 
 Two rows per mesh, each a ratio ours / xatlas measured side by side (alternating runs, best of
 `--repeat` each):
@@ -13,7 +14,8 @@ Two rows per mesh, each a ratio ours / xatlas measured side by side (alternating
   segments (what a seam file or the model hands the back end) snapped onto the mesh, cut,
   disks, flatten, pack (`infer.snap.snap_segments` + `infer.unwrap.unwrap`). xatlas:
   `Atlas.add_mesh` + `generate` + reading its output. Neither timer holds a metric or an
-  export; distortion and chart counts are measured afterwards, outside both.
+  export; distortion, chart counts and atlas fill (chart area over the atlas square) are
+  measured afterwards, outside both.
   Where `bpy` is installed, Blender's Minimum Stretch on our charts joins this row.
 * **process**: one process each, file in -> GLB out. Ours: `seamgpt infer MESH --seams
   SEAMS.ply --no-previews --no-html` (it also writes OUT.obj, OUT_seams.ply and OUT.json, and
@@ -88,7 +90,18 @@ def time_xatlas(mesh: Mesh):
     atlas.generate()
     vmap, faces, uv = atlas[0]
     seconds = time.perf_counter() - t
-    return seconds, (vmap.astype(np.int64), faces.astype(np.int64), uv.astype(np.float64), int(atlas.chart_count))
+    aspect = np.array([atlas.width, atlas.height], np.float64) / max(atlas.width, atlas.height, 1)
+    return seconds, (vmap.astype(np.int64), faces.astype(np.int64), uv.astype(np.float64), int(atlas.chart_count), aspect)
+
+
+def atlas_fill(tri_uv: np.ndarray) -> float:
+    """Share of the atlas square covered by charts: total UV area over the square on the
+    atlas's longer side (a texture is square; the margin and each packer's gaps are the rest)."""
+    from seam_extract.geometry import signed_uv_areas
+
+    p = tri_uv.reshape(-1, 2)
+    side = float((p.max(0) - p.min(0)).max())
+    return float(np.abs(signed_uv_areas(tri_uv)).sum() / max(side, 1e-300) ** 2)
 
 
 def in_memory_rows(mesh: Mesh, segments: np.ndarray, config: UnwrapConfig, repeat: int) -> tuple[dict, dict]:
@@ -101,11 +114,13 @@ def in_memory_rows(mesh: Mesh, segments: np.ndarray, config: UnwrapConfig, repea
         t_xa.append(s)
     d = r.distortion  # measured here, outside the timer
     ours = {"seconds": min(t_ours), "stages": r.timings, "mean": d.mean, "median": d.median,
-            "flipped_frac": d.flipped_frac, "charts": r.n_charts, "packer": r.packer,
+            "flipped_frac": d.flipped_frac, "charts": r.n_charts, "packer": r.packer, "fill": atlas_fill(r.uv[r.faces]),
             "extra_cuts": sum(v["cuts"] for v in r.extra_cuts.values() if isinstance(v, dict))}
-    vmap, faces, uv, charts = out
+    vmap, faces, uv, charts, aspect = out
     dx = distortion(mesh.vertices[vmap], faces, uv[faces])
-    xa = {"seconds": min(t_xa), "mean": dx.mean, "median": dx.median, "flipped_frac": dx.flipped_frac, "charts": charts}
+    # xatlas hands back UVs divided by atlas width and height apiece: its fill is measured in texels
+    xa = {"seconds": min(t_xa), "mean": dx.mean, "median": dx.median, "flipped_frac": dx.flipped_frac, "charts": charts,
+          "fill": atlas_fill(uv[faces] * aspect)}
     return ours, xa
 
 
@@ -196,6 +211,11 @@ def summarise(ok: list[dict], rows: tuple[str, ...]) -> dict:
         "meshes_ours_lower": int(sum(m["ours"]["mean"] < m["xatlas"]["mean"] for m in mem)),
         "max_flipped_frac_ours": float(max(m["ours"]["flipped_frac"] for m in mem)),
     }
+    s["fill"] = {
+        "median_ours": float(np.median([m["ours"]["fill"] for m in mem])),
+        "median_xatlas": float(np.median([m["xatlas"]["fill"] for m in mem])),
+        "meshes_ours_higher": int(sum(m["ours"]["fill"] > m["xatlas"]["fill"] for m in mem)),
+    }
     return s
 
 
@@ -209,10 +229,12 @@ def main(argv=None) -> int:
     ap.add_argument("--no-process", action="store_true", help="skip the process-to-process row")
     ap.add_argument("--smoke", action="store_true")
     ap.add_argument("--flattener", default="slim", choices=("slim", "arap", "lscm"), help="our back end's flattener")
+    ap.add_argument("--packer", default="skyline", choices=("skyline", "xatlas", "shelf"), help="our back end's packer")
     ap.add_argument("--json", "--out", dest="json", default=str(REPO / "bench" / "results" / "bench_unwrap.json"))
     args = ap.parse_args(argv)
 
     from infer.flatten import FlattenConfig
+    from infer.pack import PackConfig
     from seam_extract.io import load_mesh
     from seam_extract.procedural import PROCEDURAL
 
@@ -238,8 +260,8 @@ def main(argv=None) -> int:
                 name = str(p.relative_to(SHARED)) if str(p).startswith(str(SHARED)) else str(p)
                 items.append((name, p, m))
         items = spread(items, args.limit, key=lambda it: it[2].n_faces)
-    config = UnwrapConfig(flatten=FlattenConfig(method=args.flattener))
-    config_args = ["--flattener", args.flattener]
+    config = UnwrapConfig(flatten=FlattenConfig(method=args.flattener), pack=PackConfig(packer=args.packer))
+    config_args = ["--flattener", args.flattener, "--packer", args.packer]
     rows = ("in_memory",) if args.no_process else ("in_memory", "process")
     results = []
     with tempfile.TemporaryDirectory(prefix="bench_unwrap_") as tmp:
@@ -267,7 +289,8 @@ def main(argv=None) -> int:
             im = rec["in_memory"]
             line = (f"{name:58.58s} F={mesh.n_faces:6d} | mem ours {im['ours']['seconds']:.3f}s xatlas "
                     f"{im['xatlas']['seconds']:.3f}s x{im['ratio']:.2f} | charts {im['ours']['charts']:4d}/"
-                    f"{im['xatlas']['charts']:4d} | d {im['ours']['mean']:.4f}/{im['xatlas']['mean']:.4f}")
+                    f"{im['xatlas']['charts']:4d} | d {im['ours']['mean']:.4f}/{im['xatlas']['mean']:.4f} | fill "
+                    f"{im['ours']['fill']:.2f}/{im['xatlas']['fill']:.2f}")
             if "process" in rec:
                 pr = rec["process"]
                 line += f" | proc {pr['ours']['seconds']:.2f}s/{pr['xatlas']['seconds']:.2f}s x{pr['ratio']:.2f}"
@@ -280,7 +303,7 @@ def main(argv=None) -> int:
     out.write_text(json.dumps({
         "machine": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count(),
         "load_avg": os.getloadavg(), "repeat": args.repeat, "process_repeat": args.process_repeat,
-        "flattener": args.flattener, "config": config.to_dict(), "summary": summary, "results": results,
+        "flattener": args.flattener, "packer": args.packer, "config": config.to_dict(), "summary": summary, "results": results,
     }, indent=2))
     print(f"wrote {out}")
     return 0
