@@ -56,6 +56,7 @@ def main(argv=None) -> None:
     p.add_argument("--seed", type=int, default=1009)
     p.add_argument("--write-only", action="store_true")
     p.add_argument("--beam", type=int, default=None, help="segment beam of greedy decoding (default: infer's, 2)")
+    p.add_argument("--no-greedy", action="store_true", help="free decoding with --beam only, not also token-wise")
     p.add_argument("--json", type=Path, default=REPO / "bench" / "results" / "eval_generalise.json")
     args = p.parse_args(argv)
     if not args.write_only and not args.ckpt:
@@ -74,7 +75,7 @@ def main(argv=None) -> None:
     from seam_extract.io import load_mesh
 
     free_runs = {}
-    for beam in sorted({1, args.beam}):  # token-wise greedy, and the beam that infer uses
+    for beam in sorted({args.beam} if args.no_greedy else {1, args.beam}):  # token-wise greedy, infer's beam
         free, t0 = [], time.perf_counter()
         for name, path, _ in meshes:
             mesh = load_mesh(path)

@@ -210,7 +210,7 @@ def test_closed_anchor_set_covers_every_target_and_a_subset_keeps_the_token_head
     from train.trainer import sample_config
 
     cfg = named_run_config("tiny")
-    assert cfg.model.decoder.anchor_closed
+    cfg.model.decoder.anchor_closed = True  # an option (off in the named configs)
     src = open_source("procedural:48", "pretrain")
     sc = sample_config(cfg, augment=augment)
     batch = collate([make_sample(src[i], sc, 0, i) for i in range(6)])

@@ -124,7 +124,8 @@ class DecoderConfig:
     # anchors from "vertices" that number fewer than anchor_max are the mesh's whole vertex set,
     # so every seam endpoint is one of them (tokenizer.vertex_anchors: bin centres of the distinct
     # quantised vertices): the token distribution then gets no share of an endpoint wherever a
-    # copy or an anchor is a candidate (it stays the fallback where none is, and for a subset)
+    # copy or an anchor is a candidate (it stays the fallback where none is, for a subset, and at
+    # a head's first coordinate, where it holds EOS)
     anchor_closed: bool = False
     # ... beyond a floor: its score there is lowered by this many nats (not to -inf, so that a
     # target the untrained anchor prior nearly rules out keeps a finite loss and a gradient)
@@ -622,8 +623,9 @@ class HourglassDecoder(nn.Module):
             if self.cfg.pointer_order:
                 aok = aok & (self._candidate_keys(abins, cur, j) >= thr[..., None])
             parts.append(ascores.masked_fill(~aok, float("-inf")))
-            if closed is not None:  # (almost) no share for the token head where a candidate exists
-                off = closed & (ok.any(-1) | aok.any(-1))  # (B, T)
+            if closed is not None:  # (almost) no share for the token head where a candidate exists,
+                # except at a head's first coordinate, where EOS (the token head's) may come instead
+                off = closed & (ok.any(-1) | aok.any(-1)) & (t % 6 != 0)[None, :]  # (B, T)
                 parts[0] = null - self.cfg.anchor_closed_nats * off[..., None].to(dt)
         pi = torch.softmax(torch.cat(parts, dim=-1), dim=-1)
         target = torch.gather(coords.transpose(1, 2), 1, j[None, :, None].expand(b, tq, nv)).clamp(min=0)
