@@ -33,6 +33,29 @@ def test_simplify_shape_reaches_the_budget_and_keeps_the_shape():
     assert not s.topology.nonmanifold.any()
 
 
+def test_simplify_shape_clusters_big_meshes_first():
+    """Over SIMPLIFY_CLUSTER_OVER x the target, a vertex clustering to about
+    SIMPLIFY_CLUSTER_FACES x the target runs before the quadric collapse; the result still reaches
+    the budget and stays on the surface, and the input's face order hardly matters to it."""
+    from seam_extract.remesh import SIMPLIFY_CLUSTER_FACES, SIMPLIFY_CLUSTER_OVER
+
+    m = uv_torus(400, 200)  # 160K faces
+    target = 4000
+    assert m.n_faces > SIMPLIFY_CLUSTER_OVER * target
+    s = simplify_shape(m, target)
+    assert 0.9 * target <= s.n_faces <= target
+    clustered = s.stats["remesh_clustered_faces"]
+    assert 0.5 * SIMPLIFY_CLUSTER_FACES * target < clustered < 2 * SIMPLIFY_CLUSTER_FACES * target
+    d = surface_distance(m, s, 5000)
+    assert d["hausdorff"] < 0.01 and d["a_to_b_mean"] < 0.001
+    shuffled = m.with_(faces=m.faces[np.random.default_rng(0).permutation(m.n_faces)])
+    t = simplify_shape(shuffled, target)
+    # the cell size comes from a strided sample of the faces' area: a few cells more or fewer
+    assert abs(t.stats["remesh_clustered_faces"] - clustered) < 0.02 * clustered
+    assert surface_distance(m, t, 5000)["hausdorff"] < 0.01
+    assert "remesh_clustered_faces" not in simplify_shape(uv_torus(200, 100), 4000).stats  # 10x: no clustering
+
+
 def test_simplify_shape_does_not_depend_on_the_model_size():
     """fast-simplification's thresholds are absolute; simplify_shape works at a fixed size, so a
     model in millimetres and the same model in metres decimate alike."""
