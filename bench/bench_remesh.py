@@ -4,6 +4,7 @@ shape-only simplifier (fast-simplification) against ours on a 1M-face mesh.
     python bench/bench_remesh.py                          # shared meshes with UVs over 20K faces + the 1M row
     python bench/bench_remesh.py --smoke                  # CPU smoke run (~1 min): procedural meshes only
     python bench/bench_remesh.py --scans                  # + the UV-less FAM scans over 20K (fast vs ours)
+    python bench/bench_remesh.py --shape-only             # only the shape-only rows (the 1M torus; + --scans)
     python bench/bench_remesh.py --repeat 1               # one run per method (default 3, fastest kept)
     python bench/bench_remesh.py --json bench/results/bench_remesh_backends.json
 
@@ -88,6 +89,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--smoke", action="store_true", help="procedural meshes only, smaller; no ../shared/meshes needed")
     ap.add_argument("--scans", action="store_true", help="also the UV-less FAM scans over 20K faces (fast vs ours)")
+    ap.add_argument("--shape-only", action="store_true", help="skip the seam-preserving rows")
     ap.add_argument("--samples", type=int, default=20_000, help="surface samples per direction for the Hausdorff distance")
     ap.add_argument("--repeat", type=int, default=3, help="runs per method and mesh, alternating; the fastest is reported")
     ap.add_argument("--json", default=str(REPO / "bench" / "results" / "bench_remesh_backends.json"))
@@ -124,7 +126,7 @@ def main() -> int:
         big = [r for r in rows if int(r["n_faces"] or 0) > TARGET]
         seam_meshes = [(r["path"], lambda r=r: load_mesh(SHARED / r["path"])) for r in big if r["has_uv"] == "True"]
         scans = [(r["path"], lambda r=r: load_mesh(SHARED / r["path"])) for r in big if r["has_uv"] != "True"]
-    for name, make in seam_meshes:
+    for name, make in ([] if args.shape_only else seam_meshes):
         result["seam_preserving"][name] = r = run_one(name, make(), seam_methods, args.samples, args.repeat)
         if have_pml:
             r["ours_over_pymeshlab_cpu"] = round(r["ours"]["cpu_s"] / max(r["pymeshlab"]["cpu_s"], 1e-9), 2)
@@ -138,7 +140,8 @@ def main() -> int:
     for name, make in shape_meshes:
         result["shape_only"][name] = r = run_one(name, make(), {"fast": fast, "ours": ours}, args.samples)
         r["fast_over_ours_cpu"] = round(r["fast"]["cpu_s"] / max(r["ours"]["cpu_s"], 1e-9), 3)
-        print(f"  {'':34s} fast / ours CPU: {r['fast_over_ours_cpu']:.3f}x")
+        r["fast_clustered_faces"] = fast(make()).stats.get("remesh_clustered_faces")
+        print(f"  {'':34s} fast / ours CPU: {r['fast_over_ours_cpu']:.3f}x  (fast clustered to {r['fast_clustered_faces']} faces first)")
 
     sp = result["seam_preserving"]
     if have_pml and sp:
