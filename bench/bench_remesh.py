@@ -5,6 +5,7 @@ shape-only simplifier (fast-simplification) against ours on a 1M-face mesh.
     python bench/bench_remesh.py --smoke                  # CPU smoke run (~1 min): procedural meshes only
     python bench/bench_remesh.py --scans                  # + the UV-less FAM scans over 20K (fast vs ours)
     python bench/bench_remesh.py --shape-only             # only the shape-only rows (the 1M torus; + --scans)
+    python bench/bench_remesh.py --shape-only --subdivided   # + armadillo, lucy subdivided to 1.4M / 1.6M faces
     python bench/bench_remesh.py --repeat 1               # one run per method (default 3, fastest kept)
     python bench/bench_remesh.py --json bench/results/bench_remesh_backends.json
 
@@ -15,6 +16,8 @@ island, input island of its birth face), islands lost (input islands with no out
 seam edges before/after, and the sampled Hausdorff distance both ways (fractions of the input's
 bbox diagonal; 20K area-uniform samples, exact closest points via libigl's AABB tree).
 "ours / pymeshlab" is the ratio of CPU seconds measured in the same run.
+Shape-only rows time `simplify_shape` ("fast"), fast-simplification alone on the mesh as given
+("fs_alone") and ours, with a fixed reference workload's CPU time beside them.
 Targets (issue 13): ours within 2x pymeshlab's time with islands one to one; the shape-only
 simplifier takes 1M faces to 20K in <= 2 s.
 pymeshlab is the optional `meshlab` extra (GPL-3.0): without it its columns are skipped.
@@ -34,6 +37,57 @@ sys.path.insert(0, str(REPO))
 
 SHARED = Path(os.environ.get("SEAMGPT_SHARED_MESHES", REPO.parent / "shared" / "meshes"))
 TARGET = 20_000
+SUBDIVIDED = ("fam/libigl/armadillo.obj", "fam/continuous-remeshing/lucy.obj")
+
+
+def _subdivide_to(mesh, n_faces: int):
+    """Midpoint subdivision (each face into 4, the surface unchanged) until over n_faces: a big
+    real mesh whose new vertices lie far in memory from their faces' other corners, as a scan's do."""
+    import numpy as np
+
+    from seam_extract.mesh import Mesh
+
+    v, f = mesh.vertices, mesh.faces
+    while len(f) < n_faces:
+        e = np.sort(np.stack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]], 1).reshape(-1, 2), 1)
+        ue, mid = np.unique(e, axis=0, return_inverse=True)
+        mid = mid.reshape(-1, 3) + len(v)
+        v = np.concatenate([v, 0.5 * (v[ue[:, 0]] + v[ue[:, 1]])])
+        (a, b, c), (ab, bc, ca) = f.T, mid.T
+        f = np.concatenate([np.stack(t, 1) for t in ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))])
+    return Mesh(vertices=v, faces=f, source=mesh.source)
+
+
+def _fs_alone(mesh):
+    """fast-simplification by itself on the mesh as given (at simplify_shape's working size):
+    what simplify_shape adds (clustering, face order) is measured against it."""
+    import fast_simplification
+    import numpy as np
+
+    from seam_extract.mesh import Mesh
+    from seam_extract.remesh import SIMPLIFY_DIAGONAL
+
+    center = 0.5 * (mesh.vertices.min(0) + mesh.vertices.max(0))
+    scale = SIMPLIFY_DIAGONAL / mesh.bbox_diagonal
+    p, f = fast_simplification.simplify((mesh.vertices - center) * scale, mesh.faces.astype(np.int32), target_count=TARGET)
+    f = np.asarray(f, np.int64)
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
+    used, inv = np.unique(f.reshape(-1), return_inverse=True)
+    return Mesh(vertices=np.asarray(p)[used] / scale + center, faces=inv.reshape(-1, 3), source=mesh.source)
+
+
+def _reference_cpu() -> float:
+    """CPU seconds of a fixed workload (np.sort of 3M doubles, best of 3): a yardstick for the
+    shared box's speed at the moment, measured beside each shape-only row."""
+    import numpy as np
+
+    a = np.random.default_rng(0).random(3_000_000)
+    best = float("inf")
+    for _ in range(3):
+        c = time.process_time()
+        np.sort(a)
+        best = min(best, time.process_time() - c)
+    return round(best, 4)
 
 
 def _timed(fn):
@@ -90,6 +144,8 @@ def main() -> int:
     ap.add_argument("--smoke", action="store_true", help="procedural meshes only, smaller; no ../shared/meshes needed")
     ap.add_argument("--scans", action="store_true", help="also the UV-less FAM scans over 20K faces (fast vs ours)")
     ap.add_argument("--shape-only", action="store_true", help="skip the seam-preserving rows")
+    ap.add_argument("--subdivided", action="store_true",
+                    help=f"also {', '.join(SUBDIVIDED)} midpoint-subdivided to >= 1M faces (shape-only rows, without ours)")
     ap.add_argument("--samples", type=int, default=20_000, help="surface samples per direction for the Hausdorff distance")
     ap.add_argument("--repeat", type=int, default=3, help="runs per method and mesh, alternating; the fastest is reported")
     ap.add_argument("--json", default=str(REPO / "bench" / "results" / "bench_remesh_backends.json"))
@@ -132,16 +188,26 @@ def main() -> int:
             r["ours_over_pymeshlab_cpu"] = round(r["ours"]["cpu_s"] / max(r["pymeshlab"]["cpu_s"], 1e-9), 2)
             print(f"  {'':34s} ours / pymeshlab CPU: {r['ours_over_pymeshlab_cpu']:.2f}x")
 
-    print(f"shape-only decimation to {TARGET} faces (no seams to keep): fast-simplification vs ours")
+    print(f"shape-only decimation to {TARGET} faces (no seams to keep): simplify_shape ('fast') vs "
+          "fast-simplification alone ('fs_alone') vs ours")
     shape_meshes = [("procedural:uv_torus(300,170)" if args.smoke else "procedural:uv_torus(1000,500)",
-                     (lambda: uv_torus(300, 170)) if args.smoke else (lambda: uv_torus(1000, 500)))]
+                     (lambda: uv_torus(300, 170)) if args.smoke else (lambda: uv_torus(1000, 500)), True)]
     if args.scans and not args.smoke:
-        shape_meshes += scans
-    for name, make in shape_meshes:
-        result["shape_only"][name] = r = run_one(name, make(), {"fast": fast, "ours": ours}, args.samples)
-        r["fast_over_ours_cpu"] = round(r["fast"]["cpu_s"] / max(r["ours"]["cpu_s"], 1e-9), 3)
+        shape_meshes += [(n, make, True) for n, make in scans]
+    if args.subdivided and not args.smoke:  # real scans at the size the target is about; ours skipped (minutes each)
+        shape_meshes += [(f"{p} subdivided", lambda p=p: _subdivide_to(load_mesh(SHARED / p), 1_000_000), False)
+                         for p in SUBDIVIDED]
+    for name, make, with_ours in shape_meshes:
+        methods = {"fast": fast, "fs_alone": _fs_alone, **({"ours": ours} if with_ours else {})}
+        result["shape_only"][name] = r = run_one(name, make(), methods, args.samples)
+        r["reference_cpu_s"] = _reference_cpu()
         r["fast_clustered_faces"] = fast(make()).stats.get("remesh_clustered_faces")
-        print(f"  {'':34s} fast / ours CPU: {r['fast_over_ours_cpu']:.3f}x  (fast clustered to {r['fast_clustered_faces']} faces first)")
+        line = (f"fast / fs_alone CPU: {r['fast']['cpu_s'] / max(r['fs_alone']['cpu_s'], 1e-9):.3f}x; "
+                f"fast = {r['fast']['cpu_s'] / r['reference_cpu_s']:.0f}x the reference np.sort(3M) ({r['reference_cpu_s']:.3f} s)")
+        if with_ours:
+            r["fast_over_ours_cpu"] = round(r["fast"]["cpu_s"] / max(r["ours"]["cpu_s"], 1e-9), 3)
+            line = f"fast / ours CPU: {r['fast_over_ours_cpu']:.3f}x; " + line
+        print(f"  {'':34s} {line}  (fast clustered to {r['fast_clustered_faces']} faces first)")
 
     sp = result["seam_preserving"]
     if have_pml and sp:
