@@ -27,7 +27,8 @@ heap pass in Python finishes at the exact face count (`decimate`).
 Two other decimators, for other needs:
 
 - `simplify_shape` (fast-simplification, a core dependency): for meshes with no seams to keep
-  (the model source's copy of a big mesh, a scan). Fast, moves vertices, drops UVs.
+  (the model source's copy of a big mesh, a scan). Fast, moves vertices, drops UVs; a mesh far
+  over the target is vertex-clustered first (1M faces to 20K in about 1 s CPU).
 - `decimate(..., RemeshConfig(backend="pymeshlab"))`: MeshLab's texture-aware quadric edge
   collapse (the optional `meshlab` extra, GPL-3.0). It keeps per-corner UVs but guarantees
   nothing about islands; `bench/bench_remesh.py` measures where it loses them.
