@@ -64,9 +64,10 @@ ROUND_POOL_FLOOR = 0.2  # ... and at least this share of all candidates (late ro
 BACKENDS = ("ours", "pymeshlab")
 SIMPLIFY_DIAGONAL = 100.0  # bbox diagonal the shape-only simplifier works at (see simplify_shape)
 # simplify_shape vertex-clusters meshes over SIMPLIFY_CLUSTER_OVER x target to about
-# SIMPLIFY_CLUSTER_FACES x target before the quadric collapse, 3-12x less CPU time to 20K faces;
-# the sampled Hausdorff distance at 8x was 1.4x the collapse's alone on the 1M-face torus, 1.2x
-# on armadillo and 1.8x on lucy subdivided to 1.4M / 1.6M faces (0.0014 / 0.0020 of the diagonal)
+# SIMPLIFY_CLUSTER_FACES x target before the quadric collapse: 4-10x less CPU time to 20K faces
+# than the collapse alone; the sampled Hausdorff distance at 8x was 1.4x the collapse's alone on
+# the 1M-face torus, 1.2x on armadillo and 1.7x on lucy subdivided to 1.4M / 1.6M faces (0.0014 /
+# 0.0019 of the diagonal; bench/bench_remesh.py --shape-only --subdivided)
 SIMPLIFY_CLUSTER_FACES = 8
 SIMPLIFY_CLUSTER_OVER = 16
 
