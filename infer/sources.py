@@ -98,7 +98,8 @@ def model_segments(mesh: Mesh, ckpt: str | Path | None, remesh_faces: int = 2000
         t = time.perf_counter()
         work = simplify_shape(mesh, remesh_faces)
         info.update(remeshed=True, remesh_faces=work.n_faces, remesh_seconds=time.perf_counter() - t,
-                    remesh_backend=work.stats["remesh_backend"])
+                    remesh_backend=work.stats["remesh_backend"],
+                    remesh_clustered_faces=work.stats.get("remesh_clustered_faces"))
     segments, gen_info = generate_seams(work, ckpt, **generate_kwargs)
     info.update(gen_info)
     return np.asarray(segments, np.float64).reshape(-1, 2, 3), info
