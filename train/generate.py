@@ -28,8 +28,9 @@ from tokenizer import (BOS, EOS, N_BINS, PAD, decode, detokenize, fit_normalizat
 
 R_DEFAULT = 0.2  # middle of the range of valid artist seams (DESIGN.md: mostly 0.1 .. 0.35)
 # segment beam of greedy decoding in generate_seams / infer / eval. On the 12 held-out shapes
-# (bench/eval_generalise.py, tiny run), endpoints within one bin of a vertex: 64.5% token-wise
-# greedy, 97.0% beam 2, 98.1% beam 4 (1.4x the time of beam 2)
+# (bench/eval_generalise.py), endpoints within one bin of a vertex: README's tiny run 80.7%
+# token-wise greedy, 96.2% beam 2; an earlier tiny model 64.5%, 97.0% and 98.1% at beam 4
+# (1.4x the time of beam 2)
 BEAM_DEFAULT = 2
 
 
