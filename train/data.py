@@ -50,10 +50,10 @@ from tokenizer import (
     quantize,
     sample_points,
     segment_windows,
-    token_order_key,
     tokenize_mesh,
     tokenize_segments,
     vertex_anchors,
+    vertex_keys,
 )
 from tokenizer.splits import SPLITS
 
@@ -363,12 +363,11 @@ def _endpoint_vertices(endpoints_q: np.ndarray, vertices_q: np.ndarray) -> np.nd
     """Index of a vertex whose quantised bins equal each endpoint's (N, 3) int64, -1 where none."""
     if len(vertices_q) == 0 or len(endpoints_q) == 0:
         return np.full(len(endpoints_q), -1, dtype=np.int64)
-    kv = token_order_key(vertices_q[:, 1], vertices_q[:, 2], vertices_q[:, 0]).astype(np.int64)
-    ke = token_order_key(endpoints_q[:, 1], endpoints_q[:, 2], endpoints_q[:, 0]).astype(np.int64)
+    kv, ke = vertex_keys(vertices_q), vertex_keys(endpoints_q)
     order = np.argsort(kv, kind="stable")
-    pos = np.searchsorted(kv[order], ke).clip(0, len(kv) - 1)
-    hit = kv[order][pos] == ke
-    return np.where(hit, order[pos], -1)
+    sorted_kv = kv[order]
+    pos = np.searchsorted(sorted_kv, ke).clip(0, len(kv) - 1)
+    return np.where(sorted_kv[pos] == ke, order[pos], -1)
 
 
 def make_sample(rec: Record, cfg: SampleConfig, epoch: int, index: int) -> dict:

@@ -164,6 +164,13 @@ def _segment_beam(model, cache, con: SeamConstraint, seq: torch.Tensor, k: int, 
     n_rows, max_len = seq.shape
     n = n_rows // k
     groups = torch.arange(n, device=device)
+
+    def take(rows: torch.Tensor, lp: torch.Tensor) -> torch.Tensor:  # rows become old rows[i]
+        cache.select(rows)
+        con.select(rows.cpu().numpy())
+        seq.copy_(seq[rows])
+        return lp[rows]
+
     lp = torch.log_softmax(model.decoder.step(seq[:, 0], cache).float(), -1)
     score = torch.zeros(n, k, dtype=torch.float64, device=device)
     t = 1
@@ -190,10 +197,7 @@ def _segment_beam(model, cache, con: SeamConstraint, seq: torch.Tensor, k: int, 
             score = top.values
             # a beam whose row is done writes PAD (its mask admits PAD only); keep it
         if rows is not None:
-            cache.select(rows)
-            con.select(rows.cpu().numpy())
-            seq.copy_(seq[rows])
-            lp = lp[rows]
+            lp = take(rows, lp)
         tok = tok.reshape(-1)
         seq[:, t] = tok
         con.update(tok.cpu().numpy())
@@ -201,11 +205,7 @@ def _segment_beam(model, cache, con: SeamConstraint, seq: torch.Tensor, k: int, 
         lp = torch.log_softmax(model.decoder.step(tok, cache).float(), -1) if t < max_len else lp
         if j == 5 or t == max_len:  # segment complete (or no room left): keep each sample's best beam
             best = score.nan_to_num(float("-inf")).argmax(-1)
-            rows = (groups * k + best).repeat_interleave(k)
-            cache.select(rows)
-            con.select(rows.cpu().numpy())
-            seq.copy_(seq[rows])
-            lp = lp[rows]
+            lp = take((groups * k + best).repeat_interleave(k), lp)
     return t
 
 
