@@ -66,7 +66,7 @@ def test_beam_of_one_is_token_wise_greedy(on_mesh):
         cache = model.decoder.new_cache(mem, 50, model.anchors(p, torch.as_tensor(a, dtype=torch.float64)))
         seq = torch.full((1, 50), PAD)
         seq[:, 0] = BOS
-        n = _segment_beam(model, cache, SeamConstraint(1, keys), seq, 1, "cpu")
+        n = _segment_beam(model, cache, SeamConstraint(1, keys), seq, 1, "cpu", segment_eos=False)
     row = seq[0, :n].numpy()
     stop = np.flatnonzero(row == EOS)
     row = row[: stop[0] + 1] if len(stop) else row[row != PAD]
@@ -79,7 +79,7 @@ def test_beam_output_passes_the_masks(on_mesh):
     mesh = uv_cube()
     pts, norm = _points(model, mesh)
     keys = mesh_keys(norm.apply(mesh.vertices))
-    cfg = GenerateConfig(max_tokens=62, on_mesh=on_mesh, beam=3, n_samples=2)
+    cfg = GenerateConfig(max_tokens=62, on_mesh=on_mesh, beam=3, n_samples=2, segment_eos=False)  # untrained: runs long
     seqs, _ = generate_tokens(model, pts, 0.2, cfg, keys=keys)
     assert len(seqs) == 2 and np.array_equal(seqs[0], seqs[1])  # greedy: samples agree
     for s in seqs:
@@ -147,9 +147,60 @@ def test_beam_avoids_a_head_whose_likely_tails_the_order_forbids():
         cache = dec.new_cache(k)
         seq = torch.full((k, 40), PAD)
         seq[:, 0] = BOS
-        n = _segment_beam(model, cache, SeamConstraint(k), seq, k, "cpu")
+        n = _segment_beam(model, cache, SeamConstraint(k), seq, k, "cpu", segment_eos=False)
         return decode(seq[0, :n].numpy())
 
     greedy, beam = run(1), run(2)
     assert greedy[1, 0].tolist() == [10, 10, 10] and greedy[1, 1].tolist() != [40, 40, 40]  # trapped
     assert beam.tolist() == [[[10, 10, 10], [20, 20, 20]], [[30, 30, 30], [40, 40, 40]]]
+
+
+class _StopDecoder(_TrapDecoder):
+    """Segment 1 is (10,10,10)-(20,20,20). At the next boundary EOS has 0.3 and head (30,30,30)
+    0.7, so token-wise greedy goes on. `good`: the tail (40,40,40) is then certain; otherwise
+    the tail's mass is spread over ~1,000 bins (what a model that wants to stop writes)."""
+
+    def __init__(self, good: bool) -> None:
+        super().__init__()
+        self.good = good
+
+    def step(self, tok, cache):
+        out = torch.full((len(cache.hist), VOCAB_SIZE), 1e-12, dtype=torch.float64)
+        for i, (h, t) in enumerate(zip(cache.hist, tok.tolist())):
+            if t != BOS:
+                h.append(t)
+            n = len([x for x in h if x < N_BINS])
+            if n < 6:
+                out[i, (10, 10, 10, 20, 20, 20)[n]] = 1.0
+            elif n == 6:
+                out[i, EOS], out[i, 30] = 0.3, 0.7
+            elif n < 9:
+                out[i, 30] = 1.0
+            elif n < 12 and self.good:
+                out[i, 40] = 1.0
+            elif n < 12:
+                out[i, 31:N_BINS] = 1.0 / (N_BINS - 31)
+            else:
+                out[i, EOS] = 1.0
+        return out.log()
+
+
+@pytest.mark.parametrize("good", [False, True])
+def test_beam_ends_where_eos_is_likelier_than_the_whole_next_segment(good):
+    dec = _StopDecoder(good)
+    model = type("M", (), {"decoder": dec})()
+
+    def run(k, segment_eos):
+        cache = dec.new_cache(k)
+        seq = torch.full((k, 40), PAD)
+        seq[:, 0] = BOS
+        n = _segment_beam(model, cache, SeamConstraint(k), seq, k, "cpu", segment_eos=segment_eos)
+        row = seq[0, :n].numpy()
+        assert (row == EOS).sum() == 1 and row[np.flatnonzero(row == EOS)[0] + 1 :].tolist() == [PAD] * (
+            n - 1 - np.flatnonzero(row == EOS)[0])
+        return decode(row)
+
+    token_rule = run(2, False)
+    assert len(token_rule) == 2 and token_rule[1, 0].tolist() == [30, 30, 30]  # goes on either way
+    for k in (1, 2):
+        assert len(run(k, True)) == (2 if good else 1)  # a stray segment (log-prob ~ -21 < log 0.3) is not written

@@ -51,6 +51,10 @@ class GenerateConfig:
     # by the model's own log-probability of its six tokens, before any mask (so a token the
     # mask forces, and the model gave little mass, costs what it cost); 1: token-wise greedy
     beam: int = 1
+    # with beam > 1: EOS at a segment boundary competes with the best whole segment (the sample
+    # ends when EOS is likelier than that segment's six tokens); False: EOS only when it is the
+    # most likely first token, the token-wise rule
+    segment_eos: bool = True
 
     def __post_init__(self) -> None:
         if self.temperature < 0 or not (0 < self.top_p <= 1):
@@ -125,7 +129,7 @@ def _generate(model, points: np.ndarray, r, cfg: GenerateConfig, *, keys: np.nda
         cache = model.decoder.new_cache(mem, max_len, anchors) if cfg.use_cache else None
         length = 1
         if cfg.beam > 1:
-            length = _segment_beam(model, cache, con, seq, cfg.beam, device)
+            length = _segment_beam(model, cache, con, seq, cfg.beam, device, segment_eos=cfg.segment_eos)
             seq = seq[:: cfg.beam]
         for t in range(max_len - 1 if cfg.beam == 1 else 0):
             if cache is not None:
@@ -151,16 +155,21 @@ def _generate(model, points: np.ndarray, r, cfg: GenerateConfig, *, keys: np.nda
                  "tokens_per_s": n_generated / max(seconds, 1e-9), "steps": length - 1}
 
 
-def _segment_beam(model, cache, con: SeamConstraint, seq: torch.Tensor, k: int, device) -> int:
+def _segment_beam(model, cache, con: SeamConstraint, seq: torch.Tensor, k: int, device, *,
+                  segment_eos: bool = True) -> int:
     """Segment beam search in place: seq (n*k, max_len) [BOS, PAD...] -> written rows; row g*k holds
     sample g's sequence. Returns the length written.
 
-    At a segment boundary a sample ends if EOS is its most likely allowed token (the greedy
-    rule); otherwise its k beams start from its k most likely allowed first tokens and grow
-    token by token, keeping the k best (sum of raw log-probabilities, the model's own
-    distribution before the order / on-mesh mask) of the k x V allowed continuations. After
-    the sixth token the best beam is copied into all k rows. Every sample writes its segments
-    in step (6 tokens each), so all live samples reach a boundary together."""
+    At a segment boundary a sample ends if EOS is its most likely allowed token; otherwise its k
+    beams start from its k most likely allowed first tokens and grow token by token, keeping
+    the k best (sum of raw log-probabilities, the model's own distribution before the order /
+    on-mesh mask) of the k x V allowed continuations. After the sixth token the best beam is
+    copied into all k rows, unless EOS at the boundary was more likely than that whole
+    segment (`segment_eos`): then the sample ends there instead (EOS and a segment compete as the two units
+    that can follow a boundary; a token-wise EOS rule lets a model that wants to stop, but
+    gives EOS less than some first coordinate, write segments of log-prob -7 to -11 whose
+    endpoints are off the mesh). Every sample writes its segments in step (6 tokens each), so
+    all live samples reach a boundary together."""
     n_rows, max_len = seq.shape
     n = n_rows // k
     groups = torch.arange(n, device=device)
@@ -189,6 +198,8 @@ def _segment_beam(model, cache, con: SeamConstraint, seq: torch.Tensor, k: int, 
             tok = torch.where(done, torch.full_like(tok, PAD), tok)
             score = top.values.double()
             rows = None
+            t_start = t
+            eos_lp = torch.where(ends, float("-inf"), lpm[:, 0, EOS].double())  # (n,) -inf where done
         else:
             cand = (score[:, :, None] + lpm.double()).view(n, -1)  # (n, k*V)
             top = cand.topk(k, dim=-1)
@@ -204,8 +215,13 @@ def _segment_beam(model, cache, con: SeamConstraint, seq: torch.Tensor, k: int, 
         t += 1
         lp = torch.log_softmax(model.decoder.step(tok, cache).float(), -1) if t < max_len else lp
         if j == 5 or t == max_len:  # segment complete (or no room left): keep each sample's best beam
-            best = score.nan_to_num(float("-inf")).argmax(-1)
+            best_score, best = score.nan_to_num(float("-inf")).max(-1)
             lp = take((groups * k + best).repeat_interleave(k), lp)
+            stop = (eos_lp > best_score).repeat_interleave(k)  # EOS beat the whole segment: end before it
+            if segment_eos and bool(stop.any()):
+                seq[stop, t_start] = EOS
+                seq[stop, t_start + 1 : t] = PAD
+                con.done |= stop.cpu().numpy()
     return t
 
 
