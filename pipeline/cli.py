@@ -99,7 +99,7 @@ def _review(args) -> int:
 def _demo_assets(args) -> int:
     from pipeline.demo import make_demo_assets
 
-    paths = make_demo_assets(args.dir, args.n, args.seed)
+    paths = make_demo_assets(args.dir, args.n, args.seed, args.assemblies)
     print(f"{args.dir}: {len(paths)} demo assets (+ INVENTORY.csv)")
     return 0
 
@@ -157,4 +157,5 @@ def register(sub) -> None:
     p.add_argument("dir")
     p.add_argument("--n", type=int, default=400)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--assemblies", type=float, default=0.0, help="fraction of assets with smaller parts stuck on (0-1)")
     p.set_defaults(func=_demo_assets)

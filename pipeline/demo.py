@@ -4,7 +4,8 @@
     seamgpt data build manifests/demo.toml -o data_out     (generates them itself)
 
 Each asset is one of the procedural meshes of `seam_extract.procedural` (cube, cylinder,
-sphere, torus) at a random resolution, under a random rotation, scale and translation. About a
+sphere, torus) at a random resolution, under a random rotation, scale and translation; with
+`assemblies` > 0 that fraction of them also carry 1-4 smaller parts at random poses. About a
 quarter get deliberately bad UVs the filters must catch: a copy (or mirrored copy) of the whole
 UV layout slid partly over the first (overlapping_uv), a per-triangle random atlas (random_uv), palette UVs (palette_uv),
 no UVs (no_uv); a few files are corrupt (truncated GLB, NaN vertices, empty file). A few are
@@ -16,6 +17,7 @@ from __future__ import annotations
 import csv
 import json
 import struct
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -105,20 +107,53 @@ def _random_rotation(rng: np.random.Generator) -> np.ndarray:
     return q
 
 
-def _procedural(rng: np.random.Generator, dense: bool) -> tuple[str, Mesh]:
+def _procedural(rng: np.random.Generator, dense: bool, coarse: bool = False) -> tuple[str, Mesh]:
+    """A random procedural mesh: dense (remeshed under the demo spec), the usual resolutions, or
+    coarse (an assembly's small parts)."""
     kind = str(rng.choice(sorted(PROCEDURAL)))
+    lim = (lambda a, b, c, d: int(rng.integers(c, d) if coarse else rng.integers(a, b)))  # noqa: E731
     if kind == "cube":
-        m = PROCEDURAL[kind](n=int(rng.integers(28, 40) if dense else rng.integers(1, 9)))
+        m = PROCEDURAL[kind](n=int(rng.integers(28, 40)) if dense else lim(1, 9, 1, 4))
     elif kind == "cylinder":
-        m = PROCEDURAL[kind](n_around=int(rng.integers(80, 120) if dense else rng.integers(8, 49)),
-                             n_height=int(rng.integers(30, 45) if dense else rng.integers(1, 17)))
+        m = PROCEDURAL[kind](n_around=int(rng.integers(80, 120)) if dense else lim(8, 49, 6, 17),
+                             n_height=int(rng.integers(30, 45)) if dense else lim(1, 17, 1, 5))
     elif kind == "sphere":
-        m = PROCEDURAL[kind](n_lon=int(rng.integers(80, 120) if dense else rng.integers(8, 65)),
-                             n_lat=int(rng.integers(40, 60) if dense else rng.integers(4, 33)))
+        m = PROCEDURAL[kind](n_lon=int(rng.integers(80, 120)) if dense else lim(8, 65, 6, 17),
+                             n_lat=int(rng.integers(40, 60)) if dense else lim(4, 33, 4, 9))
     else:
-        m = PROCEDURAL[kind](n_major=int(rng.integers(80, 120) if dense else rng.integers(8, 65)),
-                             n_minor=int(rng.integers(30, 45) if dense else rng.integers(4, 25)))
+        m = PROCEDURAL[kind](n_major=int(rng.integers(80, 120)) if dense else lim(8, 65, 8, 17),
+                             n_minor=int(rng.integers(30, 45)) if dense else lim(4, 25, 4, 9))
     return kind, m
+
+
+def _assembly(rng: np.random.Generator, main: Mesh) -> Mesh:
+    """`main` with 1-4 smaller procedural parts (coarse cubes, cylinders, spheres, tori, each with
+    its own seams and islands) stuck into its surface at random poses: multi-part objects, the
+    common case in real data. Parts stay separate components (`procedural.combine`)."""
+    from seam_extract.procedural import combine
+
+    lo, hi = main.vertices.min(0), main.vertices.max(0)
+    centre, size = (lo + hi) / 2, float(np.max(hi - lo))
+    parts = [(main, np.eye(3), np.zeros(3))]
+    for _ in range(int(rng.integers(1, 5))):
+        kind, m = _procedural(rng, dense=False, coarse=True)
+        scale = size * float(rng.uniform(0.15, 0.5))
+        anchor = main.vertices[int(rng.integers(main.n_vertices))]
+        out = anchor - centre
+        out = out / (np.linalg.norm(out) or 1.0)
+        # half in, half out along the outward direction: the part meets the main surface
+        offset = anchor + out * scale * float(rng.uniform(0.0, 0.4))
+        parts.append((m, _random_rotation(rng) * scale, offset))
+    # each part's layout in its own cell of the atlas (the parts' own layouts all fill [0, 1]^2,
+    # which the overlap filter would rightly reject)
+    cells = int(np.ceil(np.sqrt(len(parts))))
+    tiled = []
+    for j, (m, rot, t) in enumerate(parts):
+        uv = m.corner_uv.astype(np.float64)
+        lo, span = uv.reshape(-1, 2).min(0), float(np.ptp(uv.reshape(-1, 2), axis=0).max()) or 1.0
+        cell = np.array([j % cells, j // cells], np.float64)
+        tiled.append((replace(m, corner_uv=((uv - lo) / span * 0.96 + 0.02 + cell) / cells), rot, t))
+    return combine(tiled, "assembly")
 
 
 def _bad_uvs(variant: str, rng: np.random.Generator, v, f, uv):
@@ -154,11 +189,16 @@ def _bad_uvs(variant: str, rng: np.random.Generator, v, f, uv):
     return v, f, uv
 
 
-def make_demo_assets(folder: str | Path, n: int = 300, seed: int = 0) -> list[Path]:
+def make_demo_assets(folder: str | Path, n: int = 300, seed: int = 0, assemblies: float = 0.0) -> list[Path]:
     """Write n demo assets into `folder` (plus INVENTORY.csv with path, license, variant).
-    Existing identical files are left alone, so a rerun is cheap and byte-stable."""
+    `assemblies`: the fraction of assets (not dense, not corrupt) that get 1-4 smaller parts
+    stuck into them (`_assembly`; drawn from their own generator, so the other assets stay the
+    files they are with 0). Existing identical files are left alone, so a rerun is cheap and
+    byte-stable."""
     if not 1 <= n <= 100_000:
         raise ValueError(f"demo asset count must be in [1, 100000], got {n}")
+    if not (isinstance(assemblies, (int, float)) and 0.0 <= assemblies <= 1.0):
+        raise ValueError(f"demo assemblies must be a fraction in [0, 1], got {assemblies!r}")
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     names, weights = zip(*VARIANTS)
@@ -169,6 +209,10 @@ def make_demo_assets(folder: str | Path, n: int = 300, seed: int = 0) -> list[Pa
         variant = str(rng.choice(names, p=p))
         dense = variant == "good" and rng.uniform() < 0.04
         kind, m = _procedural(rng, dense)
+        if assemblies > 0 and not dense and variant != "corrupt":
+            arng = np.random.default_rng([seed, i, 11])
+            if arng.uniform() < assemblies:
+                kind, m = "assembly", _assembly(arng, m)
         rot = _random_rotation(rng)
         scale = float(np.exp(rng.uniform(np.log(0.05), np.log(20.0))))
         v = m.vertices @ rot.T * scale + rng.normal(0, 2.0, 3)

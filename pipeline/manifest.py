@@ -976,7 +976,7 @@ def manifest_for_spec(spec, out: Path, log=print) -> pa.Table:
             from pipeline.demo import make_demo_assets
 
             folder = out / "demo_assets"
-            make_demo_assets(folder, s.n_assets, s.seed)
+            make_demo_assets(folder, s.n_assets, s.seed, s.assemblies)
             c, lost = scan_folder(folder, source=s.name)
         elif s.kind == "manifest":
             tables.append(read_manifest(s.root))

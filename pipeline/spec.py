@@ -62,6 +62,7 @@ class SourceSpec:
     name: str = ""  # the `source` column; defaults to kind
     n_assets: int = 0  # demo only
     seed: int = 0  # demo only
+    assemblies: float = 0.0  # demo only: fraction of assets with 1-4 smaller parts stuck on
 
     def __post_init__(self) -> None:
         if self.kind not in SOURCE_SPEC_KINDS:
@@ -69,6 +70,9 @@ class SourceSpec:
         if self.kind == "demo":
             if not isinstance(self.n_assets, int) or not 1 <= self.n_assets <= 100_000:
                 raise ValueError(f"sources.n_assets must be in [1, 100000] for kind 'demo', got {self.n_assets!r}")
+            if isinstance(self.assemblies, bool) or not isinstance(self.assemblies, (int, float)) \
+                    or not 0.0 <= self.assemblies <= 1.0:
+                raise ValueError(f"sources.assemblies must be a fraction in [0, 1], got {self.assemblies!r}")
         elif not self.root:
             raise ValueError(f"sources.root is required for kind {self.kind!r}")
         if not self.name:
