@@ -3,6 +3,7 @@
     python bench/eval_generalise.py --ckpt runs/demo --out /tmp/gen                # 12 held-out shapes
     python bench/eval_generalise.py --ckpt runs/small --out /tmp/gen --n 8 --limit-faces 800
     python bench/eval_generalise.py --write-only --out /tmp/gen                    # only the meshes
+    python bench/eval_generalise.py --ckpt runs/demo --out /tmp/gen --free-only    # no on-mesh eval rows
 
 The set is `seam_extract.procedural.generalisation_set`: mugs (handle cut around the tube where
 it meets the body and along its inner side, body cut down the back), figures (limbs cut around
@@ -13,7 +14,9 @@ construction's own seams (the meshes carry their UVs) are the reference.
 Reports:
 - without on-mesh decoding (greedy, token-wise and with infer's segment beam, `--beam`): the
   fraction of generated endpoints within one bin of a quantised mesh vertex (target >= 0.9),
-  over all endpoints of all meshes;
+  over all endpoints of all meshes; and how the seams match the construction's, edge by edge
+  (`train.generate.seam_edge_match`: precision over the generated segments, recall over the
+  construction's), so that a model which writes few segments, all on vertices, shows as such;
 - with on-mesh decoding: `seamgpt eval` rows for xatlas, the construction seams (`artist`) and
   the model through the same back end; per mesh whether the model's charts are valid (unwrapped,
   no flipped face), charts <= 3x the construction's islands, distortion <= 1.5x the artist row's.
@@ -48,6 +51,13 @@ def write_set(out: Path, n: int, seed: int) -> list[tuple[str, Path, int]]:
     return rows
 
 
+def _print_free(run: dict) -> None:
+    print(f"free decoding, beam {run['beam']}: {run['endpoint_on_vertex_fraction']:.3f} of {run['endpoints']} endpoints "
+          f"within one bin of a mesh vertex (target >= 0.9); {run['segments']} segments against the construction's "
+          f"{run['reference_segments']}: precision {run['seam_precision']:.3f}, recall {run['seam_recall']:.3f} of its "
+          f"edges; {run['seconds']:.0f} s")
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--ckpt", help="run folder or checkpoint of the model")
@@ -57,6 +67,7 @@ def main(argv=None) -> None:
     p.add_argument("--write-only", action="store_true")
     p.add_argument("--beam", type=int, default=None, help="segment beam of greedy decoding (default: infer's, 2)")
     p.add_argument("--no-greedy", action="store_true", help="free decoding with --beam only, not also token-wise")
+    p.add_argument("--free-only", action="store_true", help="free decoding only, no on-mesh eval rows")
     p.add_argument("--json", type=Path, default=REPO / "bench" / "results" / "eval_generalise.json")
     args = p.parse_args(argv)
     if not args.write_only and not args.ckpt:
@@ -67,7 +78,8 @@ def main(argv=None) -> None:
     print(f"wrote {len(meshes)} meshes to {args.out / 'meshes'}")
     if args.write_only:
         return
-    from train.generate import BEAM_DEFAULT, generate_seams
+    from tokenizer import decode, fit_normalization, quantize, tokenize_mesh
+    from train.generate import BEAM_DEFAULT, generate_seams, seam_edge_match
 
     args.beam = args.beam or BEAM_DEFAULT
 
@@ -81,16 +93,28 @@ def main(argv=None) -> None:
             mesh = load_mesh(path)
             _, info = generate_seams(mesh, args.ckpt, on_mesh=False, beam=beam)
             frac = info["endpoint_on_vertex_fraction"]
+            vq = quantize(fit_normalization(mesh.vertices).apply(mesh.vertices))  # generate_seams' frame
+            match = seam_edge_match(decode(np.asarray(info["tokens"])), decode(tokenize_mesh(mesh).tokens), vq)
             free.append({"mesh": name, "segments": info["n_segments"], "ended": info["samples"][0]["ended"],
-                         "endpoint_on_vertex_fraction": frac, "seconds": info["seconds"]})
-            print(f"{name:22s} free decoding, beam {beam}: {info['n_segments']:4d} segments, endpoints on a vertex "
-                  f"{'-' if frac is None else f'{frac:.3f}'}", flush=True)
+                         "endpoint_on_vertex_fraction": frac, "seconds": info["seconds"], "seam_match": match})
+            print(f"{name:22s} free decoding, beam {beam}: {info['n_segments']:4d} segments "
+                  f"(construction {match['reference']}), endpoints on a vertex {'-' if frac is None else f'{frac:.3f}'}, "
+                  f"construction edges matched {match['matched']}", flush=True)
         n_end = sum(2 * r["segments"] for r in free if r["endpoint_on_vertex_fraction"] is not None)
         on_vertex = sum(2 * r["segments"] * r["endpoint_on_vertex_fraction"] for r in free
                         if r["endpoint_on_vertex_fraction"] is not None) / max(n_end, 1)
+        hit = sum(r["seam_match"]["matched"] for r in free)
         free_runs[beam] = {"beam": beam, "endpoints": n_end, "endpoint_on_vertex_fraction": on_vertex,
+                           "segments": sum(r["segments"] for r in free),
+                           "reference_segments": sum(r["seam_match"]["reference"] for r in free),
+                           "seam_precision": hit / max(1, sum(r["seam_match"]["generated"] for r in free)),
+                           "seam_recall": hit / max(1, sum(r["seam_match"]["reference"] for r in free)),
                            "seconds": time.perf_counter() - t0, "per_mesh": free}
 
+    if args.free_only:
+        for run in free_runs.values():
+            _print_free(run)
+        return
     cfg = EvalConfig(methods=("xatlas", "artist", "model"), ckpt=args.ckpt,
                      generate={"on_mesh": True, "beam": args.beam})
     rows = run_eval(args.out / "meshes", args.out / "eval", cfg)
@@ -118,8 +142,7 @@ def main(argv=None) -> None:
         "per_mesh": per_mesh,
     }
     for run in free_runs.values():
-        print(f"free decoding, beam {run['beam']}: {run['endpoint_on_vertex_fraction']:.3f} of {run['endpoints']} endpoints "
-              f"within one bin of a mesh vertex (target >= 0.9), {run['seconds']:.0f} s")
+        _print_free(run)
     print(f"on-mesh: valid charts {res['on_mesh_valid_frac']:.2f}, charts <= 3x islands "
           f"{res['on_mesh_charts_ok_frac']:.2f}, distortion <= 1.5x construction seams "
           f"{res['on_mesh_distortion_ok_frac']:.2f} of {n} meshes; table: {args.out / 'eval' / 'table.md'}")

@@ -204,3 +204,18 @@ def test_beam_ends_where_eos_is_likelier_than_the_whole_next_segment(good):
     assert len(token_rule) == 2 and token_rule[1, 0].tolist() == [30, 30, 30]  # goes on either way
     for k in (1, 2):
         assert len(run(k, True)) == (2 if good else 1)  # a stray segment (log-prob ~ -21 < log 0.3) is not written
+
+
+def test_seam_edge_match_counts_edges_through_the_vertices_within_one_bin():
+    from train.generate import seam_edge_match
+
+    v = np.array([[0, 0, 0], [10, 0, 0], [10, 10, 0], [0, 10, 0]])
+    ref = np.array([[v[0], v[1]], [v[1], v[2]], [v[2], v[3]]])
+    gen = np.array([[v[1] + [1, 0, -1], v[0]],  # reversed and one bin off: still edge 0-1
+                    [v[2], v[3] + [0, 2, 0]],  # two bins off vertex 3: no vertex, no match
+                    [v[0], v[2]]])  # between vertices, not a reference edge
+    m = seam_edge_match(gen, ref, v)
+    assert (m["matched"], m["generated"], m["reference"]) == (1, 3, 3)
+    assert m["precision"] == pytest.approx(1 / 3) and m["recall"] == pytest.approx(1 / 3)
+    empty = seam_edge_match(np.zeros((0, 2, 3), np.int64), ref, v)
+    assert empty["precision"] is None and empty["recall"] == 0.0

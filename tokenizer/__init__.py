@@ -1,6 +1,6 @@
 """Seams <-> token sequences, and the point condition the model reads."""
 
-from tokenizer.points import PointCondition, sample_point_condition, sample_points, vertex_anchors
+from tokenizer.points import PointCondition, anchor_neighbours, sample_point_condition, sample_points, vertex_anchors
 from tokenizer.tokens import (
     AXIS_ORDER,
     BOS,
@@ -31,5 +31,5 @@ __all__ = [
     "VOCAB_SIZE", "Normalization", "PointCondition", "TokenizedSeams", "canonical_segments",
     "decode", "dequantize", "detokenize", "encode", "fit_normalization", "quantize",
     "sample_point_condition", "sample_points", "segment_windows", "tokenize_mesh",
-    "token_order_key", "tokenize_segments", "vertex_anchors", "vertex_keys",
+    "token_order_key", "tokenize_segments", "vertex_anchors", "vertex_keys", "anchor_neighbours",
 ]

@@ -13,7 +13,7 @@ import numpy as np
 
 from seam_extract.mesh import edge_topology
 from seam_extract.mesh import vertex_normals as _vertex_normals
-from tokenizer.tokens import dequantize, quantize
+from tokenizer.tokens import dequantize, quantize, vertex_keys
 
 N_VERTEX_POINTS = 30_720
 N_EDGE_POINTS = 30_720
@@ -115,3 +115,35 @@ def vertex_anchors(vertices: np.ndarray, k: int, seed: int | np.random.Generator
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     order = rng.permutation(len(q))[:k]
     return dequantize(q[order]).astype(np.float32)
+
+
+def anchor_neighbours(anchors: np.ndarray, vertices: np.ndarray, faces: np.ndarray, degree: int) -> np.ndarray:
+    """Mesh adjacency among anchors: anchors (K, 3) bin centres (`vertex_anchors`), the mesh's
+    vertices (V, 3) in the same normalised frame and its faces (F, 3) -> (K, degree) int64 indices
+    of anchors joined to each by a mesh edge (their quantised vertices are), -1 padded; an anchor
+    with more neighbours keeps the `degree` nearest. Every artist seam segment is a mesh edge, so
+    a tail is one of its head's neighbours."""
+    if degree < 1:
+        raise ValueError(f"neighbour degree must be >= 1, got {degree}")
+    a = np.asarray(anchors, dtype=np.float64).reshape(-1, 3)
+    out = np.full((len(a), degree), -1, dtype=np.int64)
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if len(a) == 0 or len(f) == 0:
+        return out
+    akeys = vertex_keys(quantize(a))
+    order = np.argsort(akeys)
+    vkeys = vertex_keys(quantize(np.asarray(vertices, dtype=np.float64).reshape(-1, 3)))
+    pos = np.searchsorted(akeys[order], vkeys).clip(0, len(a) - 1)
+    v2a = np.where(akeys[order][pos] == vkeys, order[pos], -1)  # anchor of each vertex, -1 if none
+    e = v2a[np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])]
+    e = e[(e >= 0).all(1) & (e[:, 0] != e[:, 1])]
+    e = np.unique(np.concatenate([e, e[:, ::-1]]), axis=0)  # (src, dst), both directions, sorted by src
+    if len(e) == 0:
+        return out
+    d = np.linalg.norm(a[e[:, 0]] - a[e[:, 1]], axis=1)
+    e = e[np.lexsort((d, e[:, 0]))]  # by source, nearest first
+    first = np.searchsorted(e[:, 0], e[:, 0], "left")
+    rank = np.arange(len(e)) - first
+    keep = rank < degree
+    out[e[keep, 0], rank[keep]] = e[keep, 1]
+    return out

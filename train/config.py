@@ -161,6 +161,10 @@ def named_model_config(name: str) -> ModelConfig:
     # (issue 9 item 4; the jittered vertex points gave 0.3% of free-decoded endpoints on a vertex)
     dec.anchor_source, dec.anchor_match, dec.anchor_radius, dec.anchor_sigma = "vertices", 1, 2, 0.5
     dec.pointer_order = True
+    # every artist seam segment is a mesh edge: a tail's coordinates favour the mesh neighbours of
+    # its head's anchor (a learned bias; tiny on the demo build: val CE 0.826 against 0.970, the
+    # tails' first coordinate 1.55 against 2.15 nats; README)
+    dec.anchor_adjacent = 12
     # anchor_closed (the token head's share cut where the anchors are the whole vertex set) stays
     # off: tiny val CE 0.921 against 1.029, but free decoding on the held-out shapes put 92.4%
     # of endpoints on a vertex against 96.2% (beam 2), 44.6% against 80.7% token-wise (README)

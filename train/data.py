@@ -44,6 +44,7 @@ import torch
 
 from tokenizer import (
     PAD,
+    anchor_neighbours,
     decode,
     dequantize,
     fit_normalization,
@@ -328,9 +329,13 @@ class SampleConfig:
     # > 0: each sample also carries up to this many of its mesh's distinct vertices, clean (no
     # jitter, no masking) at their bin centres, for the decoder's anchor head (`vertex_anchors`)
     n_anchors: int = 0
+    # > 0 (with n_anchors): each anchor also carries up to this many neighbours (the anchors a
+    # mesh edge joins it to, `anchor_neighbours`), for the decoder's anchor_adjacent bias
+    anchor_degree: int = 0
 
     def __post_init__(self) -> None:
-        if self.n_vertex_points < 0 or self.n_edge_points < 0 or self.max_window < 7 or self.n_anchors < 0:
+        if self.n_vertex_points < 0 or self.n_edge_points < 0 or self.max_window < 7 or self.n_anchors < 0 \
+                or self.anchor_degree < 0:
             raise ValueError("SampleConfig: point and anchor counts >= 0 and max_window >= 7")
 
 
@@ -395,7 +400,10 @@ def make_sample(rec: Record, cfg: SampleConfig, epoch: int, index: int) -> dict:
     window = tokens[start : start + cfg.max_window]
     out = {"tokens": window.astype(np.int64), "points": pts, "r": np.float32(rec.r), "start": start}
     if cfg.n_anchors:
-        out["anchors"] = vertex_anchors(vertices, cfg.n_anchors, rng)
+        a = vertex_anchors(vertices, cfg.n_anchors, rng)
+        if cfg.anchor_degree:
+            a = np.concatenate([a, anchor_neighbours(a, vertices, rec.faces, cfg.anchor_degree)], 1).astype(np.float32)
+        out["anchors"] = a
     return out
 
 
@@ -417,12 +425,21 @@ def collate(samples: list[dict]) -> dict:
 
 
 def pad_anchors(anchors: list[np.ndarray]) -> np.ndarray:
-    """Anchor sets (each (K_i, 3)) -> (B, max(1, max K_i), 4) float32, the 4th column 1 on real anchors."""
+    """Anchor sets (each (K_i, 3), or (K_i, 3 + D) with D neighbour indices, `anchor_neighbours`)
+    -> (B, max(1, max K_i), 4 [+ D]) float32: xyz, 1 on real anchors, then the neighbour indices
+    (-1 for none and on the padding; exact in float32 below 2^24)."""
+    anchors = [np.asarray(a, dtype=np.float32).reshape(len(a), -1) for a in anchors]
+    widths = {a.shape[1] for a in anchors if len(a)} or {3}
+    if len(widths) > 1 or min(widths) < 3:
+        raise ValueError(f"anchor sets must all be (K, 3) or all (K, 3 + D), got widths {sorted(widths)}")
+    d = widths.pop() - 3
     k = max([1] + [len(a) for a in anchors])
-    out = np.zeros((len(anchors), k, 4), dtype=np.float32)
+    out = np.zeros((len(anchors), k, 4 + d), dtype=np.float32)
+    out[..., 4:] = -1.0
     for i, a in enumerate(anchors):
-        out[i, : len(a), :3] = a
+        out[i, : len(a), :3] = a[:, :3]
         out[i, : len(a), 3] = 1.0
+        out[i, : len(a), 4:] = a[:, 3:]
     return out
 
 

@@ -23,8 +23,8 @@ import torch
 
 from train.data import pad_anchors
 from train.decoding import SeamConstraint, mesh_keys
-from tokenizer import (BOS, EOS, N_BINS, PAD, decode, detokenize, fit_normalization, quantize, sample_point_condition,
-                       vertex_anchors)
+from tokenizer import (BOS, EOS, N_BINS, PAD, anchor_neighbours, decode, detokenize, fit_normalization, quantize, sample_point_condition,
+                       vertex_anchors, vertex_keys)
 
 R_DEFAULT = 0.2  # middle of the range of valid artist seams (DESIGN.md: mostly 0.1 .. 0.35)
 # segment beam of greedy decoding in generate_seams / infer / eval. On the 12 held-out shapes
@@ -225,13 +225,18 @@ def _segment_beam(model, cache, con: SeamConstraint, seq: torch.Tensor, k: int, 
     return t
 
 
-def mesh_anchors(model, normalised_vertices: np.ndarray, seed: int = 0) -> np.ndarray | None:
+def mesh_anchors(model, normalised_vertices: np.ndarray, seed: int = 0, faces: np.ndarray | None = None) -> np.ndarray | None:
     """The anchors a model reads from a mesh: its distinct vertices (normalised frame), up to the
-    decoder's anchor_max, for a model whose anchor_source is "vertices"; None otherwise."""
+    decoder's anchor_max, for a model whose anchor_source is "vertices"; None otherwise. With
+    `faces` and a model with anchor_adjacent, each row also carries its neighbours
+    ((K, 3 + D), `tokenizer.anchor_neighbours`), as the trainer's samples do."""
     d = model.cfg.decoder if hasattr(model, "cfg") else None
     if d is None or not (d.anchor_pointer and d.anchor_source == "vertices"):
         return None
-    return vertex_anchors(normalised_vertices, d.anchor_max, seed)
+    a = vertex_anchors(normalised_vertices, d.anchor_max, seed)
+    if faces is not None and getattr(d, "anchor_adjacent", 0):
+        a = np.concatenate([a, anchor_neighbours(a, normalised_vertices, faces, d.anchor_adjacent)], 1).astype(np.float32)
+    return a
 
 
 def default_r(mesh) -> float:
@@ -257,6 +262,31 @@ def endpoint_on_vertex_fraction(segments_q: np.ndarray, vertices_q: np.ndarray) 
 
     d, _ = cKDTree(vertices_q).query(segments_q.reshape(-1, 3), p=np.inf)
     return float(np.mean(d <= 1))
+
+
+def seam_edge_match(segments_q: np.ndarray, reference_q: np.ndarray, vertices_q: np.ndarray) -> dict:
+    """How generated seams cover reference seams, edge by edge. Each generated endpoint stands for
+    the quantised mesh vertex within one bin of it (per axis; the nearest), and a segment matches
+    a reference segment with the same two vertices. segments_q, reference_q : (S, 2, 3) int64
+    bins, vertices_q : (V, 3) int64 bins. Returns {"precision": matched / generated segments,
+    "recall": matched reference segments / reference segments, "matched", "generated",
+    "reference"} (precision / recall None where there is nothing to divide by)."""
+    from scipy.spatial import cKDTree
+
+    g = np.asarray(segments_q, dtype=np.int64).reshape(-1, 2, 3)
+    ref = np.asarray(reference_q, dtype=np.int64).reshape(-1, 2, 3)
+    vq = np.asarray(vertices_q, dtype=np.int64).reshape(-1, 3)
+    keys = vertex_keys(vq)
+    gk = np.full((len(g), 2), -1, np.int64)
+    if len(g) and len(vq):
+        d, i = cKDTree(vq).query(g.reshape(-1, 3), p=np.inf)
+        gk = np.where(d <= 1, keys[np.minimum(i, len(vq) - 1)], -1).reshape(-1, 2)
+    ok = (gk >= 0).all(1) & (gk[:, 0] != gk[:, 1])
+    pair = lambda k: set(map(tuple, np.sort(k, axis=1).tolist()))  # noqa: E731
+    gen, want = pair(gk[ok]), pair(vertex_keys(ref))
+    hit = len(gen & want)
+    return {"precision": hit / len(g) if len(g) else None, "recall": hit / len(want) if want else None,
+            "matched": hit, "generated": int(len(g)), "reference": len(want)}
 
 
 _MODELS: dict = {}
@@ -302,7 +332,7 @@ def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 
                          max_tokens=max_tokens, on_mesh=on_mesh, threads=threads, beam=beam)
     vn = norm.apply(mesh.vertices)
     seqs, gen_info = generate_tokens(model, pts, r_target, cfg, keys=mesh_keys(vn),
-                                     anchors=mesh_anchors(model, vn, seed), device=device)
+                                     anchors=mesh_anchors(model, vn, seed, mesh.faces), device=device)
     # info stays JSON-ready (the infer report embeds it): plain ints / floats / lists
     samples = []
     for s in seqs:

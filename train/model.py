@@ -130,6 +130,12 @@ class DecoderConfig:
     # ... beyond a floor: its score there is lowered by this many nats (not to -inf, so that a
     # target the untrained anchor prior nearly rules out keeps a finite loss and a gradient)
     anchor_closed_nats: float = 12.0
+    # > 0 (anchor_source "vertices"): each anchor comes with up to this many neighbours (the
+    # anchors a mesh edge joins it to, tokenizer.anchor_neighbours), and at a tail's coordinates
+    # the neighbours of its head's anchor get a learned score bias per coordinate (every artist
+    # seam segment is a mesh edge); 0: off
+    anchor_adjacent: int = 0
+    anchor_adjacent_init: float = 2.0  # the bias at init, in nats
     # the copy head's score tensors are (B, T, candidates): computed in chunks of this many
     # positions (recomputed in the backward pass) so that paper-length windows fit in memory
     pointer_chunk: int = 2048
@@ -161,6 +167,8 @@ class DecoderConfig:
             raise ValueError("DecoderConfig: anchor_radius >= 0, anchor_freqs >= 0, anchor_max >= 1")
         if self.anchor_source not in ("points", "vertices"):
             raise ValueError(f"DecoderConfig.anchor_source must be 'points' or 'vertices', got {self.anchor_source!r}")
+        if self.anchor_adjacent < 0 or (self.anchor_adjacent and not (self.anchor_pointer and self.anchor_source == "vertices")):
+            raise ValueError("DecoderConfig.anchor_adjacent >= 0, and > 0 only with anchor_pointer and anchor_source 'vertices'")
         if self.anchor_match < -1 or self.pointer_chunk < 1 or not self.anchor_sigma > 0:
             raise ValueError("DecoderConfig: anchor_match >= -1, pointer_chunk >= 1 and anchor_sigma > 0")
         if self.pointer and (self.vocab_size < N_BINS + 1 or self.n_slots not in (0, 6)):
@@ -478,6 +486,8 @@ class HourglassDecoder(nn.Module):
             # one written before it (the segment's head for a tail, the previous head for a head),
             # and on the coordinates already written for it (see `_anchor_prior`)
             self.anchor_prior = nn.Parameter(torch.tensor([[math.log(20.0)] * 6, [math.log(1000.0)] * 6]))
+            if cfg.anchor_adjacent:  # per tail coordinate y, z, x
+                self.anchor_adj_bias = nn.Parameter(torch.full((3,), float(cfg.anchor_adjacent_init)))
         # Which coordinate a token is (head y/z/x, tail y/z/x) is a function of its position alone,
         # because sequences and windows start one token before a segment: slot = (p - 1) mod 6.
         # Rotary positions are relative, so the model gets the slot explicitly (as MeshGPT-style
@@ -572,17 +582,23 @@ class HourglassDecoder(nn.Module):
         return keys, torch.where(ok[..., None], c, torch.full_like(c, -1))
 
     def _anchor_keys(self, anchors: torch.Tensor | None):
-        """anchors (B, K, 4) -> (keys (B, K, P), bins (B, K, 3) int64 in token order y, z, x,
-        valid (B, K) bool), or None (no anchors, or a model without the anchor head)."""
+        """anchors (B, K, 4 [+ D]) -> (keys (B, K, P), bins (B, K, 3) int64 in token order y, z, x,
+        valid (B, K) bool, neighbours (B, K, D') int64 or None), or None (no anchors, or a model
+        without the anchor head). Neighbours (-1: none) are read only by a model with
+        anchor_adjacent; one that is at least anchor_max (a dropped anchor) counts as none."""
         if anchors is None or not self.cfg.anchor_pointer:
             return None
-        if anchors.ndim != 3 or anchors.shape[-1] != 4:
-            raise ValueError(f"anchors must be (B, K, 4), got {tuple(anchors.shape)}")
+        if anchors.ndim != 3 or anchors.shape[-1] < 4:
+            raise ValueError(f"anchors must be (B, K, 4 [+ neighbours]), got {tuple(anchors.shape)}")
         a = anchors[:, : self.cfg.anchor_max]
         xyz = a[..., :3]
         keys = self.anchor_key(fourier(xyz, self.cfg.anchor_freqs).to(self.ptr_query.weight.dtype))
         bins = torch.floor((xyz.double() + 1.0) * (N_BINS / 2)).clamp(0, N_BINS - 1).long()[..., [1, 2, 0]]
-        return keys, bins, a[..., 3] > 0.5
+        nbr = None
+        if self.cfg.anchor_adjacent and a.shape[-1] > 4:
+            nbr = a[..., 4 : 4 + self.cfg.anchor_adjacent].round().long()
+            nbr = torch.where((nbr >= 0) & (nbr < a.shape[1]), nbr, torch.full_like(nbr, -1))
+        return keys, bins, a[..., 3] > 0.5, nbr
 
     def _mix_pointer(self, logits: torch.Tensor, h: torch.Tensor, tokens: torch.Tensor,
                      vkeys: tuple[torch.Tensor, torch.Tensor], t0: int, akeys=None) -> torch.Tensor:
@@ -612,9 +628,11 @@ class HourglassDecoder(nn.Module):
         if akeys is not None and self.cfg.anchor_closed and self.cfg.anchor_source == "vertices":
             closed = (akeys[2].sum(-1) < self.cfg.anchor_max)[:, None]  # (B, 1): the whole vertex set
         if akeys is not None:
-            ak, abins, avalid = akeys
+            ak, abins, avalid, nbr = akeys
             ascores = q @ ak.to(dt).transpose(1, 2) / math.sqrt(self.cfg.pointer_dim)  # (B, T, K)
             ascores = ascores + self._anchor_prior(abins, coords, cur, t)
+            if nbr is not None:
+                ascores = ascores + self._anchor_adjacency(abins, avalid, nbr, coords, t).to(dt)
             aok = avalid[:, None, :]
             if self.cfg.anchor_match >= 0:
                 for i in range(2):
@@ -721,6 +739,34 @@ class HourglassDecoder(nn.Module):
             d_pre = d_pre + di.pow(2) * (j > i)[None, :, None]
         w = self.anchor_prior.exp()[:, slot]  # (2, T)
         return -(w[0][None, :, None] * d_ref + w[1][None, :, None] * d_pre)
+
+    def _anchor_adjacency(self, abins: torch.Tensor, avalid: torch.Tensor, nbr: torch.Tensor, coords: torch.Tensor,
+                          t: torch.Tensor) -> torch.Tensor:
+        """(B, T, K) score bias: anchor_adj_bias[j] on the anchors that neighbour the head's anchor
+        where the target is coordinate j of a tail (slot 3 + j) and the head (vertex u-1, complete
+        in the window) is an anchor; 0 elsewhere. Reads only the head, at positions < t."""
+        b, nv = coords.shape[:2]
+        k, deg = nbr.shape[1], nbr.shape[2]
+        u, slot = t // 3, t % 6
+        tail = (slot >= 3) & (u >= 1)  # (T,)
+        if nv == 0 or not bool(tail.any()):
+            return torch.zeros(b, len(t), k, device=t.device, dtype=self.anchor_adj_bias.dtype)
+        # the head's anchor: its key looked up among the anchors' (sorted; bins are distinct)
+        c = coords.to(torch.int32)
+        vkey = torch.where(c[..., 0] >= 0, token_order_key(c[..., 0], c[..., 1], c[..., 2]),
+                           torch.full_like(c[..., 0], -1))  # (B, Nv)
+        a = abins.to(torch.int32)
+        akey = torch.where(avalid, token_order_key(a[..., 0], a[..., 1], a[..., 2]), torch.full_like(a[..., 0], -2))
+        sorted_key, order = akey.sort(-1)
+        hkey = torch.gather(vkey, 1, (u - 1).clamp(0, nv - 1)[None].expand(b, -1)).contiguous()  # (B, T)
+        pos = torch.searchsorted(sorted_key, hkey).clamp(max=k - 1)
+        has = (torch.gather(sorted_key, 1, pos) == hkey) & (hkey >= 0) & tail[None, :]  # (B, T)
+        hidx = torch.gather(order, 1, pos)  # (B, T)
+        nb = torch.gather(nbr, 1, hidx[..., None].expand(b, -1, deg))  # (B, T, D)
+        nb = torch.where(has[..., None] & (nb >= 0), nb, torch.full_like(nb, k))  # k: a dummy column
+        adj = torch.zeros(b, len(t), k + 1, device=t.device, dtype=self.anchor_adj_bias.dtype)
+        adj = adj.scatter(-1, nb, 1.0)[..., :k]
+        return adj * self.anchor_adj_bias[(t % 3)][None, :, None]
 
     def _anchor_mass(self, pi_a: torch.Tensor, abins: torch.Tensor, j: torch.Tensor) -> torch.Tensor:
         """Anchor shares pi_a (B, T, K) spread over the bins around each anchor's coordinate j(t):
@@ -896,8 +942,8 @@ class SeamGPT(nn.Module):
         if not d.anchor_pointer:
             return None
         if d.anchor_source == "vertices" and anchors is not None:
-            if anchors.ndim != 3 or anchors.shape[-1] != 4 or anchors.shape[0] != points.shape[0]:
-                raise ValueError(f"anchors must be (B={points.shape[0]}, K, 4), got {tuple(anchors.shape)}")
+            if anchors.ndim != 3 or anchors.shape[-1] < 4 or anchors.shape[0] != points.shape[0]:
+                raise ValueError(f"anchors must be (B={points.shape[0]}, K, 4 [+ neighbours]), got {tuple(anchors.shape)}")
             return anchors
         k = min(self.cfg.encoder.n_vertex_points, d.anchor_max, points.shape[1])
         return points[:, :k, [0, 1, 2, 6]]

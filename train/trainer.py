@@ -61,7 +61,7 @@ def sample_config(cfg: RunConfig, *, augment: bool) -> SampleConfig:
     t, e, d = cfg.train, cfg.model.encoder, cfg.model.decoder
     n_anchors = d.anchor_max if d.anchor_pointer and d.anchor_source == "vertices" else 0
     return SampleConfig(e.n_vertex_points, e.n_edge_points, t.max_window, augment, t.scale_range, t.rotate,
-                        t.jitter, t.mask_prob, t.mask_max, t.seed, n_anchors)
+                        t.jitter, t.mask_prob, t.mask_max, t.seed, n_anchors, d.anchor_adjacent if n_anchors else 0)
 
 
 def _anchors(batch: dict, device) -> torch.Tensor | None:
