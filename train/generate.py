@@ -165,11 +165,14 @@ def _segment_beam(model, cache, con: SeamConstraint, seq: torch.Tensor, k: int, 
     the k best (sum of raw log-probabilities, the model's own distribution before the order /
     on-mesh mask) of the k x V allowed continuations. After the sixth token the best beam is
     copied into all k rows, unless EOS at the boundary was more likely than that whole
-    segment (`segment_eos`): then the sample ends there instead (EOS and a segment compete as the two units
-    that can follow a boundary; a token-wise EOS rule lets a model that wants to stop, but
-    gives EOS less than some first coordinate, write segments of log-prob -7 to -11 whose
-    endpoints are off the mesh). Every sample writes its segments in step (6 tokens each), so
-    all live samples reach a boundary together."""
+    segment (`segment_eos`): then the sample ends there instead. The segment's first
+    coordinate counts there as the whole allowed mass of going on (which segment comes next may
+    be a flat choice among many good ones), its other five tokens as the beam scored them; so
+    EOS and going on compete as the two things that can follow a boundary, and a model that
+    wants to stop, but gives EOS less than some first coordinate, no longer writes a segment of
+    log-prob -7 to -11 whose endpoints are off the mesh (the token-wise EOS rule did). Every
+    sample writes its segments in step (6 tokens each), so all live samples reach a boundary
+    together."""
     n_rows, max_len = seq.shape
     n = n_rows // k
     groups = torch.arange(n, device=device)
@@ -200,12 +203,17 @@ def _segment_beam(model, cache, con: SeamConstraint, seq: torch.Tensor, k: int, 
             rows = None
             t_start = t
             eos_lp = torch.where(ends, float("-inf"), lpm[:, 0, EOS].double())  # (n,) -inf where done
+            # the segment's first coordinate is where the model picks which segment comes next: in
+            # the EOS test it counts as the whole allowed mass of a first coordinate, not the one
+            # taken (a flat choice among many good segments is no reason to stop)
+            first_lp, go_lp = score.clone(), torch.logsumexp(first.double(), -1)  # first: EOS already -inf
         else:
             cand = (score[:, :, None] + lpm.double()).view(n, -1)  # (n, k*V)
             top = cand.topk(k, dim=-1)
             parent, tok = top.indices // lpm.shape[-1], top.indices % lpm.shape[-1]
             rows = (groups[:, None] * k + parent).view(-1)
             score = top.values
+            first_lp = first_lp.gather(1, parent)
             # a beam whose row is done writes PAD (its mask admits PAD only); keep it
         if rows is not None:
             lp = take(rows, lp)
@@ -217,7 +225,8 @@ def _segment_beam(model, cache, con: SeamConstraint, seq: torch.Tensor, k: int, 
         if j == 5 or t == max_len:  # segment complete (or no room left): keep each sample's best beam
             best_score, best = score.nan_to_num(float("-inf")).max(-1)
             lp = take((groups * k + best).repeat_interleave(k), lp)
-            stop = (eos_lp > best_score).repeat_interleave(k)  # EOS beat the whole segment: end before it
+            rest = best_score - first_lp.gather(1, best[:, None])[:, 0] + go_lp  # log P(go on) + the other five
+            stop = (eos_lp > rest).repeat_interleave(k)  # EOS beat the whole segment: end before it
             if segment_eos and bool(stop.any()):
                 seq[stop, t_start] = EOS
                 seq[stop, t_start + 1 : t] = PAD
