@@ -211,18 +211,21 @@ def uv_figure(n_around: int = 12, n_height: int = 4, n_lon: int = 14, n_lat: int
 
 
 PROCEDURAL = {"cube": uv_cube, "cylinder": uv_cylinder, "sphere": uv_sphere, "torus": uv_torus}
-# several components each, never in training data: the generalisation set's own shapes
+# several components each, in arrangements training never builds: the generalisation set's own shapes
 HELD_OUT = {"mug": uv_mug, "figure": uv_figure}
 
 
 def generalisation_set(n: int = 12, seed: int = 1009) -> list[tuple[str, Mesh, int]]:
     """The held-out evaluation set of issue 9 item 4: shapes and parameters training never sees.
-    Training data are single cubes, cylinders, spheres and tori (`seamgpt data build
+    Training data are cubes, cylinders, spheres and tori (`seamgpt data build
     manifests/demo.toml`: cylinders 8-48 around x 1-16 high or 80-120 x 30-45, tori 8-64 x 4-24
-    or 80-120 x 30-45; `--data procedural`: 8-20). Here: mugs and figures (several components,
+    or 80-120 x 30-45; `--data procedural`: 8-20), 40% of the demo build's with 1-4 smaller
+    coarse ones stuck on at random poses (`pipeline.demo._assembly`: parts 6-16 around, placed
+    and turned at random; a small torus on a cylinder can come near a mug's handle, but nothing
+    builds the handle or limb arrangements below). Here: mugs and figures (several components,
     artist-like cuts around handles and limbs and along hidden sides), cylinders of 52-60 x 17-20
     and tori of 66-70 x 25-29 with their cuts turned to the back; seeds [seed, 9] (training uses
-    [0, i] and [seed, i, 7]). Returns (name, mesh, construction islands)."""
+    [0, i], [0, i, 11] and [seed, i, 7]). Returns (name, mesh, construction islands)."""
     rng = np.random.default_rng([seed, 9])
     out = []
     for i in range(n):
