@@ -98,7 +98,9 @@ def test_the_bias_raises_the_tail_targets_and_is_off_at_zero():
     mesh = uv_cylinder(10, 3)
     on, off = _model(bias=6.0), _model(bias=0.0)
     tok, pts, r, anchors = _batch(on, mesh)
-    plain = SeamGPT(named_model_config("tiny")).double().eval()
+    cfg = named_model_config("tiny")
+    cfg.decoder.anchor_adjacent = 0
+    plain = SeamGPT(cfg).double().eval()
     plain.load_state_dict({k: v for k, v in off.state_dict().items() if k != "decoder.anchor_adj_bias"})
     with torch.no_grad():
         lp = {}

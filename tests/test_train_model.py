@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
@@ -108,7 +109,13 @@ def test_cached_steps_equal_full_forward(name):
 def test_full_model_forward_shapes_and_kl():
     model = _model("tiny")
     tok, pts, r = _inputs(model, 3, 17)
-    logits, kl = model(tok, pts, r, sample=True)
+    # anchors: the written vertices themselves, each joined to the next (so the adjacency bias
+    # of a tail's coordinates is reached too)
+    yzx = tok[:, 1:16].reshape(3, 5, 3)
+    xyz = tokenizer.dequantize(yzx[..., [2, 0, 1]].numpy())
+    nbr = np.stack([np.r_[1:5, 0], np.r_[4, 0:4]], 1).astype(np.float64)  # (5, 2) ring
+    anchors = torch.from_numpy(np.concatenate([xyz, np.ones((3, 5, 1)), np.broadcast_to(nbr, (3, 5, 2))], -1))
+    logits, kl = model(tok, pts, r, sample=True, anchors=anchors)
     assert logits.shape == (3, 17, tokenizer.VOCAB_SIZE)
     assert kl.ndim == 0 and float(kl.detach()) >= 0
     logits.sum().backward()  # every parameter reached by the loss gets a gradient
