@@ -632,7 +632,8 @@ class HourglassDecoder(nn.Module):
             ascores = q @ ak.to(dt).transpose(1, 2) / math.sqrt(self.cfg.pointer_dim)  # (B, T, K)
             ascores = ascores + self._anchor_prior(abins, coords, cur, t)
             if nbr is not None:
-                ascores = ascores + self._anchor_adjacency(abins, avalid, nbr, coords, t).to(dt)
+                idx, bias = self._anchor_adjacency(abins, avalid, nbr, coords, t)
+                ascores = ascores.scatter_add(-1, idx, bias.to(dt))
             aok = avalid[:, None, :]
             if self.cfg.anchor_match >= 0:
                 for i in range(2):
@@ -741,16 +742,19 @@ class HourglassDecoder(nn.Module):
         return -(w[0][None, :, None] * d_ref + w[1][None, :, None] * d_pre)
 
     def _anchor_adjacency(self, abins: torch.Tensor, avalid: torch.Tensor, nbr: torch.Tensor, coords: torch.Tensor,
-                          t: torch.Tensor) -> torch.Tensor:
-        """(B, T, K) score bias: anchor_adj_bias[j] on the anchors that neighbour the head's anchor
-        where the target is coordinate j of a tail (slot 3 + j) and the head (vertex u-1, complete
-        in the window) is an anchor; 0 elsewhere. Reads only the head, at positions < t."""
+                          t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The anchor score bias as (indices (B, T, D), values (B, T, D)) to scatter-add onto the
+        (B, T, K) scores: anchor_adj_bias[j] on the anchors that neighbour the head's anchor where
+        the target is coordinate j of a tail (slot 3 + j) and the head (vertex u-1, complete in
+        the window) is an anchor; value 0 (at index 0) elsewhere. Reads only the head, at
+        positions < t. Neighbours of one anchor are distinct, so no index gets two biases."""
         b, nv = coords.shape[:2]
         k, deg = nbr.shape[1], nbr.shape[2]
         u, slot = t // 3, t % 6
         tail = (slot >= 3) & (u >= 1)  # (T,)
         if nv == 0 or not bool(tail.any()):
-            return torch.zeros(b, len(t), k, device=t.device, dtype=self.anchor_adj_bias.dtype)
+            z = torch.zeros(b, len(t), 1, device=t.device, dtype=torch.long)
+            return z, torch.zeros(b, len(t), 1, device=t.device, dtype=self.anchor_adj_bias.dtype)
         # the head's anchor: its key looked up among the anchors' (sorted; bins are distinct)
         c = coords.to(torch.int32)
         vkey = torch.where(c[..., 0] >= 0, token_order_key(c[..., 0], c[..., 1], c[..., 2]),
@@ -763,10 +767,9 @@ class HourglassDecoder(nn.Module):
         has = (torch.gather(sorted_key, 1, pos) == hkey) & (hkey >= 0) & tail[None, :]  # (B, T)
         hidx = torch.gather(order, 1, pos)  # (B, T)
         nb = torch.gather(nbr, 1, hidx[..., None].expand(b, -1, deg))  # (B, T, D)
-        nb = torch.where(has[..., None] & (nb >= 0), nb, torch.full_like(nb, k))  # k: a dummy column
-        adj = torch.zeros(b, len(t), k + 1, device=t.device, dtype=self.anchor_adj_bias.dtype)
-        adj = adj.scatter(-1, nb, 1.0)[..., :k]
-        return adj * self.anchor_adj_bias[(t % 3)][None, :, None]
+        live = has[..., None] & (nb >= 0)  # (B, T, D)
+        bias = self.anchor_adj_bias[t % 3][None, :, None] * live.to(self.anchor_adj_bias.dtype)
+        return nb.clamp(min=0), bias
 
     def _anchor_mass(self, pi_a: torch.Tensor, abins: torch.Tensor, j: torch.Tensor) -> torch.Tensor:
         """Anchor shares pi_a (B, T, K) spread over the bins around each anchor's coordinate j(t):
