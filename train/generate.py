@@ -51,9 +51,10 @@ class GenerateConfig:
     # by the model's own log-probability of its six tokens, before any mask (so a token the
     # mask forces, and the model gave little mass, costs what it cost); 1: token-wise greedy
     beam: int = 1
-    # with beam > 1: EOS at a segment boundary competes with the best whole segment (the sample
-    # ends when EOS is likelier than that segment's six tokens); False: EOS only when it is the
-    # most likely first token, the token-wise rule
+    # with beam > 1: EOS at a segment boundary competes with going on (the sample ends when EOS is
+    # likelier than the best segment, its first coordinate counted as the whole allowed mass of
+    # a first coordinate; `_segment_beam`); False: EOS only when it is the most likely first
+    # token, the token-wise rule
     segment_eos: bool = True
 
     def __post_init__(self) -> None:
