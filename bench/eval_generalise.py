@@ -1,7 +1,7 @@
 """Generalisation (issue 9 item 4): a trained model on procedural shapes training never sees.
 
     python bench/eval_generalise.py --ckpt runs/demo --out /tmp/gen                # 12 held-out shapes
-    python bench/eval_generalise.py --ckpt runs/small --out /tmp/gen --n 8 --limit-faces 800
+    python bench/eval_generalise.py --ckpt runs/small --out /tmp/gen --n 8 --no-greedy       # 8 shapes, beam only
     python bench/eval_generalise.py --write-only --out /tmp/gen                    # only the meshes
     python bench/eval_generalise.py --ckpt runs/demo --out /tmp/gen --free-only    # no on-mesh eval rows
 
