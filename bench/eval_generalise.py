@@ -86,15 +86,19 @@ def main(argv=None) -> None:
     from infer.evaluate import EvalConfig, run_eval
     from seam_extract.io import load_mesh
 
+    # each mesh read once, with its construction seams and quantised vertices in generate_seams' frame
+    loaded = []
+    for name, path, _ in meshes:
+        mesh = load_mesh(path)
+        vq = quantize(fit_normalization(mesh.vertices).apply(mesh.vertices))
+        loaded.append((name, mesh, decode(tokenize_mesh(mesh).tokens), vq))
     free_runs = {}
     for beam in sorted({args.beam} if args.no_greedy else {1, args.beam}):  # token-wise greedy, infer's beam
         free, t0 = [], time.perf_counter()
-        for name, path, _ in meshes:
-            mesh = load_mesh(path)
+        for name, mesh, reference, vq in loaded:
             _, info = generate_seams(mesh, args.ckpt, on_mesh=False, beam=beam)
             frac = info["endpoint_on_vertex_fraction"]
-            vq = quantize(fit_normalization(mesh.vertices).apply(mesh.vertices))  # generate_seams' frame
-            match = seam_edge_match(decode(np.asarray(info["tokens"])), decode(tokenize_mesh(mesh).tokens), vq)
+            match = seam_edge_match(decode(np.asarray(info["tokens"])), reference, vq)
             free.append({"mesh": name, "segments": info["n_segments"], "ended": info["samples"][0]["ended"],
                          "endpoint_on_vertex_fraction": frac, "seconds": info["seconds"], "seam_match": match})
             print(f"{name:22s} free decoding, beam {beam}: {info['n_segments']:4d} segments "

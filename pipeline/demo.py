@@ -150,9 +150,9 @@ def _assembly(rng: np.random.Generator, main: Mesh) -> Mesh:
     tiled = []
     for j, (m, rot, t) in enumerate(parts):
         uv = m.corner_uv.astype(np.float64)
-        lo, span = uv.reshape(-1, 2).min(0), float(np.ptp(uv.reshape(-1, 2), axis=0).max()) or 1.0
+        uv_lo, span = uv.reshape(-1, 2).min(0), float(np.ptp(uv.reshape(-1, 2), axis=0).max()) or 1.0
         cell = np.array([j % cells, j // cells], np.float64)
-        tiled.append((replace(m, corner_uv=((uv - lo) / span * 0.96 + 0.02 + cell) / cells), rot, t))
+        tiled.append((replace(m, corner_uv=((uv - uv_lo) / span * 0.96 + 0.02 + cell) / cells), rot, t))
     return combine(tiled, "assembly")
 
 

@@ -21,6 +21,7 @@ from tokenizer.tokens import (
     quantize,
     segment_windows,
     tokenize_mesh,
+    bin_lookup,
     token_order_key,
     tokenize_segments,
     vertex_keys,
@@ -31,5 +32,5 @@ __all__ = [
     "VOCAB_SIZE", "Normalization", "PointCondition", "TokenizedSeams", "canonical_segments",
     "decode", "dequantize", "detokenize", "encode", "fit_normalization", "quantize",
     "sample_point_condition", "sample_points", "segment_windows", "tokenize_mesh",
-    "token_order_key", "tokenize_segments", "vertex_anchors", "vertex_keys", "anchor_neighbours",
+    "token_order_key", "tokenize_segments", "vertex_anchors", "vertex_keys", "anchor_neighbours", "bin_lookup",
 ]

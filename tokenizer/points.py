@@ -13,7 +13,7 @@ import numpy as np
 
 from seam_extract.mesh import edge_topology
 from seam_extract.mesh import vertex_normals as _vertex_normals
-from tokenizer.tokens import dequantize, quantize, vertex_keys
+from tokenizer.tokens import bin_lookup, dequantize, quantize
 
 N_VERTEX_POINTS = 30_720
 N_EDGE_POINTS = 30_720
@@ -130,11 +130,7 @@ def anchor_neighbours(anchors: np.ndarray, vertices: np.ndarray, faces: np.ndarr
     f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     if len(a) == 0 or len(f) == 0:
         return out
-    akeys = vertex_keys(quantize(a))
-    order = np.argsort(akeys)
-    vkeys = vertex_keys(quantize(np.asarray(vertices, dtype=np.float64).reshape(-1, 3)))
-    pos = np.searchsorted(akeys[order], vkeys).clip(0, len(a) - 1)
-    v2a = np.where(akeys[order][pos] == vkeys, order[pos], -1)  # anchor of each vertex, -1 if none
+    v2a = bin_lookup(quantize(np.asarray(vertices, dtype=np.float64).reshape(-1, 3)), quantize(a))  # -1: no anchor
     e = v2a[np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])]
     e = e[(e >= 0).all(1) & (e[:, 0] != e[:, 1])]
     e = np.unique(np.concatenate([e, e[:, ::-1]]), axis=0)  # (src, dst), both directions, sorted by src

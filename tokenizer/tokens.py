@@ -101,6 +101,18 @@ def vertex_keys(q: np.ndarray) -> np.ndarray:
     return token_order_key(q[..., 1], q[..., 2], q[..., 0])
 
 
+def bin_lookup(query_q: np.ndarray, table_q: np.ndarray) -> np.ndarray:
+    """Index of a row of `table_q` whose quantised bins equal each row of `query_q` ((N, 3) and
+    (M, 3) int64), -1 where none; the first such row where the table repeats one."""
+    if len(table_q) == 0 or len(query_q) == 0:
+        return np.full(len(query_q), -1, dtype=np.int64)
+    kt, kq = vertex_keys(table_q), vertex_keys(query_q)
+    order = np.argsort(kt, kind="stable")
+    sorted_kt = kt[order]
+    pos = np.searchsorted(sorted_kt, kq).clip(0, len(kt) - 1)
+    return np.where(sorted_kt[pos] == kq, order[pos], -1)
+
+
 def canonical_segments(q: np.ndarray) -> tuple[np.ndarray, int, int]:
     """Canonical order of quantised segments.
 

@@ -45,6 +45,7 @@ import torch
 from tokenizer import (
     PAD,
     anchor_neighbours,
+    bin_lookup,
     decode,
     dequantize,
     fit_normalization,
@@ -54,7 +55,6 @@ from tokenizer import (
     tokenize_mesh,
     tokenize_segments,
     vertex_anchors,
-    vertex_keys,
 )
 from tokenizer.splits import SPLITS
 
@@ -349,7 +349,7 @@ def _augment(rec: Record, cfg: SampleConfig, rng: np.random.Generator) -> tuple[
     transform lands up to a bin away from its vertex's new bin)."""
     q = decode(rec.tokens)  # (S, 2, 3) bins, normalised frame
     vertices = rec.vertices.astype(np.float64)
-    src = _endpoint_vertices(q.reshape(-1, 3), quantize(vertices))  # (2S,) vertex index or -1
+    src = bin_lookup(q.reshape(-1, 3), quantize(vertices))  # (2S,) vertex index or -1
     scale = rng.uniform(*cfg.scale_range, size=3)
     m = np.diag(scale)
     if cfg.rotate == "y":
@@ -362,17 +362,6 @@ def _augment(rec: Record, cfg: SampleConfig, rng: np.random.Generator) -> tuple[
     norm = fit_normalization(v)
     tokens = tokenize_segments(seg.reshape(-1, 2, 3), norm).tokens
     return norm.apply(v), tokens
-
-
-def _endpoint_vertices(endpoints_q: np.ndarray, vertices_q: np.ndarray) -> np.ndarray:
-    """Index of a vertex whose quantised bins equal each endpoint's (N, 3) int64, -1 where none."""
-    if len(vertices_q) == 0 or len(endpoints_q) == 0:
-        return np.full(len(endpoints_q), -1, dtype=np.int64)
-    kv, ke = vertex_keys(vertices_q), vertex_keys(endpoints_q)
-    order = np.argsort(kv, kind="stable")
-    sorted_kv = kv[order]
-    pos = np.searchsorted(sorted_kv, ke).clip(0, len(kv) - 1)
-    return np.where(sorted_kv[pos] == ke, order[pos], -1)
 
 
 def make_sample(rec: Record, cfg: SampleConfig, epoch: int, index: int) -> dict:

@@ -583,9 +583,11 @@ class HourglassDecoder(nn.Module):
 
     def _anchor_keys(self, anchors: torch.Tensor | None):
         """anchors (B, K, 4 [+ D]) -> (keys (B, K, P), bins (B, K, 3) int64 in token order y, z, x,
-        valid (B, K) bool, neighbours (B, K, D') int64 or None), or None (no anchors, or a model
-        without the anchor head). Neighbours (-1: none) are read only by a model with
-        anchor_adjacent; one that is at least anchor_max (a dropped anchor) counts as none."""
+        valid (B, K) bool, adjacency or None), or None (no anchors, or a model without the anchor
+        head). Adjacency, for a model with anchor_adjacent and anchors with neighbour columns:
+        (neighbours (B, K, D') int64, -1 for none, one that is at least anchor_max (a dropped
+        anchor) counting as none; the anchors' vertex keys sorted (B, K), invalid ones -2; the
+        order that sorts them (B, K)), built once per anchor set (the cache keeps it)."""
         if anchors is None or not self.cfg.anchor_pointer:
             return None
         if anchors.ndim != 3 or anchors.shape[-1] < 4:
@@ -594,11 +596,14 @@ class HourglassDecoder(nn.Module):
         xyz = a[..., :3]
         keys = self.anchor_key(fourier(xyz, self.cfg.anchor_freqs).to(self.ptr_query.weight.dtype))
         bins = torch.floor((xyz.double() + 1.0) * (N_BINS / 2)).clamp(0, N_BINS - 1).long()[..., [1, 2, 0]]
-        nbr = None
+        valid = a[..., 3] > 0.5
+        adj = None
         if self.cfg.anchor_adjacent and a.shape[-1] > 4:
             nbr = a[..., 4 : 4 + self.cfg.anchor_adjacent].round().long()
             nbr = torch.where((nbr >= 0) & (nbr < a.shape[1]), nbr, torch.full_like(nbr, -1))
-        return keys, bins, a[..., 3] > 0.5, nbr
+            akey = torch.where(valid, self._coord_keys(bins), torch.full_like(bins[..., 0], -2, dtype=torch.int32))
+            adj = (nbr, *akey.sort(-1))
+        return keys, bins, valid, adj
 
     def _mix_pointer(self, logits: torch.Tensor, h: torch.Tensor, tokens: torch.Tensor,
                      vkeys: tuple[torch.Tensor, torch.Tensor], t0: int, akeys=None) -> torch.Tensor:
@@ -628,11 +633,11 @@ class HourglassDecoder(nn.Module):
         if akeys is not None and self.cfg.anchor_closed and self.cfg.anchor_source == "vertices":
             closed = (akeys[2].sum(-1) < self.cfg.anchor_max)[:, None]  # (B, 1): the whole vertex set
         if akeys is not None:
-            ak, abins, avalid, nbr = akeys
+            ak, abins, avalid, adj = akeys
             ascores = q @ ak.to(dt).transpose(1, 2) / math.sqrt(self.cfg.pointer_dim)  # (B, T, K)
             ascores = ascores + self._anchor_prior(abins, coords, cur, t)
-            if nbr is not None:
-                idx, bias = self._anchor_adjacency(abins, avalid, nbr, coords, t)
+            if adj is not None:
+                idx, bias = self._anchor_adjacency(*adj, coords, t)
                 ascores = ascores.scatter_add(-1, idx, bias.to(dt))
             aok = avalid[:, None, :]
             if self.cfg.anchor_match >= 0:
@@ -671,15 +676,20 @@ class HourglassDecoder(nn.Module):
         return token_order_key(y, z, c[..., 2])
 
     @staticmethod
+    def _coord_keys(coords: torch.Tensor) -> torch.Tensor:
+        """Vertex keys (`token_order_key`, int32) of bins (..., 3) in token order y, z, x; -1 where
+        the vertex is not complete (its bins -1)."""
+        c = coords.to(torch.int32)
+        return torch.where(c[..., 0] >= 0, token_order_key(c[..., 0], c[..., 1], c[..., 2]), torch.full_like(c[..., 0], -1))
+
+    @staticmethod
     def _order_threshold(coords: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """(B, T) smallest vertex key endpoint u(t) may take under the tokenizer's order: a tail
         (u odd) above its head u-1, and above the previous tail u-2 when head u-3 equals u-1; a
         head (u even) not below the previous head u-2. A reference outside the window (or
         incomplete) gives no bound (0). coords (B, Nv, 3) complete window vertices (-1 if not)."""
         b, nv = coords.shape[:2]
-        c = coords.to(torch.int32)
-        key = torch.where(c[..., 0] >= 0, token_order_key(c[..., 0], c[..., 1], c[..., 2]),
-                          torch.full_like(c[..., 0], -1))  # (B, Nv)
+        key = HourglassDecoder._coord_keys(coords)  # (B, Nv)
 
         def at(i: torch.Tensor) -> torch.Tensor:  # key of vertex i (T,) per sequence, -1 if none
             if nv == 0:
@@ -741,7 +751,7 @@ class HourglassDecoder(nn.Module):
         w = self.anchor_prior.exp()[:, slot]  # (2, T)
         return -(w[0][None, :, None] * d_ref + w[1][None, :, None] * d_pre)
 
-    def _anchor_adjacency(self, abins: torch.Tensor, avalid: torch.Tensor, nbr: torch.Tensor, coords: torch.Tensor,
+    def _anchor_adjacency(self, nbr: torch.Tensor, sorted_key: torch.Tensor, order: torch.Tensor, coords: torch.Tensor,
                           t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The anchor score bias as (indices (B, T, D), values (B, T, D)) to scatter-add onto the
         (B, T, K) scores: anchor_adj_bias[j] on the anchors that neighbour the head's anchor where
@@ -755,14 +765,9 @@ class HourglassDecoder(nn.Module):
         if nv == 0 or not bool(tail.any()):
             z = torch.zeros(b, len(t), 1, device=t.device, dtype=torch.long)
             return z, torch.zeros(b, len(t), 1, device=t.device, dtype=self.anchor_adj_bias.dtype)
-        # the head's anchor: its key looked up among the anchors' (sorted; bins are distinct)
-        c = coords.to(torch.int32)
-        vkey = torch.where(c[..., 0] >= 0, token_order_key(c[..., 0], c[..., 1], c[..., 2]),
-                           torch.full_like(c[..., 0], -1))  # (B, Nv)
-        a = abins.to(torch.int32)
-        akey = torch.where(avalid, token_order_key(a[..., 0], a[..., 1], a[..., 2]), torch.full_like(a[..., 0], -2))
-        sorted_key, order = akey.sort(-1)
-        hkey = torch.gather(vkey, 1, (u - 1).clamp(0, nv - 1)[None].expand(b, -1)).contiguous()  # (B, T)
+        # the head's anchor: its key looked up among the anchors' (sorted once; bins are distinct)
+        head = (u - 1).clamp(0, nv - 1)[None].expand(b, -1)
+        hkey = torch.gather(self._coord_keys(coords), 1, head).contiguous()  # (B, T)
         pos = torch.searchsorted(sorted_key, hkey).clamp(max=k - 1)
         has = (torch.gather(sorted_key, 1, pos) == hkey) & (hkey >= 0) & tail[None, :]  # (B, T)
         hidx = torch.gather(order, 1, pos)  # (B, T)
