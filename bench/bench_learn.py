@@ -247,7 +247,7 @@ def score_checkpoint(args, cfg, windows, baselines, t_base, n_val) -> dict:
     path = Path(args.ckpt)
     ck = latest_checkpoint(path) if (path / "checkpoints").is_dir() else path
     model, run_cfg = load_model(ck)
-    windows = val_windows_for(run_cfg, args) if run_cfg.train.max_window != cfg.train.max_window else windows
+    windows = val_windows_for(run_cfg, args, cfg.train.val_split) if run_cfg.train.max_window != cfg.train.max_window else windows
     bs = max(1, run_cfg.train.batch_size)
     final = score_model(model, windows, batch_size=bs)
     swapped = score_model(model, windows, batch_size=bs, swap=True)
@@ -262,10 +262,11 @@ def score_checkpoint(args, cfg, windows, baselines, t_base, n_val) -> dict:
             "model_config": run_cfg.model.to_dict()}
 
 
-def val_windows_for(run_cfg, args):
+def val_windows_for(run_cfg, args, split: str):
+    """The scored split (the bench's own val_split, so --set val_split=test holds) cut into the run's windows."""
     from train.data import open_source
 
-    return val_windows(open_source(args.data, run_cfg.train.val_split), run_cfg)
+    return val_windows(open_source(args.data, split), run_cfg)
 
 
 class _Budget(Exception):
