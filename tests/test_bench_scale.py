@@ -79,3 +79,20 @@ def test_every_documented_readme_query_runs(synth):
     assert sorted(queries) == [f"q{i}" for i in range(1, 8)]  # the README's seven
     first, again = bench_scale.time_queries(out)
     assert first.keys() == again.keys() == queries.keys()
+    # and they answer what they say: checked against the shards and the manifest read directly
+    con = connect_ro(out)
+    try:
+        q1 = con.execute(queries["q1"]).fetchall()
+        q2 = con.execute(queries["q2"]).fetchall()
+        q3 = con.execute(queries["q3"]).fetchall()
+        q7 = con.execute(queries["q7"]).fetchall()
+    finally:
+        con.close()
+    by_split = {split: n for split, n, _, _ in q1}
+    # pretrain, val and test partition the 600 accepted assets; finetune is a subset of pretrain
+    assert by_split["pretrain"] + by_split.get("val", 0) + by_split.get("test", 0) == 600
+    assert by_split.get("finetune", 0) <= by_split["pretrain"]
+    assert sum(r[-1] for r in q2) == 150                      # every reject counted once
+    assert sum(r[1] for r in q3) == 600
+    assert sum(r[2] for r in q7) == read_manifest(out / "manifest.parquet").num_rows == 750
+    assert sum(r[3] for r in q7) == 600

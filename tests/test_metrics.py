@@ -79,8 +79,32 @@ def test_degenerate_and_nan_faces_are_skipped():
     assert np.isfinite(e2[1]) and e2[1] > 10
 
 
+def _reference_energy(vertices, faces, corner_uv):
+    """Per-face |log s1| + |log s2| written out independently: each triangle in its own
+    orthonormal 2D frame, J = UV edges @ inverse(frame edges), numpy's SVD, the atlas scaled
+    to the surface's area."""
+    v = np.asarray(vertices, np.float64)[faces]
+    e1, e2 = v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]
+    x = e1 / np.linalg.norm(e1, axis=1, keepdims=True)
+    n = np.cross(e1, e2)
+    y = np.cross(n / np.linalg.norm(n, axis=1, keepdims=True), x)
+    P = np.stack([np.stack([(e1 * x).sum(1), (e2 * x).sum(1)], 1),
+                  np.stack([(e1 * y).sum(1), (e2 * y).sum(1)], 1)], 1)      # (F, 2, 2) columns = edges
+    uv = np.asarray(corner_uv, np.float64)
+    U = np.stack([uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]], 2)             # (F, 2, 2) columns = edges
+    J = U @ np.linalg.inv(P)
+    s = np.linalg.svd(J, compute_uv=False)
+    a3 = 0.5 * np.linalg.norm(n, axis=1)
+    k = np.sqrt(a3.sum() / (np.abs(np.linalg.det(J)) * a3).sum())
+    return np.abs(np.log(s * k)).sum(1)
+
+
 @pytest.mark.parametrize("name", sorted(PROCEDURAL))
-def test_procedural_artist_uvs_are_measurable(name):
+def test_procedural_artist_uvs_score_as_written_out(name):
     m = PROCEDURAL[name]()
     st = distortion(m.vertices, m.faces, m.corner_uv)
-    assert np.isfinite(st.mean) and st.mean >= 0 and st.median <= st.p95 + 1e-12
+    ref = _reference_energy(m.vertices, m.faces, m.corner_uv)
+    assert st.n_skipped == 0
+    assert st.mean == pytest.approx(ref.mean(), rel=1e-9, abs=1e-12)
+    assert st.median == pytest.approx(np.median(ref), rel=1e-9, abs=1e-12)
+    assert st.p95 == pytest.approx(np.percentile(ref, 95), rel=1e-9, abs=1e-12)
