@@ -223,6 +223,10 @@ def _assemble(mesh: Mesh, charts: list[Chart], packed: list[np.ndarray]):
     return faces, chart, np.concatenate([c.parent for c in charts]), np.concatenate(packed)
 
 
+DETACH_ROUNDS = 6
+SQUEEZED_AREA = 1e-12  # a face's UV area over the atlas's below which float32 may write it flat
+
+
 def written_areas(uv: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(F,) signed UV areas of the faces as written (float32 UVs, as in the GLB and OBJ)."""
     return signed_uv_areas(uv.astype(np.float32).astype(np.float64)[faces])
@@ -388,11 +392,14 @@ def unwrap(mesh: Mesh, cut: np.ndarray | None = None, config: UnwrapConfig = Unw
     packed, packer = pack_charts(None, uvs, [c.faces for c in charts], config.pack)
     faces, chart, parent, uv = _assemble(mesh, charts, packed)
     # what leaves is float32: a face whose written UV area is not positive (a sliver, or a face
-    # squeezed to nothing) leaves its chart as a face of its own, of a size float32 keeps, and
-    # the atlas is packed again
+    # squeezed to nothing), or within a factor 1e12 of the atlas's area of it (a repack moves such
+    # faces across zero), leaves its chart as a face of its own, of a size float32 keeps, and the
+    # atlas is packed again
     detached = 0
-    for _ in range(3):
-        bad = ~(written_areas(uv, faces) > 0) | ~np.isfinite(uv[faces]).all(axis=(1, 2))
+    for _ in range(DETACH_ROUNDS):
+        a64 = np.abs(signed_uv_areas(uv[faces]))
+        bad = (~(written_areas(uv, faces) > 0) | ~np.isfinite(uv[faces]).all(axis=(1, 2))
+               | (a64 <= SQUEEZED_AREA * max(float(np.nansum(a64)), 1e-300)))
         if not bad.any():
             break
         side = max(float(np.sqrt(sum(float(np.abs(signed_uv_areas(u[c.faces])).sum()) for c, u in zip(charts, uvs)))), 1e-300)

@@ -143,3 +143,42 @@ def test_a_pinched_chart_is_no_disk_and_never_reaches_libigl():
     with pytest.raises(ValueError, match="not one simple loop"):
         _boundary_loop(f)
     assert _per_chart_starts(v, f, FlattenConfig()) is None
+
+
+def test_faces_a_flattener_squeezes_to_nothing_leave_as_their_own_charts(monkeypatch):
+    """The trophy of the corpus's test split: bound off, the flattener left faces of area 1e-20 of
+    their chart's; a repack moved some of them across zero in float32. Every face within 1e12 of
+    the atlas's area leaves its chart, and what is written has no face of non-positive float32 area."""
+    import infer.unwrap as U
+
+    real = U.flatten_charts
+    squeezed = {}
+
+    def squeezing(items, cfg):
+        uvs = real(items, cfg)
+        for k, u in enumerate(uvs):
+            if u is None or k in squeezed:
+                continue
+            faces = items[k][1]
+            # shrink one face to 1e-5 of its size about its centroid: legs of a few float32 ulps in
+            # the packed atlas, positive in float64 and maybe in float32, flat after some repack
+            for f in faces[:20]:
+                u2 = u.copy()
+                c = u[f].mean(0)
+                u2[f] = c + (u[f] - c) * 1e-5
+                if (signed_uv_areas(u2[faces]) > 0).all():
+                    uvs[k] = u2
+                    squeezed[k] = f
+                    break
+        return uvs
+
+    monkeypatch.setattr(U, "flatten_charts", squeezing)
+    m = PROCEDURAL["cylinder"]()
+    r = unwrap(m, seam_edge_mask(m), UnwrapConfig(bound=BoundConfig(max_distortion=0)))
+    assert squeezed, "the squeeze never applied: the test tests nothing"
+    area32 = signed_uv_areas(r.uv.astype(np.float32).astype(np.float64)[r.faces])
+    assert (area32 > 0).all()
+    a64 = signed_uv_areas(r.uv[r.faces])
+    assert (a64 > 1e-12 * a64.sum()).all()
+    assert r.extra_cuts["detached"] > 0
+    _check(m, r)
