@@ -87,17 +87,26 @@ def val_windows(src, cfg: RunConfig) -> list[dict]:
         rec = src[i]
         s = make_sample(rec, scfg, 0, i)  # the trainer's val sample: its points, first window
         n = len(rec.tokens)
-        done = 1  # targets 1 .. done-1 are scored
-        for o in segment_windows(n, w) if n > w else [0]:
-            if o + w <= done and o:  # a window wholly inside the scored part adds nothing
-                continue
+        for o, first in consecutive_windows(n, w):
             win = rec.tokens[o : o + w]
-            first = max(done, o + 1)
-            if first >= o + len(win):
-                continue
             out.append({"asset": i, "tokens": win.astype(np.int64), "first": first - o, "points": s["points"],
                         "r": s["r"], "offset": int(o), **({"anchors": s["anchors"]} if "anchors" in s else {})})
-            done = o + len(win)
+    return out
+
+
+def consecutive_windows(n: int, w: int) -> list[tuple[int, int]]:
+    """(offset, first target) of the windows that score targets 1 .. n-1 of an n-token sequence
+    once each: every window starts on a segment boundary (an offset of `segment_windows`), at the
+    last one at or before the token preceding the first target not yet scored, so a sequence of
+    n tokens takes about n / (w - 6) windows (the offsets one segment apart would take (n - w) / 6)."""
+    offsets = segment_windows(n, w) if n > w else np.zeros(1, np.int64)
+    out, done = [], 1  # targets 1 .. done-1 are scored
+    while done < n:
+        k = int(np.searchsorted(offsets, done - 1, side="right")) - 1  # the last offset <= done - 1
+        o = int(offsets[max(k, 0)])
+        end = min(o + w, n)
+        out.append((o, done))
+        done = end
     return out
 
 
@@ -223,14 +232,15 @@ def run(args) -> dict:
         trainer.token_loss, trainer.save_checkpoint = orig_loss, orig_save
     model = state["model"]
     final = score_model(model, windows, batch_size=bs)
-    swapped = score_model(model, windows, batch_size=bs, swap=True)
+    swapped = None if args.no_condition_gap else score_model(model, windows, batch_size=bs, swap=True)
     res = {
         "config": args.config, "data": args.data, "steps": state.get("stop", args.steps),
         "model_set": sets, "train_set": list(args.set), "threads": args.threads, "parameters": n_params,
         "train_seconds": train_s, "baseline_fit_seconds": t_base,
         "tokens_seen": seen[0], "val_assets": len(val_src), "val_tokens": final["n_tokens"],
-        "model": final, "model_swapped_points": {"ce": swapped["ce"], "per_slot": swapped["per_slot"]},
-        "condition_gap": swapped["ce"] - final["ce"],
+        "model": final,
+        "model_swapped_points": None if swapped is None else {"ce": swapped["ce"], "per_slot": swapped["per_slot"]},
+        "condition_gap": None if swapped is None else swapped["ce"] - final["ce"],
         "baselines": baselines,
         "ratio_to_offset": final["ce"] / baselines["offset"]["ce"],
         "ratio_to_copy": final["ce"] / baselines["copy"]["ce"],
@@ -250,13 +260,13 @@ def score_checkpoint(args, cfg, windows, baselines, t_base, n_val) -> dict:
     windows = val_windows_for(run_cfg, args, cfg.train.val_split) if run_cfg.train.max_window != cfg.train.max_window else windows
     bs = max(1, run_cfg.train.batch_size)
     final = score_model(model, windows, batch_size=bs)
-    swapped = score_model(model, windows, batch_size=bs, swap=True)
+    swapped = None if args.no_condition_gap else score_model(model, windows, batch_size=bs, swap=True)
     return {"config": args.config, "data": args.data, "ckpt": str(ck), "steps": None, "model_set": [], "train_set": [],
             "threads": args.threads, "parameters": sum(p.numel() for p in model.parameters()),
             "train_seconds": None, "baseline_fit_seconds": t_base, "tokens_seen": None, "val_assets": n_val,
             "val_tokens": final["n_tokens"], "model": final,
-            "model_swapped_points": {"ce": swapped["ce"], "per_slot": swapped["per_slot"]},
-            "condition_gap": swapped["ce"] - final["ce"], "baselines": baselines,
+            "model_swapped_points": None if swapped is None else {"ce": swapped["ce"], "per_slot": swapped["per_slot"]},
+            "condition_gap": None if swapped is None else swapped["ce"] - final["ce"], "baselines": baselines,
             "ratio_to_offset": final["ce"] / baselines["offset"]["ce"],
             "ratio_to_copy": final["ce"] / baselines["copy"]["ce"], "curve": [],
             "model_config": run_cfg.model.to_dict()}
@@ -285,6 +295,8 @@ def main(argv=None) -> None:
     p.add_argument("--model-set", action="append", default=[], metavar="encoder|decoder.FIELD=VALUE")
     p.add_argument("--legacy", action="store_true", help="the model before issue 9: " + " ".join(LEGACY))
     p.add_argument("--ckpt", help="no training: score this run folder's latest checkpoint (or a checkpoint folder)")
+    p.add_argument("--no-condition-gap", action="store_true",
+                   help="skip the final second pass with every sample's points swapped (half the scoring time)")
     p.add_argument("--out", type=Path, help="keep the run folder here (its last checkpoint: for infer / eval)")
     p.add_argument("--smoke", action="store_true", help="procedural data, 40 steps")
     p.add_argument("--json", type=Path, default=REPO / "bench" / "results" / "bench_learn.json")
@@ -303,13 +315,13 @@ def main(argv=None) -> None:
     print(f"val: {res['val_assets']} assets, {res['val_tokens']} targets")
     print(f"{'':10s} {'all':>6s} " + " ".join(f"{k:>6s}" for k in (*SLOT_NAMES, "eos")))
     rows = [("model", m), ("swapped", res["model_swapped_points"]), ("offset", b["offset"]), ("copy", b["copy"])]
-    for name, r in rows:
+    for name, r in [(n, r) for n, r in rows if r is not None]:
         print(f"{name + ' CE':10s} {r['ce']:6.3f} " + " ".join(f"{r['per_slot'].get(k, float('nan')):6.3f}"
                                                           for k in (*SLOT_NAMES, "eos")))
     print(f"{'top-1':10s} {m['top1_all']:6.3f} " + " ".join(f"{m['top1'].get(k, float('nan')):6.3f}"
                                                           for k in (*SLOT_NAMES, "eos")))
-    print(f"ratio model/offset {res['ratio_to_offset']:.3f}   model/copy {res['ratio_to_copy']:.3f}   "
-          f"condition gap {res['condition_gap']:+.3f} nats/token")
+    gap = "not measured" if res["condition_gap"] is None else f"{res['condition_gap']:+.3f} nats/token"
+    print(f"ratio model/offset {res['ratio_to_offset']:.3f}   model/copy {res['ratio_to_copy']:.3f}   condition gap {gap}")
     print("curve (tokens seen -> val CE): " + ", ".join(f"{c['tokens_seen']}: {c['val_ce']:.3f}" for c in res["curve"]))
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(res, indent=1))
