@@ -123,7 +123,11 @@ def test_error_bad_output_suffix(tmp_path, capsys):
     assert "o.fbx" in _err(capsys)
 
 
-def test_model_source_needs_ckpt(tmp_path, capsys):
+def test_model_source_needs_ckpt(tmp_path, capsys, monkeypatch):
+    """An install without the shipped weights (a build that left the package data out)."""
+    import train.shipped
+
+    monkeypatch.setattr(train.shipped, "SHIPPED", tmp_path / "absent.safetensors")
     src = tmp_path / "in.obj"
     write_obj_with_uv(src, uv_torus())
     assert main(["infer", str(src), "--seams", "model", "-o", str(tmp_path / "o.glb")]) == 2

@@ -65,7 +65,11 @@ def test_small_mesh_goes_to_the_model_as_is(fake_model, tmp_path):
     assert json.loads((tmp_path / "o.json").read_text())["distortion"]["flipped_frac"] == 0
 
 
-def test_model_source_without_ckpt_is_refused():
+def test_model_source_without_ckpt_is_refused(tmp_path, monkeypatch):
+    """Without --ckpt and without the shipped weights (a build that left the package data out)."""
+    import train.shipped
+
+    monkeypatch.setattr(train.shipped, "SHIPPED", tmp_path / "absent.safetensors")
     with pytest.raises(ValueError, match="--ckpt"):
         seams_for(uv_cylinder(), "model")
 
