@@ -103,18 +103,20 @@ def _worker(conf: dict, q) -> None:
         torch.nn.utils.clip_grad_norm_(model.parameters(), 0.5)
         opt.step()
         opt.zero_grad(set_to_none=True)
+        return ce.detach()
 
-    step()  # warm-up: allocator, kernels, Adam state
+    loss_first = float(step())  # warm-up: allocator, kernels, Adam state
     if dev.type == "cuda":
         torch.cuda.synchronize()
         torch.cuda.reset_peak_memory_stats()
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     t0 = time.perf_counter()
     for _ in range(conf["steps"]):
-        step()
+        last = step()
     if dev.type == "cuda":
         torch.cuda.synchronize()
     dt = (time.perf_counter() - t0) / conf["steps"]
+    loss_last = float(last)  # read after the timer: no sync inside the timed steps
     if dev.type == "cuda":
         peak = torch.cuda.max_memory_allocated() / 2**20
     else:
@@ -124,7 +126,7 @@ def _worker(conf: dict, q) -> None:
     anchors = model.anchors(pts)  # what SeamGPT.forward hands the decoder
     out = {"config": conf["config"], "length": conf["length"], "decoder_only": bool(conf.get("decoder_only")),
            "anchors": 0 if anchors is None else int(anchors.shape[1]), "threads": torch.get_num_threads(),
-           "seconds_per_step": dt,
+           "seconds_per_step": dt, "loss_first": loss_first, "loss_last": loss_last,
            "tokens_per_s": conf["length"] / dt, "peak_mib": peak,
            "decoder_tflop_per_step": decoder_flops_per_step(cfg.decoder, conf["length"], n_mem) / 1e12}
     if dev.type == "cuda":

@@ -66,10 +66,14 @@ def test_summarise_ratios_within_each_repeat():
 
 def test_train_bench_step_runs_the_anchor_head():
     for decoder_only in (False, True):
-        res = bench_train.run_one({"config": "tiny", "length": 60, "steps": 1, "device": "cpu", "threads": 1,
+        res = bench_train.run_one({"config": "tiny", "length": 60, "steps": 2, "device": "cpu", "threads": 1,
                                    "decoder_only": decoder_only})
         assert "error" not in res, res
-        assert res["anchors"] == 128 and res["tokens_per_s"] > 0  # tiny: 128 vertex points
+        assert res["anchors"] == 128  # tiny: 128 vertex points
+        assert res["tokens_per_s"] == pytest.approx(60 / res["seconds_per_step"])
+        # the timed steps are training steps: three Adam steps on one batch lower its loss, which
+        # starts within a few nats of uniform over the vocabulary (ln 1026 = 6.93; tiny starts at 7.9)
+        assert 5.5 < res["loss_first"] < 9.5 and res["loss_last"] < res["loss_first"] - 1e-3, res
 
 
 def test_decode_bench_runs_the_anchor_head_at_the_tools_threads():
