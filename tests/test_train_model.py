@@ -184,3 +184,8 @@ def test_bf16_autocast_runs_the_full_and_cached_paths():
         steps = torch.stack([model.decoder.step(tok[:, i], cache) for i in range(tok.shape[1])], 1).float()
     assert kl.dtype == torch.float32 and torch.isfinite(full).all()
     assert (steps - full).abs().max() < 0.05 * full.abs().max()
+    # and it computes the float32 model's function, to bf16's precision
+    with torch.no_grad():
+        ref = model.decoder(tok, model.memory(pts, r, sample=False)[0]).float()
+    assert (full - ref).abs().max() < 0.05 * ref.abs().max()
+    assert (full.argmax(-1) == ref.argmax(-1)).float().mean() > 0.9
