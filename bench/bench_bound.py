@@ -36,7 +36,6 @@ import csv
 import json
 import os
 import platform
-import subprocess
 import sys
 import tempfile
 import time
@@ -51,21 +50,9 @@ from infer.bound import BoundConfig  # noqa: E402
 from infer.unwrap import UnwrapConfig, unwrap, written_areas  # noqa: E402
 from seam_extract.mesh import Mesh  # noqa: E402
 
-SHARED = Path(os.environ.get("SEAMGPT_SHARED_MESHES") or REPO / ".." / "shared" / "meshes").resolve()
+sys.path.insert(0, str(REPO / "bench"))
+from bench_unwrap import SHARED, timed_against_xatlas  # noqa: E402  (the same meshes and xatlas process as bench_unwrap)
 
-XATLAS_SCRIPT = """
-import sys
-import numpy as np
-import xatlas
-from seam_extract.io import load_mesh
-from infer.export import write_glb
-m = load_mesh(sys.argv[1])
-atlas = xatlas.Atlas()
-atlas.add_mesh(m.vertices.astype(np.float32), m.faces.astype(np.uint32))
-atlas.generate()
-vmap, faces, uv = atlas[0]
-write_glb(sys.argv[2], m.vertices[vmap], faces.astype(np.int64), uv.astype(np.float64))
-"""
 
 
 def overlapping_charts(uv: np.ndarray, faces: np.ndarray, chart: np.ndarray, size: int = 1024) -> int:
@@ -152,19 +139,9 @@ def ours_row(mesh: Mesh, source: str, config: UnwrapConfig, ckpt: str | None = N
 
 
 def process_times(path: Path, tau: float, repeat: int, work: Path) -> tuple[float, float]:
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     ours = [sys.executable, "-m", "seamgpt", "infer", str(path), "--seams", "auto", "--no-previews", "--no-html", "--overwrite",
             "--max-distortion", str(tau), "-o", str(work / "ours.glb")]
-    xa = [sys.executable, "-c", XATLAS_SCRIPT, str(path), str(work / "xatlas.glb")]
-    t_o, t_x = [], []
-    for _ in range(repeat):
-        for cmd, acc in ((ours, t_o), (xa, t_x)):
-            t = time.perf_counter()
-            p = subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True)
-            acc.append(time.perf_counter() - t)
-            if p.returncode != 0:
-                raise RuntimeError(f"{' '.join(cmd[:5])} ... exited {p.returncode}: {p.stderr.strip()[-400:]}")
-    return min(t_o), min(t_x)
+    return timed_against_xatlas(path, ours, repeat, work)
 
 
 def mesh_list(which: str, max_faces: int) -> list[tuple[str, Path]]:

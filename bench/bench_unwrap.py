@@ -136,14 +136,10 @@ def blender_row(mesh: Mesh, segments: np.ndarray) -> dict | None:
     return {"seconds": s, "mean": r.distortion.mean, "flipped_frac": r.distortion.flipped_frac, "charts": r.n_charts}
 
 
-def process_rows(path: Path, mesh: Mesh, segments: np.ndarray, config_args: list[str], repeat: int, work: Path) -> tuple[dict, dict]:
-    from seam_extract.segments import write_segments_ply
-
-    seams = work / "seams.ply"
-    write_segments_ply(seams, segments)
+def timed_against_xatlas(path: Path, ours_cmd: list[str], repeat: int, work: Path) -> tuple[float, float]:
+    """Best-of-`repeat` wall seconds of `ours_cmd` and of XATLAS_SCRIPT on the mesh file `path`,
+    each a process of its own, alternating (the same load for both), in the folder `work`."""
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    ours_cmd = [sys.executable, "-m", "seamgpt", "infer", str(path), "--seams", str(seams), "--no-previews", "--no-html", "--overwrite",
-                "-o", str(work / "ours.glb"), *config_args]
     xa_cmd = [sys.executable, "-c", XATLAS_SCRIPT, str(path), str(work / "xatlas.glb")]
     t_ours, t_xa = [], []
     for _ in range(repeat):
@@ -152,8 +148,19 @@ def process_rows(path: Path, mesh: Mesh, segments: np.ndarray, config_args: list
             p = subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True)
             acc.append(time.perf_counter() - t)
             if p.returncode != 0:
-                raise RuntimeError(f"{' '.join(cmd[:4])} ... exited {p.returncode}: {p.stderr.strip()[-500:]}")
-    return {"seconds": min(t_ours)}, {"seconds": min(t_xa)}
+                raise RuntimeError(f"{' '.join(cmd[:5])} ... exited {p.returncode}: {p.stderr.strip()[-500:]}")
+    return min(t_ours), min(t_xa)
+
+
+def process_rows(path: Path, mesh: Mesh, segments: np.ndarray, config_args: list[str], repeat: int, work: Path) -> tuple[dict, dict]:
+    from seam_extract.segments import write_segments_ply
+
+    seams = work / "seams.ply"
+    write_segments_ply(seams, segments)
+    ours_cmd = [sys.executable, "-m", "seamgpt", "infer", str(path), "--seams", str(seams), "--no-previews", "--no-html", "--overwrite",
+                "-o", str(work / "ours.glb"), *config_args]
+    t_ours, t_xa = timed_against_xatlas(path, ours_cmd, repeat, work)
+    return {"seconds": t_ours}, {"seconds": t_xa}
 
 
 def default_meshes(max_faces: int) -> list[Path]:
