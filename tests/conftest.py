@@ -43,3 +43,20 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(n)
+
+
+def demo_index(tmp: Path, name: str, n_assets: int, seed: int, tables: str) -> Path:
+    """A small indexed build of `n_assets` demo assets (the folder source, in-process, no Ray):
+    the spec is `name` and the folder source plus `tables` (its [build] and [splits] TOML)."""
+    from pipeline.build import run_build
+    from pipeline.demo import make_demo_assets
+    from pipeline.index import build_index
+    from pipeline.spec import load_spec
+
+    make_demo_assets(tmp / "assets", n_assets, seed=seed)
+    spec = tmp / "spec.toml"
+    spec.write_text(f"name = '{name}'\n[[sources]]\nkind = 'folder'\nroot = '{tmp / 'assets'}'\n" + tables)
+    out = tmp / "out"
+    run_build(load_spec(spec), out, use_ray=False, progress=False, log=lambda *a: None)
+    build_index(out, log=lambda *a: None)
+    return out

@@ -126,20 +126,10 @@ def test_model_seams_use_the_shipped_weights(monkeypatch, tmp_path):
 
 @pytest.fixture(scope="module")
 def build(tmp_path_factory) -> Path:
-    from pipeline.build import run_build
-    from pipeline.demo import make_demo_assets
-    from pipeline.index import build_index
-    from pipeline.spec import load_spec
+    from conftest import demo_index
 
-    tmp = tmp_path_factory.mktemp("api_index")
-    make_demo_assets(tmp / "assets", 24, seed=3)
-    spec = tmp / "spec.toml"
-    spec.write_text(f"name = 'api'\n[[sources]]\nkind = 'folder'\nroot = '{tmp / 'assets'}'\n"
-                    "[build]\nshard_rows = 8\nrow_group_rows = 4\n[splits]\nval_fraction = 0.2\ntest_fraction = 0.1\n")
-    out = tmp / "out"
-    run_build(load_spec(spec), out, use_ray=False, progress=False, log=lambda *a: None)
-    build_index(out, log=lambda *a: None)
-    return out
+    return demo_index(tmp_path_factory.mktemp("api_index"), "api", 24, 3,
+                      "[build]\nshard_rows = 8\nrow_group_rows = 4\n[splits]\nval_fraction = 0.2\ntest_fraction = 0.1\n")
 
 
 def test_open_index_reads_as_data_sql(build, capsys):

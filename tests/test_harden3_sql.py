@@ -23,19 +23,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory) -> Path:
-    from pipeline.build import run_build
-    from pipeline.demo import make_demo_assets
-    from pipeline.spec import load_spec
+    from conftest import demo_index
 
-    tmp = tmp_path_factory.mktemp("sql_limits")
-    make_demo_assets(tmp / "assets", 8, seed=5)
-    spec = tmp / "spec.toml"
-    spec.write_text(f"name = 'sql'\n[[sources]]\nkind = 'folder'\nroot = '{tmp / 'assets'}'\n"
-                    "[build]\nshard_rows = 4\nrow_group_rows = 4\n")
-    out = tmp / "out"
-    run_build(load_spec(spec), out, use_ray=False, progress=False, log=lambda *a: None)
-    build_index(out, log=lambda *a: None)
-    return out
+    return demo_index(tmp_path_factory.mktemp("sql_limits"), "sql", 8, 5, "[build]\nshard_rows = 4\nrow_group_rows = 4\n")
 
 
 def _probe(out: Path, *args: str) -> tuple[int, str, str, float, int]:

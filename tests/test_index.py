@@ -12,28 +12,19 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline.build import run_build
-from pipeline.demo import make_demo_assets
 from pipeline.shards import SAMPLE_SCHEMA
 from pipeline.index import DataIndexError, build_index, connect_ro, holdout_split, run_sql, stats_text
-from pipeline.spec import SplitConfig, load_spec
+from pipeline.spec import SplitConfig
 from seamgpt.cli import main
+
+from conftest import demo_index
 
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory) -> Path:
-    tmp = tmp_path_factory.mktemp("idx")
-    make_demo_assets(tmp / "assets", 60, seed=5)
-    spec = tmp / "spec.toml"
-    spec.write_text(
-        f"name = 'idx'\n[[sources]]\nkind = 'folder'\nroot = '{tmp / 'assets'}'\n"
-        "[build]\nshard_rows = 16\nrow_group_rows = 16\n"
-        "[splits]\nval_fraction = 0.15\ntest_fraction = 0.15\nfinetune_where = \"quality >= 0.8 AND R BETWEEN 0.02 AND 0.5\"\n"
-    )
-    out = tmp / "out"
-    run_build(load_spec(spec), out, use_ray=False, progress=False, log=lambda *a: None)
-    build_index(out, log=lambda *a: None)
-    return out
+    return demo_index(tmp_path_factory.mktemp("idx"), "idx", 60, 5,
+                      "[build]\nshard_rows = 16\nrow_group_rows = 16\n"
+                      "[splits]\nval_fraction = 0.15\ntest_fraction = 0.15\nfinetune_where = \"quality >= 0.8 AND R BETWEEN 0.02 AND 0.5\"\n")
 
 
 def q(out, sql):

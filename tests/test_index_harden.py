@@ -10,26 +10,15 @@ from pathlib import Path
 import duckdb
 import pytest
 
-from pipeline.build import run_build
-from pipeline.demo import make_demo_assets
 from pipeline.index import DataIndexError, build_index, connect_ro, run_sql, stats_text
-from pipeline.spec import load_spec
 from seamgpt.cli import main
+
+from conftest import demo_index
 
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory) -> Path:
-    tmp = tmp_path_factory.mktemp("harden_idx")
-    make_demo_assets(tmp / "assets", 12, seed=7)
-    spec = tmp / "spec.toml"
-    spec.write_text(
-        f"name = 'harden'\n[[sources]]\nkind = 'folder'\nroot = '{tmp / 'assets'}'\n"
-        "[build]\nshard_rows = 4\nrow_group_rows = 4\n"
-    )
-    out = tmp / "out"
-    run_build(load_spec(spec), out, use_ray=False, progress=False, log=lambda *a: None)
-    build_index(out, log=lambda *a: None)
-    return out
+    return demo_index(tmp_path_factory.mktemp("harden_idx"), "harden", 12, 7, "[build]\nshard_rows = 4\nrow_group_rows = 4\n")
 
 
 @pytest.fixture
