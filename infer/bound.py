@@ -273,16 +273,7 @@ def _flatten(vertices: np.ndarray, charts: list[Chart], config: FlattenConfig, s
         return [], np.zeros(0), np.zeros(0, bool)
     cfg = config if config.method != "blender" else FlattenConfig()
     uvs = flatten_charts([(vertices[c.parent], c.faces) for c in charts], cfg, starts)
-    ok = np.array([u is not None for u in uvs])
-    fig = np.full(len(charts), np.inf)
-    idx = np.flatnonzero(ok)
-    if len(idx):
-        sub = [charts[i] for i in idx]
-        faces, parent, _, fc, _ = _union(sub)
-        uv = np.concatenate([uvs[i] for i in idx])
-        mean, _, flipped = chart_distortion(vertices[parent], faces, uv[faces], fc, len(sub))
-        fig[idx] = np.where(flipped, np.inf, np.nan_to_num(mean, nan=0.0))
-        ok[idx] &= ~flipped
+    fig, ok = _measure(vertices, charts, uvs)
     return uvs, fig, ok
 
 
