@@ -218,20 +218,10 @@ def load_checkpoint(path: Path, *, weights_only: bool = False, expect: dict | No
 
 def load_weights(model: torch.nn.Module, ck: Checkpoint) -> None:
     """Load weights strictly; a shape or name mismatch names the checkpoint and the first offenders."""
-    own = model.state_dict()
-    missing = sorted(set(own) - set(ck.model_state))
-    unexpected = sorted(set(ck.model_state) - set(own))
-    shapes = [k for k in own if k in ck.model_state and own[k].shape != ck.model_state[k].shape]
-    if missing or unexpected or shapes:
-        parts = []
-        if missing:
-            parts.append(f"missing {missing[:3]}")
-        if unexpected:
-            parts.append(f"unexpected {unexpected[:3]}")
-        if shapes:
-            k = shapes[0]
-            parts.append(f"shape of {k}: checkpoint {tuple(ck.model_state[k].shape)} vs model {tuple(own[k].shape)}")
-        raise CheckpointError(f"{ck.path}: checkpoint does not match the model config ({'; '.join(parts)})")
+    differs = shape_mismatch({k: tuple(v.shape) for k, v in model.state_dict().items()},
+                             {k: tuple(v.shape) for k, v in ck.model_state.items()})
+    if differs:
+        raise CheckpointError(f"{ck.path}: checkpoint does not match the model config ({differs})")
     model.load_state_dict(ck.model_state, strict=True)
 
 
