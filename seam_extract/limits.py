@@ -81,20 +81,21 @@ def add_limit_args(p) -> None:
                    help=f"memory beyond what the program holds at start (default {DEFAULT_MEMORY_MB}, as the data engine; 0: none)")
 
 
-def _address_space_bytes() -> int:
+def _statm_bytes(column: int) -> int:
+    """Column `column` of /proc/self/statm in bytes (0: address space, 1: resident set), 0 where unreadable."""
     try:
         with open("/proc/self/statm") as fh:
-            return int(fh.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+            return int(fh.read().split()[column]) * os.sysconf("SC_PAGE_SIZE")
     except (OSError, ValueError, IndexError):
         return 0
+
+
+def _address_space_bytes() -> int:
+    return _statm_bytes(0)
 
 
 def _rss_bytes() -> int:
-    try:
-        with open("/proc/self/statm") as fh:
-            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
-    except (OSError, ValueError, IndexError):
-        return 0
+    return _statm_bytes(1)
 
 
 def _data_bytes() -> int:
