@@ -183,11 +183,10 @@ def run(args) -> dict:
         if cls is CopyBaseline:
             baselines[cls.name]["mix"] = [float(x) for x in b.lam]
     t_base = time.perf_counter() - t0
+    if args.ckpt:
+        return score_checkpoint(args, val_src, baselines, t_base)
     windows = val_windows(val_src, cfg)
     bs = max(1, t.batch_size)
-
-    if args.ckpt:
-        return score_checkpoint(args, cfg, windows, baselines, t_base, len(val_src))
     curve, seen, state = [], [0], {"eval_s": 0.0, "model": None}
     torch.manual_seed(t.seed)  # the trainer's initial weights
     init = SeamGPT(cfg.model)
@@ -250,33 +249,27 @@ def run(args) -> dict:
     return res
 
 
-def score_checkpoint(args, cfg, windows, baselines, t_base, n_val) -> dict:
-    """--ckpt: no training; the figures of an existing run's checkpoint (its own config)."""
+def score_checkpoint(args, val_src, baselines, t_base) -> dict:
+    """--ckpt: no training; the figures of an existing run's checkpoint (its own config: its
+    window and its condition's point counts) on the split the bench names."""
     from train.checkpoint import latest_checkpoint, load_model
 
     path = Path(args.ckpt)
     ck = latest_checkpoint(path) if (path / "checkpoints").is_dir() else path
     model, run_cfg = load_model(ck)
-    windows = val_windows_for(run_cfg, args, cfg.train.val_split) if run_cfg.train.max_window != cfg.train.max_window else windows
+    windows = val_windows(val_src, run_cfg)
     bs = max(1, run_cfg.train.batch_size)
     final = score_model(model, windows, batch_size=bs)
     swapped = None if args.no_condition_gap else score_model(model, windows, batch_size=bs, swap=True)
     return {"config": args.config, "data": args.data, "ckpt": str(ck), "steps": None, "model_set": [], "train_set": [],
             "threads": args.threads, "parameters": sum(p.numel() for p in model.parameters()),
-            "train_seconds": None, "baseline_fit_seconds": t_base, "tokens_seen": None, "val_assets": n_val,
+            "train_seconds": None, "baseline_fit_seconds": t_base, "tokens_seen": None, "val_assets": len(val_src),
             "val_tokens": final["n_tokens"], "model": final,
             "model_swapped_points": None if swapped is None else {"ce": swapped["ce"], "per_slot": swapped["per_slot"]},
             "condition_gap": None if swapped is None else swapped["ce"] - final["ce"], "baselines": baselines,
             "ratio_to_offset": final["ce"] / baselines["offset"]["ce"],
             "ratio_to_copy": final["ce"] / baselines["copy"]["ce"], "curve": [],
             "model_config": run_cfg.model.to_dict()}
-
-
-def val_windows_for(run_cfg, args, split: str):
-    """The scored split (the bench's own val_split, so --set val_split=test holds) cut into the run's windows."""
-    from train.data import open_source
-
-    return val_windows(open_source(args.data, split), run_cfg)
 
 
 class _Budget(Exception):
