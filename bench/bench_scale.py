@@ -177,7 +177,7 @@ _STATE: dict = {}  # what forked writer processes share (set before the fork, ne
 def _write_shard(k: int) -> int:
     """Write synthetic shard k (samples, rejects, done marker); returns its sample bytes."""
     from pipeline.plan import shard_done
-    from pipeline.index import file_sha256
+    from seam_extract.files import file_sha256
     from seam_extract.files import write_text_atomic
     from pipeline.manifest import write_table_atomic
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from pipeline.index import file_sha256
+from seam_extract.files import file_sha256
 from pipeline.plan import BuildError, ShardTask
 from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA, write_shard
 from pipeline.spec import BuildSpec

@@ -52,7 +52,7 @@ from pipeline.expr import ConditionError, column_types, compile_condition
 from pipeline.manifest import MISSING_SCHEMA, ManifestError, missing_path_for, read_manifest, read_missing
 from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA
 from pipeline.spec import SplitConfig
-from seam_extract.files import atomic_path, remove_stale_temps, temp_sibling
+from seam_extract.files import atomic_path, file_sha256, remove_stale_temps, temp_sibling
 from seam_extract.limits import resource_limits
 from tokenizer.splits import SPLITS
 
@@ -120,11 +120,6 @@ def split_params(cfg: SplitConfig) -> dict:
     # the sum in Python, as holdout_split computes it: the same float, the same boundary
     return {"salt": cfg.salt, "val": cfg.val_fraction, "val_test": cfg.val_fraction + cfg.test_fraction,
             "by_repository": cfg.holdout_by == "repository", "max_share": cfg.holdout_max_share}
-
-
-def file_sha256(path: str | Path) -> str:
-    with open(path, "rb") as fh:
-        return hashlib.file_digest(fh, "sha256").hexdigest()
 
 
 def _shard_files(out: Path, name: str) -> tuple[tuple[str, Path], tuple[str, Path]]:
