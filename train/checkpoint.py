@@ -180,6 +180,11 @@ def _resolve(path: Path) -> tuple[Path, Path | None]:
     return path, (path.parent if (path.parent / "state.json").is_file() else None)
 
 
+def weights_file(path: str | Path) -> Path:
+    """The model.safetensors a run folder, checkpoint folder or weights file names (a run: its latest)."""
+    return _resolve(Path(path))[0]
+
+
 def load_checkpoint(path: Path, *, weights_only: bool = False, expect: dict | None = None) -> Checkpoint:
     """Read a checkpoint (run folder, checkpoint folder, or model.safetensors) without unpickling.
     `expect` ({name: shape}, a model's state_dict shapes): the header's tensors are compared

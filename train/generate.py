@@ -321,6 +321,35 @@ def preload_model(ckpt_path, device: str | None = None, memory_mb: int = 0):
     return _load(ckpt_path, device, memory_mb)
 
 
+@dataclass(frozen=True)
+class MeshCondition:
+    """What the model reads of one mesh, as `generate_seams` gives it: the normalisation, the
+    point condition (N, 7), the anchors (or None), the on-mesh keys, the quantised vertices,
+    the length control R and the default token budget."""
+
+    norm: object
+    points: np.ndarray
+    anchors: np.ndarray | None
+    keys: np.ndarray
+    vertices_q: np.ndarray
+    r: float
+    max_tokens: int
+
+
+def mesh_condition(mesh, model, *, seed: int = 0, r: float | None = None) -> MeshCondition:
+    """The condition `model` is given for `mesh` (a seam_extract.Mesh) with sampling seed `seed`;
+    R defaults to `default_r(mesh)`."""
+    enc = model.cfg.encoder
+    r_target = float(r) if r is not None else default_r(mesh)
+    norm = fit_normalization(mesh.vertices)
+    pts = sample_point_condition(mesh, enc.n_vertex_points, enc.n_edge_points, seed, norm).as_array()
+    vn = norm.apply(mesh.vertices)
+    # room for 3x the segments R asks for: a model that never says EOS stops in bounded time
+    max_tokens = int(min(model.cfg.decoder.max_positions, 6 * np.ceil(3 * r_target * mesh.n_vertices) + 8))
+    return MeshCondition(norm, pts, mesh_anchors(model, vn, seed, mesh.faces), mesh_keys(vn), quantize(vn), r_target,
+                         max_tokens)
+
+
 def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 1, temperature: float = 0.0,
                    top_p: float = 0.95, seed: int = 0, on_mesh: bool = False, max_tokens: int | None = None,
                    device: str | None = None, model=None, threads: int = 1,
@@ -337,21 +366,15 @@ def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
     if model is None:
         model, _ = _load(ckpt_path, device, memory_mb)
-    enc = model.cfg.encoder
-    r_target = float(r) if r is not None else default_r(mesh)
     if beam is None:
         beam = BEAM_DEFAULT if temperature == 0 else 1
-    norm = fit_normalization(mesh.vertices)
-    pts = sample_point_condition(mesh, enc.n_vertex_points, enc.n_edge_points, seed, norm).as_array()
-    vq = quantize(norm.apply(mesh.vertices))
-    if max_tokens is None:
-        # room for 3x the segments R asks for: a model that never says EOS stops in bounded time
-        max_tokens = int(min(model.cfg.decoder.max_positions, 6 * np.ceil(3 * r_target * mesh.n_vertices) + 8))
+    c = mesh_condition(mesh, model, seed=seed, r=r)
+    r_target, norm, vq = c.r, c.norm, c.vertices_q
     cfg = GenerateConfig(temperature=temperature, top_p=top_p, n_samples=n_samples, seed=seed,
-                         max_tokens=max_tokens, on_mesh=on_mesh, threads=threads, beam=beam)
-    vn = norm.apply(mesh.vertices)
-    seqs, gen_info = generate_tokens(model, pts, r_target, cfg, keys=mesh_keys(vn),
-                                     anchors=mesh_anchors(model, vn, seed, mesh.faces), device=device)
+                         max_tokens=c.max_tokens if max_tokens is None else max_tokens, on_mesh=on_mesh,
+                         threads=threads, beam=beam)
+    max_tokens = cfg.max_tokens
+    seqs, gen_info = generate_tokens(model, c.points, r_target, cfg, keys=c.keys, anchors=c.anchors, device=device)
     # info stays JSON-ready (the infer report embeds it): plain ints / floats / lists
     samples = []
     for s in seqs:
