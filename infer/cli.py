@@ -296,6 +296,23 @@ def _eval(args) -> int:
     return 0
 
 
+def _pairs(args) -> int:
+    from infer.pairs import PairsError, PairSpec, make_pairs
+    from seam_extract.errors import CLIError
+
+    try:
+        spec = PairSpec(data=args.data, splits=tuple(x.strip() for x in args.splits.split(",") if x.strip()),
+                        ckpt=args.ckpt, samples=args.samples, temperature=args.temperature, top_p=args.top_p,
+                        seed=args.seed, limit=args.limit, max_faces=args.max_faces, w_distortion=args.w_distortion,
+                        w_charts=args.w_charts, w_seam=args.w_seam, min_gap=args.min_gap,
+                        shard_assets=args.shard_assets, timeout_s=args.timeout)
+        summary = make_pairs(spec, args.out, workers=args.workers, use_ray=not args.no_ray, address=args.address)
+    except (PairsError, ValueError) as exc:
+        raise CLIError(str(exc)) from None
+    print(json.dumps(summary))
+    return 0
+
+
 def _partseg(args) -> int:
     import numpy as np
 
@@ -348,6 +365,12 @@ _PARTSEG_EPILOG = """example:
   seamgpt partseg MESH --labels partfield.npy --seams artist -o seamgpt_out/parts.glb"""
 
 
+_PAIRS_EPILOG = """cost of a sample = w_distortion * mean distortion + w_charts * charts + w_seam * seam length /
+sqrt(area), the distortion bound off; chosen = lowest cost, rejected = highest. Train on them with
+  seamgpt train --objective dpo --data PAIRS --init-from CKPT --config CKPT_CONFIG --out RUN
+"""
+
+
 def register(sub) -> None:
     p = sub.add_parser("infer", help="unwrap a mesh (or every mesh of a folder): seams -> cut -> disk charts -> flatten -> pack",
                        epilog=_INFER_EPILOG)
@@ -395,6 +418,29 @@ def register(sub) -> None:
                    help="memory beyond what the program holds at start, for the whole sweep; a checkpoint over it is "
                         "refused from its header (0: none)")
     p.set_defaults(func=_eval)
+
+    p = sub.add_parser("pairs", help="preference pairs for DPO: the model's samples of each build mesh, scored by the back end",
+                       epilog=_PAIRS_EPILOG)
+    p.add_argument("data", help="an indexed build (seamgpt data build + data index)")
+    p.add_argument("-o", "--out", required=True, help="the pairs folder (a rerun of the same spec resumes it)")
+    p.add_argument("--splits", default="finetune,val", help="build splits to make pairs of (default finetune,val)")
+    p.add_argument("--ckpt", default=None, help="the model that samples (default: the shipped weights)")
+    p.add_argument("--samples", type=int, default=4, help="seam sets sampled per mesh (default 4)")
+    p.add_argument("--temperature", type=float, default=1.0)
+    p.add_argument("--top-p", type=float, default=0.95)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--limit", type=int, default=0, help="meshes per split, picked by a seeded hash (0: all)")
+    p.add_argument("--max-faces", type=int, default=20000, help="skip larger meshes (default 20000)")
+    p.add_argument("--w-distortion", type=float, default=1.0, help="cost weight of the mean distortion (default 1)")
+    p.add_argument("--w-charts", type=float, default=0.01, help="cost weight per chart (default 0.01)")
+    p.add_argument("--w-seam", type=float, default=0.02, help="cost weight of seam length / sqrt(area) (default 0.02)")
+    p.add_argument("--min-gap", type=float, default=0.02, help="no pair where best and worst cost differ less")
+    p.add_argument("--shard-assets", type=int, default=16, help="meshes per shard / Ray task (default 16)")
+    p.add_argument("--timeout", type=float, default=300.0, metavar="S", help="per mesh (its samples and unwraps)")
+    p.add_argument("--workers", type=int, default=2, help="local Ray workers (default 2)")
+    p.add_argument("--no-ray", action="store_true", help="in this process, one shard after another")
+    p.add_argument("--address", default=None, help="join a Ray cluster (the pairs folder on storage every node sees)")
+    p.set_defaults(func=_pairs)
 
     p = sub.add_parser("partseg", help="seam-guided part segmentation (patch majority vote)", epilog=_PARTSEG_EPILOG)
     p.add_argument("mesh")

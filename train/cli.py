@@ -4,6 +4,7 @@
     seamgpt train --out runs/tiny --resume --max-steps 600        # the run's own config and data
     seamgpt train --config tiny --data OUT --out runs/ft --init-from runs/tiny          # finetune split
     torchrun --nproc-per-node 2 -m seamgpt train --config tiny --data procedural --out runs/ddp
+    seamgpt train --objective dpo --data PAIRS --init-from runs/ft --out runs/dpo       # preference finetune
 """
 
 from __future__ import annotations
@@ -24,13 +25,15 @@ def _parse_value(raw: str):
 def build_config(args):
     from train.config import RunConfig, TrainConfig, load_run_config
 
-    cfg = load_run_config(args.config)
+    cfg = args.config if isinstance(args.config, RunConfig) else load_run_config(args.config)
     over = {}
     for name in ("max_steps", "batch_size", "grad_accum", "lr", "eval_every", "ckpt_every", "log_every",
                  "seed", "workers", "kl_weight", "max_window", "warmup_steps"):
         val = getattr(args, name)
         if val is not None:
             over[name] = val
+    if args.objective is not None:
+        over["objective"] = args.objective
     if args.split is not None:
         over["split"] = args.split
     elif args.init_from:
@@ -103,6 +106,25 @@ def resolve_threads(threads: int | str, device_type: str) -> int:
     return auto_threads(cpus_available(), int(os.environ.get("LOCAL_WORLD_SIZE", "1")), load_average())
 
 
+def _init_config(init_from: str):
+    """The RunConfig of a finetune from `init_from` with no --config: the model its weights'
+    header records, with the train settings of that model's preset (the defaults when it is none)."""
+    from seam_extract.errors import CLIError
+    from train.checkpoint import CheckpointError, _header_config, weights_file, weights_header
+    from train.config import RunConfig, named_run_config
+
+    try:
+        w = weights_file(init_from)
+        cfg = _header_config(w, weights_header(w)[0])
+    except CheckpointError as exc:
+        raise CLIError(str(exc)) from None
+    try:
+        train = named_run_config(cfg.model.name).train
+    except ValueError:
+        train = RunConfig(model=cfg.model).train
+    return RunConfig(model=cfg.model, train=train)
+
+
 def run_train(args) -> int:
     from seam_extract.errors import CLIError
     from train.trainer import read_run_record, resolve_device, train
@@ -126,6 +148,8 @@ def run_train(args) -> int:
             args.data = record["data"] if record else "procedural"
     if args.data is None:
         args.data = "procedural"
+    if args.config is None and args.init_from:
+        args.config = _init_config(args.init_from)  # finetuning: the model the weights are of
     if args.config is None:
         args.config = "tiny"
     cfg = build_config(args)
@@ -201,8 +225,8 @@ def register(sub) -> None:
 
     p = sub.add_parser("train", help="train the model (pretrain / resume / finetune)",
                        description=__doc__.splitlines()[0])
-    p.add_argument("--config", default=None, help="tiny | small | paper | flat-* | FILE.json (default tiny, or "
-                                                  "the run's config.json with --resume)")
+    p.add_argument("--config", default=None, help="tiny | small | paper | flat-* | FILE.json (default tiny; the run's "
+                                                  "config.json with --resume; the weights' own with --init-from)")
     p.add_argument("--data", default=None, help="OUT folder of the data engine, or 'procedural[:N]' (default "
                                                "procedural; with --resume, the run's own)")
     p.add_argument("--out", required=True, help="run folder (checkpoints, metrics.jsonl, tb/)")
@@ -212,6 +236,9 @@ def register(sub) -> None:
                                                             "its checkpoints, metrics and tb/)")
     p.add_argument("--init-from", default=None, metavar="CKPT", help="start from these weights (finetune)")
     p.add_argument("--split", default=None, help="training split (default pretrain; finetune with --init-from)")
+    p.add_argument("--objective", default=None, choices=("ce", "dpo"),
+                   help="ce (default): imitation on a build; dpo: preference finetuning on a pairs folder (seamgpt pairs) "
+                        "against the --init-from model, held frozen as the reference (--set dpo_beta=0.1, dpo_sft_weight=0)")
     p.add_argument("--max-steps", type=int)
     p.add_argument("--batch-size", type=int)
     p.add_argument("--grad-accum", type=int)

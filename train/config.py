@@ -49,8 +49,18 @@ class TrainConfig:
     # samples * longest window <= token_budget
     shuffle_buffer: int = 256
     token_budget: int = 0
+    # "ce": imitation (next-token cross-entropy on the build's seams); "dpo": preference
+    # finetuning on a pairs folder (train/preference.py) against the frozen --init-from model,
+    # with dpo_beta the DPO temperature and dpo_sft_weight a chosen-sequence CE term
+    objective: str = "ce"
+    dpo_beta: float = 0.1
+    dpo_sft_weight: float = 0.0
 
     def __post_init__(self) -> None:
+        if self.objective not in ("ce", "dpo"):
+            raise ValueError(f"TrainConfig.objective must be 'ce' or 'dpo', got {self.objective!r}")
+        if not (self.dpo_beta > 0 and self.dpo_sft_weight >= 0):
+            raise ValueError(f"TrainConfig: dpo_beta must be > 0 and dpo_sft_weight >= 0, got {self.dpo_beta}, {self.dpo_sft_weight}")
         self.betas = tuple(float(b) for b in self.betas)
         self.scale_range = tuple(float(s) for s in self.scale_range)
         if not (self.lr > 0 and self.grad_clip > 0 and self.kl_weight >= 0):

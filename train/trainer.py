@@ -48,6 +48,7 @@ from seam_extract.files import write_text_atomic
 from train.data import BatchStream, SampleConfig, eval_batches, open_source
 from train.distributed import dist_env, finish_ddp
 from train.model import SeamGPT
+from train.preference import PairSource, PairStream, dpo_step, dpo_validate, reference_model
 from train.run_folder import (  # noqa: F401  (read_run_record, resolve_device: train.cli takes them from here)
     RESUME_MUTABLE,
     check_out_folder,
@@ -273,13 +274,37 @@ def _ignore_interrupts(_worker: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def _open_sources(t, data: str):
+    """(train source, val source or None): the build's samples, or with objective dpo the pairs
+    folder's pairs (train/preference.py; a pairs folder without the val split validates nothing)."""
+    if t.objective == "dpo":
+        train_src = PairSource(data, t.split)
+        val_src = PairSource(data, t.val_split, missing_ok=True) if t.eval_samples else None
+        return train_src, (val_src if val_src is not None and len(val_src) else None)
+    train_src = open_source(data, t.split, procedural_assets=t.procedural_assets, seed=t.seed)
+    val_src = open_source(data, t.val_split, procedural_assets=t.procedural_assets, seed=t.seed) if t.eval_samples else None
+    return train_src, val_src
+
+
+def _reference(cfg: RunConfig, run_rec: dict | None, init_from: str | None, device):
+    """DPO's frozen reference: the run's --init-from model (None for the ce objective)."""
+    if cfg.train.objective != "dpo":
+        return None
+    path = (run_rec or {}).get("init_from") or init_from
+    if not path:
+        raise ValueError("--objective dpo needs --init-from CKPT: the imitation model the run starts from and the "
+                         "frozen reference it is held to")
+    return reference_model(cfg, path, device)
+
+
 def _run_line(cfg: RunConfig, model, data: str, train_src, val_src, device, world: int, start: int, out: Path) -> str:
     """The first line of a run: what trains, on what, from where to where."""
     t = cfg.train
     n = sum(p.numel() for p in model.parameters())
+    what = f"pairs, objective dpo (beta {t.dpo_beta:g})" if t.objective == "dpo" else "samples"
     val = f", {t.val_split} {len(val_src)}" if val_src is not None else ""
     return (f"seamgpt train: config {cfg.model.name} ({n:,} parameters), {torch.get_num_threads()} thread(s), device {device}"
-            f"{f', {world} ranks' if world > 1 else ''}; data {data}: {t.split} {len(train_src)} samples{val}; "
+            f"{f', {world} ranks' if world > 1 else ''}; data {data}: {t.split} {len(train_src)} {what}{val}; "
             f"steps {start} -> {t.max_steps}, batch {t.batch_size} x {t.grad_accum} accumulated; run folder {out}")
 
 
@@ -310,14 +335,18 @@ class _Log:
         self.record: dict = {}  # the last line written
 
     def line(self, done: int, *, ce: float, kl: float, kl_weight: float, tokens_all: int, lr: float,
-             grad_norm: float, val_loss: float | None, last_val: float | None) -> None:
-        """Write the line of step `done` (rank 0); `val_loss` when this step evaluated."""
+             grad_norm: float, val_loss: float | None, last_val: float | None, extra: dict | None = None) -> None:
+        """Write the line of step `done` (rank 0); `val_loss` when this step evaluated; `extra`:
+        the objective's own figures (dpo: its loss, which is then the line's loss, pair accuracy,
+        margin, ref_kl, score_gap; val_pair_acc when evaluated)."""
         self.tokens = 0  # on every rank: the next line counts from here
         if not self.main:
             return
         dt = time.perf_counter() - self.t0
-        record = {"step": done, "loss": ce + kl_weight * kl, "ce": ce, "kl": kl, "lr": lr, "grad_norm": grad_norm,
-                  "tokens_per_s": tokens_all / max(dt, 1e-9), "elapsed_s": round(time.perf_counter() - self.t_start, 3)}
+        extra = extra or {}
+        record = {"step": done, "loss": extra.get("dpo_loss", ce + kl_weight * kl), "ce": ce, "kl": kl, "lr": lr,
+                  "grad_norm": grad_norm, "tokens_per_s": tokens_all / max(dt, 1e-9),
+                  "elapsed_s": round(time.perf_counter() - self.t_start, 3), **extra}
         if val_loss is not None:
             record["val_loss"] = val_loss
         with self.path.open("a") as fh:
@@ -348,15 +377,20 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
     out, main = Path(out), rank == 0
     check_out_folder(out, resume=resume, overwrite=overwrite)
     # the data first: a bad --data is refused before anything is written
-    train_src = open_source(data, t.split, procedural_assets=t.procedural_assets, seed=t.seed)
-    val_src = open_source(data, t.val_split, procedural_assets=t.procedural_assets, seed=t.seed) if t.eval_samples else None
+    train_src, val_src = _open_sources(t, data)
+    dpo = t.objective == "dpo"
     created = main and not out.exists()
     try:
         run_rec = _prepare_out(out, data, device, world, main=main, resume=resume, overwrite=overwrite)
         model, optimizer, scheduler = _model_and_optimizer(cfg, device)
-        stream = BatchStream(train_src, sample_config(cfg, augment=True), batch_size=t.batch_size,
-                             grad_accum=t.grad_accum, rank=rank, world=world, workers=t.workers,
-                             shuffle_buffer=t.shuffle_buffer, token_budget=t.token_budget)
+        if dpo:
+            stream = PairStream(train_src, batch_size=t.batch_size, grad_accum=t.grad_accum, seed=t.seed, rank=rank,
+                                world=world)
+        else:
+            stream = BatchStream(train_src, sample_config(cfg, augment=True), batch_size=t.batch_size,
+                                 grad_accum=t.grad_accum, rank=rank, world=world, workers=t.workers,
+                                 shuffle_buffer=t.shuffle_buffer, token_budget=t.token_budget)
+        ref = _reference(cfg, run_rec, init_from, device)
         start = _restore(cfg, out, model, optimizer, scheduler, stream, resume=resume, init_from=init_from, main=main)
         if main:
             _write_run_files(out, cfg, data, run_rec, init_from, world)
@@ -382,7 +416,12 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
     with _StopSignals() as signals:
         for step in range(start, t.max_steps):
             torch.manual_seed(_step_seed(t.seed, step, rank))
-            ce, kl, n = _forward_backward(ddp, next(loader), device, amp, t.kl_weight, world)
+            extra = None
+            if dpo:
+                extra, n = dpo_step(ddp, ref, next(loader), device, amp, t.dpo_beta, t.dpo_sft_weight)
+                ce, kl = extra["chosen_ce"], 0.0
+            else:
+                ce, kl, n = _forward_backward(ddp, next(loader), device, amp, t.kl_weight, world)
             grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), t.grad_clip))
             optimizer.step()
             scheduler.step()
@@ -395,11 +434,16 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
             final = done == t.max_steps or stopping
             # a signal asks to stop soon: the checkpoint, not a validation pass
             evaluating = val_src is not None and (done % t.eval_every == 0 or final) and not signalled
-            if evaluating:
+            if evaluating and dpo:
+                vm = dpo_validate(model, ref, val_src, device, amp, t.dpo_beta, n_pairs=t.eval_samples,
+                                  batch_size=t.batch_size)
+                last_val = vm["dpo_loss"]
+                extra = {**extra, "val_pair_acc": vm["pair_acc"], "val_margin": vm["margin"], "val_ref_kl": vm["ref_kl"]}
+            elif evaluating:
                 last_val = _validate(model, val_src, val_cfg, t, rank, world, device, amp)
             if done % t.log_every == 0 or evaluating or final:  # the same on every rank
                 log.line(done, ce=ce, kl=kl, kl_weight=t.kl_weight, tokens_all=tokens_all, lr=scheduler.get_last_lr()[0],
-                         grad_norm=grad_norm, val_loss=last_val if evaluating else None, last_val=last_val)
+                         grad_norm=grad_norm, val_loss=last_val if evaluating else None, last_val=last_val, extra=extra)
             log.bar.update(1)
             if main and (done % t.ckpt_every == 0 or final):
                 save_checkpoint(out, step=done, config=cfg.to_dict(), model=model, optimizer=optimizer,
