@@ -1,6 +1,8 @@
 """Generalisation (issue 9 item 4): a trained model on procedural shapes training never sees.
 
-    python bench/eval_generalise.py --ckpt runs/demo --out /tmp/gen                # 12 held-out shapes
+    python bench/eval_generalise.py --out /tmp/gen                                 # the shipped weights, 12 held-out shapes
+    python bench/eval_generalise.py --ckpt runs/demo --out /tmp/gen                # a run's model
+    python bench/eval_generalise.py --out /tmp/gen --max-distortion 0 --no-greedy  # the seams alone: the bound off
     python bench/eval_generalise.py --ckpt runs/small --out /tmp/gen --n 8 --no-greedy       # 8 shapes, beam only
     python bench/eval_generalise.py --write-only --out /tmp/gen                    # only the meshes
     python bench/eval_generalise.py --ckpt runs/demo --out /tmp/gen --free-only    # no on-mesh eval rows
@@ -29,6 +31,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -60,7 +63,9 @@ def _print_free(run: dict) -> None:
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--ckpt", help="run folder or checkpoint of the model")
+    p.add_argument("--ckpt", help="run folder or checkpoint of the model (default: the shipped weights)")
+    p.add_argument("--max-distortion", type=float, default=None, metavar="TAU",
+                   help="the back end's distortion bound for the on-mesh rows (0: off; default: the back end's)")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--n", type=int, default=12)
     p.add_argument("--seed", type=int, default=1009)
@@ -71,7 +76,12 @@ def main(argv=None) -> None:
     p.add_argument("--json", type=Path, default=REPO / "bench" / "results" / "eval_generalise.json")
     args = p.parse_args(argv)
     if not args.write_only and not args.ckpt:
-        p.error("--ckpt is required (or --write-only)")
+        from infer.sources import model_checkpoint
+
+        try:
+            args.ckpt = model_checkpoint(None)
+        except ValueError as exc:
+            p.error(str(exc))
     if args.beam is not None and args.beam < 1:
         p.error(f"--beam must be >= 1, got {args.beam}")
     meshes = write_set(args.out, args.n, args.seed)
@@ -119,7 +129,12 @@ def main(argv=None) -> None:
         for run in free_runs.values():
             _print_free(run)
         return
-    cfg = EvalConfig(methods=("xatlas", "artist", "model"), ckpt=args.ckpt,
+    from infer.unwrap import UnwrapConfig
+
+    unwrap = UnwrapConfig()
+    if args.max_distortion is not None:
+        unwrap = replace(unwrap, bound=replace(unwrap.bound, max_distortion=args.max_distortion))
+    cfg = EvalConfig(methods=("xatlas", "artist", "model"), ckpt=args.ckpt, unwrap=unwrap,
                      generate={"on_mesh": True, "beam": args.beam})
     rows = run_eval(args.out / "meshes", args.out / "eval", cfg)
     by = {(Path(r["mesh"]).stem, r["method"]): r for r in rows}  # eval names rows by file name
@@ -134,10 +149,12 @@ def main(argv=None) -> None:
             "model_mean": m["mean"] if m else None, "artist_mean": a["mean"] if a else None,
             "xatlas_mean": x["mean"] if x else None,
             "distortion_ok": bool(m is not None and a is not None and m["mean"] <= 1.5 * a["mean"]),
+            "model_seam_length": m["seam_length"] if m else None, "artist_seam_length": a["seam_length"] if a else None,
+            "model_seam_precision": m["seam_precision"] if m else None, "model_seam_recall": m["seam_recall"] if m else None,
         })
     n = len(per_mesh)
     res = {
-        "ckpt": str(args.ckpt), "meshes": n, "seed": args.seed,
+        "ckpt": str(args.ckpt), "meshes": n, "seed": args.seed, "max_distortion": unwrap.bound.max_distortion,
         "beam": args.beam, "free_endpoint_on_vertex_fraction": free_runs[args.beam]["endpoint_on_vertex_fraction"],
         "free_decoding": list(free_runs.values()),
         "on_mesh_valid_frac": sum(r["model_valid"] for r in per_mesh) / max(n, 1),
@@ -145,6 +162,10 @@ def main(argv=None) -> None:
         "on_mesh_distortion_ok_frac": sum(r["distortion_ok"] for r in per_mesh) / max(n, 1),
         "per_mesh": per_mesh,
     }
+    for key in ("model_mean", "artist_mean", "xatlas_mean", "model_charts", "artist_charts", "model_seam_length",
+                "artist_seam_length", "model_seam_precision", "model_seam_recall"):
+        vals = [r[key] for r in per_mesh if r[key] is not None]
+        res[f"median_{key}"] = float(np.median(vals)) if vals else None
     for run in free_runs.values():
         _print_free(run)
     print(f"on-mesh: valid charts {res['on_mesh_valid_frac']:.2f}, charts <= 3x islands "
