@@ -199,3 +199,21 @@ def test_dpo_run_starts_at_log2_and_resumes_bit_for_bit(tiny_run, tmp_path):
     ca, cb = load_checkpoint(tmp_path / "a"), load_checkpoint(tmp_path / "b")
     for k in ca.model_state:
         assert torch.equal(ca.model_state[k], cb.model_state[k]), k
+
+
+def test_eval_preference_smoke_scores_every_model_on_the_same_meshes(tmp_path):
+    import subprocess
+    import sys
+
+    repo = Path(__file__).resolve().parents[1]
+    out = tmp_path / "ep.json"
+    r = subprocess.run([sys.executable, str(repo / "bench" / "eval_preference.py"), "--smoke", "--json", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    res = json.loads(out.with_name("eval_preference_smoke.json").read_text())
+    a, b = res["models"]
+    assert res["meshes"] == 2 and [m["asset_id"] for m in a["per_mesh"]] == [m["asset_id"] for m in b["per_mesh"]]
+    for m in a["per_mesh"]:
+        assert m["valid"] and m["cost"] == pytest.approx(m["distortion"] + 0.01 * m["charts"] + 0.02 * m["seam"])
+    assert a["median_cost"] == pytest.approx(float(np.median([m["cost"] for m in a["per_mesh"]])))
+    assert "median_cost_ratio" in b and "median_cost_ratio" not in a
