@@ -179,7 +179,7 @@ def _write_shard(k: int) -> int:
     from pipeline.plan import shard_done
     from pipeline.index import file_sha256
     from seam_extract.files import write_text_atomic
-    from pipeline.manifest import write_table_atomic
+    from pipeline.manifest.parquet import write_table_atomic
 
     st = _STATE
     t = st["tasks"][k]
@@ -210,7 +210,8 @@ def write_synthetic_build(out: Path, n_samples: int, *, seed: int = 0, shard_row
     import multiprocessing as mp
 
     from pipeline.plan import plan_shards
-    from pipeline.manifest import MANIFEST_SCHEMA, read_manifest, write_table_atomic
+    from pipeline.manifest.parquet import read_manifest, write_table_atomic
+    from pipeline.manifest.schema import MANIFEST_SCHEMA
     from pipeline.spec import load_spec
 
     t0 = time.perf_counter()

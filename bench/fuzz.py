@@ -489,7 +489,7 @@ def run_condition(text: str) -> None:
     import pyarrow as pa
 
     from pipeline.expr import filter_table
-    from pipeline.manifest import MANIFEST_SCHEMA
+    from pipeline.manifest.schema import MANIFEST_SCHEMA
 
     row = {f.name: None for f in MANIFEST_SCHEMA}
     row.update(asset_id="a" * 64, source="s", source_uid="u", path="/x.glb", file_type="glb", face_count=12, tags=["t"])
@@ -554,7 +554,7 @@ class Fuzz:
     def manifest(self, cols: dict, damage: bool, ops) -> str | None:
         self.n += 1
         p = write_manifest(self.root / "out" / f"m{self.n % 50}.parquet", cols, damage, ops)
-        return self.case("manifest", {"kind": "call", "call": "pipeline.manifest:read_manifest", "args": [str(p)]},
+        return self.case("manifest", {"kind": "call", "call": "pipeline.manifest.parquet:read_manifest", "args": [str(p)]},
                          f"columns {sorted(cols)} damaged={damage}")
 
     def sql(self, query: str) -> str | None:

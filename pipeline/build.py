@@ -8,7 +8,7 @@
 Layout of OUT:
     spec.json              the spec (its content hash guards reruns into the same OUT)
     manifest.parquet       the manifest this build runs over (sorted by asset_id; the spec's `where` applied)
-    manifest.missing.parquet  listed files the sources did not have, with their cause (pipeline.manifest)
+    manifest.missing.parquet  listed files the sources did not have, with their cause (pipeline.manifest.schema)
     demo_assets/           generated meshes, for sources of kind "demo"
     shards/shard-NNNNN.parquet     accepted assets (pipeline.shards.SAMPLE_SCHEMA)
     rejects/rejects-NNNNN.parquet  refused assets (REJECT_SCHEMA): asset_id, stage, reason, detail

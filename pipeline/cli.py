@@ -23,7 +23,10 @@ def _cli_error(msg: str):
 
 
 def _manifest(args) -> int:
-    from pipeline.manifest import build_manifest, manifest_summary, missing_path_for, missing_table, scan, write_table_atomic
+    from pipeline.manifest.parquet import write_table_atomic
+    from pipeline.manifest.schema import missing_path_for, missing_table
+    from pipeline.manifest.sources import scan
+    from pipeline.manifest.table import build_manifest, manifest_summary
 
     if args.annotations and args.kind != "objaverse-xl":
         raise _cli_error("--annotations is read for objaverse-xl only")
@@ -46,7 +49,7 @@ def _corpus(args) -> int:
     import json
 
     from pipeline.corpus import annotate, annotation_summary, read_repositories
-    from pipeline.manifest import write_table_atomic
+    from pipeline.manifest.parquet import write_table_atomic
 
     entries = read_repositories(args.repos)
     table, counts = annotate(args.root, entries)

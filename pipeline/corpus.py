@@ -38,8 +38,9 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from pipeline.licenses import gltf_asset_license, license_terms, model_license_beside
-from pipeline.manifest import ManifestError, normalize_license, sha256_file
+from pipeline.licenses import gltf_asset_license, license_terms, model_license_beside, normalize_license
+from pipeline.manifest.files import sha256_file
+from pipeline.manifest.schema import ManifestError
 from seam_extract.io import MESH_SUFFIXES
 
 RESERVED_REPOSITORIES = ("playcanvas/engine", "assimp/assimp", "rehg-lab/lowshot-shapebias")

@@ -195,7 +195,7 @@ def collapse_geometry(table: pa.Table, descs: list[dict | None], source_order: l
 
 
 def deduplicate(table: pa.Table, counts: dict, spec_dict: dict, workers: int = 2, source_order: list[str] | None = None, log=None) -> pa.Table:
-    """Fingerprint every row of a manifest (pipeline.manifest.build_manifest's table) and
+    """Fingerprint every row of a manifest (pipeline.manifest.table.build_manifest's table) and
     collapse its geometry duplicates; `counts` gets `geometry_duplicates` and its `assets` updated."""
     descs = fingerprint_rows(table.to_pylist(), spec_dict, workers=workers, log=log)
     out, n = collapse_geometry(table, descs, source_order)

@@ -49,7 +49,8 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline.expr import ConditionError, column_types, compile_condition
-from pipeline.manifest import MISSING_SCHEMA, ManifestError, missing_path_for, read_manifest, read_missing
+from pipeline.manifest.parquet import read_manifest, read_missing
+from pipeline.manifest.schema import MISSING_SCHEMA, ManifestError, missing_path_for
 from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA
 from pipeline.spec import SplitConfig
 from seam_extract.files import atomic_path, remove_stale_temps, temp_sibling

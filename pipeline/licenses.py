@@ -1,5 +1,6 @@
-"""License terms: what a normalised license lets a model trained on the asset do, and licence
-statements read from the files repositories keep beside their models.
+"""Licenses: a source's wording normalised to an SPDX id where it is a known one
+(`normalize_license`, for every manifest source), what a normalised license lets a model trained
+on the asset do, and licence statements read from the files repositories keep beside their models.
 
     python -c "from pipeline.licenses import license_terms; print(license_terms('CC-BY-NC-4.0'))"
 
@@ -34,7 +35,7 @@ _RESTRICTED = ("Sketchfab-Standard", "Sketchfab-Free-Standard", "Sketchfab-Edito
 
 
 def license_terms(license: str | None) -> str:
-    """One of TERMS for a normalised license (pipeline.manifest.normalize_license's output)."""
+    """One of TERMS for a normalised license (normalize_license's output)."""
     if license is None:
         return "unknown"
     lic = str(license).strip()
@@ -53,6 +54,71 @@ def license_terms(license: str | None) -> str:
     if lic.startswith(_OPEN_PREFIXES):
         return "open"
     return "unknown"
+
+
+# ---------------------------------------------------------------------------------------------
+# normalising what sources write
+
+
+_CC_WORDS = {"attribution": "by", "by": "by", "sharealike": "sa", "share alike": "sa", "sa": "sa",
+             "noncommercial": "nc", "non commercial": "nc", "nc": "nc", "noderivatives": "nd",
+             "no derivatives": "nd", "noderivs": "nd", "nd": "nd"}
+_EXACT_LICENSES = {
+    "cc0": "CC0-1.0", "cc0 1 0": "CC0-1.0", "cc0 1.0": "CC0-1.0", "public domain": "PublicDomain",
+    "creative commons public domain dedication": "CC0-1.0", "creative commons zero": "CC0-1.0",
+    "mit": "MIT", "mit license": "MIT", "the mit license": "MIT",
+    "apache 2 0": "Apache-2.0", "apache license 2 0": "Apache-2.0", "apache 2": "Apache-2.0",
+    "bsd": "BSD", "bsd license": "BSD", "bsd 2 clause": "BSD-2-Clause", "bsd 3 clause": "BSD-3-Clause",
+    "bsd 2 clause simplified license": "BSD-2-Clause", "bsd 3 clause new or revised license": "BSD-3-Clause",
+    "gnu gpl": "GPL", "gpl": "GPL", "gnu general public license v3 0": "GPL-3.0", "gnu general public license v2 0": "GPL-2.0",
+    "gnu lesser general public license v3 0": "LGPL-3.0", "gnu lesser general public license v2 1": "LGPL-2.1",
+    "gnu lgpl": "LGPL", "lgpl": "LGPL", "gnu affero general public license v3 0": "AGPL-3.0",
+    "mozilla public license 2 0": "MPL-2.0", "the unlicense": "Unlicense", "unlicense": "Unlicense",
+    "zlib": "Zlib", "zlib license": "Zlib", "isc": "ISC", "isc license": "ISC",
+    "standard": "Sketchfab-Standard", "free standard": "Sketchfab-Free-Standard", "editorial": "Sketchfab-Editorial",
+    "other": "other", "none": None, "": None, "nan": None,
+}
+
+
+def normalize_license(raw) -> str | None:
+    """A license as its SPDX id where the wording is a known one (Sketchfab's `by-nc` ->
+    CC-BY-NC-4.0, GitHub's "MIT License" -> MIT); a Creative Commons wording without a version
+    ("Creative Commons - Attribution - Share Alike", Thingiverse) -> CC-BY-SA; free text (a
+    folder's INVENTORY.csv notes) is kept as given."""
+    if raw is None:
+        return None
+    text = str(raw).strip()
+    key = re.sub(r"[^a-z0-9.]+", " ", text.lower()).strip()
+    if key in _EXACT_LICENSES:
+        return _EXACT_LICENSES[key]
+    key_nodot = key.replace(".", " ").strip()
+    if key_nodot in _EXACT_LICENSES:
+        return _EXACT_LICENSES[key_nodot]
+    if len(text) > 64 or "(" in text:
+        return text
+    words = key_nodot
+    cc = words.startswith("creative commons") or words.startswith("cc ") or re.fullmatch(r"(by|by sa|by nc|by nd|by nc sa|by nc nd)( \d( \d)?)?", words)
+    if cc:
+        body = words.removeprefix("creative commons").removeprefix("cc ").strip()
+        version = re.search(r"(\d)(?: (\d))?\s*$", body)
+        # Sketchfab's bare codes (by, by-nc, ...) are 4.0; other wordings keep only what they say
+        sketchfab_code = not words.startswith(("creative commons", "cc "))
+        ver = f"-{version.group(1)}.{version.group(2) or 0}" if version else ("-4.0" if sketchfab_code else "")
+        body = re.sub(r"\d", " ", body)
+        parts = set()
+        for phrase, code in sorted(_CC_WORDS.items(), key=lambda kv: -len(kv[0])):
+            if re.search(rf"\b{phrase}\b", body):
+                parts.add(code)
+                body = re.sub(rf"\b{phrase}\b", " ", body)
+        if "by" in parts or parts:
+            parts.add("by")
+            order = [p for p in ("by", "nc", "nd", "sa") if p in parts]
+            if "nd" in order and "sa" in order:
+                return text
+            return "CC-" + "-".join(p.upper() for p in order) + ver
+        if "zero" in words:
+            return "CC0-1.0"
+    return text
 
 
 # ---------------------------------------------------------------------------------------------

@@ -43,8 +43,8 @@ def read_spec_arg(spec_path: str | Path) -> BuildSpec:
 
 def prepare_manifest(spec: BuildSpec, out: Path, log=print) -> pa.Table:
     """Scan the spec's sources into OUT/manifest.parquet and OUT/manifest.missing.parquet
-    (reused when present), the spec's `where` applied (pipeline.manifest.manifest_for_spec)."""
-    from pipeline.manifest import manifest_for_spec
+    (reused when present), the spec's `where` applied (pipeline.manifest.sources.manifest_for_spec)."""
+    from pipeline.manifest.sources import manifest_for_spec
 
     return manifest_for_spec(spec, out, log=log)
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import pyarrow as pa
 
 from filters import METRIC_COLUMNS
-from pipeline.manifest import write_table_atomic
+from pipeline.manifest.parquet import write_table_atomic
 
 _PROVENANCE = [
     pa.field("asset_id", pa.string(), nullable=False),

@@ -38,9 +38,9 @@ def sample_columns() -> dict[str, str]:
 
 
 def manifest_columns() -> dict[str, str]:
-    """Columns the top-level `where` may use: the manifest's (pipeline.manifest)."""
+    """Columns the top-level `where` may use: the manifest's (pipeline.manifest.schema)."""
     from pipeline.expr import column_types
-    from pipeline.manifest import MANIFEST_SCHEMA
+    from pipeline.manifest.schema import MANIFEST_SCHEMA
 
     return column_types(MANIFEST_SCHEMA)
 

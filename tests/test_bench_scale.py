@@ -19,7 +19,7 @@ import bench_scale  # noqa: E402
 
 from pipeline.plan import plan_shards, shard_done  # noqa: E402
 from pipeline.index import build_index, connect_ro  # noqa: E402
-from pipeline.manifest import read_manifest  # noqa: E402
+from pipeline.manifest.parquet import read_manifest  # noqa: E402
 from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA  # noqa: E402
 
 

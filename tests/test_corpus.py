@@ -15,7 +15,9 @@ from pipeline.corpus import ANNOTATION_SCHEMA, annotate, read_repositories
 from pipeline.dedup import collapse_geometry, geometry_descriptor, same_geometry
 from pipeline.demo import glb_bytes, write_obj
 from pipeline.licenses import TERMS, license_terms, parse_sketchfab_license, spdx_of_license_text
-from pipeline.manifest import ManifestError, read_manifest, repository_of
+from pipeline.manifest.objaverse_xl import repository_of
+from pipeline.manifest.parquet import read_manifest
+from pipeline.manifest.schema import ManifestError
 from seam_extract.mesh import Mesh
 from seam_extract.procedural import uv_cylinder, uv_sphere, uv_torus
 from seamgpt.cli import main
@@ -182,7 +184,7 @@ def test_geometry_descriptor_is_invariant_and_discriminates():
 def test_collapse_keeps_the_open_license_then_the_more_complete_copy():
     import pyarrow as pa
 
-    from pipeline.manifest import MANIFEST_SCHEMA
+    from pipeline.manifest.schema import MANIFEST_SCHEMA
 
     t = uv_torus(24, 12)
     d = geometry_descriptor(t)
@@ -232,7 +234,7 @@ def test_corpus_through_the_xl_reader_dedup_and_repository_splits(tmp_path, caps
     chair = next(r for r in t if r["source_uid"].endswith("chair/scene.glb"))
     assert chair["license_terms"] == "non_commercial" and json.loads(chair["metadata"])["metadata"]["author"] == "Jane Doe"
     with pytest.raises(ManifestError, match="annotations file not found"):
-        from pipeline.manifest import scan
+        from pipeline.manifest.sources import scan
 
         scan("objaverse-xl", tmp_path / "dl", annotations=tmp_path / "nope.parquet")
 

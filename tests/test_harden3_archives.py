@@ -19,7 +19,10 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.demo import write_obj
-from pipeline.manifest import ManifestError, build_manifest, read_manifest, scan
+from pipeline.manifest.parquet import read_manifest
+from pipeline.manifest.schema import ManifestError
+from pipeline.manifest.sources import scan
+from pipeline.manifest.table import build_manifest
 from pipeline.spec import BuildSpec, SourceSpec
 from seam_extract.procedural import uv_cube, uv_torus
 
@@ -131,7 +134,7 @@ def test_reference_lines_are_streamed_in_bounded_memory():
 
 
 def test_an_mtl_that_names_itself_does_not_loop(tmp_path):
-    from pipeline.manifest import companions_of
+    from pipeline.manifest.files import companions_of
 
     (tmp_path / "m.obj").write_bytes(b"mtllib m.mtl\n" + TRI)
     (tmp_path / "m.mtl").write_text("mtllib m.mtl\nmap_Kd t.png\n")
@@ -155,7 +158,7 @@ def test_a_manifest_that_inflates_is_refused_in_bounded_memory(tmp_path):
     assert path.stat().st_size < 100_000
     probe = (
         "import resource, sys, time\n"
-        "from pipeline.manifest import ManifestError, read_manifest\n"
+        "from pipeline.manifest.parquet import read_manifest\nfrom pipeline.manifest.schema import ManifestError\n"
         "t = time.time()  # after the imports: a loaded machine's start-up is not the read\n"
         "try:\n    read_manifest(sys.argv[1]); print('read')\n"
         "except ManifestError as e:\n    print('refused:', e)\n"

@@ -14,7 +14,10 @@ import pytest
 
 from pipeline.demo import glb_bytes, make_demo_assets, write_obj
 from pipeline.archives import RepoArchive, split_archive_path
-from pipeline.manifest import MANIFEST_SCHEMA, MISSING_CAUSES, ManifestError, build_manifest, read_manifest, scan
+from pipeline.manifest.parquet import read_manifest
+from pipeline.manifest.schema import MANIFEST_SCHEMA, MISSING_CAUSES, ManifestError
+from pipeline.manifest.sources import scan
+from pipeline.manifest.table import build_manifest
 from pipeline.spec import BuildSpec, SpecError, load_spec
 from seam_extract.procedural import uv_cube, uv_sphere, uv_torus
 from seamgpt.cli import main
@@ -71,7 +74,7 @@ def test_folder_manifest_hashes_and_collapses_duplicates(tmp_path):
 
 
 def test_gltf_companions_and_obj_mtl(tmp_path):
-    from pipeline.manifest import companions_of
+    from pipeline.manifest.files import companions_of
 
     (tmp_path / "a.bin").write_bytes(b"\0" * 8)
     (tmp_path / "a.gltf").write_text(json.dumps({"asset": {"version": "2.0"}, "buffers": [{"uri": "a.bin", "byteLength": 8}]}))
@@ -543,7 +546,7 @@ def test_3d_future_layout(tmp_path):
     assert set(rows) == {"0001-a", "0002-b", "0004-d"}
     assert rows["0004-d"]["metadata"] is None and rows["0004-d"]["categories"] is None
     assert counts["notes"] == {"no_metadata": 1}
-    from pipeline.manifest import manifest_summary
+    from pipeline.manifest.table import manifest_summary
 
     assert manifest_summary("m", counts, missing).endswith("; 1 kept without metadata (no_metadata)")
     assert json.loads(rows["0001-a"]["metadata"])["category"] == "Armchair"
@@ -595,7 +598,8 @@ def test_where_compiles_to_parameters_only():
 
 
 def test_where_filters_the_manifest_before_the_build(tmp_path):
-    from pipeline.manifest import manifest_for_spec, missing_path_for
+    from pipeline.manifest.schema import missing_path_for
+    from pipeline.manifest.sources import manifest_for_spec
 
     root = tmp_path / "objaverse"
     expect, _ = make_xl(root)
@@ -717,6 +721,6 @@ def test_archive_members_never_extract_outside_their_folder(tmp_path):
      ("Apache License 2.0", "Apache-2.0"), ("", None), (None, None), ("CC0 (Kenney) per CREDITS.md", "CC0 (Kenney) per CREDITS.md")],
 )
 def test_license_normalisation(raw, norm):
-    from pipeline.manifest import normalize_license
+    from pipeline.licenses import normalize_license
 
     assert normalize_license(raw) == norm

@@ -13,7 +13,8 @@ import pytest
 from pipeline.build import run_build
 from pipeline.demo import glb_bytes, make_demo_assets, write_obj
 from pipeline.isolate import IsolatedRunner
-from pipeline.manifest import build_manifest, scan_folder
+from pipeline.manifest.folder import scan_folder
+from pipeline.manifest.table import build_manifest
 from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA, rows_to_table
 from pipeline.spec import BuildSpec, load_spec
 from pipeline.stages import (
@@ -227,7 +228,7 @@ def test_rerun_with_another_spec_is_refused(assets, tmp_path):
 
 
 def test_cli_builds_a_bare_manifest_with_the_default_spec(assets, tmp_path, capsys):
-    from pipeline.manifest import write_table_atomic
+    from pipeline.manifest.parquet import write_table_atomic
     from seamgpt.cli import main
 
     cands, _ = scan_folder(assets)
