@@ -263,7 +263,7 @@ def subdivided(mesh: Mesh, faces: int) -> Mesh:
     """`mesh` simplified to faces / 4^k, then midpoint-subdivided k times to about `faces`."""
     import trimesh
 
-    from seam_extract.remesh import simplify_shape
+    from seam_extract.remesh.shape import simplify_shape
 
     k = int(np.ceil(np.log(faces / mesh.n_faces) / np.log(4))) if faces > mesh.n_faces else 0
     base = simplify_shape(mesh, int(round(faces / 4 ** k))) if k else mesh

@@ -116,7 +116,7 @@ def bench_remesh(root: Path, target: int = 20_000) -> dict:
 
     from seam_extract.io import load_mesh
     from seam_extract.procedural import uv_sphere
-    from seam_extract.remesh import decimate
+    from seam_extract.remesh.decimate import decimate
     from seam_extract.seams import seam_stats, uv_islands
 
     meshes = [(rel, lambda rel=rel: load_mesh(root / rel)) for rel in REMESH_MESHES if (root / rel).is_file()]

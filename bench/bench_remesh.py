@@ -65,7 +65,7 @@ def _fs_alone(mesh):
     import numpy as np
 
     from seam_extract.mesh import Mesh
-    from seam_extract.remesh import SIMPLIFY_DIAGONAL
+    from seam_extract.remesh.shape import SIMPLIFY_DIAGONAL
 
     center = 0.5 * (mesh.vertices.min(0) + mesh.vertices.max(0))
     scale = SIMPLIFY_DIAGONAL / mesh.bbox_diagonal
@@ -114,7 +114,7 @@ def _islands_row(mesh, out) -> dict:
 
 
 def run_one(name: str, mesh, methods: dict, n_samples: int, repeat: int = 1) -> dict:
-    from seam_extract.remesh import surface_distance
+    from seam_extract.remesh.distance import surface_distance
 
     res = {"faces_in": mesh.n_faces}
     times: dict = {meth: [] for meth in methods}
@@ -153,7 +153,9 @@ def main() -> int:
 
     from seam_extract.io import load_mesh
     from seam_extract.procedural import uv_sphere, uv_torus
-    from seam_extract.remesh import RemeshConfig, decimate, simplify_shape
+    from seam_extract.remesh.config import RemeshConfig
+    from seam_extract.remesh.decimate import decimate
+    from seam_extract.remesh.shape import simplify_shape
 
     try:
         import pymeshlab  # noqa: F401

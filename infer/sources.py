@@ -7,8 +7,9 @@ user's mesh by `infer.snap`. The `model` source runs on a decimated copy when th
 over `remesh_faces` faces (the model was trained on <= 20K faces) and its seams are carried
 back onto the original mesh by the same snapping, so the output keeps the user's topology.
 The copy has no seams to keep (the model reads geometry only, and the seams do not exist
-yet), so it is made by the fast shape-only simplifier (`seam_extract.remesh.simplify_shape`),
-not by the seam-preserving remesh that the data engine needs.
+yet), so it is made by the fast shape-only simplifier
+(`seam_extract.remesh.shape.simplify_shape`), not by the seam-preserving remesh that the data
+engine needs.
 
     python -c "from infer.sources import seams_for; from seam_extract.procedural import uv_cube; \
 print(seams_for(uv_cube(), 'artist').info)"
@@ -121,7 +122,7 @@ def model_segments(mesh: Mesh, ckpt: str | Path | None, remesh_faces: int = 2000
     info: dict = {"remeshed": False}
     work = mesh
     if mesh.n_faces > remesh_faces:
-        from seam_extract.remesh import simplify_shape
+        from seam_extract.remesh.shape import simplify_shape
 
         t = time.perf_counter()
         work = simplify_shape(mesh, remesh_faces)

@@ -278,7 +278,7 @@ def coarse_charts(mesh: Mesh, cut: np.ndarray, config: UnwrapConfig) -> tuple[np
     from scipy.spatial import cKDTree
 
     from infer.sources import sharp_edges
-    from seam_extract.remesh import simplify_shape
+    from seam_extract.remesh.shape import simplify_shape
 
     bound = config.bound
     small = simplify_shape(mesh, bound.coarse_faces)

@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from filters.base import FilterConfig
-from seam_extract.remesh import RemeshConfig
+from seam_extract.remesh.config import RemeshConfig
 
 SOURCE_SPEC_KINDS = ("objaverse", "objaverse-xl", "3d-future", "folder", "demo", "manifest")
 DEDUP_MODES = ("sha256", "geometry")

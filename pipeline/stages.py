@@ -24,7 +24,7 @@ from filters import METRIC_COLUMNS, run_filters
 from pipeline.archives import ArchiveError, RepoArchive, member_leaves, split_archive_path
 from seam_extract.files import json_default
 from seam_extract.io import FaceLimitError, load_mesh
-from seam_extract.remesh import remesh_if_needed
+from seam_extract.remesh.decimate import remesh_if_needed
 from seam_extract.seams import seam_stats, uv_islands
 from pipeline.spec import BuildSpec
 

@@ -7,7 +7,9 @@ import pytest
 
 from seam_extract.mesh import Mesh
 from seam_extract.procedural import uv_cube, uv_cylinder, uv_sphere, uv_torus
-from seam_extract.remesh import RemeshConfig, decimate, remesh_if_needed, surface_distance
+from seam_extract.remesh.config import RemeshConfig
+from seam_extract.remesh.decimate import decimate, remesh_if_needed
+from seam_extract.remesh.distance import surface_distance
 from seam_extract.seams import seam_edge_mask, seam_stats, uv_islands
 
 
@@ -144,7 +146,8 @@ def test_large_real_meshes_to_20k(shared_meshes, rel):
 def test_vectorised_rounds_alone_keep_the_invariants(mesh):
     """cylinder: 14.6K faces, 3 islands joined by seam loops; plane: 16.2K faces, one island
     inside an open boundary loop."""
-    from seam_extract.remesh import _classify, _features, _parallel_rounds
+    from seam_extract.remesh.collapse import _classify, _features
+    from seam_extract.remesh.rounds import _parallel_rounds
 
     cfg = RemeshConfig(max_faces=1000, target_faces=1000)
     mid, birth, state = _parallel_rounds(mesh, 1000, cfg, 100)
@@ -168,15 +171,15 @@ def test_vectorised_rounds_alone_keep_the_invariants(mesh):
 def test_heap_pass_started_small_pops_in_the_full_heaps_order(monkeypatch):
     """The heap pass starts from the cheapest entries only and merges the rest in before
     anything dearer is popped: the result equals a heap that held every entry from the start."""
-    import seam_extract.remesh as remesh
+    import seam_extract.remesh.heap as heap
 
     mesh = uv_torus(64, 24)  # 3K faces, ~9K candidate entries
     cfg = RemeshConfig(max_faces=1500, target_faces=1500)
     runs = []
     for first_min, per_face in ((10**9, 0), (1, 0), (300, 0)):  # all entries; merge at once; merge later
-        monkeypatch.setattr(remesh, "HEAP_FIRST_MIN", first_min)
-        monkeypatch.setattr(remesh, "HEAP_FIRST_PER_FACE", per_face)
-        runs.append(remesh._heap_pass(mesh, 1500, cfg))
+        monkeypatch.setattr(heap, "HEAP_FIRST_MIN", first_min)
+        monkeypatch.setattr(heap, "HEAP_FIRST_PER_FACE", per_face)
+        runs.append(heap._heap_pass(mesh, 1500, cfg))
     (full, keep), *others = runs
     assert full.n_faces <= 1500
     for out, k in others:

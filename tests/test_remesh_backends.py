@@ -7,7 +7,10 @@ import numpy as np
 import pytest
 
 from seam_extract.procedural import uv_cylinder, uv_sphere, uv_torus
-from seam_extract.remesh import RemeshConfig, decimate, remesh_if_needed, simplify_shape, surface_distance
+from seam_extract.remesh.config import RemeshConfig
+from seam_extract.remesh.decimate import decimate, remesh_if_needed
+from seam_extract.remesh.distance import surface_distance
+from seam_extract.remesh.shape import simplify_shape
 from seam_extract.seams import seam_stats, uv_islands
 
 
@@ -37,7 +40,7 @@ def test_simplify_shape_clusters_big_meshes_first():
     """Over SIMPLIFY_CLUSTER_OVER x the target, a vertex clustering to about
     SIMPLIFY_CLUSTER_FACES x the target runs before the quadric collapse; the result still reaches
     the budget and stays on the surface, and the input's face order hardly matters to it."""
-    from seam_extract.remesh import SIMPLIFY_CLUSTER_FACES, SIMPLIFY_CLUSTER_OVER
+    from seam_extract.remesh.shape import SIMPLIFY_CLUSTER_FACES, SIMPLIFY_CLUSTER_OVER
 
     m = uv_torus(400, 200)  # 160K faces
     target = 4000

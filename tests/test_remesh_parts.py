@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from seam_extract.procedural import uv_sphere
-from seam_extract.remesh import RemeshConfig, decimate, remesh_if_needed
+from seam_extract.remesh.config import RemeshConfig
+from seam_extract.remesh.decimate import decimate, remesh_if_needed
 from seam_extract.seams import seam_edge_mask, seam_stats
 
 
