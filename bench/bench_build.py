@@ -31,7 +31,9 @@ sys.path.insert(0, str(REPO))
 import pyarrow.parquet as pq  # noqa: E402
 
 from pipeline.build import run_build  # noqa: E402
-from pipeline.manifest import build_manifest, scan_folder, write_table_atomic  # noqa: E402
+from pipeline.manifest.folder import scan_folder  # noqa: E402
+from pipeline.manifest.parquet import write_table_atomic  # noqa: E402
+from pipeline.manifest.table import build_manifest  # noqa: E402
 from pipeline.spec import BuildConfig, BuildSpec, SourceSpec  # noqa: E402
 
 
@@ -114,7 +116,7 @@ def bench_remesh(root: Path, target: int = 20_000) -> dict:
 
     from seam_extract.io import load_mesh
     from seam_extract.procedural import uv_sphere
-    from seam_extract.remesh import decimate
+    from seam_extract.remesh.decimate import decimate
     from seam_extract.seams import seam_stats, uv_islands
 
     meshes = [(rel, lambda rel=rel: load_mesh(root / rel)) for rel in REMESH_MESHES if (root / rel).is_file()]

@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from filters.base import FilterConfig
-from seam_extract.remesh import RemeshConfig
+from seam_extract.remesh.config import RemeshConfig
 
 SOURCE_SPEC_KINDS = ("objaverse", "objaverse-xl", "3d-future", "folder", "demo", "manifest")
 DEDUP_MODES = ("sha256", "geometry")
@@ -38,9 +38,9 @@ def sample_columns() -> dict[str, str]:
 
 
 def manifest_columns() -> dict[str, str]:
-    """Columns the top-level `where` may use: the manifest's (pipeline.manifest)."""
+    """Columns the top-level `where` may use: the manifest's (pipeline.manifest.schema)."""
     from pipeline.expr import column_types
-    from pipeline.manifest import MANIFEST_SCHEMA
+    from pipeline.manifest.schema import MANIFEST_SCHEMA
 
     return column_types(MANIFEST_SCHEMA)
 
