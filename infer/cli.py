@@ -66,9 +66,10 @@ def _load(path):
 
 def _generate_kwargs(args) -> dict:
     """Keyword arguments of train.generate.generate_seams from the model options."""
-    return {"r": args.r, "temperature": args.temperature, "top_p": args.top_p, "n_samples": args.samples,
-            "seed": args.seed, "on_mesh": args.on_mesh, "max_tokens": args.max_tokens, "device": args.device,
-            "beam": args.beam, "memory_mb": args.memory_mb}
+    kw = {"r": args.r, "temperature": args.temperature, "n_samples": args.samples,
+          "seed": args.seed, "on_mesh": args.on_mesh, "max_tokens": args.max_tokens, "device": args.device,
+          "beam": args.beam, "memory_mb": args.memory_mb}
+    return kw if args.top_p is None else {**kw, "top_p": args.top_p}
 
 
 def _add_model_args(p) -> None:
@@ -76,7 +77,8 @@ def _add_model_args(p) -> None:
                                               "default for a model source: the weights shipped in the package")
     p.add_argument("--r", type=float, default=None, help="model: seam length control R (segments / vertices)")
     p.add_argument("--temperature", type=float, default=0.0, help="model: sampling temperature (0: greedy)")
-    p.add_argument("--top-p", type=float, default=1.0, help="model: nucleus sampling mass")
+    p.add_argument("--top-p", type=float, default=None,
+                   help="model: nucleus sampling mass (default: the sampler's, train.generate.TOP_P_DEFAULT)")
     p.add_argument("--samples", type=int, default=1, help="model: samples drawn, the one closest to R kept")
     p.add_argument("--beam", type=int, default=None,
                    help="model: segment beam width of greedy decoding (default 2; 1: token-wise greedy; sampling: 1)")
@@ -302,10 +304,11 @@ def _pairs(args) -> int:
 
     try:
         spec = PairSpec(data=args.data, splits=tuple(x.strip() for x in args.splits.split(",") if x.strip()),
-                        ckpt=args.ckpt, samples=args.samples, temperature=args.temperature, top_p=args.top_p,
+                        ckpt=args.ckpt, samples=args.samples, temperature=args.temperature,
                         seed=args.seed, limit=args.limit, max_faces=args.max_faces, w_distortion=args.w_distortion,
                         w_charts=args.w_charts, w_seam=args.w_seam, min_gap=args.min_gap,
-                        shard_assets=args.shard_assets, timeout_s=args.timeout)
+                        shard_assets=args.shard_assets, timeout_s=args.timeout,
+                        **({} if args.top_p is None else {"top_p": args.top_p}))
         summary = make_pairs(spec, args.out, workers=args.workers, use_ray=not args.no_ray, address=args.address)
     except (PairsError, ValueError) as exc:
         raise CLIError(str(exc)) from None
@@ -427,7 +430,7 @@ def register(sub) -> None:
     p.add_argument("--ckpt", default=None, help="the model that samples (default: the shipped weights)")
     p.add_argument("--samples", type=int, default=4, help="seam sets sampled per mesh (default 4)")
     p.add_argument("--temperature", type=float, default=1.0)
-    p.add_argument("--top-p", type=float, default=0.95)
+    p.add_argument("--top-p", type=float, default=None, help="default: the sampler's (train.generate.TOP_P_DEFAULT)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--limit", type=int, default=0, help="meshes per split, picked by a seeded hash (0: all)")
     p.add_argument("--max-faces", type=int, default=20000, help="skip larger meshes (default 20000)")

@@ -75,7 +75,7 @@ class InferOptions:
     ckpt: str | None = None  # None: the package's shipped weights, for a model source
     r: float | None = None
     temperature: float = 0.0
-    top_p: float = 1.0
+    top_p: float | None = None  # None: the sampler's default (train.generate.TOP_P_DEFAULT)
     samples: int = 1
     beam: int | None = None
     seed: int = 0
@@ -117,9 +117,10 @@ class InferOptions:
                             bound=BoundConfig(max_distortion=self.max_distortion))
 
     def generate_kwargs(self) -> dict:
-        return {"r": self.r, "temperature": self.temperature, "top_p": self.top_p, "n_samples": self.samples,
-                "seed": self.seed, "on_mesh": self.on_mesh, "max_tokens": self.max_tokens, "device": self.device,
-                "beam": self.beam, "memory_mb": self.memory_mb}
+        kw = {"r": self.r, "temperature": self.temperature, "n_samples": self.samples,
+              "seed": self.seed, "on_mesh": self.on_mesh, "max_tokens": self.max_tokens, "device": self.device,
+              "beam": self.beam, "memory_mb": self.memory_mb}
+        return kw if self.top_p is None else {**kw, "top_p": self.top_p}
 
     def config(self, seams: str) -> InferConfig:
         return InferConfig(seams=seams, ckpt=self.ckpt, unwrap=self.unwrap_config(), previews=self.previews,

@@ -42,6 +42,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from seam_extract.files import atomic_path, file_sha256, remove_stale_temps, write_text_atomic
+from train.generate import TOP_P_DEFAULT
 from train.preference import ARRAY_COLUMNS, PAIR_SCHEMA
 
 FAIL_COST = 10.0  # added to the cost of a sample the back end could not unwrap flip-free
@@ -64,7 +65,7 @@ class PairSpec:
     ckpt: str | None = None  # None: the shipped weights
     samples: int = 4
     temperature: float = 1.0
-    top_p: float = 0.95
+    top_p: float = TOP_P_DEFAULT
     seed: int = 0
     limit: int = 0  # meshes per split, chosen by a hash of (seed, asset id); 0: all
     max_faces: int = 20_000  # larger meshes are skipped (too_big): the build remeshes over 20K

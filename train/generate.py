@@ -32,12 +32,13 @@ R_DEFAULT = 0.2  # middle of the range of valid artist seams (DESIGN.md: mostly 
 # token-wise greedy, 96.2% beam 2; an earlier tiny model 64.5%, 97.0% and 98.1% at beam 4
 # (1.4x the time of beam 2)
 BEAM_DEFAULT = 2
+TOP_P_DEFAULT = 0.95  # nucleus mass when sampling: the one default of every caller (infer, eval, pairs)
 
 
 @dataclass
 class GenerateConfig:
     temperature: float = 0.0
-    top_p: float = 0.95
+    top_p: float = TOP_P_DEFAULT
     n_samples: int = 1
     seed: int = 0
     max_tokens: int | None = None  # including BOS; default: the model's max_positions
@@ -351,7 +352,7 @@ def mesh_condition(mesh, model, *, seed: int = 0, r: float | None = None) -> Mes
 
 
 def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 1, temperature: float = 0.0,
-                   top_p: float = 0.95, seed: int = 0, on_mesh: bool = False, max_tokens: int | None = None,
+                   top_p: float = TOP_P_DEFAULT, seed: int = 0, on_mesh: bool = False, max_tokens: int | None = None,
                    device: str | None = None, model=None, threads: int = 1,
                    beam: int | None = None, memory_mb: int = 0) -> tuple[np.ndarray, dict]:
     """Model-generated seams of `mesh` (a seam_extract.Mesh). beam: segment beam width of greedy
