@@ -18,6 +18,7 @@ import numpy as np
 
 from seam_extract.geometry import signed_uv_areas
 from seam_extract.mesh import Mesh
+from seam_extract.options import check_keys
 from seam_extract.seams import seam_edge_mask, uv_islands
 
 # Reason codes of the filters. The pipeline adds its own stage codes (see pipeline.stages).
@@ -126,10 +127,7 @@ class FilterConfig:
     @classmethod
     def from_dict(cls, d: dict | None) -> "FilterConfig":
         d = dict(d or {})
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"[filters]: unknown key(s) {unknown}; known: {sorted(known)}")
+        check_keys(d, (f.name for f in fields(cls)), "[filters]")
         for k in ("r_band", "quality_r_band", "disabled"):
             if k in d:
                 d[k] = tuple(d[k])

@@ -99,13 +99,9 @@ class InferOptions:
     @classmethod
     def from_keywords(cls, **kw) -> "InferOptions":
         """InferOptions(**kw), an unknown keyword refused by name with the known ones listed."""
-        from dataclasses import fields
+        from seam_extract.options import from_mapping
 
-        known = [f.name for f in fields(cls)]
-        bad = sorted(set(kw) - set(known))
-        if bad:
-            raise TypeError(f"unknown option{'s' if len(bad) > 1 else ''} {', '.join(bad)}; the options are {', '.join(known)}")
-        return cls(**kw)
+        return from_mapping(cls, kw, "seamgpt options", error=TypeError, noun="option")
 
     def unwrap_config(self) -> UnwrapConfig:
         from infer.bound import BoundConfig

@@ -34,7 +34,7 @@ import hashlib
 import json
 import os
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +42,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from seam_extract.files import atomic_path, file_sha256, remove_stale_temps, write_text_atomic
+from seam_extract.options import from_mapping
 from train.generate import TOP_P_DEFAULT
 from train.preference import ARRAY_COLUMNS, PAIR_SCHEMA
 
@@ -94,11 +95,7 @@ class PairSpec:
 
     @classmethod
     def from_dict(cls, d: dict) -> "PairSpec":
-        known = {f.name for f in fields(cls)}
-        bad = sorted(set(d) - known)
-        if bad:
-            raise ValueError(f"unknown pair spec keys: {', '.join(bad)}")
-        return cls(**{**d, "splits": tuple(d.get("splits", cls.splits))})
+        return from_mapping(cls, {**d, "splits": tuple(d.get("splits", cls.splits))}, "pair spec")
 
 
 # ------------------------------------------------------------------------------------ scoring

@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from filters.base import FilterConfig
+from seam_extract.options import check_keys, from_mapping
 from seam_extract.remesh.config import RemeshConfig
 
 SOURCE_SPEC_KINDS = ("objaverse", "objaverse-xl", "3d-future", "folder", "demo", "manifest")
@@ -214,18 +215,12 @@ class BuildSpec:
     @classmethod
     def from_dict(cls, d: dict, base_dir: Path | None = None, spec_path: str = "") -> "BuildSpec":
         d = dict(d)
-        known = {"name", "sources", "filters", "remesh", "build", "splits", "where", "dedup"}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown top-level key(s) {unknown}; known: {sorted(known)}")
+        check_keys(d, ("name", "sources", "filters", "remesh", "build", "splits", "where", "dedup"), "build spec (top level)")
         srcs = []
         for i, s in enumerate(d.get("sources") or []):
             if not isinstance(s, dict):
                 raise ValueError(f"sources[{i}] must be a table")
-            allowed = {f.name for f in fields(SourceSpec)}
-            bad = sorted(set(s) - allowed)
-            if bad:
-                raise ValueError(f"sources[{i}]: unknown key(s) {bad}; known: {sorted(allowed)}")
+            check_keys(s, (f.name for f in fields(SourceSpec)), f"sources[{i}]")
             s = dict(s)
             for key in ("root", "annotations"):
                 if s.get(key) and base_dir is not None and not os.path.isabs(os.path.expanduser(s[key])):
@@ -236,11 +231,7 @@ class BuildSpec:
             t = d.get(key) or {}
             if not isinstance(t, dict):
                 raise ValueError(f"[{key}] must be a table")
-            allowed = {f.name for f in fields(klass)}
-            bad = sorted(set(t) - allowed)
-            if bad:
-                raise ValueError(f"[{key}]: unknown key(s) {bad}; known: {sorted(allowed)}")
-            return klass(**t)
+            return from_mapping(klass, t, f"[{key}]")
 
         return cls(
             name=str(d.get("name") or "build"),

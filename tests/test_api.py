@@ -88,7 +88,7 @@ def test_unwrap_takes_a_path_a_trimesh_and_a_mesh(tmp_path):
 
 
 def test_options_are_typed():
-    with pytest.raises(TypeError, match=r"unknown option max_distorsion; the options are max_distortion, "):
+    with pytest.raises(TypeError, match=r"unknown option max_distorsion; the known options are .*max_distortion, "):
         seamgpt.unwrap(uv_torus(), max_distorsion=0.1)
     with pytest.raises(ValueError, match="flattener must be one of"):
         seamgpt.unwrap(uv_torus(), flattener="best")

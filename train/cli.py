@@ -23,6 +23,7 @@ def _parse_value(raw: str):
 
 
 def build_config(args):
+    from seam_extract.options import check_keys
     from train.config import RunConfig, TrainConfig, load_run_config
 
     cfg = args.config if isinstance(args.config, RunConfig) else load_run_config(args.config)
@@ -38,14 +39,14 @@ def build_config(args):
         over["split"] = args.split
     elif args.init_from:
         over["split"] = "finetune"
-    known = {f.name for f in fields(TrainConfig)}
+    sets = {}
     for item in args.set or []:
         if "=" not in item:
             raise ValueError(f"--set {item!r}: expected KEY=VALUE")
         key, raw = item.split("=", 1)
-        if key not in known:
-            raise ValueError(f"--set {key}: unknown train config key")
-        over[key] = _parse_value(raw)
+        sets[key] = _parse_value(raw)
+    check_keys(sets, (f.name for f in fields(TrainConfig)), "--set (train config)")
+    over.update(sets)
     train_cfg = TrainConfig(**{**asdict(cfg.train), **over})
     return RunConfig(model=cfg.model, train=train_cfg)
 

@@ -11,9 +11,10 @@ size), paper, and flat-tiny / flat-small / flat-medium / flat-paper (the flat de
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from seam_extract.options import check_keys, from_mapping
 from train.model import DecoderConfig, EncoderConfig, ModelConfig
 
 
@@ -107,17 +108,10 @@ class RunConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "RunConfig":
-        unknown = set(d) - {"model", "train"}
-        if unknown:
-            raise ValueError(f"run config: unknown keys {sorted(unknown)}")
+        check_keys(d, ("model", "train"), "run config")
         m = d.get("model", "tiny")
         model = named_model_config(m) if isinstance(m, str) else ModelConfig.from_dict(m)
-        t = dict(d.get("train", {}))
-        known = {f.name for f in fields(TrainConfig)}
-        bad = set(t) - known
-        if bad:
-            raise ValueError(f"train config: unknown keys {sorted(bad)}")
-        return cls(model=model, train=TrainConfig(**t))
+        return cls(model=model, train=from_mapping(TrainConfig, d.get("train"), "train config"))
 
 
 PRESETS: dict[str, dict[str, dict]] = {

@@ -29,6 +29,7 @@ import torch.nn.functional as F
 import torch.utils.checkpoint
 from torch import nn
 
+from seam_extract.options import check_keys
 from tokenizer.tokens import N_BINS, VOCAB_SIZE, token_order_key  # tokens 0..N_BINS-1 are coordinate bins, then BOS, EOS, PAD
 
 
@@ -204,9 +205,7 @@ class ModelConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "ModelConfig":
-        unknown = set(d) - {"name", "encoder", "decoder"}
-        if unknown:
-            raise ValueError(f"model config: unknown keys {sorted(unknown)}")
+        check_keys(d, ("name", "encoder", "decoder"), "model config")
         return cls(name=d.get("name", "custom"), encoder=dict(d["encoder"]), decoder=dict(d["decoder"]))
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from seam_extract.options import from_mapping
+
 BACKENDS = ("ours", "pymeshlab")
 
 
@@ -35,9 +37,4 @@ class RemeshConfig:
 
     @classmethod
     def from_dict(cls, d: dict | None) -> "RemeshConfig":
-        d = dict(d or {})
-        known = {"max_faces", "target_faces", "feature_weight", "max_normal_turn_deg", "backend"}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"[remesh]: unknown key(s) {unknown}; known: {sorted(known)}")
-        return cls(**d)
+        return from_mapping(cls, d, "[remesh]")
