@@ -78,9 +78,9 @@ def configure(name: str, steps: int, model_sets, train_sets, eval_every: int) ->
 def val_windows(src, cfg: RunConfig) -> list[dict]:
     """Every target of every val asset once: windows on segment boundaries, fixed points."""
     from train.data import make_sample
-    from train.trainer import sample_config
+    from train.data import SampleConfig
 
-    scfg = sample_config(cfg, augment=False)
+    scfg = SampleConfig.for_run(cfg, augment=False)
     w = cfg.train.max_window
     out = []
     for i in range(len(src)):

@@ -106,7 +106,9 @@ def _infer(args) -> int:
     # decided once the mesh is loaded) auto
     if (args.seams == "model" or "model" in (args.compare or "").split(",")) and not args.ckpt:
         args.ckpt = _shipped_or_refuse("--seams model" if args.seams == "model" else "--compare model")
-    if args.seams not in (None, "artist", "xatlas", "auto", "model") and not Path(args.seams).is_file():
+    from infer.sources import SOURCES
+
+    if args.seams is not None and args.seams not in SOURCES and not Path(args.seams).is_file():
         raise CLIError(f"{args.seams}: seam file not found (use --seams artist, auto, xatlas, or a .ply/.obj seam file)")
     if Path(args.mesh).is_dir():
         from infer.batch import infer_folder
@@ -130,7 +132,9 @@ def _infer(args) -> int:
 def source_tag(source: str) -> str:
     """A seam source as it appears in a default output name: artist, auto, xatlas, model, or a
     seam file's stem."""
-    if source in ("artist", "auto", "xatlas", "model"):
+    from infer.sources import SOURCES
+
+    if source in SOURCES:
         return source
     tag = "".join(c if c.isalnum() or c in "-_" else "_" for c in Path(source).stem)
     return tag or "seams"
@@ -175,8 +179,10 @@ def _same_job(rep: dict, mesh_path, source: str) -> bool:
         except (OSError, TypeError):
             return False
 
+    from infer.sources import SOURCES
+
     was = rep.get("seams")
-    same_source = was == source if source in ("artist", "auto", "xatlas", "model") else same_file(was, source)
+    same_source = was == source if source in SOURCES else same_file(was, source)
     return same_source and same_file(rep.get("input"), mesh_path)
 
 
@@ -215,9 +221,11 @@ def infer_config(args, seams: str):
     """The InferConfig of `seamgpt infer`'s options for one mesh whose seam source is `seams`."""
     from seam_extract.errors import CLIError
 
+    from infer.sources import SOURCES
+
     options = infer_options(args)
     for c in options.compare:
-        if c not in ("artist", "xatlas", "auto", "model") and not Path(c).is_file():
+        if c not in SOURCES and not Path(c).is_file():
             raise CLIError(f"--compare {c}: seam file not found (use artist, auto, xatlas, model or a .ply/.obj seam file)")
     return options.config(seams)
 

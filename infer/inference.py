@@ -25,7 +25,7 @@ import numpy as np
 
 from infer.export import write_json, write_uv_mesh
 from infer.snap import SnapConfig
-from infer.sources import seams_for
+from infer.sources import SOURCES, seams_for
 from infer.unwrap import UnwrapConfig, unwrap
 from seam_extract.mesh import Mesh
 
@@ -372,7 +372,7 @@ def distortion_warnings(metrics: dict, name: str) -> list[str]:
 
 def source_name(source: str) -> str:
     """The viewer's button for a seam source: its name, or a seam file's name."""
-    return source if source in ("artist", "auto", "xatlas", "model") else Path(source).name
+    return source if source in SOURCES else Path(source).name
 
 
 def _compare_unwraps(mesh: Mesh, config: InferConfig) -> list[tuple[str, object]]:

@@ -70,7 +70,8 @@ def _batch(model, mesh):
     tok = tokenizer.tokenize_mesh(mesh, norm)
     rec = Record("m", tok.tokens, norm.apply(mesh.vertices).astype(np.float32), mesh.faces, tok.n_segments / mesh.n_vertices)
     e, d = model.cfg.encoder, model.cfg.decoder
-    sc = SampleConfig(e.n_vertex_points, e.n_edge_points, 60, False, n_anchors=d.anchor_max, anchor_degree=d.anchor_adjacent)
+    sc = SampleConfig(n_vertex_points=e.n_vertex_points, n_edge_points=e.n_edge_points, max_window=60, augment=False,
+                      n_anchors=d.anchor_max, anchor_degree=d.anchor_adjacent)
     b = collate([make_sample(rec, sc, 0, 0), make_sample(rec, sc, 0, 1)])
     return b["tokens"], b["points"].double(), b["r"].double(), b["anchors"].double()
 

@@ -99,7 +99,8 @@ def test_tiny_run_beats_the_offset_baseline_it_is_measured_against(tmp_path):
     from train.checkpoint import latest_checkpoint, load_model
     from train.config import named_run_config
     from train.data import eval_batches, open_source
-    from train.trainer import evaluate, sample_config, train
+    from train.data import SampleConfig
+    from train.trainer import evaluate, train
 
     data = "procedural:48"
     cfg = named_run_config("tiny")
@@ -113,7 +114,7 @@ def test_tiny_run_beats_the_offset_baseline_it_is_measured_against(tmp_path):
     copy = score(CopyBaseline().fit(train_seqs), val_seqs)
 
     def val_ce(model) -> float:
-        batches = eval_batches(val_src, sample_config(cfg, augment=False), n_samples=0, batch_size=4)
+        batches = eval_batches(val_src, SampleConfig.for_run(cfg, augment=False), n_samples=0, batch_size=4)
         total, count = evaluate(model, batches, torch.device("cpu"), nullcontext())
         assert count == offset["n_tokens"]  # the same targets as the baseline
         return total / count
@@ -207,12 +208,12 @@ def test_closed_anchor_set_covers_every_target_and_a_subset_keeps_the_token_head
     anchors), augmented or not."""
     from train.config import named_run_config
     from train.data import collate, make_sample, open_source
-    from train.trainer import sample_config
+    from train.data import SampleConfig
 
     cfg = named_run_config("tiny")
     cfg.model.decoder.anchor_closed = True  # an option (off in the named configs)
     src = open_source("procedural:48", "pretrain")
-    sc = sample_config(cfg, augment=augment)
+    sc = SampleConfig.for_run(cfg, augment=augment)
     batch = collate([make_sample(src[i], sc, 0, i) for i in range(6)])
     assert (batch["anchors"][..., 3].sum(-1) < cfg.model.decoder.anchor_max).all()  # whole sets
     torch.manual_seed(0)

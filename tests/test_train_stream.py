@@ -59,7 +59,7 @@ def out(tmp_path_factory):
     return root, _write_out(root, 600)
 
 
-CFG = SampleConfig(16, 16, 60, augment=True)
+CFG = SampleConfig(n_vertex_points=16, n_edge_points=16, max_window=60, augment=True)
 
 
 def _gids(stream, steps):
@@ -103,7 +103,7 @@ def test_order_is_a_pure_function_of_seed_and_epoch(out):
     b = BatchStream(ShardSource(root, "pretrain"), CFG, batch_size=4, grad_accum=1, shuffle_buffer=50)
     steps = range(0, 300, 7)  # across epochs (540 members, 4 per step)
     assert _gids(a, steps) == _gids(b, steps)
-    other = SampleConfig(16, 16, 60, augment=True, seed=1)
+    other = SampleConfig(n_vertex_points=16, n_edge_points=16, max_window=60, augment=True, seed=1)
     c = BatchStream(ShardSource(root, "pretrain"), other, batch_size=4, grad_accum=1, shuffle_buffer=50)
     assert _gids(c, steps) != _gids(a, steps)
     # each epoch is a permutation of the split, and epochs differ

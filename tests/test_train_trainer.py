@@ -130,7 +130,7 @@ def test_resume_with_another_model_config_is_refused(tmp_path):
 
 def test_ranks_and_workers_take_disjoint_lanes_that_cover_every_record():
     src = ProceduralSource("pretrain", 48)
-    cfg = SampleConfig(16, 16, 64, augment=False)
+    cfg = SampleConfig(n_vertex_points=16, n_edge_points=16, max_window=64, augment=False)
     world, workers, bs, accum = 3, 2, 2, 2
     streams = [BatchStream(src, cfg, batch_size=bs, grad_accum=accum, rank=r, world=world, workers=workers,
                            shuffle_buffer=4) for r in range(world)]
@@ -155,7 +155,7 @@ def test_ranks_and_workers_take_disjoint_lanes_that_cover_every_record():
 
 def test_augmented_samples_stay_canonical_and_in_frame():
     rec, _ = procedural_records(3)[1]
-    cfg = SampleConfig(64, 64, 48, augment=True, jitter=0.0)
+    cfg = SampleConfig(n_vertex_points=64, n_edge_points=64, max_window=48, augment=True, jitter=0.0)
     for epoch in range(4):
         s = make_sample(rec, cfg, epoch, 0)
         tok = s["tokens"]
@@ -336,9 +336,9 @@ def test_data_position_is_restored_and_a_foreign_one_refused(tmp_path):
     moved["data_position"]["lanes"] = [[6, 0, 6]]
     (ck / "state.json").write_text(json.dumps(moved))
     from train.data import BatchStream, open_source
-    from train.trainer import sample_config
+    from train.data import SampleConfig
 
-    st = BatchStream(open_source("procedural:16", "pretrain"), sample_config(cfg, augment=True), batch_size=2,
+    st = BatchStream(open_source("procedural:16", "pretrain"), SampleConfig.for_run(cfg, augment=True), batch_size=2,
                      grad_accum=1)
     want = [g for _, g, _ in st.samples(3)[0]]
     st.restore(moved["data_position"])

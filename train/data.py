@@ -314,8 +314,12 @@ def open_source(data: str, split: str, *, procedural_assets: int = 64, seed: int
 # ------------------------------------------------------------------------------------ samples
 
 
-@dataclass
+@dataclass(kw_only=True)
 class SampleConfig:
+    """How a record becomes a sample: the point condition's size, the window, the augmentation
+    and the anchors; `SampleConfig.for_run` derives it from a run config (the one place its
+    anchor fields are read off the decoder)."""
+
     n_vertex_points: int
     n_edge_points: int
     max_window: int
@@ -332,6 +336,16 @@ class SampleConfig:
     # > 0 (with n_anchors): each anchor also carries up to this many neighbours (the anchors a
     # mesh edge joins it to, `anchor_neighbours`), for the decoder's anchor_adjacent bias
     anchor_degree: int = 0
+
+    @classmethod
+    def for_run(cls, cfg, *, augment: bool) -> "SampleConfig":
+        """The samples a run of `cfg` (a train.config.RunConfig) trains (augment) or validates on."""
+        t, e, d = cfg.train, cfg.model.encoder, cfg.model.decoder
+        n_anchors = d.anchor_max if d.anchor_pointer and d.anchor_source == "vertices" else 0
+        return cls(n_vertex_points=e.n_vertex_points, n_edge_points=e.n_edge_points, max_window=t.max_window,
+                   augment=augment, scale_range=t.scale_range, rotate=t.rotate, jitter=t.jitter,
+                   mask_prob=t.mask_prob, mask_max=t.mask_max, seed=t.seed, n_anchors=n_anchors,
+                   anchor_degree=d.anchor_adjacent if n_anchors else 0)
 
     def __post_init__(self) -> None:
         if self.n_vertex_points < 0 or self.n_edge_points < 0 or self.max_window < 7 or self.n_anchors < 0 \

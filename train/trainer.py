@@ -60,13 +60,6 @@ from train.run_folder import (  # noqa: F401  (read_run_record, resolve_device: 
 )
 
 
-def sample_config(cfg: RunConfig, *, augment: bool) -> SampleConfig:
-    t, e, d = cfg.train, cfg.model.encoder, cfg.model.decoder
-    n_anchors = d.anchor_max if d.anchor_pointer and d.anchor_source == "vertices" else 0
-    return SampleConfig(e.n_vertex_points, e.n_edge_points, t.max_window, augment, t.scale_range, t.rotate,
-                        t.jitter, t.mask_prob, t.mask_max, t.seed, n_anchors, d.anchor_adjacent if n_anchors else 0)
-
-
 def _anchors(batch: dict, device) -> torch.Tensor | None:
     a = batch.get("anchors")
     return None if a is None else a.to(device)
@@ -387,7 +380,7 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
             stream = PairStream(train_src, batch_size=t.batch_size, grad_accum=t.grad_accum, seed=t.seed, rank=rank,
                                 world=world)
         else:
-            stream = BatchStream(train_src, sample_config(cfg, augment=True), batch_size=t.batch_size,
+            stream = BatchStream(train_src, SampleConfig.for_run(cfg, augment=True), batch_size=t.batch_size,
                                  grad_accum=t.grad_accum, rank=rank, world=world, workers=t.workers,
                                  shuffle_buffer=t.shuffle_buffer, token_budget=t.token_budget)
         ref = _reference(cfg, run_rec, init_from, device)
@@ -403,7 +396,7 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
     amp = torch.autocast("cuda", dtype=torch.bfloat16) if device.type == "cuda" else nullcontext()
     ddp = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None) \
         if world > 1 else model
-    val_cfg = sample_config(cfg, augment=False)
+    val_cfg = SampleConfig.for_run(cfg, augment=False)
     loader = iter(torch.utils.data.DataLoader(stream, batch_size=None, sampler=range(start, t.max_steps),
                                               num_workers=t.workers, persistent_workers=False,
                                               worker_init_fn=_ignore_interrupts if t.workers else None))
