@@ -56,8 +56,8 @@ def subdivide_uv(mesh: Mesh) -> Mesh:
 
 
 def check(mesh: Mesh, source: str) -> dict:
+    from infer.backend.unwrap import unwrap, written_areas
     from infer.sources import seams_for
-    from infer.unwrap import unwrap, written_areas
 
     t = time.perf_counter()
     s = seams_for(mesh, source)

@@ -10,7 +10,7 @@ in the same run, per mesh and median.
     python bench/bench_bound.py --set fam --ckpt RUN       # adds the model's seams with the bound
     python bench/bench_bound.py --table bench/results/bench_bound.json   # the markdown tables of a run
 
-Rows per mesh (each measured on the atlas as written, `infer.metrics.atlas_metrics`):
+Rows per mesh (each measured on the atlas as written, `infer.backend.metrics.atlas_metrics`):
 
 * **xatlas**: xatlas alone (`Atlas.generate`), its charts and its own packing.
 * **auto**: `--seams auto`: sharp edges as proposals, then split to the bound and merge back.
@@ -46,8 +46,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from infer.bound import BoundConfig  # noqa: E402
-from infer.unwrap import UnwrapConfig, unwrap, written_areas  # noqa: E402
+from infer.backend.bound import BoundConfig  # noqa: E402
+from infer.backend.unwrap import UnwrapConfig, unwrap, written_areas  # noqa: E402
 from seam_extract.mesh import Mesh  # noqa: E402
 
 sys.path.insert(0, str(REPO / "bench"))
@@ -97,8 +97,8 @@ def overlapping_charts(uv: np.ndarray, faces: np.ndarray, chart: np.ndarray, siz
 def pack_both(r) -> dict:
     """Packing efficiency of the same charts (those of result r) by our skyline and by xatlas's
     packer, at the same margin."""
-    from infer.metrics import packing_efficiency
-    from infer.pack import PackConfig, pack_charts
+    from infer.backend.metrics import packing_efficiency
+    from infer.backend.pack import PackConfig, pack_charts
 
     uvs, faces = [], []
     for c in range(r.n_charts):

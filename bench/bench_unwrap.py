@@ -12,7 +12,7 @@ Two rows per mesh, each a ratio ours / xatlas measured side by side (alternating
 
 * **in memory**: mesh in memory -> packed UVs in memory. Ours: the mesh's artist seams as 3D
   segments (what a seam file or the model hands the back end) snapped onto the mesh, cut,
-  disks, flatten, pack (`infer.snap.snap_segments` + `infer.unwrap.unwrap`). xatlas:
+  disks, flatten, pack (`infer.backend.snap.snap_segments` + `infer.backend.unwrap.unwrap`). xatlas:
   `Atlas.add_mesh` + `generate` + reading its output. Neither timer holds a metric or an
   export; distortion, chart counts and atlas fill (chart area over the atlas square) are
   measured afterwards, outside both.
@@ -46,9 +46,9 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from infer.metrics import distortion  # noqa: E402
-from infer.snap import snap_segments  # noqa: E402
-from infer.unwrap import UnwrapConfig, unwrap  # noqa: E402
+from infer.backend.metrics import distortion  # noqa: E402
+from infer.backend.snap import snap_segments  # noqa: E402
+from infer.backend.unwrap import UnwrapConfig, unwrap  # noqa: E402
 from seam_extract.mesh import Mesh  # noqa: E402
 from seam_extract.seams import seam_segments, uv_islands  # noqa: E402
 
@@ -130,7 +130,7 @@ def blender_row(mesh: Mesh, segments: np.ndarray) -> dict | None:
 
     if importlib.util.find_spec("bpy") is None:
         return None
-    from infer.flatten import FlattenConfig
+    from infer.backend.flatten import FlattenConfig
 
     s, r = time_ours(mesh, segments, UnwrapConfig(flatten=FlattenConfig(method="blender")))
     return {"seconds": s, "mean": r.distortion.mean, "flipped_frac": r.distortion.flipped_frac, "charts": r.n_charts}
@@ -240,8 +240,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", "--out", dest="json", default=str(REPO / "bench" / "results" / "bench_unwrap.json"))
     args = ap.parse_args(argv)
 
-    from infer.flatten import FlattenConfig
-    from infer.pack import PackConfig
+    from infer.backend.flatten import FlattenConfig
+    from infer.backend.pack import PackConfig
     from seam_extract.io import load_mesh
     from seam_extract.procedural import PROCEDURAL
 

@@ -10,7 +10,7 @@ xatlas alone; the artist's seams through our back end; `auto` (bound on only: wi
 it is the disk guarantee alone); and the model's seams (on-mesh, the default decoding of
 `seamgpt infer`), generated once and unwrapped with the bound off (`--max-distortion 0`) and on
 (`--tau`, default the back end's). Every row: mean distortion (the paper's), charts, seam length,
-and seam precision / recall / F1 against the artist's seams, edge by edge (`infer.seam_match`; the
+and seam precision / recall / F1 against the artist's seams, edge by edge (`infer.backend.seam_match`; the
 atlas's seams, what a user gets), and for the model also its own snapped cut before the back end.
 Printed and written to JSON: per mesh, and the median over meshes of each figure with the
 ratios to xatlas per mesh (never the mean alone). The targets of issue 21 are checked on the
@@ -58,7 +58,7 @@ def split_meshes(build: Path, split: str, max_faces: int, per_repository: int = 
 
 
 def _score(mesh, seams, reference) -> dict:
-    from infer.seam_match import seam_edge_scores
+    from infer.backend.seam_match import seam_edge_scores
 
     s = seam_edge_scores(mesh, seams, reference)
     return {k: s[k] for k in ("precision", "recall", "f1")}
@@ -76,11 +76,11 @@ def _ours(mesh, cut, cfg, reference, given=None) -> dict:
 def evaluate(meshes, ckpt, tau: float, log=print, gen_kwargs=None, journal: Path | None = None) -> list[dict]:
     """Every mesh's record; with `journal`, each record is appended to it as it is done and
     meshes already there are not run again (a crash in native code loses no finished mesh)."""
-    from infer.bound import BoundConfig
+    from infer.backend.bound import BoundConfig
+    from infer.backend.snap import SnapConfig, snap_segments
+    from infer.backend.unwrap import UnwrapConfig
     from infer.eval_methods import run_xatlas
-    from infer.snap import SnapConfig, snap_segments
     from infer.sources import model_segments, seams_for
-    from infer.unwrap import UnwrapConfig
     from seam_extract.io import load_mesh
     from seam_extract.seams import seam_edge_mask, uv_islands
     from train.checkpoint import load_model
@@ -205,7 +205,7 @@ def main(argv=None) -> int:
     p.add_argument("--temperature", type=float, default=None, help="model decoding: sampling temperature (default: infer's, greedy)")
     p.add_argument("--samples", type=int, default=None, help="model decoding: samples drawn, the one nearest R kept")
     args = p.parse_args(argv)
-    from infer.bound import BoundConfig
+    from infer.backend.bound import BoundConfig
 
     tau = args.tau if args.tau is not None else BoundConfig().max_distortion
     if args.smoke:

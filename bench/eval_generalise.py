@@ -129,7 +129,7 @@ def main(argv=None) -> None:
         for run in free_runs.values():
             _print_free(run)
         return
-    from infer.unwrap import UnwrapConfig
+    from infer.backend.unwrap import UnwrapConfig
 
     unwrap = UnwrapConfig()
     if args.max_distortion is not None:

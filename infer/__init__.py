@@ -1,34 +1,13 @@
-"""Inference and the unwrap back end: seams -> cut -> disk charts -> flatten -> pack.
+"""Inference: the unwrap back end (`infer.backend`), what is written for a user, and the commands.
 
-Seam edge, island, chart, segment and R are the glossary's (seamgpt/__init__.py, the one place
-they are defined). The back end adds two terms of its own:
-
-cut set     (E,) bool over `mesh.topology.edges`: the edges the surface is cut open along,
-            i.e. the given segments snapped onto the mesh (`infer.snap`) plus the extra cuts.
-            Segments come as (S, 2, 3) float64 from a file, from a mesh's own UV islands
-            (`artist`), or from the model.
-extra cut   a cut the back end adds on top of the given seams so that a chart becomes a
-            disk (a closed chart, a chart with genus, several boundary loops, inconsistent
-            winding), so that a chart over the distortion bound is split, or so that a chart
-            that cannot be flattened without flips is split.
-given seam  a seam edge of the cut set the distortion bound must keep (`unwrap(..., given=)`):
-            all of a user's, the model's or xatlas's; none of `--seams auto`'s, which are
-            proposals the bound may merge away, as it may any extra cut.
-chart figure the bound's per-chart metric: the mean per-face |log s1| + |log s2| of a chart
-            at its own 3D area (`metrics.chart_distortion`); every chart's is within
-            `--max-distortion`.
-
-Modules: `metrics` (distortion), `snap` (segments -> cut set), `cut` (vertex splitting,
-charts), `disk` (disk guarantee), `flatten` (SLIM / LSCM / ARAP per chart, batched),
-`blender` (+ `_blender_worker`: Smart UV Project and MINIMUM_STRETCH in a separate process),
-`bound` (the distortion bound: split what stretches, merge what fits),
-`pack` (our skyline packer, the tighter of it and xatlas's by default), `unwrap` (the whole back end), `sources` (where
-seams come from: artist, auto, xatlas, file, model), `inference` (`seamgpt infer`; `Atlas`, `InferOptions`),
-`batch` (`seamgpt infer FOLDER`), `export`, `preview`,
-`evaluate` (`seamgpt eval`), `partseg` (`seamgpt partseg`), `cli`. The sampler the `model`
-source calls (`train.generate.generate_seams`, with the order mask of `train.decoding`) lives
-beside the model in train/.
+`backend/` is seams -> cut -> disk charts -> flatten -> pack with its measures, and the
+back end's own terms (cut set, extra cut, given seam, chart figure). Here: `sources` (where
+seams come from: artist, auto, xatlas, file, model), `inference` (`seamgpt infer`; `Atlas`,
+`InferOptions`), `batch` (`seamgpt infer FOLDER`), `export`, `preview`, `evaluate` (`seamgpt
+eval`; `eval_methods`, `eval_report`), `pairs` (`seamgpt pairs`), `partseg` (`seamgpt
+partseg`), `cli`. The sampler the `model` source calls (`train.generate.generate_seams`, with
+the order mask of `train.decoding`) lives beside the model in train/.
 
     seamgpt infer ../shared/meshes/fam/common3d/spot.obj --seams artist -o spot_uv.glb
-    python -m infer.unwrap          # CPU smoke run on the procedural meshes
+    python -m infer.backend.unwrap          # CPU smoke run on the procedural meshes
 """

@@ -42,9 +42,9 @@ def infer_folder(args) -> int:
     """The folder form of `seamgpt infer` (args: its parsed options, args.mesh a folder)."""
     from tqdm import tqdm
 
+    from infer.backend.unwrap import UnwrapError
     from infer.cli import OUT_DIR, _load, _model_on_gpu, _refuse_default_clash, default_source, infer_config, source_tag
     from infer.inference import existing_outputs, infer_mesh
-    from infer.unwrap import UnwrapError
     from seam_extract.errors import CLIError
     from seam_extract.limits import LimitExceeded, resource_limits
 

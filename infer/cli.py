@@ -21,10 +21,10 @@ OUT_DIR = Path("seamgpt_out")  # where outputs go when no -o / --out is given (n
 
 
 def _unwrap_config(args):
-    from infer.bound import BoundConfig
-    from infer.flatten import FlattenConfig
-    from infer.pack import PackConfig
-    from infer.unwrap import UnwrapConfig
+    from infer.backend.bound import BoundConfig
+    from infer.backend.flatten import FlattenConfig
+    from infer.backend.pack import PackConfig
+    from infer.backend.unwrap import UnwrapConfig
 
     return UnwrapConfig(
         flatten=FlattenConfig(method=args.flattener, iterations=args.iterations, init=args.init),
@@ -42,7 +42,7 @@ def _add_unwrap_args(p) -> None:
                    help="chart packer (best: skyline and xatlas's packer, the tighter atlas kept)")
     p.add_argument("--margin", type=float, default=0.004, help="gap around charts, fraction of the atlas side")
     p.add_argument("--resolution", type=int, default=512, help="xatlas packer: atlas resolution in texels")
-    from infer.bound import BoundConfig
+    from infer.backend.bound import BoundConfig
 
     tau = BoundConfig().max_distortion
     p.add_argument("--max-distortion", type=float, default=tau, metavar="TAU",
@@ -244,7 +244,7 @@ def _infer_body(args) -> int:
         args.output = str(default_output(args.mesh, args.seams))
         _refuse_default_clash(Path(args.output), args.mesh, args.seams, args.overwrite)
     cfg = infer_config(args, args.seams)
-    from infer.unwrap import UnwrapError
+    from infer.backend.unwrap import UnwrapError
 
     try:
         report = infer_mesh(mesh, args.output, cfg)

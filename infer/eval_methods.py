@@ -11,18 +11,18 @@ import time
 
 import numpy as np
 
-from infer.cut import chart_labels
-from infer.metrics import atlas_metrics, distortion
-from infer.unwrap import UnwrapConfig, unwrap
+from infer.backend.cut import chart_labels
+from infer.backend.metrics import atlas_metrics, distortion
+from infer.backend.unwrap import UnwrapConfig, unwrap
 from seam_extract.mesh import Mesh
 
 METHODS = ("xatlas", "smartuv", "artist", "auto", "xatlas-seams", "disk-only", "seams", "model")
 DEFAULT_METHODS = ("xatlas", "smartuv", "artist", "auto", "xatlas-seams")
-# flipped_frac and folded_frac: `infer.metrics.orientation` (flipped: signed UV area <= 0, which
+# flipped_frac and folded_frac: `infer.backend.metrics.orientation` (flipped: signed UV area <= 0, which
 # counts the charts xatlas mirrors as a whole; folded: against the face's own chart); angular,
-# area, worst_chart, packing: `infer.metrics.atlas_metrics`
+# area, worst_chart, packing: `infer.backend.metrics.atlas_metrics`
 # seam_precision / seam_recall / seam_f1: the atlas's seam edges against the mesh's own (artist)
-# seams, edge by edge (`infer.seam_match`); empty where the mesh has no UVs
+# seams, edge by edge (`infer.backend.seam_match`); empty where the mesh has no UVs
 COLUMNS = ("mesh", "method", "faces", "mean", "median", "p95", "flipped_frac", "charts", "seam_length", "seconds", "folded_frac",
            "angular", "area", "worst_chart", "packing", "seam_precision", "seam_recall", "seam_f1")
 
@@ -63,7 +63,7 @@ def run_ours(mesh: Mesh, cut: np.ndarray, config: UnwrapConfig, seconds_before: 
 
 
 def run_smartuv(mesh: Mesh) -> dict:
-    from infer.blender import smart_uv_project
+    from infer.backend.blender import smart_uv_project
 
     t = time.perf_counter()
     corner_uv = smart_uv_project(mesh.vertices, mesh.faces)

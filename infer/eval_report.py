@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from infer.backend.metrics import TEXTURABLE
 from infer.eval_methods import METHODS
-from infer.metrics import TEXTURABLE
 from seam_extract.files import atomic_path, write_text_atomic
 
 

@@ -17,7 +17,7 @@ Methods (rows of the table):
 
 Every method's atlas is measured with the same bound-independent figures: charts, seam length,
 the paper's mean distortion, angular and area distortion, the worst chart's figure, flipped and
-folded fractions and packing efficiency (`infer.metrics.atlas_metrics`).
+folded fractions and packing efficiency (`infer.backend.metrics.atlas_metrics`).
 Writes OUT/results.csv (mesh, method, faces, mean, median, p95, flipped_frac, charts,
 seam_length, seconds, folded_frac, angular, area, worst_chart, packing), OUT/table.md (paper Table 1 layout: one column per mesh, an
 average), OUT/errors.csv for meshes a method could not handle, OUT/viewers/<mesh>.html (the web
@@ -35,10 +35,10 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from infer.backend.snap import SnapConfig, snap_segments
+from infer.backend.unwrap import UnwrapConfig
 from infer.eval_methods import COLUMNS, DEFAULT_METHODS, METHODS, has_bpy, run_ours, run_smartuv, run_xatlas
 from infer.eval_report import markdown_table, slug, unique_slug, write_csv, write_report_html, write_tables
-from infer.snap import SnapConfig, snap_segments
-from infer.unwrap import UnwrapConfig
 from seam_extract.io import MESH_SUFFIXES
 from seam_extract.limits import LimitExceeded, resource_limits
 from seam_extract.mesh import Mesh
@@ -124,7 +124,7 @@ def _row(name: str, method: str, mesh: Mesh, r: dict, reference=None) -> dict:
     st, mt = r["stats"], r["metrics"]
     match = {}
     if reference is not None:
-        from infer.seam_match import seam_edge_scores
+        from infer.backend.seam_match import seam_edge_scores
 
         seams = r["result"].seams if "result" in r else r.get("seams")
         if seams is not None:
@@ -276,7 +276,7 @@ def run_eval(bench_dir: str | Path, out_dir: str | Path, config: EvalConfig = Ev
             write_viewer(out_dir / rel, mesh.vertices, mesh.faces, variants, title=name)
             viewers[name] = rel
         log(f"[{i}/{len(meshes)}] {name}: {len(r)} methods, {len(e)} failed, {time.perf_counter() - t:.1f} s")
-        from infer.metrics import TEXTURABLE
+        from infer.backend.metrics import TEXTURABLE
 
         for x in r:
             log(f"{name:28s} {x['method']:13s} faces={x['faces']:7d} mean={x['mean']:.4f} worst={x['worst_chart']:.3f} "

@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
+from infer.backend.snap import SnapConfig
+from infer.backend.unwrap import UnwrapConfig, unwrap
 from infer.export import write_json, write_uv_mesh
-from infer.snap import SnapConfig
 from infer.sources import SOURCES, seams_for
-from infer.unwrap import UnwrapConfig, unwrap
 from seam_extract.mesh import Mesh
 
 
@@ -63,7 +63,7 @@ class InferOptions:
     (`--max-distortion` is `max_distortion`, `--no-html` is `html=False`). `config(seams)` makes
     the InferConfig of one run; `seamgpt.unwrap(mesh, seams, **options)` takes these keywords."""
 
-    # the back end (infer.unwrap.UnwrapConfig)
+    # the back end (infer.backend.unwrap.UnwrapConfig)
     max_distortion: float = 0.2  # split any chart over it, merge neighbours within it; 0: off
     flattener: str = "slim"  # slim | arap | lscm | blender
     iterations: int = 5
@@ -104,9 +104,9 @@ class InferOptions:
         return from_mapping(cls, kw, "seamgpt options", error=TypeError, noun="option")
 
     def unwrap_config(self) -> UnwrapConfig:
-        from infer.bound import BoundConfig
-        from infer.flatten import FlattenConfig
-        from infer.pack import PackConfig
+        from infer.backend.bound import BoundConfig
+        from infer.backend.flatten import FlattenConfig
+        from infer.backend.pack import PackConfig
 
         return UnwrapConfig(flatten=FlattenConfig(method=self.flattener, iterations=self.iterations, init=self.init),
                             pack=PackConfig(packer=self.packer, margin=self.margin, resolution=self.resolution),
@@ -155,7 +155,7 @@ class Atlas:
 
     mesh        the input (`seam_extract.mesh.Mesh`, welded); its faces are the atlas's, in order
     source      the seam source: artist | auto | xatlas | model | a seam file path
-    result      the back end's `infer.unwrap.UnwrapResult`; `compare`: (name, UnwrapResult) of
+    result      the back end's `infer.backend.unwrap.UnwrapResult`; `compare`: (name, UnwrapResult) of
                 each --compare source; `seam_input`: the source's segments and their snapping
 
     vertices  : (V', 3) float64  the input's vertices, split along the seams
@@ -165,14 +165,14 @@ class Atlas:
     chart     : (F,) int64       chart id per face (`n_charts` charts)
     seams     : (E,) bool        over `mesh.topology.edges`: where the atlas is cut
     seam_segments : (S, 2, 3) float64 those edges as 3D segments
-    metrics   : dict             `infer.metrics.atlas_metrics`: mean (the paper's distortion),
+    metrics   : dict             `infer.backend.metrics.atlas_metrics`: mean (the paper's distortion),
                                  worst_chart, angular, area, flipped_frac, folded_frac, packing
     """
 
     mesh: Mesh
     config: InferConfig
     seam_input: object  # infer.sources.SeamInput
-    result: object  # infer.unwrap.UnwrapResult
+    result: object  # infer.backend.unwrap.UnwrapResult
     compare: list = field(default_factory=list)
     timings: dict = field(default_factory=dict)
 
@@ -299,7 +299,7 @@ def _write(atlas: Atlas, paths: dict[str, Path]) -> dict:
     write_segments_ply(paths["seams"], seam_seg)
     timings["write"] = time.perf_counter() - t
     if config.previews:
-        from infer.metrics import face_distortion
+        from infer.backend.metrics import face_distortion
         from infer.preview import mesh_views_png, uv_layout_png
 
         t = time.perf_counter()
@@ -357,8 +357,8 @@ def _write(atlas: Atlas, paths: dict[str, Path]) -> dict:
 
 def distortion_warnings(metrics: dict, name: str) -> list[str]:
     """What `infer` and `eval` warn about: an atlas a user could not texture with
-    (`infer.metrics.TEXTURABLE`)."""
-    from infer.metrics import TEXTURABLE
+    (`infer.backend.metrics.TEXTURABLE`)."""
+    from infer.backend.metrics import TEXTURABLE
 
     out = []
     if metrics["mean"] > TEXTURABLE:

@@ -104,10 +104,10 @@ class PairSpec:
 def score_seams(mesh, segments: np.ndarray, spec: PairSpec, name: str = "sample") -> dict:
     """Snap, cut and unwrap `segments` on `mesh` with the bound off; returns the sample's
     distortion, charts, seam length / sqrt(area), whether it is valid, and its cost."""
-    from infer.bound import BoundConfig
-    from infer.metrics import distortion
-    from infer.snap import SnapConfig, snap_segments
-    from infer.unwrap import UnwrapConfig, unwrap
+    from infer.backend.bound import BoundConfig
+    from infer.backend.metrics import distortion
+    from infer.backend.snap import SnapConfig, snap_segments
+    from infer.backend.unwrap import UnwrapConfig, unwrap
 
     area = float(mesh.face_areas.sum())
     cfg = UnwrapConfig(bound=BoundConfig(max_distortion=0.0))

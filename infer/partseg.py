@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from infer.cut import chart_labels
+from infer.backend.cut import chart_labels
 from seam_extract.files import write_bytes_atomic
 from seam_extract.mesh import Mesh
 

@@ -2,7 +2,7 @@
 
 A small software renderer: orthographic views with y up, faces drawn far to near (painter's
 algorithm), seams where no nearer surface hides them (a per-pixel face-id buffer gives the
-depth to compare against). Given the per-face distortion (`infer.metrics.face_distortion`),
+depth to compare against). Given the per-face distortion (`infer.backend.metrics.face_distortion`),
 faces are coloured by it (white = isometric, dark red = STRETCH_MAX and above) under Lambert
 shading, and a legend strip gives the distortion figures; without it, Lambert grey. Seams are
 SEAM_RGB (blue) in every picture, folded or flipped faces FOLD_RGB (magenta): one palette,

@@ -3,7 +3,7 @@ chart boundaries), `auto` (none: the back end's distortion bound cuts the mesh b
 seam file, or the model.
 
 Every source ends as 3D segments (S, 2, 3) float64 in the mesh's frame, snapped onto the
-user's mesh by `infer.snap`. The `model` source runs on a decimated copy when the input is
+user's mesh by `infer.backend.snap`. The `model` source runs on a decimated copy when the input is
 over `remesh_faces` faces (the model was trained on <= 20K faces) and its seams are carried
 back onto the original mesh by the same snapping, so the output keeps the user's topology.
 The copy has no seams to keep (the model reads geometry only, and the seams do not exist
@@ -23,13 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
-from infer.snap import SnapConfig, SnapResult, snap_segments
+from infer.backend.cut import AUTO_SHARP_DEGREES, sharp_edges
+from infer.backend.snap import SnapConfig, SnapResult, snap_segments
 from seam_extract.mesh import Mesh
 
 SOURCES = ("artist", "xatlas", "auto", "model")  # anything else is a seam file path
-# `auto` proposes cuts along edges sharper than this dihedral angle (degrees): a box comes apart
-# into its flat sides, which the bound merges back where they still flatten within it
-AUTO_SHARP_DEGREES = 60.0
 
 
 @dataclass
@@ -42,16 +40,6 @@ class SeamInput:
     @property
     def cut(self) -> np.ndarray:
         return self.snap.cut
-
-
-def sharp_edges(mesh: Mesh, degrees: float = AUTO_SHARP_DEGREES) -> np.ndarray:
-    """(E,) bool: manifold edges whose two faces' normals differ by more than `degrees`."""
-    topo = mesh.topology
-    e, fa, fb = topo.manifold_pairs()
-    n = mesh.face_normals
-    out = np.zeros(len(topo.edges), bool)
-    out[e] = np.einsum("ij,ij->i", n[fa], n[fb]) < np.cos(np.radians(degrees))
-    return out
 
 
 def artist_segments(mesh: Mesh) -> np.ndarray:
@@ -73,7 +61,7 @@ def xatlas_atlas(mesh: Mesh) -> dict:
     """
     import xatlas
 
-    from infer.cut import seam_mask_from_split
+    from infer.backend.cut import seam_mask_from_split
 
     atlas = xatlas.Atlas()
     atlas.add_mesh(mesh.vertices.astype(np.float32), mesh.faces.astype(np.uint32))

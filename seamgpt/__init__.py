@@ -11,8 +11,8 @@ island
     (i.e. across non-seam edges). Ground truth comes from the artist's UVs.
 chart
     A connected set of faces joined across uncut edges, after cutting along the cut set (the
-    snapped seams plus the back end's extra cuts, infer/__init__.py). Every chart handed to a
-    flattener is a topological disk: Euler characteristic 1, one boundary loop (`infer.disk`).
+    snapped seams plus the back end's extra cuts, infer/backend/__init__.py). Every chart handed to a
+    flattener is a topological disk: Euler characteristic 1, one boundary loop (`infer.backend.disk`).
 segment
     One seam edge written as a 3D line segment; the model's unit of output (6 coordinate tokens).
 R

@@ -50,7 +50,7 @@ def test_big_mesh_is_remeshed_and_seams_carried_back(fake_model):
     # carried back onto the original: the cut set lives on the original's edges and separates
     # the same islands as the original's own seams
     assert s.cut.shape == (len(m.topology.edges),)
-    from infer.cut import chart_labels
+    from infer.backend.cut import chart_labels
 
     labels = chart_labels(m.faces, m.topology, s.cut)
     assert labels.max() + 1 == uv_islands(m).max() + 1

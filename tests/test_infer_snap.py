@@ -5,7 +5,7 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from infer.snap import SnapConfig, edge_lookup, snap_segments
+from infer.backend.snap import SnapConfig, edge_lookup, snap_segments
 from seam_extract.procedural import PROCEDURAL, uv_sphere, uv_torus
 from seam_extract.seams import seam_chains, seam_edge_mask, seam_segments
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from infer.metrics import distortion, face_distortion
+from infer.backend.metrics import distortion, face_distortion
 from seam_extract.procedural import PROCEDURAL
 
 

@@ -51,7 +51,7 @@ def test_views_fill_quadrants_label_and_legend(tmp_path, torus):
 
 
 def test_uv_layout_distortion_and_chart_outlines(tmp_path, torus):
-    from infer.unwrap import unwrap
+    from infer.backend.unwrap import unwrap
 
     r = unwrap(torus)
     uv_layout_png(r.uv, r.faces, r.chart, tmp_path / "a.png", size=256, energy=np.zeros(len(r.faces)), legend="x")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from infer.seam_match import seam_edge_scores
+from infer.backend.seam_match import seam_edge_scores
 from seam_extract.procedural import uv_torus
 from seam_extract.seams import seam_edge_mask
 

@@ -5,11 +5,11 @@ import pytest
 
 pytest.importorskip("bpy")
 
-from infer.blender import smart_uv_project  # noqa: E402
-from infer.flatten import FlattenConfig  # noqa: E402
+from infer.backend.blender import smart_uv_project  # noqa: E402
+from infer.backend.flatten import FlattenConfig  # noqa: E402
 from seam_extract.geometry import signed_uv_areas  # noqa: E402
-from infer.metrics import distortion  # noqa: E402
-from infer.unwrap import UnwrapConfig, unwrap  # noqa: E402
+from infer.backend.metrics import distortion  # noqa: E402
+from infer.backend.unwrap import UnwrapConfig, unwrap  # noqa: E402
 from seam_extract.procedural import uv_cylinder, uv_torus  # noqa: E402
 from seam_extract.seams import seam_edge_mask, uv_islands  # noqa: E402
 

@@ -5,10 +5,11 @@ never contradict each other."""
 import numpy as np
 import pytest
 
-from infer.bound import BoundConfig
-from infer.metrics import atlas_metrics, check_orientation, orientation
-from infer.sources import seams_for, sharp_edges
-from infer.unwrap import UnwrapConfig, unwrap, written_areas
+from infer.backend.bound import BoundConfig
+from infer.backend.cut import sharp_edges
+from infer.backend.metrics import atlas_metrics, check_orientation, orientation
+from infer.backend.unwrap import UnwrapConfig, unwrap, written_areas
+from infer.sources import seams_for
 from seam_extract.mesh import Mesh
 from seam_extract.procedural import HELD_OUT, PROCEDURAL
 from seam_extract.seams import seam_edge_mask
@@ -171,7 +172,7 @@ def test_an_unwrap_error_is_one_line(tmp_path, capsys, monkeypatch):
     # issue 26: `seamgpt infer MESH --seams xatlas` ended in a raw UnwrapError traceback on big
     # real meshes; a broken invariant that still occurs is one line naming the mesh and what failed
     import infer.inference
-    from infer.unwrap import UnwrapError
+    from infer.backend.unwrap import UnwrapError
     from seamgpt.cli import main
 
     src = tmp_path / "big.obj"
@@ -223,7 +224,7 @@ def test_a_singular_chart_does_not_fail_the_whole_round(monkeypatch):
     # faces); now the union is solved in halves and only the chart that fails on its own does
     import igl
 
-    from infer.flatten import lscm_union
+    from infer.backend.flatten import lscm_union
 
     m = PROCEDURAL["sphere"](24, 12)
     n = m.n_vertices

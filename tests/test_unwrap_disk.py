@@ -3,14 +3,14 @@
 import numpy as np
 import pytest
 
-from infer.cut import chart_labels, cut_faces, orientation_cuts, seam_mask_from_split
-from infer.disk import charts_from_cut, ensure_disks
+from infer.backend.cut import chart_labels, cut_faces, orientation_cuts, seam_mask_from_split
+from infer.backend.disk import charts_from_cut, ensure_disks
 from seam_extract.mesh import Mesh, edge_topology
 from seam_extract.procedural import uv_cube, uv_cylinder, uv_sphere, uv_torus
 
 
 def _euler_and_loops(faces):
-    """Independent of infer.disk: V - E + F from numpy, boundary loops from libigl."""
+    """Independent of infer.backend.disk: V - E + F from numpy, boundary loops from libigl."""
     import igl
 
     e = np.unique(np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1), axis=0)
@@ -140,7 +140,7 @@ def test_inconsistent_winding_is_cut():
 
 
 def test_batch_disk_flags_match_per_chart_topology():
-    from infer.disk import chart_topology, disk_flags
+    from infer.backend.disk import chart_topology, disk_flags
 
     m = uv_torus(16, 8)
     rng = np.random.default_rng(7)

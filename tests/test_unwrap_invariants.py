@@ -13,14 +13,14 @@ REPO = Path(__file__).resolve().parents[1]
 
 _BREAK = {
     # the packer mirrors every chart: every face flips
-    "flip": "import infer.unwrap as U\nreal = U.pack_charts\n"
+    "flip": "import infer.backend.unwrap as U\nreal = U.pack_charts\n"
             "def bad(*a, **k):\n    packed, name = real(*a, **k)\n    return [p * [-1.0, 1.0] for p in packed], name\n"
             "U.pack_charts = bad\n",
     # a chart is duplicated between the disk step and the flattener (its faces twice)
-    "lost": "import infer.unwrap as U\nreal = U.ensure_disks\n"
+    "lost": "import infer.backend.unwrap as U\nreal = U.ensure_disks\n"
             "def bad(charts, v):\n    charts, more = real(charts, v)\n    return charts + charts[:1], more\n"
             "U.ensure_disks = bad\n",
-    "nan": "import infer.unwrap as U, numpy as np\nreal = U.pack_charts\n"
+    "nan": "import infer.backend.unwrap as U, numpy as np\nreal = U.pack_charts\n"
            "def bad(*a, **k):\n    packed, name = real(*a, **k)\n    packed[0] = packed[0] * np.nan\n    return packed, name\n"
            "U.pack_charts = bad\n",
 }
@@ -39,8 +39,8 @@ def test_broken_unwrap_raises_under_python_O(kind, message):
 
 
 def test_clean_unwrap_passes_its_checks():
-    from infer.pack import PackConfig
-    from infer.unwrap import UnwrapConfig, unwrap
+    from infer.backend.pack import PackConfig
+    from infer.backend.unwrap import UnwrapConfig, unwrap
     from seam_extract.procedural import uv_cube
     from seam_extract.seams import seam_edge_mask
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from seam_extract.geometry import signed_uv_areas
-from infer.pack import PackConfig, _rotate_all, pack_charts
+from infer.backend.pack import PackConfig, _rotate_all, pack_charts
 
 pytest.importorskip("xatlas")
 

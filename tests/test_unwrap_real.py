@@ -5,8 +5,8 @@ import pytest
 
 from seam_extract.geometry import signed_uv_areas
 from infer.sources import seams_for
-from infer.bound import BoundConfig
-from infer.unwrap import UnwrapConfig, unwrap
+from infer.backend.bound import BoundConfig
+from infer.backend.unwrap import UnwrapConfig, unwrap
 from seam_extract.io import load_mesh
 from seam_extract.seams import seam_edge_mask, uv_islands
 

@@ -5,7 +5,7 @@
     python -m infer.viewer /tmp/torus.html        # CPU smoke run (a second): a procedural torus
 
 The page shows the mesh with a checker texture, or coloured by the per-face distortion of the
-report (`infer.metrics.face_distortion`: the same area-normalised |log s1| + |log s2|), or by
+report (`infer.backend.metrics.face_distortion`: the same area-normalised |log s1| + |log s2|), or by
 chart, in the PNG previews' palette (`infer.preview.palette`: the same ramp, fold and seam
 colours, given as sRGB and shown as sRGB); the seams as lines; the camera first on the mesh's
 broadest side (`view_direction`); the UV layout, where hovering a chart (or clicking a face on the
@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from infer.metrics import TEXTURABLE
+from infer.backend.metrics import TEXTURABLE
 from infer.preview import STRETCH_MAX, palette  # one colour scale and palette for the PNGs and the page
 from seam_extract.files import write_text_atomic
 
@@ -58,7 +58,7 @@ class Variant:
 
 
 def variant_from_unwrap(name: str, mesh, result, note: str = "") -> Variant:
-    """A Variant from `infer.unwrap.unwrap(mesh, ...)`; its faces must be mesh.faces, in order."""
+    """A Variant from `infer.backend.unwrap.unwrap(mesh, ...)`; its faces must be mesh.faces, in order."""
     if not np.array_equal(result.parent[result.faces], mesh.faces):
         raise ValueError(f"{mesh.source or 'mesh'}: unwrap result does not keep the input faces in order")
     return Variant(name, result.uv[result.faces], result.chart, mesh.topology.edges[result.seams], note)
@@ -66,7 +66,7 @@ def variant_from_unwrap(name: str, mesh, result, note: str = "") -> Variant:
 
 def variant_from_mask(name: str, mesh, corner_uv: np.ndarray, seams: np.ndarray, note: str = "") -> Variant:
     """A Variant from corner UVs and a seam mask over mesh.topology.edges (xatlas, input UVs)."""
-    from infer.cut import chart_labels
+    from infer.backend.cut import chart_labels
 
     return Variant(name, np.asarray(corner_uv), chart_labels(mesh.faces, mesh.topology, seams),
                    mesh.topology.edges[seams], note)
@@ -99,7 +99,7 @@ def _b64(a: np.ndarray) -> str:
 
 def variant_payload(vertices: np.ndarray, faces: np.ndarray, v: Variant) -> dict:
     """What the page needs of one variant, with the report's per-face distortion."""
-    from infer.metrics import face_distortion, jacobian_singular_values
+    from infer.backend.metrics import face_distortion, jacobian_singular_values
 
     f = len(faces)
     uv = np.asarray(v.corner_uv, np.float64).reshape(f, 3, 2)
@@ -108,10 +108,10 @@ def variant_payload(vertices: np.ndarray, faces: np.ndarray, v: Variant) -> dict
         raise ValueError(f"{v.name}: {len(chart)} chart ids for {f} faces")
     if not np.isfinite(uv).all():
         raise ValueError(f"{v.name}: UVs with NaN or inf")
-    from infer.metrics import atlas_metrics, orientation
+    from infer.backend.metrics import atlas_metrics, orientation
 
     energy, _, measured = face_distortion(vertices, faces, uv)
-    # folded and flipped: `infer.metrics.orientation`, one definition each, on the UVs as written
+    # folded and flipped: `infer.backend.metrics.orientation`, one definition each, on the UVs as written
     # (float32); a chart mirrored as a whole is no fold (shown as its stretch, counted in flipped)
     uv32 = uv.astype(np.float32).astype(np.float64)
     _, folded, _ = orientation(vertices, faces, uv32, chart)

@@ -3,7 +3,7 @@
 import sys
 
 from infer.viewer import variant_from_mask, variant_from_unwrap, write_viewer
-from infer.unwrap import unwrap
+from infer.backend.unwrap import unwrap
 from seam_extract.procedural import uv_torus
 from seam_extract.seams import seam_edge_mask
 

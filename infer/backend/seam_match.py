@@ -1,6 +1,6 @@
 """How well a cut matches reference seams (the artist's), edge by edge on the mesh.
 
-    python -c "from infer.seam_match import seam_edge_scores; from seam_extract.procedural import uv_torus; \\
+    python -c "from infer.backend.seam_match import seam_edge_scores; from seam_extract.procedural import uv_torus; \\
 from seam_extract.seams import seam_edge_mask; m = uv_torus(); s = seam_edge_mask(m); print(seam_edge_scores(m, s, s))"
 
 Both cuts are boolean masks over `mesh.topology.edges`, so a seam source that was snapped onto

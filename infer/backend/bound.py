@@ -1,14 +1,14 @@
 """The distortion bound: split what stretches, merge what fits.
 
 After the disk guarantee, every chart is flattened and measured by the bound's metric
-(`infer.metrics.chart_distortion`: the mean per-face |log s1| + |log s2| of the chart at its own
+(`infer.backend.metrics.chart_distortion`: the mean per-face |log s1| + |log s2| of the chart at its own
 3D area). A chart over the bound tau is split and its pieces flattened again, until every chart
 is within tau; then neighbouring charts are merged wherever the merged chart is a disk that
 still flattens within tau with no flipped face, small charts first. Seam edges the caller
 marks as given (the user's, the model's, xatlas's) are never merged away; only cuts the back
 end added, and all of `--seams auto`'s, are.
 
-    python -m infer.bound          # CPU smoke run: a sphere with no seams, within the bound
+    python -m infer.backend.bound          # CPU smoke run: a sphere with no seams, within the bound
 
 How a chart is split: the conformal map (LSCM, one linear solve for all charts of a round)
 measures where the surface has to shrink or grow to lie flat: the log of each face's area
@@ -35,10 +35,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.sparse import coo_matrix
 
-from infer.cut import seam_mask_from_split
-from infer.disk import Chart, charts_from_cut, ensure_disks
-from infer.flatten import FlattenConfig, flatten_charts, lscm_union
-from infer.metrics import chart_distortion
+from infer.backend.cut import seam_mask_from_split
+from infer.backend.disk import Chart, charts_from_cut, ensure_disks
+from infer.backend.flatten import FlattenConfig, flatten_charts, lscm_union
+from infer.backend.metrics import chart_distortion
 from seam_extract.geometry import triangle_areas
 from seam_extract.mesh import EdgeTopology, edge_topology
 
@@ -53,7 +53,7 @@ class BoundConfig:
     max_rounds: int = 24  # split rounds; what is left after them is kept as flattened
     merge_rounds: int = 8
     # with nothing given (auto) on a mesh over coarse_above faces, the charts are decided on a
-    # copy decimated to coarse_faces and carried over (infer.unwrap.coarse_charts); 0: never
+    # copy decimated to coarse_faces and carried over (infer.backend.unwrap.coarse_charts); 0: never
     coarse_above: int = 150000
     coarse_faces: int = 20000
 
@@ -489,8 +489,8 @@ def merge_within_bound(vertices: np.ndarray, faces: np.ndarray, topo: EdgeTopolo
 
 
 if __name__ == "__main__":
-    from infer.bound import BoundConfig as Bound  # the module's own class, not __main__'s
-    from infer.unwrap import UnwrapConfig, unwrap
+    from infer.backend.bound import BoundConfig as Bound  # the module's own class, not __main__'s
+    from infer.backend.unwrap import UnwrapConfig, unwrap
     from seam_extract.procedural import uv_sphere
 
     m = uv_sphere()

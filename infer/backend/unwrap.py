@@ -1,7 +1,7 @@
 """The unwrap back end: cut set -> cut -> disk charts -> flatten -> pack.
 
-    python -m infer.unwrap                       # CPU smoke run on the procedural meshes
-    python -c "from infer.unwrap import unwrap; from seam_extract.procedural import uv_torus; \
+    python -m infer.backend.unwrap                       # CPU smoke run on the procedural meshes
+    python -c "from infer.backend.unwrap import unwrap; from seam_extract.procedural import uv_torus; \
 print(unwrap(uv_torus()).summary())"
 
 `unwrap(mesh, cut)` keeps the input's faces, in order, and splits vertices only where the
@@ -18,12 +18,12 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import breadth_first_order
 
-from infer.bound import BoundConfig, bound_charts
-from infer.cut import orientation_cuts, seam_mask_from_split
-from infer.disk import KINDS, Chart, charts_from_cut, ensure_disks
-from infer.flatten import FlattenConfig, flatten_chart, flatten_charts, is_valid
-from infer.metrics import DistortionStats, chart_distortion, distortion
-from infer.pack import PackConfig, pack_charts
+from infer.backend.bound import BoundConfig, bound_charts
+from infer.backend.cut import orientation_cuts, seam_mask_from_split, sharp_edges
+from infer.backend.disk import KINDS, Chart, charts_from_cut, ensure_disks
+from infer.backend.flatten import FlattenConfig, flatten_chart, flatten_charts, is_valid
+from infer.backend.metrics import DistortionStats, chart_distortion, distortion
+from infer.backend.pack import PackConfig, pack_charts
 from seam_extract.geometry import signed_uv_areas, triangle_areas
 from seam_extract.mesh import EdgeTopology, Mesh, edge_topology
 
@@ -81,7 +81,7 @@ class UnwrapResult:
 
     @property
     def distortion(self) -> DistortionStats:
-        """The metric of infer.metrics, measured on first use: the unwrap itself never needs it,
+        """The metric of infer.backend.metrics, measured on first use: the unwrap itself never needs it,
         so its time is not part of the unwrap's (bench_unwrap times both back ends without metrics)."""
         if self._distortion is None:
             self._distortion = distortion(self.vertices, self.faces, self.uv[self.faces])
@@ -89,7 +89,7 @@ class UnwrapResult:
 
     @property
     def chart_distortion(self) -> np.ndarray:
-        """(C,) the bound's metric per chart (`infer.metrics.chart_distortion`), on first use."""
+        """(C,) the bound's metric per chart (`infer.backend.metrics.chart_distortion`), on first use."""
         if self._charts is None:
             self._charts = chart_distortion(self.vertices, self.faces, self.uv[self.faces], self.chart, self.n_charts)[0]
         return self._charts
@@ -102,8 +102,8 @@ class UnwrapResult:
 
     @property
     def metrics(self) -> dict:
-        """`infer.metrics.atlas_metrics` of the UVs as written (float32)."""
-        from infer.metrics import atlas_metrics
+        """`infer.backend.metrics.atlas_metrics` of the UVs as written (float32)."""
+        from infer.backend.metrics import atlas_metrics
 
         return atlas_metrics(self.vertices, self.faces, self.corner_uv, self.chart)
 
@@ -144,7 +144,7 @@ def _halve(ch: Chart) -> np.ndarray:
 
 def _flatten_all(charts: list[Chart], vertices: np.ndarray, config: UnwrapConfig, extra: dict) -> tuple[list[Chart], list[np.ndarray]]:
     if config.flatten.method == "blender":
-        from infer.blender import blender_flatten_charts
+        from infer.backend.blender import blender_flatten_charts
 
         uvs = blender_flatten_charts(vertices, charts)
         bad = [i for i, (c, u) in enumerate(zip(charts, uvs)) if not is_valid(u, c.faces)]
@@ -277,7 +277,6 @@ def coarse_charts(mesh: Mesh, cut: np.ndarray, config: UnwrapConfig) -> tuple[np
     """
     from scipy.spatial import cKDTree
 
-    from infer.sources import sharp_edges
     from seam_extract.remesh.shape import simplify_shape
 
     bound = config.bound

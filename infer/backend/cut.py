@@ -5,7 +5,7 @@ uncut edges. It is done on face corners: two corners of the same vertex are merg
 their faces share an uncut manifold edge through that vertex. Edges with more than two
 faces never join faces, so the output is always vertex- and edge-manifold.
 
-    python -c "from infer.cut import *; from seam_extract.procedural import uv_cube; \
+    python -c "from infer.backend.cut import *; from seam_extract.procedural import uv_cube; \
 m = uv_cube(); print(chart_labels(m.faces, m.topology, np.zeros(len(m.topology.edges), bool)))"
 """
 
@@ -15,7 +15,11 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from seam_extract.mesh import EdgeTopology
+from seam_extract.mesh import EdgeTopology, Mesh
+
+# `auto` proposes cuts along edges sharper than this dihedral angle (degrees): a box comes apart
+# into its flat sides, which the bound merges back where they still flatten within it
+AUTO_SHARP_DEGREES = 60.0
 
 
 def _corner_of(faces: np.ndarray, f: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -97,4 +101,14 @@ def seam_mask_from_split(topology: EdgeTopology, faces_split: np.ndarray) -> np.
     b1 = faces_split[fb, (cb + 1) % 3]
     same = ((a0 == b0) & (a1 == b1)) | ((a0 == b1) & (a1 == b0))
     out[e] = ~same
+    return out
+
+
+def sharp_edges(mesh: Mesh, degrees: float = AUTO_SHARP_DEGREES) -> np.ndarray:
+    """(E,) bool: manifold edges whose two faces' normals differ by more than `degrees`."""
+    topo = mesh.topology
+    e, fa, fb = topo.manifold_pairs()
+    n = mesh.face_normals
+    out = np.zeros(len(topo.edges), bool)
+    out[e] = np.einsum("ij,ij->i", n[fa], n[fb]) < np.cos(np.radians(degrees))
     return out

@@ -4,7 +4,7 @@ Each segment end snaps to its nearest mesh vertex; the two snapped ends are join
 shortest path along mesh edges (weighted by length); the cut set is the union. The same
 routine carries seams found on a remeshed copy back to the user's original mesh.
 
-    python -c "from infer.snap import *; from seam_extract.procedural import uv_cube; \
+    python -c "from infer.backend.snap import *; from seam_extract.procedural import uv_cube; \
 from seam_extract.seams import seam_segments; m = uv_cube(); print(snap_segments(m, seam_segments(m)).to_dict())"
 """
 
