@@ -62,7 +62,7 @@ import sys
 import numpy as np
 import xatlas
 from seam_extract.io import load_mesh
-from infer.export import write_glb
+from infer.outputs.export import write_glb
 m = load_mesh(sys.argv[1])
 atlas = xatlas.Atlas()
 atlas.add_mesh(m.vertices.astype(np.float32), m.faces.astype(np.uint32))

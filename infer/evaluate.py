@@ -21,7 +21,7 @@ folded fractions and packing efficiency (`infer.backend.metrics.atlas_metrics`).
 Writes OUT/results.csv (mesh, method, faces, mean, median, p95, flipped_frac, charts,
 seam_length, seconds, folded_frac, angular, area, worst_chart, packing), OUT/table.md (paper Table 1 layout: one column per mesh, an
 average), OUT/errors.csv for meshes a method could not handle, OUT/viewers/<mesh>.html (the web
-viewer of `infer.viewer`, one button per method) and OUT/report.html (the table, each cell
+viewer of `infer.outputs.viewer`, one button per method) and OUT/report.html (the table, each cell
 linking to that mesh's viewer on that method; `--no-html` skips both).
 
 This module is the main path: `run_eval` over the meshes, `evaluate_mesh` dispatching the
@@ -142,7 +142,7 @@ def _row(name: str, method: str, mesh: Mesh, r: dict, reference=None) -> dict:
 
 
 def _variant(method: str, mesh: Mesh, r: dict):
-    from infer.viewer import variant_from_mask, variant_from_unwrap
+    from infer.outputs.viewer import variant_from_mask, variant_from_unwrap
 
     if "result" in r:
         return variant_from_unwrap(method, mesh, r["result"])
@@ -152,7 +152,7 @@ def _variant(method: str, mesh: Mesh, r: dict):
 def evaluate_mesh(name: str, mesh: Mesh, config: EvalConfig, blender_ok: bool,
                   variants: list | None = None) -> tuple[list[dict], list[dict]]:
     """Rows and errors of every method on one mesh; with a `variants` list, each method's atlas
-    is appended to it as an `infer.viewer.Variant` (for the per-mesh viewer)."""
+    is appended to it as an `infer.outputs.viewer.Variant` (for the per-mesh viewer)."""
     rows, errors = [], []
     reference = None
     if mesh.has_uv:
@@ -270,7 +270,7 @@ def run_eval(bench_dir: str | Path, out_dir: str | Path, config: EvalConfig = Ev
         rows += r
         errors += e
         if variants:
-            from infer.viewer import write_viewer
+            from infer.outputs.viewer import write_viewer
 
             rel = f"viewers/{unique_slug(name, viewers)}.html"
             write_viewer(out_dir / rel, mesh.vertices, mesh.faces, variants, title=name)

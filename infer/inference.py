@@ -11,7 +11,7 @@ In Python: `unwrap_mesh(mesh, InferOptions(...).config(seams))` -> `Atlas` (noth
 Writes OUT.glb and OUT.obj (mesh with UVs), OUT_seams.ply (the atlas seams as line
 geometry), OUT.json (charts, seam length, extra cuts, distortion, timings per stage),
 OUT_uv.png (the layout), OUT_views.png (the mesh with its seams from four views) and OUT.html
-(the web viewer, `infer.viewer`: checker, distortion colouring, seams, UV layout; one button
+(the web viewer, `infer.outputs.viewer`: checker, distortion colouring, seams, UV layout; one button
 per seam source: this one, each --compare source and the input's own UVs when it has them).
 """
 
@@ -25,7 +25,7 @@ import numpy as np
 
 from infer.backend.snap import SnapConfig
 from infer.backend.unwrap import UnwrapConfig, unwrap
-from infer.export import write_json, write_uv_mesh
+from infer.outputs.export import write_json, write_uv_mesh
 from infer.sources import SOURCES, seams_for
 from seam_extract.mesh import Mesh
 
@@ -300,7 +300,7 @@ def _write(atlas: Atlas, paths: dict[str, Path]) -> dict:
     timings["write"] = time.perf_counter() - t
     if config.previews:
         from infer.backend.metrics import face_distortion
-        from infer.preview import mesh_views_png, uv_layout_png
+        from infer.outputs.preview import mesh_views_png, uv_layout_png
 
         t = time.perf_counter()
         energy, _, _ = face_distortion(result.vertices, result.faces, result.corner_uv)  # (F,), the report's metric
@@ -389,7 +389,7 @@ def _compare_unwraps(mesh: Mesh, config: InferConfig) -> list[tuple[str, object]
 
 def _write_viewer(path: Path, mesh: Mesh, config: InferConfig, result, others) -> None:
     """OUT.html: this source, each --compare source and the input's own UVs (when it has them)."""
-    from infer.viewer import variant_from_mask, variant_from_unwrap, write_viewer
+    from infer.outputs.viewer import variant_from_mask, variant_from_unwrap, write_viewer
 
     variants = [variant_from_unwrap(source_name(config.seams), mesh, result, note="this run's seams")]
     variants += [variant_from_unwrap(name, mesh, r, note=f"--compare {name}") for name, r in others]

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from infer.preview import LEGEND_H, STRETCH_MAX, mesh_views_png, stretch_rgb, uv_layout_png
+from infer.outputs.preview import LEGEND_H, STRETCH_MAX, mesh_views_png, stretch_rgb, uv_layout_png
 from seam_extract.procedural import uv_torus
 from seam_extract.seams import seam_segments
 

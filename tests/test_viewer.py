@@ -1,4 +1,4 @@
-"""The web viewer (`infer.viewer`): one self-contained page per `seamgpt infer` output, its
+"""The web viewer (`infer.outputs.viewer`): one self-contained page per `seamgpt infer` output, its
 figures equal to the report's, and a real headless Chromium that draws it (skipped without one)."""
 
 import base64
@@ -16,7 +16,7 @@ from seamgpt.cli import main
 from seam_extract.procedural import uv_torus
 from test_infer_cli import write_obj_with_uv
 
-from infer.viewer import THREE_DIR, THREE_FILES
+from infer.outputs.viewer import THREE_DIR, THREE_FILES
 
 
 def _page_data(html: str) -> dict:
@@ -317,7 +317,7 @@ def _box(size):
 
 
 def test_view_direction_frames_the_broad_side():
-    from infer.viewer import view_direction
+    from infer.outputs.viewer import view_direction
 
     front = np.array([0.0, np.sin(np.arctan2(0.25, 1.55)), np.cos(np.arctan2(0.25, 1.55))])
     assert np.allclose(view_direction(*_box((1.0, 1.6, 0.5))), front)  # a figure wider than deep: its front
@@ -330,7 +330,7 @@ def test_view_direction_frames_the_broad_side():
 
 @pytest.mark.shared
 def test_spot_opens_in_profile_not_from_behind(shared_meshes):
-    from infer.viewer import view_direction
+    from infer.outputs.viewer import view_direction
     from seam_extract.io import load_mesh
 
     spot = load_mesh(shared_meshes / "fam" / "common3d" / "spot.obj")
@@ -343,8 +343,8 @@ def test_spot_opens_in_profile_not_from_behind(shared_meshes):
 def test_page_and_pngs_share_one_palette(tmp_path):
     from PIL import Image
 
-    from infer.preview import FOLD_RGB, SEAM_RGB, STRETCH_STOPS, mesh_views_png, palette, rgb8, stretch_rgb
-    from infer.viewer import HERE, Variant, viewer_html
+    from infer.outputs.preview import FOLD_RGB, SEAM_RGB, STRETCH_STOPS, mesh_views_png, palette, rgb8, stretch_rgb
+    from infer.outputs.viewer import HERE, Variant, viewer_html
 
     v, f, uv = _plate()
     data = _page_data(viewer_html(v, f, [Variant("plate", uv, np.zeros(len(f), np.int64), np.zeros((0, 2), np.int64))]))
@@ -367,8 +367,8 @@ def test_page_and_pngs_share_one_palette(tmp_path):
 
 
 def test_chromium_shows_the_pngs_colours_and_frames_the_broad_side(tmp_path, browser):
-    from infer.preview import SEAM_RGB, STRETCH_STOPS, stretch_rgb
-    from infer.viewer import Variant, write_viewer
+    from infer.outputs.preview import SEAM_RGB, STRETCH_STOPS, stretch_rgb
+    from infer.outputs.viewer import Variant, write_viewer
 
     # a plate facing the camera, every face past the ramp's top: the PNGs' dark red, lit
     v, f, uv = _plate()

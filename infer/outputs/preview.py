@@ -6,11 +6,11 @@ depth to compare against). Given the per-face distortion (`infer.backend.metrics
 faces are coloured by it (white = isometric, dark red = STRETCH_MAX and above) under Lambert
 shading, and a legend strip gives the distortion figures; without it, Lambert grey. Seams are
 SEAM_RGB (blue) in every picture, folded or flipped faces FOLD_RGB (magenta): one palette,
-which the web viewer (`infer.viewer`) is given too. Each view is scaled to fill its quadrant and labelled. The UV
+which the web viewer (`infer.outputs.viewer`) is given too. Each view is scaled to fill its quadrant and labelled. The UV
 layout outlines chart boundaries, and single faces only below a face budget (beyond it a
 wireframe is grey noise).
 
-    python -c "from infer.preview import *; from seam_extract.procedural import uv_torus; \
+    python -c "from infer.outputs.preview import *; from seam_extract.procedural import uv_torus; \
 m = uv_torus(); from seam_extract.seams import seam_segments; \
 mesh_views_png(m.vertices, m.faces, seam_segments(m), '/tmp/torus_views.png')"
 """

@@ -1,6 +1,6 @@
 """Writing the unwrapped mesh: GLB (trimesh) and OBJ (our own writer: v, vt, f v/vt).
 
-    python -c "from infer.export import write_uv_mesh; from infer.backend.unwrap import unwrap; \
+    python -c "from infer.outputs.export import write_uv_mesh; from infer.backend.unwrap import unwrap; \
 from seam_extract.procedural import uv_cube; r = unwrap(uv_cube()); write_uv_mesh('/tmp/cube_uv.glb', r.vertices, r.faces, r.uv)"
 """
 

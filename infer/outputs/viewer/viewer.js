@@ -31,7 +31,7 @@ const F = FACES.length / 3;
 const params = new URLSearchParams(location.hash.slice(1));
 
 // ---- colours ----------------------------------------------------------------------------
-// Every colour here is sRGB, as in the PNG previews (infer.preview's palette, given in DATA); the
+// Every colour here is sRGB, as in the PNG previews (infer.outputs.preview's palette, given in DATA); the
 // 3D mesh's vertex colours are converted to three.js's linear working space where they are set
 // (toLinear), so that the screen shows the PNGs' colours: as raw numbers they were taken as
 // linear and drawn lighter, the dark red of the ramp's top as a raspberry close to the fold's magenta.
@@ -147,7 +147,7 @@ const renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffe
 renderer.setPixelRatio(window.devicePixelRatio || 1);
 host.appendChild(renderer.domElement);
 const camera = new THREE.PerspectiveCamera(35, 1, diag * 0.01, diag * 20);
-// on the mesh's broadest side (infer.viewer.view_direction: +z, glTF's front, unless the side or
+// on the mesh's broadest side (infer.outputs.viewer.view_direction: +z, glTF's front, unless the side or
 // the top shows clearly more), at the distance that frames the bounding box
 const VIEW_DISTANCE = Math.hypot(0.25, 1.55);
 camera.position.set(...DATA.view.map((x) => x * diag * VIEW_DISTANCE));

@@ -1,8 +1,8 @@
-"""python -m infer.viewer [OUT.html]: a CPU smoke run (a second), the viewer of a procedural torus."""
+"""python -m infer.outputs.viewer [OUT.html]: a CPU smoke run (a second), the viewer of a procedural torus."""
 
 import sys
 
-from infer.viewer import variant_from_mask, variant_from_unwrap, write_viewer
+from infer.outputs.viewer import variant_from_mask, variant_from_unwrap, write_viewer
 from infer.backend.unwrap import unwrap
 from seam_extract.procedural import uv_torus
 from seam_extract.seams import seam_edge_mask

@@ -2,16 +2,16 @@
 
     seamgpt infer ../shared/meshes/fam/common3d/spot.obj --seams artist -o seamgpt_out/spot.glb   # + spot.html
     seamgpt infer MESH --seams xatlas --compare artist -o seamgpt_out/m.glb   # toggle between two sources
-    python -m infer.viewer /tmp/torus.html        # CPU smoke run (a second): a procedural torus
+    python -m infer.outputs.viewer /tmp/torus.html        # CPU smoke run (a second): a procedural torus
 
 The page shows the mesh with a checker texture, or coloured by the per-face distortion of the
 report (`infer.backend.metrics.face_distortion`: the same area-normalised |log s1| + |log s2|), or by
-chart, in the PNG previews' palette (`infer.preview.palette`: the same ramp, fold and seam
+chart, in the PNG previews' palette (`infer.outputs.preview.palette`: the same ramp, fold and seam
 colours, given as sRGB and shown as sRGB); the seams as lines; the camera first on the mesh's
 broadest side (`view_direction`); the UV layout, where hovering a chart (or clicking a face on the
 mesh) highlights it in both; orbit / zoom / pan; and one button per seam source.
 
-three.js is a dependency, not copied code: `infer/viewer/three/` holds files of the npm package
+three.js is a dependency, not copied code: `infer/outputs/viewer/three/` holds files of the npm package
 `three` (version, tarball and sha256 of each in `three/SOURCE.json`), unmodified, with its
 LICENSE, and the page embeds them as text.
 """
@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from infer.backend.metrics import TEXTURABLE
-from infer.preview import STRETCH_MAX, palette  # one colour scale and palette for the PNGs and the page
+from infer.outputs.preview import STRETCH_MAX, palette  # one colour scale and palette for the PNGs and the page
 from seam_extract.files import write_text_atomic
 
 HERE = Path(__file__).resolve().parent
