@@ -16,7 +16,7 @@ sequence longer than the window is cut into consecutive windows that start on se
 boundaries, each target scored once.
 
 Reports: model CE (nats/token) overall and per slot (y1 z1 x1 y2 z2 x2, eos), teacher-forced
-top-1 per slot, the offset and copy baselines' CE (train/baselines.py; fitted on the training
+top-1 per slot, the offset and copy baselines' CE (bench/baselines.py; fitted on the training
 split), the ratios model / baseline (the headline), the condition gap (val CE with every sample's
 points replaced by the next sample's, minus val CE with its own), the curve of val CE against
 tokens seen, and training seconds (scoring excluded). Writes bench/results/bench_learn.json
@@ -40,8 +40,9 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from tokenizer import EOS, PAD, segment_windows  # noqa: E402
-from train.baselines import SLOT_NAMES, CopyBaseline, OffsetBaseline, score  # noqa: E402
 from train.config import RunConfig, load_run_config  # noqa: E402
+
+from baselines import SLOT_NAMES, CopyBaseline, OffsetBaseline, score  # noqa: E402  (bench/baselines.py, beside this script)
 
 # the model as it was before issue 9 (for time and loss ratios in the same session)
 LEGACY = ("encoder.logvar_init=0", "encoder.point_tokens=false", "decoder.value_freqs=0", "decoder.pointer=false",

@@ -7,16 +7,20 @@ and a normalised next-token distribution; the counting baselines are proper dist
 
 from __future__ import annotations
 
+import sys
 from contextlib import nullcontext
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
 import tokenizer
-from train.baselines import CopyBaseline, OffsetBaseline, score
 from train.config import named_model_config
 from train.model import SeamGPT
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from baselines import CopyBaseline, OffsetBaseline, score  # noqa: E402
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
