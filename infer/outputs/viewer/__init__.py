@@ -11,9 +11,10 @@ colours, given as sRGB and shown as sRGB); the seams as lines; the camera first 
 broadest side (`view_direction`); the UV layout, where hovering a chart (or clicking a face on the
 mesh) highlights it in both; orbit / zoom / pan; and one button per seam source.
 
-three.js is a dependency, not copied code: `infer/outputs/viewer/three/` holds files of the npm package
-`three` (version, tarball and sha256 of each in `three/SOURCE.json`), unmodified, with its
-LICENSE, and the page embeds them as text.
+three.js is a dependency, not copied code: `infer/outputs/viewer/three/` holds the minified
+module build of the npm package `three` and its OrbitControls (version, tarball and sha256 of
+each in `three/SOURCE.json`), unmodified, with its LICENSE, and the page embeds them as text.
+0.185.1 is the newest release with a minified build (0.186.0 on ship `build/` unminified only).
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ from seam_extract.files import write_text_atomic
 
 HERE = Path(__file__).resolve().parent
 THREE_DIR = HERE / "three"
-THREE_FILES = {"__THREE_CORE__": "three.core.js", "__THREE_MODULE__": "three.module.js", "__THREE_ORBIT__": "OrbitControls.js"}
+THREE_FILES = {"__THREE_CORE__": "three.core.min.js", "__THREE_MODULE__": "three.module.min.js",
+               "__THREE_ORBIT__": "OrbitControls.js"}
 CHECKER_SQUARES = 32  # checker squares along the mesh's bounding-box diagonal
 # The default camera (y up) looks from +z, glTF's front, unless the side (+x) shows this much more
 # surface: a model facing -z or +-x (spot, an animal, a car) then opens in profile, not from behind

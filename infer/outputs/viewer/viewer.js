@@ -1,6 +1,6 @@
 // seamgpt viewer: the mesh with a checker texture or per-face distortion, its seams, and the UV
 // layout, one seam source at a time. Everything it shows is embedded in the page (no server,
-// no network). three.js is the unmodified npm release build embedded as text: the three
+// no network). three.js is the unmodified npm release's minified build embedded as text: the three
 // modules are linked here by pointing their import specifiers at blob URLs of each other.
 const html = document.documentElement;
 const fail = (msg) => {
@@ -13,7 +13,7 @@ window.addEventListener('unhandledrejection', (e) => fail(e.reason && e.reason.m
 const text = (id) => document.getElementById(id).textContent;
 const blobURL = (src) => URL.createObjectURL(new Blob([src], { type: 'text/javascript' }));
 const coreURL = blobURL(text('three-core'));
-const moduleURL = blobURL(text('three-module').replaceAll("from './three.core.js'", `from '${coreURL}'`));
+const moduleURL = blobURL(text('three-module').replaceAll('from"./three.core.min.js"', `from"${coreURL}"`));
 const orbitURL = blobURL(text('three-orbit').replaceAll("from 'three'", `from '${moduleURL}'`));
 const THREE = await import(moduleURL);
 const { OrbitControls } = await import(orbitURL);
