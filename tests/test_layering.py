@@ -9,7 +9,7 @@ Layering (each package may import the ones it names and, through them, everythin
     tokenizer     -> filters          (and so seam_extract)
     pipeline      -> tokenizer
     train         -> tokenizer
-    infer         -> train, seam_extract
+    infer         -> train, seam_extract  (inside it: backend <- outputs <- the commands)
     seamgpt       -> pipeline, infer  (the top-level CLI: every package)
 """
 
@@ -134,6 +134,30 @@ def test_no_cycle_between_packages():
 def test_only_the_top_level_cli_imports_seamgpt():
     graph = import_graph(REPO)
     assert sorted(p for p, deps in graph.items() if "seamgpt" in deps) == []
+
+
+# inside infer: the back end imports nothing else of infer, the outputs only the back end
+INFER_LAYERS: dict[str, tuple[str, ...]] = {
+    "infer.backend": ("infer.backend",),
+    "infer.outputs": ("infer.outputs", "infer.backend"),
+}
+
+
+def test_infer_backend_and_outputs_import_only_below_them():
+    bad = []
+    for sub, ok in INFER_LAYERS.items():
+        for path in sorted(REPO.joinpath(*sub.split(".")).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), filename=str(path))):
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                    names = [node.module]
+                else:
+                    continue
+                for name in names:
+                    if name.split(".")[0] == "infer" and not any(name == o or name.startswith(o + ".") for o in ok):
+                        bad.append(f"{path.relative_to(REPO)}:{node.lineno} imports {name}")
+    assert bad == []
 
 
 def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
