@@ -3,7 +3,6 @@ the same process, scored on the whole val split.
 
     python bench/bench_learn.py --smoke                                       # procedural data, ~1 min
     python bench/bench_learn.py --config tiny --data data_out --steps 300     # the README's tiny run
-    python bench/bench_learn.py --config tiny --data data_out --steps 300 --legacy   # the model before issue 9
     python bench/bench_learn.py --config tiny --data data_out --model-set decoder.pointer=false  # ablation
     python bench/bench_learn.py --config small --data data_out --minutes 30 --steps 100000 --out runs/small
     python bench/bench_learn.py --data data_out --ckpt runs/small              # score an existing run, no training
@@ -42,10 +41,6 @@ import torch  # noqa: E402
 from tokenizer import EOS, PAD, segment_windows  # noqa: E402
 from train.baselines import SLOT_NAMES, CopyBaseline, OffsetBaseline, score  # noqa: E402
 from train.config import RunConfig, load_run_config  # noqa: E402
-
-# the model as it was before issue 9 (for time and loss ratios in the same session)
-LEGACY = ("encoder.logvar_init=0", "encoder.point_tokens=false", "decoder.value_freqs=0", "decoder.pointer=false",
-          "decoder.anchor_pointer=false")
 
 
 def _value(text: str):
@@ -167,7 +162,7 @@ def run(args) -> dict:
 
     args.threads = resolve_threads(parse_threads(str(args.threads)), "cpu") or torch.get_num_threads()
     torch.set_num_threads(args.threads)
-    sets = list(args.model_set) + (list(LEGACY) if args.legacy else [])
+    sets = list(args.model_set)
     cfg = configure(args.config, args.steps, sets, args.set, args.eval_every)
     t = cfg.train
     train_src = open_source(args.data, t.split, procedural_assets=t.procedural_assets, seed=t.seed)
@@ -286,7 +281,6 @@ def main(argv=None) -> None:
     p.add_argument("--threads", default="auto", help="torch CPU threads: auto (seamgpt train's default) or N")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="TrainConfig override")
     p.add_argument("--model-set", action="append", default=[], metavar="encoder|decoder.FIELD=VALUE")
-    p.add_argument("--legacy", action="store_true", help="the model before issue 9: " + " ".join(LEGACY))
     p.add_argument("--ckpt", help="no training: score this run folder's latest checkpoint (or a checkpoint folder)")
     p.add_argument("--no-condition-gap", action="store_true",
                    help="skip the final second pass with every sample's points swapped (half the scoring time)")

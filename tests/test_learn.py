@@ -201,40 +201,28 @@ def test_chunked_pointer_equals_one_pass_and_vertex_anchors_are_used():
 
 
 @pytest.mark.parametrize("augment", [False, True])
-def test_closed_anchor_set_covers_every_target_and_a_subset_keeps_the_token_head(augment):
-    """With the mesh's whole vertex set as anchors (`anchor_closed`), the token head's share drops
-    by 12 nats where a copy or anchor is a candidate: every real target must still get its mass
-    from the copies and anchors (so the augmented tokens must quantise the same points as the
-    anchors), augmented or not."""
+def test_anchors_are_the_whole_vertex_set_and_every_target_keeps_mass(augment):
+    """A procedural mesh's anchors are its whole vertex set (fewer than anchor_max), augmented or
+    not, and the mixture gives every coordinate target a finite log-probability: the anchor
+    head's masks (prefix rule, order) never leave a target with only the token head's share at
+    -inf. (Some procedural seam endpoints are no mesh vertex: sample 1 of procedural:48 has 4
+    of 74 off the anchors, so "every endpoint is an anchor" is not an invariant of the data.)"""
     from train.config import named_run_config
     from train.data import collate, make_sample, open_source
     from train.data import SampleConfig
 
     cfg = named_run_config("tiny")
-    cfg.model.decoder.anchor_closed = True  # an option (off in the named configs)
     src = open_source("procedural:48", "pretrain")
     sc = SampleConfig.for_run(cfg, augment=augment)
-    batch = collate([make_sample(src[i], sc, 0, i) for i in range(6)])
-    assert (batch["anchors"][..., 3].sum(-1) < cfg.model.decoder.anchor_max).all()  # whole sets
+    samples = [make_sample(src[i], sc, 0, i) for i in range(6)]
+    for s in samples:
+        assert 0 < int((np.asarray(s["anchors"])[:, 3] > 0.5).sum()) < cfg.model.decoder.anchor_max
+    batch = collate(samples)
     torch.manual_seed(0)
     model = SeamGPT(cfg.model).double().eval()
     tok, pts = batch["tokens"], batch["points"].double()
-    r, a = batch["r"].double(), batch["anchors"].double()
     with torch.no_grad():
-        lp, _ = model(tok, pts, r, sample=False, anchors=a)
-        target = tok[:, 1:]
-        keep = target < tokenizer.N_BINS  # coordinates (EOS and PAD: the token head's own)
-        got = lp[:, :-1].gather(-1, target[..., None])[..., 0][keep]
-        assert torch.isfinite(got).all() and got.min() > -40, got.min()
-        # the same weights with the token head's share: bins no candidate reaches get ~12 nats
-        # back, the copies' and anchors' bins give some up
-        model.decoder.cfg.anchor_closed = False
-        open_lp, _ = model(tok, pts, r, sample=False, anchors=a)
-        gain = (open_lp - lp)[:, :-1][keep]
-        assert gain.max() > 10 and gain.min() < 0
-        # a subset of the vertices (anchor_max below the count): not closed, the share stays
-        model.decoder.cfg.anchor_max = int(a[..., 3].sum(-1).min()) - 1
-        open_sub, _ = model(tok, pts, r, sample=False, anchors=a)
-        model.decoder.cfg.anchor_closed = True
-        sub, _ = model(tok, pts, r, sample=False, anchors=a)
-    assert (sub - open_sub).abs().max() < 1e-9
+        lp, _ = model(tok, pts, batch["r"].double(), sample=False, anchors=batch["anchors"].double())
+    target = tok[:, 1:]
+    got = lp[:, :-1].gather(-1, target[..., None])[..., 0][target < tokenizer.N_BINS]
+    assert torch.isfinite(got).all()

@@ -38,6 +38,44 @@ class CheckpointError(ValueError):
     """A checkpoint that is missing, corrupt or does not match the model; message names the file."""
 
 
+# Model options that format 1 had and this code no longer has, with the value that left them
+# inert; a format-1 config is converted on load (`upgrade_config`), never rewritten on disk.
+_V1_DEAD = {"encoder": {"point_tokens": False, "point_freqs": 8},
+            "decoder": {"anchor_source": "points", "anchor_closed": False, "anchor_closed_nats": 12.0}}
+
+
+def upgrade_config(config: dict, where: Path) -> dict:
+    """A run config dict (`RunConfig.to_dict()` shape) as this code reads it: the dead model
+    options dropped where they hold an inert value or the one that stayed (anchors from the
+    mesh's vertices); a CheckpointError naming `where` and what to do where one is on with a
+    path that no longer exists."""
+    m = config.get("model") if isinstance(config, dict) else None
+    if not isinstance(m, dict) or not isinstance(m.get("encoder"), dict) or not isinstance(m.get("decoder"), dict):
+        return config  # not a model table: RunConfig.from_dict names what is wrong
+    enc, dec = dict(m["encoder"]), dict(m["decoder"])
+    anchors = bool(dec.get("anchor_pointer", False))
+    source = dec.get("anchor_source", "vertices" if anchors else "points")
+    gone = []
+    if enc.get("point_tokens", False):
+        gone.append("encoder.point_tokens (the decoder reading every point beside the latents)")
+    if anchors and source != "vertices":
+        gone.append(f"decoder.anchor_source={source!r} (anchors from the jittered vertex points)")
+    if anchors and source == "vertices" and dec.get("anchor_closed", False):
+        gone.append("decoder.anchor_closed (the token head's share cut where the anchors are the whole vertex set)")
+    match_off = isinstance(dec.get("anchor_match"), (int, float)) and dec["anchor_match"] < 0
+    if anchors and match_off:
+        gone.append("decoder.anchor_match=-1 (anchors without the prefix rule)")
+    if gone:
+        raise CheckpointError(f"{where}: a model with {'; '.join(gone)}, an option this seamgpt no longer has; "
+                              f"retrain it with this version, or load it with the release that wrote it")
+    for part, d in (("encoder", enc), ("decoder", dec)):
+        for key in _V1_DEAD[part]:
+            d.pop(key, None)
+    if match_off:
+        dec.pop("anchor_match")  # -1 without the anchor head: inert, the default stands in
+    return {**config, "model": {**m, "encoder": enc, "decoder": dec}}
+
+
 @dataclass
 class Checkpoint:
     path: Path  # the checkpoint folder (or the model.safetensors file for weights-only)
@@ -206,6 +244,7 @@ def load_checkpoint(path: Path, *, weights_only: bool = False, expect: dict | No
         step = int(meta["step"])
     except (KeyError, ValueError) as exc:
         raise CheckpointError(f"{weights}: checkpoint metadata is incomplete ({exc})") from None
+    config = upgrade_config(config, weights)
     state = state_tensors = None
     if folder is not None and not weights_only:
         sj, st = folder / "state.json", folder / "state.safetensors"
@@ -323,9 +362,10 @@ def _header_config(weights: Path, meta: dict):
         int(meta["step"])
     except (KeyError, ValueError, TypeError) as exc:
         raise CheckpointError(f"{weights}: checkpoint metadata is incomplete ({exc})") from None
+    if not isinstance(d, dict):
+        raise CheckpointError(f"{weights}: config in checkpoint is invalid (not a JSON object)")
+    d = upgrade_config(d, weights)
     try:
-        if not isinstance(d, dict):
-            raise ValueError("not a JSON object")
         return RunConfig.from_dict(d)
     except (TypeError, ValueError, KeyError, AttributeError, OverflowError, RecursionError) as exc:
         raise CheckpointError(f"{weights}: config in checkpoint is invalid ({exc})") from None

@@ -172,7 +172,7 @@ def named_model_config(name: str) -> ModelConfig:
     # anchors: the mesh's own vertices, unjittered at their bin centres, a narrow kernel and the
     # exact-prefix rule with one bin of slack, so that a pointed-at endpoint lands on a vertex
     # (issue 9 item 4; the jittered vertex points gave 0.3% of free-decoded endpoints on a vertex)
-    dec.anchor_source, dec.anchor_match, dec.anchor_radius, dec.anchor_sigma = "vertices", 1, 2, 0.5
+    dec.anchor_match, dec.anchor_radius, dec.anchor_sigma = 1, 2, 0.5
     dec.pointer_order = True
     # every artist seam segment is a mesh edge: a tail's coordinates favour the mesh neighbours of
     # its head's anchor (a learned bias; tiny on the demo build: val CE 0.826 against 0.970, the

@@ -341,7 +341,7 @@ class SampleConfig:
     def for_run(cls, cfg, *, augment: bool) -> "SampleConfig":
         """The samples a run of `cfg` (a train.config.RunConfig) trains (augment) or validates on."""
         t, e, d = cfg.train, cfg.model.encoder, cfg.model.decoder
-        n_anchors = d.anchor_max if d.anchor_pointer and d.anchor_source == "vertices" else 0
+        n_anchors = d.anchor_max if d.anchor_pointer else 0
         return cls(n_vertex_points=e.n_vertex_points, n_edge_points=e.n_edge_points, max_window=t.max_window,
                    augment=augment, scale_range=t.scale_range, rotate=t.rotate, jitter=t.jitter,
                    mask_prob=t.mask_prob, mask_max=t.mask_max, seed=t.seed, n_anchors=n_anchors,

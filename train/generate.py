@@ -238,11 +238,11 @@ def _segment_beam(model, cache, con: SeamConstraint, seq: torch.Tensor, k: int, 
 
 def mesh_anchors(model, normalised_vertices: np.ndarray, seed: int = 0, faces: np.ndarray | None = None) -> np.ndarray | None:
     """The anchors a model reads from a mesh: its distinct vertices (normalised frame), up to the
-    decoder's anchor_max, for a model whose anchor_source is "vertices"; None otherwise. With
+    decoder's anchor_max, for a model with the anchor head; None otherwise. With
     `faces` and a model with anchor_adjacent, each row also carries its neighbours
     ((K, 3 + D), `tokenizer.anchor_neighbours`), as the trainer's samples do."""
     d = model.cfg.decoder if hasattr(model, "cfg") else None
-    if d is None or not (d.anchor_pointer and d.anchor_source == "vertices"):
+    if d is None or not d.anchor_pointer:
         return None
     a = vertex_anchors(normalised_vertices, d.anchor_max, seed)
     if faces is not None and getattr(d, "anchor_adjacent", 0):

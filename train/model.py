@@ -51,19 +51,11 @@ class EncoderConfig:
     # the log-variance head's bias at init: 0 (std 1) drowns the latent in sampling noise at the
     # start; a low value starts near a deterministic auto-encoder and lets the KL term open it
     logvar_init: float = 0.0
-    # the decoder also cross-attends to every input point directly (Fourier features of its
-    # position at point_freqs frequencies, normal, flag), beside the latents: vertex positions
-    # reach the decoder without passing the bottleneck
-    point_tokens: bool = False
-    point_freqs: int = 8
 
     def __post_init__(self) -> None:
         for name in ("n_vertex_points", "n_edge_points", "n_latents", "width", "n_heads", "latent_dim"):
             if int(getattr(self, name)) <= 0:
                 raise ValueError(f"EncoderConfig.{name} must be > 0, got {getattr(self, name)}")
-        self.point_tokens = bool(self.point_tokens)
-        if self.point_freqs < 0:
-            raise ValueError("EncoderConfig.point_freqs must be >= 0")
         if self.n_self_layers < 0 or self.n_freqs < 0:
             raise ValueError("EncoderConfig.n_self_layers and n_freqs must be >= 0")
         if self.width % self.n_heads:
@@ -107,31 +99,20 @@ class DecoderConfig:
     anchor_pointer: bool = False
     anchor_radius: int = 16
     anchor_freqs: int = 10
-    anchor_max: int = 2048  # at most this many anchors
-    # where anchors come from: "points", the condition's vertex points (jittered in training);
-    # "vertices", the mesh's own distinct vertices at their bin centres, passed beside the points
-    # (train.data SampleConfig.n_anchors, tokenizer.vertex_anchors)
-    anchor_source: str = "points"
+    # at most this many anchors: the mesh's own distinct vertices at their bin centres, passed
+    # beside the points (train.data SampleConfig.n_anchors, tokenizer.vertex_anchors)
+    anchor_max: int = 2048
     anchor_sigma: float = 4.0  # initial width of the anchor kernel, in bins (learned per coordinate)
-    # >= 0: an anchor stays a candidate for coordinate j of an endpoint only while each coordinate
+    # an anchor stays a candidate for coordinate j of an endpoint only while each coordinate
     # already written for that endpoint is within this many bins of the anchor's (the copy head's
-    # exact-prefix rule, with slack); -1: only the soft prior of `_anchor_prior`
-    anchor_match: int = -1
+    # exact-prefix rule, with slack)
+    anchor_match: int = 1
     # the copy and anchor candidates of an endpoint are only those that keep the tokenizer's
     # order (train/decoding.py): a tail above its head (and above the previous tail under the same
     # head), a head not below the previous head. Every training target keeps it, so this only
     # removes mass from endpoints the tokenizer never writes
     pointer_order: bool = False
-    # anchors from "vertices" that number fewer than anchor_max are the mesh's whole vertex set,
-    # so every seam endpoint is one of them (tokenizer.vertex_anchors: bin centres of the distinct
-    # quantised vertices): the token distribution then gets no share of an endpoint wherever a
-    # copy or an anchor is a candidate (it stays the fallback where none is, for a subset, and at
-    # a head's first coordinate, where it holds EOS)
-    anchor_closed: bool = False
-    # ... beyond a floor: its score there is lowered by this many nats (not to -inf, so that a
-    # target the untrained anchor prior nearly rules out keeps a finite loss and a gradient)
-    anchor_closed_nats: float = 12.0
-    # > 0 (anchor_source "vertices"): each anchor comes with up to this many neighbours (the
+    # > 0: each anchor comes with up to this many neighbours (the
     # anchors a mesh edge joins it to, tokenizer.anchor_neighbours), and at a tail's coordinates
     # the neighbours of its head's anchor get a learned score bias per coordinate (every artist
     # seam segment is a mesh edge); 0: off
@@ -166,12 +147,10 @@ class DecoderConfig:
             raise ValueError("DecoderConfig.anchor_pointer needs pointer")
         if self.anchor_radius < 0 or self.anchor_freqs < 0 or self.anchor_max < 1:
             raise ValueError("DecoderConfig: anchor_radius >= 0, anchor_freqs >= 0, anchor_max >= 1")
-        if self.anchor_source not in ("points", "vertices"):
-            raise ValueError(f"DecoderConfig.anchor_source must be 'points' or 'vertices', got {self.anchor_source!r}")
-        if self.anchor_adjacent < 0 or (self.anchor_adjacent and not (self.anchor_pointer and self.anchor_source == "vertices")):
-            raise ValueError("DecoderConfig.anchor_adjacent >= 0, and > 0 only with anchor_pointer and anchor_source 'vertices'")
-        if self.anchor_match < -1 or self.pointer_chunk < 1 or not self.anchor_sigma > 0:
-            raise ValueError("DecoderConfig: anchor_match >= -1, pointer_chunk >= 1 and anchor_sigma > 0")
+        if self.anchor_adjacent < 0 or (self.anchor_adjacent and not self.anchor_pointer):
+            raise ValueError("DecoderConfig.anchor_adjacent >= 0, and > 0 only with anchor_pointer")
+        if self.anchor_match < 0 or self.pointer_chunk < 1 or not self.anchor_sigma > 0:
+            raise ValueError("DecoderConfig: anchor_match >= 0, pointer_chunk >= 1 and anchor_sigma > 0")
         if self.pointer and (self.vocab_size < N_BINS + 1 or self.n_slots not in (0, 6)):
             raise ValueError("DecoderConfig.pointer needs the coordinate vocabulary (1024 bins first)")
 
@@ -558,9 +537,9 @@ class HourglassDecoder(nn.Module):
     # a proper distribution over the vocabulary, so the loss, the order mask and the sampler
     # work on it unchanged (it is returned as log-probabilities in place of logits). Everything
     # it reads is at positions <= t: causality holds, and the cached step computes the same sum.
-    # Anchors join the same softmax: the mesh's vertices (anchor_source "vertices", at their bin
-    # centres), each spreading its share over the bins near its coordinate j by a narrow learned
-    # kernel; with anchor_match >= 0 an anchor stays a candidate only while the coordinates
+    # Anchors join the same softmax: the mesh's vertices (at their bin centres), each spreading
+    # its share over the bins near its coordinate j by a narrow learned kernel; an anchor stays a
+    # candidate only while the coordinates
     # written for u are within anchor_match bins of its own, so that y, z and x of a pointed-at
     # endpoint come from one vertex. With pointer_order, copies and anchors that would break the
     # tokenizer's order (`_order_threshold`) are no candidates either.
@@ -628,9 +607,6 @@ class HourglassDecoder(nn.Module):
         scores = scores.masked_fill(~ok, float("-inf"))
         null = self.ptr_null(h).to(dt)  # (B, T, 1)
         parts = [null, scores]
-        closed = None
-        if akeys is not None and self.cfg.anchor_closed and self.cfg.anchor_source == "vertices":
-            closed = (akeys[2].sum(-1) < self.cfg.anchor_max)[:, None]  # (B, 1): the whole vertex set
         if akeys is not None:
             ak, abins, avalid, adj = akeys
             ascores = q @ ak.to(dt).transpose(1, 2) / math.sqrt(self.cfg.pointer_dim)  # (B, T, K)
@@ -639,17 +615,12 @@ class HourglassDecoder(nn.Module):
                 idx, bias = self._anchor_adjacency(*adj, coords, t)
                 ascores = ascores.scatter_add(-1, idx, bias.to(dt))
             aok = avalid[:, None, :]
-            if self.cfg.anchor_match >= 0:
-                for i in range(2):
-                    near = (abins[:, None, :, i] - cur[:, :, None, i]).abs() <= self.cfg.anchor_match
-                    aok = aok & ((j[None, :, None] <= i) | near)
+            for i in range(2):
+                near = (abins[:, None, :, i] - cur[:, :, None, i]).abs() <= self.cfg.anchor_match
+                aok = aok & ((j[None, :, None] <= i) | near)
             if self.cfg.pointer_order:
                 aok = aok & (self._candidate_keys(abins, cur, j) >= thr[..., None])
             parts.append(ascores.masked_fill(~aok, float("-inf")))
-            if closed is not None:  # (almost) no share for the token head where a candidate exists,
-                # except at a head's first coordinate, where EOS (the token head's) may come instead
-                off = closed & (ok.any(-1) | aok.any(-1)) & (t % 6 != 0)[None, :]  # (B, T)
-                parts[0] = null - self.cfg.anchor_closed_nats * off[..., None].to(dt)
         pi = torch.softmax(torch.cat(parts, dim=-1), dim=-1)
         target = torch.gather(coords.transpose(1, 2), 1, j[None, :, None].expand(b, tq, nv)).clamp(min=0)
         ptr = torch.zeros(b, tq, logits.shape[-1], device=h.device, dtype=dt)
@@ -897,9 +868,6 @@ class SeamGPT(nn.Module):
         self.r_embed = nn.Sequential(
             nn.Linear(1 + 2 * self.r_freqs, d.width), nn.SiLU(), nn.Linear(d.width, d.width * d.n_r_tokens)
         ) if d.n_r_tokens else None
-        if e.point_tokens:
-            d_pt = 3 * (1 + 2 * e.point_freqs) + 4
-            self.point_embed = nn.Sequential(nn.Linear(d_pt, d.width), nn.GELU(), nn.Linear(d.width, d.width))
         self.decoder = HourglassDecoder(d)
         self.apply(self._init)
         if e.logvar_init:
@@ -923,9 +891,6 @@ class SeamGPT(nn.Module):
         m32, lv32 = mean.float(), logvar.float()  # the KL in fp32 also under bf16 autocast
         kl = 0.5 * (m32.pow(2) + lv32.exp() - 1.0 - lv32).mean()
         mem = self.latent_proj(z)
-        if self.cfg.encoder.point_tokens:
-            pf = torch.cat([fourier(points[..., :3], self.cfg.encoder.point_freqs), points[..., 3:]], dim=-1)
-            mem = torch.cat([mem, self.point_embed(pf.to(mem.dtype))], dim=1)
         if self.r_embed is not None:
             rf = fourier(r.to(mem.dtype)[:, None], self.r_freqs)  # (B, 1+2f)
             rt = self.r_embed(rf).view(mem.shape[0], self.cfg.decoder.n_r_tokens, -1)
@@ -940,15 +905,15 @@ class SeamGPT(nn.Module):
         return self.decoder(tokens, mem, self.anchors(points, anchors)), kl
 
     def anchors(self, points: torch.Tensor, anchors: torch.Tensor | None = None) -> torch.Tensor | None:
-        """What the anchor head points at, (B, K, 4) xyz + valid flag, or None for a model without
-        the head. anchor_source "points": the condition's vertex points (the sampler writes them
-        first; points (B, N, 7)); "vertices": `anchors` as given (train.data pad_anchors of
-        tokenizer.vertex_anchors), or without them the vertex points stand in (what the trainer
-        and the generator pass is the clean vertex set)."""
+        """What the anchor head points at, (B, K, 4 [+ neighbours]) xyz + valid flag, or None for a
+        model without the head: `anchors` as given (train.data pad_anchors of
+        tokenizer.vertex_anchors), or without them the condition's vertex points stand in (points
+        (B, N, 7), vertex points first; what the trainer and the generator pass is the clean
+        vertex set)."""
         d = self.cfg.decoder
         if not d.anchor_pointer:
             return None
-        if d.anchor_source == "vertices" and anchors is not None:
+        if anchors is not None:
             if anchors.ndim != 3 or anchors.shape[-1] < 4 or anchors.shape[0] != points.shape[0]:
                 raise ValueError(f"anchors must be (B={points.shape[0]}, K, 4 [+ neighbours]), got {tuple(anchors.shape)}")
             return anchors
@@ -980,6 +945,6 @@ def inference_activation_bytes(cfg: ModelConfig, batch: int = 1, n_tokens: int |
     position_layers += d.mid * t
     hd = d.n_heads * d.head_dim
     kv = position_layers * 2 * hd * 4
-    mem_len = e.n_latents + d.n_r_tokens + (n if e.point_tokens else 0)
+    mem_len = e.n_latents + d.n_r_tokens
     cross = d.n_layers * 2 * mem_len * hd * 4
     return int(batch * (enc + kv + cross + 8 * d.vocab_size * 4))
