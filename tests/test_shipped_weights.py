@@ -55,6 +55,33 @@ def test_shipped_weights_fit_the_package_and_load():
     assert info.get("pretrain") and info.get("finetune"), "the shipped file names the data it was trained on"
 
 
+# what a preset may set: the model's size; every other option is the configs' default
+SIZE_FIELDS = {"encoder": {"n_vertex_points", "n_edge_points", "n_latents", "width", "n_heads", "n_self_layers",
+                           "latent_dim", "n_freqs"},
+               "decoder": {"width", "n_heads", "head_dim", "shortening", "pre", "mid", "post", "max_positions",
+                           "mlp_ratio", "anchor_max"}}
+
+
+def test_the_defaults_are_the_shipped_model_and_presets_set_only_sizes():
+    from dataclasses import asdict
+
+    from train.config import PRESETS, named_model_config
+    from train.model import DecoderConfig, EncoderConfig
+
+    for name, preset in PRESETS.items():
+        for part in ("encoder", "decoder"):
+            assert set(preset[part]) <= SIZE_FIELDS[part], (name, part, set(preset[part]) - SIZE_FIELDS[part])
+    p = shipped_weights()
+    if p is None:
+        pytest.skip(f"no shipped weights in this build ({SHIPPED})")
+    _, cfg = load_model(p)
+    assert cfg.model.to_dict() == named_model_config(cfg.model.name).to_dict()
+    for part, default in (("encoder", EncoderConfig()), ("decoder", DecoderConfig())):
+        shipped = asdict(getattr(cfg.model, part))
+        options = {k: v for k, v in asdict(default).items() if k not in SIZE_FIELDS[part]}
+        assert options == {k: shipped[k] for k in options}, part
+
+
 def test_model_source_without_ckpt_uses_the_shipped_weights(tmp_path, monkeypatch, capsys):
     import train.shipped as shipped
     from seam_extract.procedural import uv_cylinder

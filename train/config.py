@@ -3,9 +3,11 @@
     seamgpt train --config tiny --data procedural --out runs/tiny --max-steps 300   # CPU smoke run
     seamgpt train --config my_run.json ...     # {"model": "small" | {...}, "train": {...}}
 
-Named configs (`PRESETS`, one table per name: the model's encoder and decoder and the trainer's
-settings): tiny (CPU tests in seconds), small (CPU benchmarks), medium (the shipped weights'
-size), paper, and flat-tiny / flat-small / flat-medium / flat-paper (the flat decoder of the same width and depth, for comparison).
+Named configs (`PRESETS`, one table per name: the model's size and the trainer's settings; the
+model's options are the defaults of train.model's configs, i.e. the trained model): tiny (CPU
+tests in seconds), small (CPU benchmarks), medium (the shipped weights' size), paper (the
+defaults), and flat-tiny / flat-small / flat-medium / flat-paper (the flat decoder of the same
+width and depth, for comparison). docs/architecture.md has a table of their sizes.
 """
 
 from __future__ import annotations
@@ -141,7 +143,7 @@ PRESETS: dict[str, dict[str, dict]] = {
         "train": dict(lr=5e-4, warmup_steps=100, batch_size=4, max_steps=4000, max_window=4096, eval_every=250,
                       eval_samples=24, ckpt_every=250),
     },
-    "paper": {"encoder": {}, "decoder": dict(anchor_max=8192), "train": {}},
+    "paper": {"encoder": {}, "decoder": {}, "train": {}},  # the configs' defaults
 }
 _NAMES = "tiny, small, medium, paper, flat-tiny, flat-small, flat-medium, flat-paper"
 
@@ -163,25 +165,8 @@ def _flat(dec: DecoderConfig) -> DecoderConfig:
 def named_model_config(name: str) -> ModelConfig:
     """The model of preset `name`; prefix `flat-` for the flat decoder of the same width and depth."""
     preset, flat = _preset(name, "model config")
-    enc, dec = EncoderConfig(**preset["encoder"]), DecoderConfig(**preset["decoder"])
-    # what makes the model learn (issue 9; measured by bench/bench_learn.py): coordinates as
-    # values, the copy head with its anchors, a low-noise latent (point_tokens: measured, no gain)
-    enc.logvar_init = -6.0
-    dec.value_freqs, dec.pointer, dec.anchor_pointer = 32, True, True
-    dec.pointer_dim = min(64, dec.width)
-    # anchors: the mesh's own vertices, unjittered at their bin centres, a narrow kernel and the
-    # exact-prefix rule with one bin of slack, so that a pointed-at endpoint lands on a vertex
-    # (issue 9 item 4; the jittered vertex points gave 0.3% of free-decoded endpoints on a vertex)
-    dec.anchor_match, dec.anchor_radius, dec.anchor_sigma = 1, 2, 0.5
-    dec.pointer_order = True
-    # every artist seam segment is a mesh edge: a tail's coordinates favour the mesh neighbours of
-    # its head's anchor (a learned bias; tiny on the demo build: val CE 0.826 against 0.970, the
-    # tails' first coordinate 1.55 against 2.15 nats; README)
-    dec.anchor_adjacent = 12
-    # anchor_closed (the token head's share cut where the anchors are the whole vertex set) stays
-    # off: tiny val CE 0.921 against 1.029, but free decoding on the held-out shapes put 92.4%
-    # of endpoints on a vertex against 96.2% (beam 2), 44.6% against 80.7% token-wise (README)
-    return ModelConfig(name=name, encoder=enc, decoder=_flat(dec) if flat else dec)
+    dec = DecoderConfig(**preset["decoder"])
+    return ModelConfig(name=name, encoder=EncoderConfig(**preset["encoder"]), decoder=_flat(dec) if flat else dec)
 
 
 def named_run_config(name: str) -> RunConfig:

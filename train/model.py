@@ -36,6 +36,12 @@ from tokenizer.tokens import N_BINS, VOCAB_SIZE, token_order_key  # tokens 0..N_
 # ----------------------------------------------------------------------------------- configs
 
 
+# The defaults are the trained model (the shipped weights' options) at the paper's size; the
+# presets (train/config.py) change only the size fields: the point counts, latents, widths, heads,
+# depths, Fourier frequencies of the points, mlp_ratio, max_positions and anchor_max. What each
+# option brought, and the options measured worse and deleted, is in bench/RESULTS.md.
+
+
 @dataclass
 class EncoderConfig:
     """Point encoder (Hunyuan3D-2 ShapeVAE style)."""
@@ -50,7 +56,7 @@ class EncoderConfig:
     n_freqs: int = 8
     # the log-variance head's bias at init: 0 (std 1) drowns the latent in sampling noise at the
     # start; a low value starts near a deterministic auto-encoder and lets the KL term open it
-    logvar_init: float = 0.0
+    logvar_init: float = -6.0
 
     def __post_init__(self) -> None:
         for name in ("n_vertex_points", "n_edge_points", "n_latents", "width", "n_heads", "latent_dim"):
@@ -88,21 +94,20 @@ class DecoderConfig:
     # coordinates as values: sin/cos of the bin value at this many frequencies, with learned
     # projections, added to the input embedding and to the output logits of the 1024 bins (so
     # that bin 500 starts out next to 501); 0 disables
-    value_freqs: int = 0
+    value_freqs: int = 32
     # copy head: a pointer over the vertices already written in the window, mixed with the token
     # distribution (see `HourglassDecoder` "Copy head"); pointer_dim is its key/query width
-    pointer: bool = False
+    pointer: bool = True
     pointer_dim: int = 64
-    # anchor head (needs pointer): the same softmax also points at the condition's vertex points
-    # ("anchors"), each spreading its mass over the bins within anchor_radius of its own by a
-    # learned Gaussian (jitter and quantisation keep a point off its vertex's exact bin)
-    anchor_pointer: bool = False
-    anchor_radius: int = 16
+    # anchor head (needs pointer): the same softmax also points at the mesh's own distinct
+    # vertices ("anchors", at their bin centres, passed beside the points: train.data
+    # SampleConfig.n_anchors, tokenizer.vertex_anchors), at most anchor_max of them, each
+    # spreading its mass over the bins within anchor_radius of its own by a learned Gaussian
+    anchor_pointer: bool = True
+    anchor_radius: int = 2
     anchor_freqs: int = 10
-    # at most this many anchors: the mesh's own distinct vertices at their bin centres, passed
-    # beside the points (train.data SampleConfig.n_anchors, tokenizer.vertex_anchors)
-    anchor_max: int = 2048
-    anchor_sigma: float = 4.0  # initial width of the anchor kernel, in bins (learned per coordinate)
+    anchor_max: int = 8192
+    anchor_sigma: float = 0.5  # initial width of the anchor kernel, in bins (learned per coordinate)
     # an anchor stays a candidate for coordinate j of an endpoint only while each coordinate
     # already written for that endpoint is within this many bins of the anchor's (the copy head's
     # exact-prefix rule, with slack)
@@ -111,12 +116,12 @@ class DecoderConfig:
     # order (train/decoding.py): a tail above its head (and above the previous tail under the same
     # head), a head not below the previous head. Every training target keeps it, so this only
     # removes mass from endpoints the tokenizer never writes
-    pointer_order: bool = False
+    pointer_order: bool = True
     # > 0: each anchor comes with up to this many neighbours (the
     # anchors a mesh edge joins it to, tokenizer.anchor_neighbours), and at a tail's coordinates
     # the neighbours of its head's anchor get a learned score bias per coordinate (every artist
     # seam segment is a mesh edge); 0: off
-    anchor_adjacent: int = 0
+    anchor_adjacent: int = 12
     anchor_adjacent_init: float = 2.0  # the bias at init, in nats
     # the copy head's score tensors are (B, T, candidates): computed in chunks of this many
     # positions (recomputed in the backward pass) so that paper-length windows fit in memory
