@@ -17,7 +17,7 @@ import pytest
 import torch
 from safetensors.torch import save_file
 
-from train.checkpoint import FORMAT, CheckpointError, load_model, save_checkpoint
+from train.checkpoint import FORMAT, VERSION, CheckpointError, load_model, save_checkpoint
 from train.config import named_run_config
 from train.model import SeamGPT
 
@@ -29,7 +29,7 @@ def _crafted(path: Path, *, encoder: dict | None = None, decoder: dict | None = 
     cfg["model"]["encoder"].update(encoder or {})
     cfg["model"]["decoder"].update(decoder or {})
     save_file(tensors if tensors is not None else {"x": torch.zeros(1)}, str(path),
-              metadata={"format": FORMAT, "version": "1", "step": "1", "config": json.dumps(cfg)})
+              metadata={"format": FORMAT, "version": str(VERSION), "step": "1", "config": json.dumps(cfg)})
     return path
 
 

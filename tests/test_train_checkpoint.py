@@ -136,3 +136,86 @@ def test_weights_only_file_cannot_resume(tmp_path):
     ck = load_checkpoint(lone / "model.safetensors")
     with pytest.raises(CheckpointError, match="weights only"):
         restore_training_state(ck, opt)
+
+
+# ------------------------------------------------------------------------- format 1 -> 2
+
+
+def _format1(path, model_state, *, encoder=None, decoder=None, drop=()):
+    """A weights file as format 1 wrote it: version "1", the dead options in its config."""
+    from safetensors.torch import save_file
+
+    from train.checkpoint import FORMAT
+
+    cfg = named_run_config("tiny").to_dict()
+    cfg["model"]["encoder"].update({"point_tokens": False, "point_freqs": 8, **(encoder or {})})
+    cfg["model"]["decoder"].update({"anchor_source": "vertices", "anchor_closed": False, "anchor_closed_nats": 12.0,
+                                    **(decoder or {})})
+    for part, key in drop:
+        del cfg["model"][part][key]
+    save_file(model_state, str(path), metadata={"format": FORMAT, "version": "1", "step": "3", "config": json.dumps(cfg)})
+    return path
+
+
+def test_format1_files_are_converted_on_load_and_exported_as_format2(tmp_path):
+    from safetensors import safe_open
+
+    from train.checkpoint import VERSION
+    from train.shipped import export_weights
+
+    assert VERSION == 2
+    cfg = named_run_config("tiny")
+    torch.manual_seed(0)
+    model = SeamGPT(cfg.model).eval()
+    state = {k: v.contiguous() for k, v in model.state_dict().items()}
+    old = _format1(tmp_path / "v1.safetensors", state)
+    m2, cfg2 = load_model(old)
+    assert cfg2.model.to_dict() == cfg.model.to_dict()
+    assert all(torch.equal(a, b) for a, b in zip(model.state_dict().values(), m2.state_dict().values()))
+    assert load_checkpoint(old, weights_only=True).config["model"] == cfg.model.to_dict()
+    out = tmp_path / "v2.safetensors"
+    export_weights(old, out, dtype="float32")
+    with safe_open(str(out), framework="pt") as fh:
+        meta = fh.metadata()
+    assert meta["version"] == "2" and json.loads(meta["config"])["model"] == cfg.model.to_dict()
+    assert load_model(out)[1].model.to_dict() == cfg.model.to_dict()
+    # a key format 1 lacks predates its option and meant format 1's default: no anchor_adjacent
+    # was a model without the neighbour bias (and without its parameter)
+    no_adj = {k: v for k, v in state.items() if k != "decoder.anchor_adj_bias"}
+    m3, cfg3 = load_model(_format1(tmp_path / "old.safetensors", no_adj, drop=[("decoder", "anchor_adjacent")]))
+    assert cfg3.model.decoder.anchor_adjacent == 0 and not hasattr(m3.decoder, "anchor_adj_bias")
+    # anchor_match -1 without the anchor head is inert: the default stands in
+    plain = named_run_config("tiny")
+    plain.model.decoder.anchor_pointer, plain.model.decoder.anchor_adjacent = False, 0
+    torch.manual_seed(0)
+    ps = {k: v.contiguous() for k, v in SeamGPT(plain.model).state_dict().items()}
+    got = load_model(_format1(tmp_path / "plain.safetensors", ps, decoder={
+        "anchor_pointer": False, "anchor_adjacent": 0, "anchor_match": -1, "anchor_source": "points"}))[1]
+    assert got.model.to_dict() == plain.model.to_dict()
+
+
+@pytest.mark.parametrize("encoder, decoder, named", [
+    ({"point_tokens": True}, {}, "point_tokens"),
+    ({}, {"anchor_source": "points"}, "anchor_source"),
+    ({}, {"anchor_closed": True}, "anchor_closed"),
+    ({}, {"anchor_match": -1}, "anchor_match"),
+])
+def test_format1_with_a_dead_option_on_is_refused_in_one_line(tmp_path, encoder, decoder, named):
+    path = _format1(tmp_path / "v1.safetensors", {"x": torch.zeros(1)}, encoder=encoder, decoder=decoder)
+    for load in (lambda: load_model(path), lambda: load_checkpoint(path, weights_only=True)):
+        with pytest.raises(CheckpointError) as exc:
+            load()
+        msg = str(exc.value)
+        assert "\n" not in msg and str(path) in msg and named in msg and "retrain" in msg
+
+
+def test_an_unknown_format_version_is_refused(tmp_path):
+    from safetensors.torch import save_file
+
+    from train.checkpoint import FORMAT
+
+    p = tmp_path / "v9.safetensors"
+    save_file({"x": torch.zeros(1)}, str(p), metadata={"format": FORMAT, "version": "9", "step": "1",
+                                                     "config": json.dumps(named_run_config("tiny").to_dict())})
+    with pytest.raises(CheckpointError, match="format version '9'"):
+        load_model(p)

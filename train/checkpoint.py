@@ -8,6 +8,9 @@ A checkpoint is a folder `RUN_DIR/checkpoints/step_XXXXXXXX/` holding
     state.safetensors   optimizer tensors (Adam moments, step counts) and RNG byte states
     state.json          step, optimizer hyper-parameters, scheduler state, data position, RNG
                         state of numpy / python, run config, format version
+Both carry the format version (`VERSION`): a file of format 1 (before the dead model options
+were deleted) loads through `upgrade_config`, and is refused in one line where its model used
+an option that is gone; every file written now is format 2.
 It is written under a temporary name and renamed, and `RUN_DIR/checkpoints/latest` (also
 replaced atomically) names the newest complete one, so a run killed at any moment leaves either
 the previous or the new checkpoint, never half of one. Nothing here unpickles: weights and
@@ -31,48 +34,69 @@ from safetensors.torch import load_file, save_file
 from seam_extract.files import atomic_path, json_default, remove_stale_temps, write_text_atomic
 
 FORMAT = "seamgpt-checkpoint"
-VERSION = 1
+# 2: the dead model options are gone and the config defaults are the trained model. A format-1
+# file still loads: its config is converted on read (`upgrade_config`), never rewritten on disk.
+VERSION = 2
 
 
 class CheckpointError(ValueError):
     """A checkpoint that is missing, corrupt or does not match the model; message names the file."""
 
 
-# Model options that format 1 had and this code no longer has, with the value that left them
-# inert; a format-1 config is converted on load (`upgrade_config`), never rewritten on disk.
-_V1_DEAD = {"encoder": {"point_tokens": False, "point_freqs": 8},
-            "decoder": {"anchor_source": "points", "anchor_closed": False, "anchor_closed_nats": 12.0}}
+# Format 1's defaults where format 2's differ (a key a format-1 file lacks predates it, and meant
+# this value), and its options that are gone.
+_V1_DEFAULTS = {
+    "encoder": {"logvar_init": 0.0, "point_tokens": False, "point_freqs": 8},
+    "decoder": {"value_freqs": 0, "pointer": False, "anchor_pointer": False, "anchor_radius": 16, "anchor_max": 2048,
+                "anchor_sigma": 4.0, "anchor_source": "points", "anchor_match": -1, "pointer_order": False,
+                "anchor_closed": False, "anchor_closed_nats": 12.0, "anchor_adjacent": 0},
+}
+_V1_DEAD = {"encoder": ("point_tokens", "point_freqs"), "decoder": ("anchor_source", "anchor_closed", "anchor_closed_nats")}
 
 
-def upgrade_config(config: dict, where: Path) -> dict:
-    """A run config dict (`RunConfig.to_dict()` shape) as this code reads it: the dead model
-    options dropped where they hold an inert value or the one that stayed (anchors from the
-    mesh's vertices); a CheckpointError naming `where` and what to do where one is on with a
-    path that no longer exists."""
+def format_version(meta: dict, where: Path) -> int:
+    """The format version a weights header (or state.json) names; 1 where it names none."""
+    v = meta.get("version", 1)
+    try:
+        v = int(v)
+    except (TypeError, ValueError):
+        v = None
+    if v not in (1, VERSION):
+        raise CheckpointError(f"{where}: checkpoint format version {meta.get('version')!r}; this seamgpt reads 1 and "
+                              f"{VERSION} (a newer file wants a newer seamgpt)")
+    return v
+
+
+def upgrade_config(config: dict, version: int, where: Path) -> dict:
+    """A run config dict (`RunConfig.to_dict()` shape) of format `version` as this code reads it.
+    Format 1: its missing model keys get format 1's defaults, then its dead options are dropped
+    where they hold their inert value or the one that stayed (anchors from the mesh's vertices);
+    one that is on, with a path that no longer exists, is a CheckpointError naming `where` and
+    what to do."""
     m = config.get("model") if isinstance(config, dict) else None
-    if not isinstance(m, dict) or not isinstance(m.get("encoder"), dict) or not isinstance(m.get("decoder"), dict):
+    if version == VERSION or not isinstance(m, dict) or not all(isinstance(m.get(p), dict) for p in _V1_DEFAULTS):
         return config  # not a model table: RunConfig.from_dict names what is wrong
-    enc, dec = dict(m["encoder"]), dict(m["decoder"])
-    anchors = bool(dec.get("anchor_pointer", False))
-    source = dec.get("anchor_source", "vertices" if anchors else "points")
+    enc, dec = ({**_V1_DEFAULTS[p], **m[p]} for p in ("encoder", "decoder"))
+    anchors = bool(dec["anchor_pointer"])
+    match_off = isinstance(dec["anchor_match"], (int, float)) and dec["anchor_match"] < 0
     gone = []
-    if enc.get("point_tokens", False):
+    if enc["point_tokens"]:
         gone.append("encoder.point_tokens (the decoder reading every point beside the latents)")
-    if anchors and source != "vertices":
-        gone.append(f"decoder.anchor_source={source!r} (anchors from the jittered vertex points)")
-    if anchors and source == "vertices" and dec.get("anchor_closed", False):
+    if anchors and dec["anchor_source"] != "vertices":
+        gone.append(f"decoder.anchor_source={dec['anchor_source']!r} (anchors from the jittered vertex points)")
+    elif anchors and dec["anchor_closed"]:
         gone.append("decoder.anchor_closed (the token head's share cut where the anchors are the whole vertex set)")
-    match_off = isinstance(dec.get("anchor_match"), (int, float)) and dec["anchor_match"] < 0
     if anchors and match_off:
         gone.append("decoder.anchor_match=-1 (anchors without the prefix rule)")
     if gone:
-        raise CheckpointError(f"{where}: a model with {'; '.join(gone)}, an option this seamgpt no longer has; "
-                              f"retrain it with this version, or load it with the release that wrote it")
+        raise CheckpointError(f"{where}: a format-1 model with {'; '.join(gone)}, which this seamgpt no longer has; "
+                              f"retrain it (the presets are the trained model), or load it with a seamgpt from "
+                              f"before checkpoint format 2")
     for part, d in (("encoder", enc), ("decoder", dec)):
         for key in _V1_DEAD[part]:
-            d.pop(key, None)
+            del d[key]
     if match_off:
-        dec.pop("anchor_match")  # -1 without the anchor head: inert, the default stands in
+        del dec["anchor_match"]  # -1 without the anchor head: inert, the default stands in
     return {**config, "model": {**m, "encoder": enc, "decoder": dec}}
 
 
@@ -244,7 +268,7 @@ def load_checkpoint(path: Path, *, weights_only: bool = False, expect: dict | No
         step = int(meta["step"])
     except (KeyError, ValueError) as exc:
         raise CheckpointError(f"{weights}: checkpoint metadata is incomplete ({exc})") from None
-    config = upgrade_config(config, weights)
+    config = upgrade_config(config, format_version(meta, weights), weights)
     state = state_tensors = None
     if folder is not None and not weights_only:
         sj, st = folder / "state.json", folder / "state.safetensors"
@@ -364,7 +388,7 @@ def _header_config(weights: Path, meta: dict):
         raise CheckpointError(f"{weights}: checkpoint metadata is incomplete ({exc})") from None
     if not isinstance(d, dict):
         raise CheckpointError(f"{weights}: config in checkpoint is invalid (not a JSON object)")
-    d = upgrade_config(d, weights)
+    d = upgrade_config(d, format_version(meta, weights), weights)
     try:
         return RunConfig.from_dict(d)
     except (TypeError, ValueError, KeyError, AttributeError, OverflowError, RecursionError) as exc:

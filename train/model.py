@@ -29,7 +29,7 @@ import torch.nn.functional as F
 import torch.utils.checkpoint
 from torch import nn
 
-from seam_extract.options import check_keys
+from seam_extract.options import check_keys, from_mapping
 from tokenizer.tokens import N_BINS, VOCAB_SIZE, token_order_key  # tokens 0..N_BINS-1 are coordinate bins, then BOS, EOS, PAD
 
 
@@ -177,9 +177,9 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         if isinstance(self.encoder, dict):
-            self.encoder = EncoderConfig(**self.encoder)
+            self.encoder = from_mapping(EncoderConfig, self.encoder, "model config encoder")
         if isinstance(self.decoder, dict):
-            self.decoder = DecoderConfig(**self.decoder)
+            self.decoder = from_mapping(DecoderConfig, self.decoder, "model config decoder")
 
     def to_dict(self) -> dict:
         d = asdict(self)
