@@ -37,7 +37,8 @@ def _worker(conf: dict, q) -> None:
 
     from tokenizer import BOS, EOS, N_BINS
     from train.config import named_model_config
-    from train.model import KVCache, SeamGPT
+    from train.model import SeamGPT
+    from train.model.layers import KVCache
 
     dev = torch.device(conf["device"])
     length = conf["length"]

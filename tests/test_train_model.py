@@ -7,14 +7,9 @@ import pytest
 import torch
 
 import tokenizer
-from train.model import (
-    DecoderConfig,
-    EncoderConfig,
-    ModelConfig,
-    SeamGPT,
-    farthest_point_sample,
-)
 from train.config import named_model_config
+from train.model import DecoderConfig, EncoderConfig, ModelConfig, SeamGPT
+from train.model.encoder import farthest_point_sample
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

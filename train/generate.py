@@ -7,7 +7,7 @@ print(generate_seams(uv_cube(), 'runs/tiny')[1]['n_segments'])"      # CPU smoke
 Sampling: temperature (0 = greedy) and top-p, a seed, several samples of one mesh in one batch,
 EOS or a maximum length, the length control R (default: `default_r(mesh)`). The hourglass's
 per-level KV cache advances the vertex and segment levels only when their group of 3 / 6 tokens
-completes (train/model.py `HourglassDecoder.step`). The order mask and the on-mesh constraint
+completes (train/model/decoder.py `HourglassDecoder.step`). The order mask and the on-mesh constraint
 are in train/decoding.py. bf16 autocast on CUDA, fp32 on CPU.
 """
 
