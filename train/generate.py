@@ -7,7 +7,7 @@ print(generate_seams(uv_cube(), 'runs/tiny')[1]['n_segments'])"      # CPU smoke
 Sampling: temperature (0 = greedy) and top-p, a seed, several samples of one mesh in one batch,
 EOS or a maximum length, the length control R (default: `default_r(mesh)`). The hourglass's
 per-level KV cache advances the vertex and segment levels only when their group of 3 / 6 tokens
-completes (train/model.py `HourglassDecoder.step`). The order mask and the on-mesh constraint
+completes (train/model/decoder.py `HourglassDecoder.step`). The order mask and the on-mesh constraint
 are in train/decoding.py. bf16 autocast on CUDA, fp32 on CPU.
 """
 
@@ -238,11 +238,11 @@ def _segment_beam(model, cache, con: SeamConstraint, seq: torch.Tensor, k: int, 
 
 def mesh_anchors(model, normalised_vertices: np.ndarray, seed: int = 0, faces: np.ndarray | None = None) -> np.ndarray | None:
     """The anchors a model reads from a mesh: its distinct vertices (normalised frame), up to the
-    decoder's anchor_max, for a model whose anchor_source is "vertices"; None otherwise. With
+    decoder's anchor_max, for a model with the anchor head; None otherwise. With
     `faces` and a model with anchor_adjacent, each row also carries its neighbours
     ((K, 3 + D), `tokenizer.anchor_neighbours`), as the trainer's samples do."""
     d = model.cfg.decoder if hasattr(model, "cfg") else None
-    if d is None or not (d.anchor_pointer and d.anchor_source == "vertices"):
+    if d is None or not d.anchor_pointer:
         return None
     a = vertex_anchors(normalised_vertices, d.anchor_max, seed)
     if faces is not None and getattr(d, "anchor_adjacent", 0):
