@@ -103,6 +103,24 @@ def test_cli_init_from_defaults_to_the_finetune_split(tmp_path, capsys):
     assert saved["train"]["split"] == "finetune"
 
 
+def test_cli_resumes_a_run_whose_config_json_predates_checkpoint_format_2(tmp_path, capsys):
+    """A run folder written before format 2 names the dead model options (inert) in config.json:
+    --resume converts it as its checkpoints are converted, and continues."""
+    train(_tiny(max_steps=1, ckpt_every=1, eval_samples=0), "procedural", tmp_path / "run", progress=False)
+    cj = tmp_path / "run" / "config.json"
+    d = json.loads(cj.read_text())
+    d["model"]["encoder"].update(point_tokens=False, point_freqs=8)
+    d["model"]["decoder"].update(anchor_source="vertices", anchor_closed=False, anchor_closed_nats=12.0)
+    cj.write_text(json.dumps(d))
+    rc, err = _cli(capsys, "--out", str(tmp_path / "run"), "--resume", "--max-steps", "2", "--no-progress")
+    assert rc == 0, err
+    assert [s for s, _, _ in _losses(tmp_path / "run")] == [1, 2]
+    d["model"]["decoder"]["anchor_closed"] = True  # an option that was on: refused by name
+    cj.write_text(json.dumps(d))
+    rc, err = _cli(capsys, "--out", str(tmp_path / "run"), "--resume", "--max-steps", "3", "--no-progress")
+    assert rc == 2 and "config.json" in err and "anchor_closed" in err, err
+
+
 def test_loader_workers_zero_and_one_read_the_same_lane(tmp_path):
     train(_tiny(max_steps=3, ckpt_every=3), "procedural", tmp_path / "w0", progress=False)
     train(_tiny(max_steps=3, ckpt_every=3, workers=1), "procedural", tmp_path / "w1", progress=False)

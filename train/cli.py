@@ -126,6 +126,26 @@ def _init_config(init_from: str):
     return RunConfig(model=cfg.model, train=train)
 
 
+def _run_config_file(path: Path):
+    """A run folder's config.json as a RunConfig; one written before checkpoint format 2 (it still
+    names the dead model options) is converted as its checkpoints are (train.checkpoint.upgrade_config)."""
+    from seam_extract.errors import CLIError
+    from train.checkpoint import CheckpointError, upgrade_config
+    from train.config import RunConfig
+
+    try:
+        d = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise CLIError(f"{path}: cannot read the run's config ({exc})") from None
+    m = d.get("model") if isinstance(d, dict) else None
+    old = isinstance(m, dict) and any(k in (m.get("encoder") or {}) for k in ("point_tokens", "point_freqs")) \
+        or isinstance(m, dict) and any(k in (m.get("decoder") or {}) for k in ("anchor_source", "anchor_closed"))
+    try:
+        return RunConfig.from_dict(upgrade_config(d, 1, path) if old else d)
+    except (CheckpointError, TypeError, ValueError) as exc:
+        raise CLIError(f"{path}: {exc}") from None
+
+
 def run_train(args) -> int:
     from seam_extract.errors import CLIError
     from train.trainer import read_run_record, resolve_device, train
@@ -141,7 +161,7 @@ def run_train(args) -> int:
         # the run folder is the record: its config and data source, unless a flag names them (the
         # trainer then refuses any run-shaping value that contradicts the checkpoint)
         if args.config is None and (out / "config.json").is_file():
-            args.config = str(out / "config.json")
+            args.config = _run_config_file(out / "config.json")
         record = read_run_record(out)
         if args.data is None:
             if record is None and (out / "checkpoints").is_dir():
