@@ -113,6 +113,8 @@ def test_full_model_forward_shapes_and_kl():
     logits, kl = model(tok, pts, r, sample=True, anchors=anchors)
     assert logits.shape == (3, 17, tokenizer.VOCAB_SIZE)
     assert kl.ndim == 0 and float(kl.detach()) >= 0
+    # with the copy/anchor head the rows are the mixture's log-probabilities: normalised over the vocabulary
+    torch.testing.assert_close(torch.logsumexp(logits.detach(), -1), torch.zeros(3, 17, dtype=logits.dtype), atol=1e-6, rtol=0)
     logits.sum().backward()  # every parameter reached by the loss gets a gradient
     missing = [n for n, p in model.named_parameters() if p.grad is None]
     assert not missing, missing
