@@ -90,6 +90,13 @@ def test_pair_source_errors_name_the_folder_and_the_reason(tmp_path):
     folder2 = _pairs_folder(tmp_path / "q", [bad])
     with pytest.raises(ValueError, match="a001.*points"):
         PairSource(folder2, "finetune")
+    import pyarrow as pa
+
+    build_like = tmp_path / "build" / "shards"
+    build_like.mkdir(parents=True)
+    pq.write_table(pa.table({"asset_id": ["a"], "tokens": [[1, 2]]}), build_like / "shard-00000.parquet")
+    with pytest.raises(ValueError, match="shard-00000.parquet: not a pair shard.*seamgpt pairs"):
+        PairSource(tmp_path / "build", "finetune")
     (folder / "shards" / "pairs-00001.parquet").write_bytes(b"not parquet")
     with pytest.raises(ValueError, match="pairs-00001.parquet: not a readable pair shard"):
         PairSource(folder, "finetune")

@@ -76,8 +76,12 @@ class PairSource:
         tables = []
         for f in files:
             try:
+                names = set(pq.read_schema(f).names)
+                if not {"chosen", "rejected", "points", "split"} <= names:
+                    raise ValueError(f"{f}: not a pair shard (no chosen/rejected/points columns: a build's shards? "
+                                     f"make pairs with `seamgpt pairs BUILD -o PAIRS` and train on PAIRS)")
                 t = pq.read_table(f, schema=PAIR_SCHEMA)
-            except (OSError, pa.ArrowInvalid) as exc:
+            except (OSError, pa.ArrowException) as exc:
                 raise ValueError(f"{f}: not a readable pair shard ({str(exc).splitlines()[0]})") from None
             tables.append(t.filter(pa.compute.equal(t["split"], split)))
         table = pa.concat_tables(tables) if tables else PAIR_SCHEMA.empty_table()
