@@ -186,3 +186,25 @@ def test_bf16_autocast_runs_the_full_and_cached_paths():
         ref = model.decoder(tok, model.memory(pts, r, sample=False)[0]).float()
     assert (full - ref).abs().max() < 0.05 * ref.abs().max()
     assert (full.argmax(-1) == ref.argmax(-1)).float().mean() > 0.9
+
+
+def test_forward_and_step_return_log_probabilities_with_or_without_the_copy_head():
+    """One kind of output whatever the head: the decoder's rows are normalised log-probabilities
+    (the token head's, or the copy/anchor mixture's), in the full forward and the cached step alike."""
+    from dataclasses import replace
+
+    base = named_model_config("tiny")
+    plain = replace(base, decoder=replace(base.decoder, pointer=False, anchor_pointer=False, anchor_adjacent=0))
+    for cfg in (base, plain):
+        torch.manual_seed(0)
+        model = SeamGPT(cfg).double().eval()
+        tok, pts, r = _inputs(model, 2, 13)
+        with torch.no_grad():
+            whole, _ = model(tok, pts, r, sample=False)  # with the anchor head where the model has one
+            mem, _ = model.memory(pts, r, sample=False)
+            full = model.decoder(tok, mem)  # what the cache (built without anchors) steps through
+            cache = model.decoder.new_cache(mem, tok.shape[1])
+            steps = torch.stack([model.decoder.step(tok[:, i], cache) for i in range(tok.shape[1])], 1)
+        for out in (whole, full, steps):
+            torch.testing.assert_close(torch.logsumexp(out, -1), torch.zeros(2, 13, dtype=out.dtype), atol=1e-9, rtol=0)
+        torch.testing.assert_close(steps, full, atol=1e-9, rtol=0)

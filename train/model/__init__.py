@@ -72,7 +72,7 @@ class SeamGPT(nn.Module):
     def forward(self, tokens: torch.Tensor, points: torch.Tensor, r: torch.Tensor, *,
                 sample: bool = True, anchors: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """tokens : (B, L) int64, points : (B, N, 7) float32, r : (B,), anchors : (B, K, 4) or None
-        (see `anchors`) -> (logits (B, L, V), kl)."""
+        (see `anchors`) -> (log-probabilities (B, L, V) of the next token, kl)."""
         mem, kl = self.memory(points, r, sample=sample)
         return self.decoder(tokens, mem, self.anchors(points, anchors)), kl
 

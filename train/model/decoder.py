@@ -100,15 +100,16 @@ class HourglassDecoder(CopyHead, nn.Module):
     # -- full (training) forward -------------------------------------------------------------
     def forward(self, tokens: torch.Tensor, mem: torch.Tensor, anchors: torch.Tensor | None = None) -> torch.Tensor:
         """tokens : (B, L) int64, mem : (B, M, W), anchors : (B, K, 4) (xyz, vertex flag) or None
-        -> logits (B, L, vocab); with the copy head, log-probabilities of the mixture. Without
-        anchors the anchor head is left out (SeamGPT.forward and train.generate pass them)."""
+        -> log-probabilities (B, L, vocab) of the next token: the token head's, or with the copy
+        head the mixture's. Without anchors the anchor head is left out (SeamGPT.forward and
+        train.generate pass them)."""
         if tokens.shape[1] > self.cfg.max_positions:
             raise ValueError(f"sequence of {tokens.shape[1]} tokens exceeds max_positions {self.cfg.max_positions}")
         x = self._embed(tokens, torch.arange(tokens.shape[1], device=tokens.device))
         h = self.norm(self._level(0, x, mem))
         logits = self._logits(h)
         if not self.cfg.pointer:
-            return logits
+            return torch.log_softmax(logits, -1)
         vkeys, akeys = self._vertex_keys(tokens), self._anchor_keys(anchors)
         n, c = h.shape[1], self.cfg.pointer_chunk
         if n <= c:
@@ -199,7 +200,7 @@ class HourglassDecoder(CopyHead, nn.Module):
         return cache
 
     def step(self, token: torch.Tensor, cache: DecoderCache) -> torch.Tensor:
-        """Feed one token per sequence, token : (B,) int64 -> logits (B, vocab) of the next one.
+        """Feed one token per sequence, token : (B,) int64 -> log-probabilities (B, vocab) of the next one (as `forward`).
         A level advances only when its group of k positions below completes."""
         x = self._embed(token[:, None], torch.tensor([cache.t], device=token.device))
         x = self._step_level(0, x, cache)
@@ -208,7 +209,7 @@ class HourglassDecoder(CopyHead, nn.Module):
         h = self.norm(x)
         logits = self._logits(h)
         if not self.cfg.pointer:
-            return logits[:, 0]
+            return torch.log_softmax(logits[:, 0], -1)
         cache.tokens[:, t] = token
         if t >= 3 and t % 3 == 0:  # vertex t//3 - 1 (tokens t-2 .. t) is complete: key it once
             k, c = self._vertex_keys(cache.tokens[:, t - 3 : t + 1], t // 3 - 1)
