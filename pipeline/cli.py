@@ -38,7 +38,7 @@ def _manifest(args) -> int:
 
         # the build's default per-asset limits (time, memory, file size) for the loads
         spec = BuildSpec(name="manifest", sources=(SourceSpec(kind="manifest", root=str(Path(args.output).resolve())),))
-        table = deduplicate(table, counts, spec.to_dict(), workers=args.workers, log=print)
+        table = deduplicate(table, counts, spec, workers=args.workers, log=print)
     write_table_atomic(table, Path(args.output))
     write_table_atomic(missing_table(missing), missing_path_for(args.output))
     print(manifest_summary(args.output, counts, missing) + f"; missing rows in {missing_path_for(args.output)}")

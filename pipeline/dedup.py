@@ -118,14 +118,14 @@ class FingerprintPipeline:
         return "fingerprint", desc, {"load": time.perf_counter() - t0}
 
 
-def fingerprint_rows(rows: list[dict], spec_dict: dict, workers: int = 2, log=None) -> list[dict | None]:
+def fingerprint_rows(rows: list[dict], spec, workers: int = 2, log=None) -> list[dict | None]:
     """Descriptors of manifest rows (None where the file did not load), each computed in an
-    isolated child under the build's per-asset timeout and memory limit, `workers` at a time."""
+    isolated child under the build's (`spec`, a pipeline.spec.BuildSpec) per-asset timeout and
+    memory limit, `workers` at a time. The spec is serialised only where it crosses into the child."""
     from pipeline.isolate import IsolatedRunner
 
-    b = spec_dict.get("build", {})
-    timeout = float(b.get("asset_timeout_s", 300.0))
-    memory = int(b.get("asset_memory_mb", 8192))
+    timeout, memory = float(spec.build.asset_timeout_s), int(spec.build.asset_memory_mb)
+    spec_dict = spec.to_dict()
     workers = max(1, min(int(workers), len(rows) or 1))
     out: list[dict | None] = [None] * len(rows)
     chunks = [list(range(i, len(rows), workers)) for i in range(workers)]
@@ -194,10 +194,10 @@ def collapse_geometry(table: pa.Table, descs: list[dict | None], source_order: l
     return pa.Table.from_pylist(keep, schema=table.schema), len(drop)
 
 
-def deduplicate(table: pa.Table, counts: dict, spec_dict: dict, workers: int = 2, source_order: list[str] | None = None, log=None) -> pa.Table:
+def deduplicate(table: pa.Table, counts: dict, spec, workers: int = 2, source_order: list[str] | None = None, log=None) -> pa.Table:
     """Fingerprint every row of a manifest (pipeline.manifest.table.build_manifest's table) and
     collapse its geometry duplicates; `counts` gets `geometry_duplicates` and its `assets` updated."""
-    descs = fingerprint_rows(table.to_pylist(), spec_dict, workers=workers, log=log)
+    descs = fingerprint_rows(table.to_pylist(), spec, workers=workers, log=log)
     out, n = collapse_geometry(table, descs, source_order)
     counts["geometry_duplicates"] = n
     counts["unfingerprinted"] = sum(d is None for d in descs)

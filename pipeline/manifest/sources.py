@@ -86,7 +86,7 @@ def manifest_for_spec(spec, out: Path, log=print) -> pa.Table:
         from pipeline.dedup import deduplicate
 
         workers = spec.build.workers or max(1, min(4, os.cpu_count() or 1))
-        table = deduplicate(table, counts, spec.to_dict(), workers=workers, source_order=[s.name for s in spec.sources], log=log)
+        table = deduplicate(table, counts, spec, workers=workers, source_order=[s.name for s in spec.sources], log=log)
     excluded = 0
     if spec.where.strip():
         try:
