@@ -130,12 +130,13 @@ def main(argv=None) -> None:
             _print_free(run)
         return
     from infer.backend.unwrap import UnwrapConfig
+    from infer.sources import ModelOptions
 
     unwrap = UnwrapConfig()
     if args.max_distortion is not None:
         unwrap = replace(unwrap, bound=replace(unwrap.bound, max_distortion=args.max_distortion))
     cfg = EvalConfig(methods=("xatlas", "artist", "model"), ckpt=args.ckpt, unwrap=unwrap,
-                     generate={"on_mesh": True, "beam": args.beam})
+                     generate=ModelOptions(on_mesh=True, beam=args.beam))
     rows = run_eval(args.out / "meshes", args.out / "eval", cfg)
     by = {(Path(r["mesh"]).stem, r["method"]): r for r in rows}  # eval names rows by file name
     per_mesh = []

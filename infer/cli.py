@@ -64,12 +64,13 @@ def _load(path):
     return mesh
 
 
-def _generate_kwargs(args) -> dict:
-    """Keyword arguments of train.generate.generate_seams from the model options."""
-    kw = {"r": args.r, "temperature": args.temperature, "n_samples": args.samples,
-          "seed": args.seed, "on_mesh": args.on_mesh, "max_tokens": args.max_tokens, "device": args.device,
-          "beam": args.beam, "memory_mb": args.memory_mb}
-    return kw if args.top_p is None else {**kw, "top_p": args.top_p}
+def _model_options(args):
+    """The model source's options (infer.sources.ModelOptions) from the flags."""
+    from infer.sources import ModelOptions
+
+    return ModelOptions(r=args.r, temperature=args.temperature, top_p=args.top_p, n_samples=args.samples,
+                        seed=args.seed, on_mesh=args.on_mesh, max_tokens=args.max_tokens, device=args.device,
+                        beam=args.beam, memory_mb=args.memory_mb)
 
 
 def _add_model_args(p) -> None:
@@ -292,7 +293,7 @@ def _eval(args) -> int:
     if "model" in methods and not args.ckpt:
         args.ckpt = _shipped_or_refuse("--methods model")
     cfg = EvalConfig(methods=methods, max_faces=args.max_faces, limit=args.limit, seams_dir=args.seams_dir,
-                     unwrap=_unwrap_config(args), ckpt=args.ckpt, generate=_generate_kwargs(args), html=not args.no_html,
+                     unwrap=_unwrap_config(args), ckpt=args.ckpt, generate=_model_options(args), html=not args.no_html,
                      timeout_s=args.timeout, memory_mb=args.memory_mb)
     from seam_extract.limits import resource_limits
 

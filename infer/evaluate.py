@@ -39,6 +39,7 @@ from infer.backend.snap import SnapConfig, snap_segments
 from infer.backend.unwrap import UnwrapConfig
 from infer.eval_methods import COLUMNS, DEFAULT_METHODS, METHODS, has_bpy, run_ours, run_smartuv, run_xatlas
 from infer.eval_report import markdown_table, slug, unique_slug, write_csv, write_report_html, write_tables
+from infer.sources import ModelOptions
 from seam_extract.io import MESH_SUFFIXES
 from seam_extract.limits import LimitExceeded, resource_limits
 from seam_extract.mesh import Mesh
@@ -56,7 +57,7 @@ class EvalConfig:
     seams_dir: str | None = None
     unwrap: UnwrapConfig = UnwrapConfig()
     ckpt: str | None = None  # model checkpoint for the `model` method
-    generate: dict = field(default_factory=dict)  # keyword arguments of train.generate.generate_seams
+    generate: ModelOptions = field(default_factory=ModelOptions)  # how the model method samples
     html: bool = True  # OUT/viewers/<mesh>.html and OUT/report.html
     timeout_s: float = 0.0  # per method and mesh (an error row past it); 0: none
     memory_mb: int = 0  # the model's cap, checked from its checkpoint before it is built once for all meshes
@@ -226,7 +227,7 @@ def evaluate_mesh(name: str, mesh: Mesh, config: EvalConfig, blender_ok: bool,
 
         def model():
             t = time.perf_counter()
-            seg, _ = model_segments(mesh, config.ckpt, **config.generate)
+            seg, _ = model_segments(mesh, config.ckpt, **config.generate.kwargs())
             cut = snap_segments(mesh, seg, SnapConfig(), name=f"{name}: model seams").cut
             return run_ours(mesh, cut, config.unwrap, time.perf_counter() - t)
 
@@ -251,7 +252,7 @@ def run_eval(bench_dir: str | Path, out_dir: str | Path, config: EvalConfig = Ev
         from train.generate import preload_model
 
         # built once, for every mesh, after its header passed the memory cap (train.checkpoint)
-        preload_model(config.ckpt, config.generate.get("device"), config.memory_mb)
+        preload_model(config.ckpt, config.generate.device, config.memory_mb)
     viewers: dict[str, str] = {}
     for i, (name, path) in enumerate(meshes, 1):
         t = time.perf_counter()

@@ -26,7 +26,7 @@ import numpy as np
 from infer.backend.snap import SnapConfig
 from infer.backend.unwrap import UnwrapConfig, unwrap
 from infer.outputs.export import write_json, write_uv_mesh
-from infer.sources import SOURCES, seams_for
+from infer.sources import SOURCES, ModelOptions, seams_for
 from seam_extract.mesh import Mesh
 
 
@@ -41,7 +41,7 @@ class InferConfig:
     compare: tuple[str, ...] = ()  # more seam sources unwrapped for the viewer's toggle (and the report)
     weld_tol: float = 1e-7
     remesh_faces: int = 20000  # the model source runs on a decimated copy above this
-    generate: dict = field(default_factory=dict)  # keyword arguments of train.generate.generate_seams
+    generate: ModelOptions = field(default_factory=ModelOptions)  # how the model source samples
 
     def __post_init__(self) -> None:
         if not self.seams:
@@ -112,15 +112,14 @@ class InferOptions:
                             pack=PackConfig(packer=self.packer, margin=self.margin, resolution=self.resolution),
                             bound=BoundConfig(max_distortion=self.max_distortion))
 
-    def generate_kwargs(self) -> dict:
-        kw = {"r": self.r, "temperature": self.temperature, "n_samples": self.samples,
-              "seed": self.seed, "on_mesh": self.on_mesh, "max_tokens": self.max_tokens, "device": self.device,
-              "beam": self.beam, "memory_mb": self.memory_mb}
-        return kw if self.top_p is None else {**kw, "top_p": self.top_p}
+    def model_options(self) -> ModelOptions:
+        return ModelOptions(r=self.r, temperature=self.temperature, top_p=self.top_p, n_samples=self.samples,
+                            seed=self.seed, on_mesh=self.on_mesh, max_tokens=self.max_tokens, device=self.device,
+                            beam=self.beam, memory_mb=self.memory_mb)
 
     def config(self, seams: str) -> InferConfig:
         return InferConfig(seams=seams, ckpt=self.ckpt, unwrap=self.unwrap_config(), previews=self.previews,
-                           html=self.html, compare=self.compare, generate=self.generate_kwargs())
+                           html=self.html, compare=self.compare, generate=self.model_options())
 
 
 def output_paths(out: str | Path) -> dict[str, Path]:
@@ -263,7 +262,7 @@ def unwrap_mesh(mesh: Mesh, config: InferConfig = InferConfig()) -> Atlas:
     if mesh.n_faces == 0:
         raise ValueError(f"{mesh.source or 'mesh'}: mesh has no faces")
     t0 = time.perf_counter()
-    gen = dict(config.generate, remesh_faces=config.remesh_faces) if config.seams == "model" else {}
+    gen = dict(config.generate.kwargs(), remesh_faces=config.remesh_faces) if config.seams == "model" else {}
     seam_in = seams_for(mesh, config.seams, ckpt=config.ckpt, snap=config.snap, **gen)
     result = unwrap(mesh, seam_in.cut, config.unwrap, given=seam_in.given)
     timings = {
@@ -381,7 +380,7 @@ def _compare_unwraps(mesh: Mesh, config: InferConfig) -> list[tuple[str, object]
     for src in config.compare:
         if src == config.seams:
             continue
-        gen = dict(config.generate, remesh_faces=config.remesh_faces) if src == "model" else {}
+        gen = dict(config.generate.kwargs(), remesh_faces=config.remesh_faces) if src == "model" else {}
         s = seams_for(mesh, src, ckpt=config.ckpt, snap=config.snap, **gen)
         out.append((source_name(src), unwrap(mesh, s.cut, config.unwrap, given=s.given)))
     return out

@@ -30,6 +30,36 @@ from seam_extract.mesh import Mesh
 SOURCES = ("artist", "xatlas", "auto", "model")  # anything else is a seam file path
 
 
+@dataclass(frozen=True, kw_only=True)
+class ModelOptions:
+    """How the `model` source samples: the options of `train.generate.generate_seams` a user
+    sets (`seamgpt infer/eval` flags, the API's keywords). `top_p` and `beam` None: the
+    sampler's own defaults (`TOP_P_DEFAULT`, `BEAM_DEFAULT` when greedy)."""
+
+    r: float | None = None
+    temperature: float = 0.0
+    top_p: float | None = None
+    n_samples: int = 1
+    seed: int = 0
+    on_mesh: bool = False
+    max_tokens: int | None = None
+    beam: int | None = None
+    device: str | None = None
+    memory_mb: int = 0
+
+    @classmethod
+    def from_mapping(cls, d: dict | None) -> "ModelOptions":
+        from seam_extract.options import from_mapping
+
+        return from_mapping(cls, d, "model options")
+
+    def kwargs(self) -> dict:
+        """The keyword arguments of generate_seams (the defaults it owns left out)."""
+        kw = {f: getattr(self, f) for f in ("r", "temperature", "n_samples", "seed", "on_mesh", "max_tokens", "beam",
+                                            "device", "memory_mb")}
+        return kw if self.top_p is None else {**kw, "top_p": self.top_p}
+
+
 @dataclass
 class SeamInput:
     segments: np.ndarray  # (S, 2, 3) float64

@@ -121,7 +121,7 @@ def test_model_seams_use_the_shipped_weights(monkeypatch, tmp_path):
     monkeypatch.setattr(train.shipped, "shipped_weights", lambda: tmp_path / "shipped.safetensors")
     monkeypatch.setattr(infer.inference, "unwrap_mesh", lambda mesh, config: seen.setdefault("config", config))
     seamgpt.unwrap(uv_torus(), seams="model", r=0.2)
-    assert seen["config"].ckpt == str(tmp_path / "shipped.safetensors") and seen["config"].generate["r"] == 0.2
+    assert seen["config"].ckpt == str(tmp_path / "shipped.safetensors") and seen["config"].generate.r == 0.2
 
 
 @pytest.fixture(scope="module")

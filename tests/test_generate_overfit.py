@@ -56,11 +56,12 @@ def test_tiny_model_overfits_and_regenerates_seams_that_unwrap_to_the_artist_cha
         assert np.array_equal(seq, rec.tokens), rec.asset_id
 
     from infer.inference import InferConfig, infer_mesh
+    from infer.sources import ModelOptions
 
     ckpt = tmp_path / "run" / "checkpoints" / "step_00000300" / "model.safetensors"
     for name, mesh in meshes.items():
         want = infer_mesh(mesh, tmp_path / f"{name}_artist.glb", InferConfig(seams="artist", previews=False))
         got = infer_mesh(mesh, tmp_path / f"{name}_model.glb",
                          InferConfig(seams="model", ckpt=str(ckpt), previews=False,
-                                     generate={"r": records[list(meshes).index(name)][0].r}))
+                                     generate=ModelOptions(r=records[list(meshes).index(name)][0].r)))
         assert got["charts"] == want["charts"] and got["seam_edges"] == want["seam_edges"], name

@@ -80,6 +80,7 @@ def test_eval_adds_the_model_row(fake_model, tmp_path):
     import trimesh
 
     from infer.evaluate import EvalConfig, run_eval
+    from infer.sources import ModelOptions
 
     bench = tmp_path / "bench"
     bench.mkdir()
@@ -87,7 +88,7 @@ def test_eval_adds_the_model_row(fake_model, tmp_path):
     tm = trimesh.Trimesh(m.vertices[m.faces].reshape(-1, 3), np.arange(3 * m.n_faces).reshape(-1, 3),
                          visual=trimesh.visual.TextureVisuals(uv=m.corner_uv.reshape(-1, 2)), process=False)
     (bench / "cyl.obj").write_text(trimesh.exchange.obj.export_obj(tm, include_texture=True, write_texture=False))
-    cfg = EvalConfig(methods=("artist", "model"), ckpt="unused", generate={"r": 0.3})
+    cfg = EvalConfig(methods=("artist", "model"), ckpt="unused", generate=ModelOptions(r=0.3))
     rows = run_eval(bench, tmp_path / "out", cfg, log=lambda *a: None)
     by = {r["method"]: r for r in rows}
     assert set(by) == {"artist", "model"}
