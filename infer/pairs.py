@@ -31,6 +31,7 @@ PAIRS/index.duckdb: tables `pairs` (the summary columns), `samples` (every sampl
 from __future__ import annotations
 
 import hashlib
+import heapq
 import json
 import os
 import time
@@ -180,19 +181,14 @@ def _rank(seed: int, asset_id: str) -> float:
 
 # ------------------------------------------------------------------------------------ shards
 
-_MODELS: dict = {}
-
-
 def _model(ckpt: str):
+    """The sampling model, loaded once per worker process (train.generate's cache)."""
     import torch
 
     from train.generate import preload_model
 
     torch.set_num_threads(1)  # one-token decoding steps are latency-bound (GenerateConfig.threads)
-    if ckpt not in _MODELS:
-        _MODELS.clear()
-        _MODELS[ckpt] = preload_model(ckpt, "cpu")[0]
-    return _MODELS[ckpt]
+    return preload_model(ckpt, "cpu")[0]
 
 
 def _write(rows: list[dict], path: Path, schema: pa.Schema) -> None:
@@ -241,10 +237,12 @@ def select(spec: PairSpec) -> list[tuple[str, object]]:
             src = ShardSource(root, split)
         except ValueError as exc:
             raise PairsError(str(exc)) from None
-        recs = sorted(src.iter_records(), key=lambda r: _rank(spec.seed, r.asset_id))
+        key = lambda r: _rank(spec.seed, r.asset_id)  # noqa: E731
+        # with a limit only the `limit` chosen records are held, one row group read at a time
+        recs = heapq.nsmallest(spec.limit, src.iter_records(), key=key) if spec.limit else sorted(src.iter_records(), key=key)
         if not recs:
             raise PairsError(f"{root}: split {split!r} has no assets")
-        chosen += [(split, r) for r in (recs[: spec.limit] if spec.limit else recs)]
+        chosen += [(split, r) for r in recs]
     return chosen
 
 

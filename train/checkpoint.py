@@ -54,6 +54,14 @@ _V1_DEFAULTS = {
 _V1_DEAD = {"encoder": ("point_tokens", "point_freqs"), "decoder": ("anchor_source", "anchor_closed", "anchor_closed_nats")}
 
 
+def names_format1_options(config: dict) -> bool:
+    """Whether a run config dict still names an option format 2 deleted (a config.json written
+    before format 2); such a dict is read through `upgrade_config(config, 1, ...)`."""
+    m = config.get("model") if isinstance(config, dict) else None
+    return isinstance(m, dict) and any(isinstance(m.get(part), dict) and any(k in m[part] for k in keys)
+                                       for part, keys in _V1_DEAD.items())
+
+
 def format_version(meta: dict, where: Path) -> int:
     """The format version a weights header (or state.json) names; 1 where it names none."""
     v = meta.get("version", 1)
@@ -245,6 +253,13 @@ def _resolve(path: Path) -> tuple[Path, Path | None]:
 def weights_file(path: str | Path) -> Path:
     """The model.safetensors a run folder, checkpoint folder or weights file names (a run: its latest)."""
     return _resolve(Path(path))[0]
+
+
+def weights_config(path: str | Path):
+    """The RunConfig recorded in the header of the weights `path` names (`weights_file`), checked
+    and converted as `load_model` reads it; nothing but the header is read."""
+    w = weights_file(path)
+    return _header_config(w, weights_header(w)[0])
 
 
 def load_checkpoint(path: Path, *, weights_only: bool = False, expect: dict | None = None) -> Checkpoint:

@@ -111,18 +111,17 @@ def _init_config(init_from: str):
     """The RunConfig of a finetune from `init_from` with no --config: the model its weights'
     header records, with the train settings of that model's preset (the defaults when it is none)."""
     from seam_extract.errors import CLIError
-    from train.checkpoint import CheckpointError, _header_config, weights_file, weights_header
-    from train.config import RunConfig, named_run_config
+    from train.checkpoint import CheckpointError, weights_config
+    from train.config import RunConfig, TrainConfig, named_run_config
 
     try:
-        w = weights_file(init_from)
-        cfg = _header_config(w, weights_header(w)[0])
+        cfg = weights_config(init_from)
     except CheckpointError as exc:
         raise CLIError(str(exc)) from None
     try:
         train = named_run_config(cfg.model.name).train
     except ValueError:
-        train = RunConfig(model=cfg.model).train
+        train = TrainConfig()
     return RunConfig(model=cfg.model, train=train)
 
 
@@ -130,18 +129,15 @@ def _run_config_file(path: Path):
     """A run folder's config.json as a RunConfig; one written before checkpoint format 2 (it still
     names the dead model options) is converted as its checkpoints are (train.checkpoint.upgrade_config)."""
     from seam_extract.errors import CLIError
-    from train.checkpoint import CheckpointError, upgrade_config
+    from train.checkpoint import CheckpointError, names_format1_options, upgrade_config
     from train.config import RunConfig
 
     try:
         d = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
         raise CLIError(f"{path}: cannot read the run's config ({exc})") from None
-    m = d.get("model") if isinstance(d, dict) else None
-    old = isinstance(m, dict) and any(k in (m.get("encoder") or {}) for k in ("point_tokens", "point_freqs")) \
-        or isinstance(m, dict) and any(k in (m.get("decoder") or {}) for k in ("anchor_source", "anchor_closed"))
     try:
-        return RunConfig.from_dict(upgrade_config(d, 1, path) if old else d)
+        return RunConfig.from_dict(upgrade_config(d, 1, path) if names_format1_options(d) else d)
     except (CheckpointError, TypeError, ValueError) as exc:
         raise CLIError(f"{path}: {exc}") from None
 
