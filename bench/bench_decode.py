@@ -62,14 +62,22 @@ def _worker(conf: dict, q) -> None:
         # cached: L greedy steps
         cache = model.decoder.new_cache(mem, length + 1, anchors)
         tok = torch.full((1,), BOS, device=dev)
+        fed = []  # the tokens the cached steps read, for the check below
         sync()
         t0 = time.perf_counter()
         for _ in range(length):
+            fed.append(tok)
             logits = model.decoder.step(tok, cache)
+            last = logits
+            logits = logits.clone()
             logits[:, N_BINS:] = float("-inf")  # no EOS / BOS / PAD: fixed-length runs
             tok = logits.argmax(-1)
         sync()
         cached_s = time.perf_counter() - t0
+        # what was timed is the model: the last cached step's log-probabilities against one
+        # uncached forward over the same prefix
+        full = model.decoder(torch.stack(fed, 1), mem, anchors)[:, -1]
+        cached_vs_full = float((last.float() - full.float()).abs().max())
         kv_bytes = 0
         stack = [cache.mid] + [lv.pre + lv.post for lv in cache.levels]
         for group in stack:
@@ -95,7 +103,7 @@ def _worker(conf: dict, q) -> None:
     res = {"config": conf["config"], "length": length, "cached_tokens_per_s": length / cached_s,
            "uncached_tokens_per_s": 1.0 / uncached_per_token,
            "cached_over_uncached": (length / cached_s) * uncached_per_token,
-           "kv_cache_mib": kv_bytes / 2**20, "peak_rss_growth_mib": peak, "uncached_samples": n_s,
+           "kv_cache_mib": kv_bytes / 2**20, "cached_vs_uncached_max_abs": cached_vs_full, "peak_rss_growth_mib": peak, "uncached_samples": n_s,
            "eos_token": EOS, "anchors": 0 if anchors is None else int(anchors.shape[1]),
            "threads": torch.get_num_threads()}
     if dev.type == "cuda":

@@ -84,6 +84,9 @@ def test_decode_bench_runs_the_anchor_head_at_the_tools_threads():
     assert "error" not in res, res
     assert res["anchors"] == 128 and res["threads"] == GenerateConfig().threads
     assert res["cached_tokens_per_s"] > 0 and res["uncached_tokens_per_s"] > 0
+    # the timed cached steps computed the model: the last step's log-probabilities equal one
+    # uncached forward over the same 24 tokens (float32 on CPU)
+    assert res["cached_vs_uncached_max_abs"] < 1e-4, res
 
 
 @pytest.mark.slow

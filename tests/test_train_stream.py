@@ -181,6 +181,17 @@ def test_iter_samples_yields_training_windows(out):
     got = [s for _, s in zip(range(10), iter_samples(src, CFG, shuffle_buffer=32))]
     assert all(len(s["tokens"]) <= CFG.max_window and s["points"].shape == (32, 7) for s in got)
     assert len({s["asset_id"] for s in got}) == 10
+    from tokenizer import BOS, N_BINS
+
+    for s in got:  # each is a window of its own asset's seams, cut at a segment boundary
+        rec = _BASE[int(s["asset_id"][1:]) % len(_BASE)][0]
+        assert s["r"] == np.float32(rec.r)
+        assert s["start"] % 6 == 0 and (s["tokens"][0] == BOS) == (s["start"] == 0)
+        coords = s["tokens"][1:]
+        assert (coords < N_BINS).all() or (coords[-1] > N_BINS and (coords[:-1] < N_BINS).all())
+        # augmentation moves the mesh, never the number of segments: the window is as long as
+        # the asset's sequence allows from its start
+        assert len(s["tokens"]) == min(CFG.max_window, len(rec.tokens) - s["start"])
 
 
 def test_one_lane_whose_epoch_fits_the_buffer_keeps_the_in_memory_order():
