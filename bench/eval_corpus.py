@@ -204,6 +204,8 @@ def main(argv=None) -> int:
     p.add_argument("--beam", type=int, default=None, help="model decoding: segment beam width (default: infer's)")
     p.add_argument("--temperature", type=float, default=None, help="model decoding: sampling temperature (default: infer's, greedy)")
     p.add_argument("--samples", type=int, default=None, help="model decoding: samples drawn, the one nearest R kept")
+    p.add_argument("--min-length", type=float, default=None,
+                   help="model decoding: no EOS before this fraction of the segments R asks for (default: infer's)")
     args = p.parse_args(argv)
     from infer.backend.bound import BoundConfig
 
@@ -241,8 +243,8 @@ def main(argv=None) -> int:
         meshes = split_meshes(args.build, args.split, args.max_faces, args.per_repository)
         if args.limit:
             meshes = meshes[: args.limit]
-        gen = {k: v for k, v in (("beam", args.beam), ("temperature", args.temperature), ("n_samples", args.samples))
-               if v is not None}
+        gen = {k: v for k, v in (("beam", args.beam), ("temperature", args.temperature), ("n_samples", args.samples),
+                                 ("min_length", args.min_length)) if v is not None}
     print(f"{len(meshes)} meshes of split {args.split!r}; model {name} ({ckpt}); tau {tau}", flush=True)
     t = time.perf_counter()
     out = args.json or (args.out / f"eval_corpus_{name}.json" if args.out else REPO / "bench" / "results" / f"eval_corpus_{name}.json")

@@ -70,7 +70,7 @@ def _model_options(args):
 
     return ModelOptions(r=args.r, temperature=args.temperature, top_p=args.top_p, n_samples=args.samples,
                         seed=args.seed, on_mesh=args.on_mesh, max_tokens=args.max_tokens, device=args.device,
-                        beam=args.beam, memory_mb=args.memory_mb)
+                        beam=args.beam, min_length=args.min_length, memory_mb=args.memory_mb)
 
 
 def _add_model_args(p) -> None:
@@ -83,6 +83,9 @@ def _add_model_args(p) -> None:
     p.add_argument("--samples", type=int, default=1, help="model: samples drawn, the one closest to R kept")
     p.add_argument("--beam", type=int, default=None,
                    help="model: segment beam width of greedy decoding (default 2; 1: token-wise greedy; sampling: 1)")
+    p.add_argument("--min-length", type=float, default=None,
+                   help="model: no EOS before this fraction of the segments R asks for (0..1; default: the "
+                        "sampler's, train.generate.MIN_LENGTH_DEFAULT)")
     p.add_argument("--seed", type=int, default=0, help="model: point sampling and sampling seed")
     p.add_argument("--on-mesh", action="store_true", help="model: every endpoint on a quantised mesh vertex")
     p.add_argument("--max-tokens", type=int, default=None, help="model: generation length limit")

@@ -78,6 +78,7 @@ class InferOptions:
     top_p: float | None = None  # None: the sampler's default (train.generate.TOP_P_DEFAULT)
     samples: int = 1
     beam: int | None = None
+    min_length: float | None = None  # None: the sampler's default (train.generate.MIN_LENGTH_DEFAULT)
     seed: int = 0
     on_mesh: bool = False
     max_tokens: int | None = None
@@ -115,7 +116,7 @@ class InferOptions:
     def model_options(self) -> ModelOptions:
         return ModelOptions(r=self.r, temperature=self.temperature, top_p=self.top_p, n_samples=self.samples,
                             seed=self.seed, on_mesh=self.on_mesh, max_tokens=self.max_tokens, device=self.device,
-                            beam=self.beam, memory_mb=self.memory_mb)
+                            beam=self.beam, min_length=self.min_length, memory_mb=self.memory_mb)
 
     def config(self, seams: str) -> InferConfig:
         return InferConfig(seams=seams, ckpt=self.ckpt, unwrap=self.unwrap_config(), previews=self.previews,

@@ -33,8 +33,8 @@ SOURCES = ("artist", "xatlas", "auto", "model")  # anything else is a seam file 
 @dataclass(frozen=True, kw_only=True)
 class ModelOptions:
     """How the `model` source samples: the options of `train.generate.generate_seams` a user
-    sets (`seamgpt infer/eval` flags, the API's keywords). `top_p` and `beam` None: the
-    sampler's own defaults (`TOP_P_DEFAULT`, `BEAM_DEFAULT` when greedy)."""
+    sets (`seamgpt infer/eval` flags, the API's keywords). `top_p`, `beam` and `min_length` None:
+    the sampler's own defaults (`TOP_P_DEFAULT`, `BEAM_DEFAULT` when greedy, `MIN_LENGTH_DEFAULT`)."""
 
     r: float | None = None
     temperature: float = 0.0
@@ -44,6 +44,7 @@ class ModelOptions:
     on_mesh: bool = False
     max_tokens: int | None = None
     beam: int | None = None
+    min_length: float | None = None
     device: str | None = None
     memory_mb: int = 0
 
@@ -57,7 +58,8 @@ class ModelOptions:
         """The keyword arguments of generate_seams (the defaults it owns left out)."""
         kw = {f: getattr(self, f) for f in ("r", "temperature", "n_samples", "seed", "on_mesh", "max_tokens", "beam",
                                             "device", "memory_mb")}
-        return kw if self.top_p is None else {**kw, "top_p": self.top_p}
+        own = {k: v for k, v in (("top_p", self.top_p), ("min_length", self.min_length)) if v is not None}
+        return {**kw, **own}
 
 
 @dataclass

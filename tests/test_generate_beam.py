@@ -219,3 +219,63 @@ def test_seam_edge_match_counts_edges_through_the_vertices_within_one_bin():
     assert m["precision"] == pytest.approx(1 / 3) and m["recall"] == pytest.approx(1 / 3)
     empty = seam_edge_match(np.zeros((0, 2, 3), np.int64), ref, v)
     assert empty["precision"] is None and empty["recall"] == 0.0
+
+
+def test_min_segments_holds_eos_back_until_the_floor():
+    con = SeamConstraint(2, min_segments=2)
+    assert not con.allowed()[:, EOS].any()  # nothing written yet
+    seg = np.array([10, 10, 10, 20, 20, 20])
+    for tok in seg:
+        con.update(np.array([tok, tok]))
+    assert not con.allowed()[:, EOS].any()  # one segment: still below the floor
+    for tok in seg + 20:
+        con.update(np.array([tok, tok]))
+    assert con.allowed()[:, EOS].all()  # two: EOS is allowed again
+    con.select([1, 1])
+    assert con.segments.tolist() == [2, 2]
+    # a floor the mesh cannot reach: when the order mask has no segment left, EOS ends it
+    keys = vertex_keys(np.array([[0, 0, 0], [1, 0, 0]]))  # tokens (y, z, x): (0, 0, 0), (0, 0, 1)
+    con = SeamConstraint(1, keys, min_segments=5)
+    for tok in (0, 0, 0, 0, 0, 1):
+        con.update(np.array([tok]))
+    allowed = con.allowed()[0]
+    assert allowed[EOS] and allowed.sum() == 1
+    with pytest.raises(ValueError, match="min_segments"):
+        SeamConstraint(1, min_segments=-1)
+
+
+def test_beam_writes_on_to_the_floor_where_it_would_have_stopped():
+    dec = _StopDecoder(False)
+    model = type("M", (), {"decoder": dec})()
+    for floor, want in ((0, 1), (2, 2)):
+        cache = dec.new_cache(2)
+        seq = torch.full((2, 40), PAD)
+        seq[:, 0] = BOS
+        n = _segment_beam(model, cache, SeamConstraint(2, min_segments=floor), seq, 2, "cpu")
+        assert len(decode(seq[0, :n].numpy())) == want
+
+
+def test_min_length_is_a_floor_on_the_segments_r_asks_for():
+    from train.generate import generate_seams, min_segments
+
+    model = _model()
+    step = model.decoder.step
+
+    def eager_to_stop(tok, cache):  # an untrained model that wants to stop at once
+        out = step(tok, cache).clone()
+        out[:, EOS] += 50.0
+        return out
+
+    model.decoder.step = eager_to_stop
+    mesh = uv_torus(8, 4)
+    # off-mesh: the order mask alone never runs out of segments (on-mesh, a walk up the sorted
+    # vertex keys can, and then EOS ends the sample below the floor)
+    for beam in (1, 2):
+        _, info = generate_seams(mesh, None, model=model, r=0.5, min_length=0.0, beam=beam)
+        assert info["n_segments"] == 0 and info["min_segments"] == 0
+        _, info = generate_seams(mesh, None, model=model, r=0.5, min_length=0.5, beam=beam)
+        assert info["min_segments"] == min_segments(0.5, mesh.n_vertices, 0.5) == 8
+        assert info["n_segments"] == 8  # EOS the moment the floor lets it
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="min_length"):
+            generate_seams(mesh, None, model=model, min_length=bad)

@@ -78,14 +78,20 @@ class KeySet:
 class SeamConstraint:
     """Per-sequence decoding state; `allowed()` gives the mask of the next token.
 
-    Feed it the tokens generated after BOS with `update`. Works for a batch of sequences."""
+    Feed it the tokens generated after BOS with `update`. Works for a batch of sequences.
+    `min_segments`: EOS is not allowed before a sequence has written that many segments (unless
+    nothing else is: the order mask has run out of segments)."""
 
-    def __init__(self, n_seq: int, keys: np.ndarray | None = None, *, order: bool = True) -> None:
+    def __init__(self, n_seq: int, keys: np.ndarray | None = None, *, order: bool = True, min_segments: int = 0) -> None:
+        if min_segments < 0:
+            raise ValueError(f"min_segments must be >= 0, got {min_segments}")
         self.universe = KeySet(keys)
         self.order = order or keys is not None
         self.n = n_seq
+        self.min_segments = int(min_segments)
         self.coords = [[] for _ in range(n_seq)]  # coordinate tokens of the current segment
         self.prev = [None] * n_seq  # (H', T') keys of the previous segment
+        self.segments = np.zeros(n_seq, np.int64)  # segments written so far
         self.done = np.zeros(n_seq, bool)
 
     def _range(self, i: int) -> tuple[int, int, int, int]:
@@ -119,9 +125,10 @@ class SeamConstraint:
                 mask[i, PAD] = True
                 continue
             at_boundary = len(self.coords[i]) == 0
+            may_end = self.segments[i] >= self.min_segments
             if not self.order:
                 mask[i, :N_BINS] = True
-                mask[i, EOS] = at_boundary
+                mask[i, EOS] = at_boundary and may_end
                 continue
             digits = self.universe.next_digits(*self._range(i))
             if digits is None:
@@ -131,7 +138,7 @@ class SeamConstraint:
             else:
                 mask[i, digits] = True
             if at_boundary:
-                mask[i, EOS] = True
+                mask[i, EOS] = may_end or not mask[i].any()
             elif not mask[i].any():
                 # unreachable from a prefix this mask admitted; a foreign prefix ends cleanly
                 mask[i, EOS] = True
@@ -143,6 +150,7 @@ class SeamConstraint:
         rows = [int(r) for r in np.asarray(rows).reshape(-1)]
         self.coords = [list(self.coords[r]) for r in rows]
         self.prev = [self.prev[r] for r in rows]
+        self.segments = self.segments[rows].copy()
         self.done = self.done[rows].copy()
 
     def update(self, tokens: np.ndarray) -> None:
@@ -162,6 +170,7 @@ class SeamConstraint:
                 tail = token_order_key(*c[3:])
                 self.prev[i] = (head, tail)
                 self.coords[i] = []
+                self.segments[i] += 1
 
 
 def sequence_admitted(tokens: np.ndarray, keys: np.ndarray | None = None) -> bool:

@@ -33,6 +33,12 @@ R_DEFAULT = 0.2  # middle of the range of valid artist seams (DESIGN.md: mostly 
 # (1.4x the time of beam 2)
 BEAM_DEFAULT = 2
 TOP_P_DEFAULT = 0.95  # nucleus mass when sampling: the one default of every caller (infer, eval, pairs)
+MIN_LENGTH_DEFAULT = 0.0  # EOS floor as a fraction of the segments R asks for (0: the model stops when it likes)
+
+
+def min_segments(r: float, n_vertices: int, min_length: float) -> int:
+    """The fewest segments a sample may end with: `min_length` of the R x vertices that R asks for."""
+    return int(np.floor(min_length * r * n_vertices))
 
 
 @dataclass
@@ -57,6 +63,8 @@ class GenerateConfig:
     # a first coordinate; `_segment_beam`); False: EOS only when it is the most likely first
     # token, the token-wise rule
     segment_eos: bool = True
+    # EOS is not allowed before a sample has written this many segments (SeamConstraint)
+    min_segments: int = 0
 
     def __post_init__(self) -> None:
         if self.temperature < 0 or not (0 < self.top_p <= 1):
@@ -69,6 +77,8 @@ class GenerateConfig:
             raise ValueError(f"threads must be >= 0, got {self.threads}")
         if self.beam < 1:
             raise ValueError(f"beam must be >= 1, got {self.beam}")
+        if self.min_segments < 0:
+            raise ValueError(f"min_segments must be >= 0, got {self.min_segments}")
         if self.beam > 1 and (self.temperature != 0 or not self.use_cache):
             raise ValueError("beam search is a greedy search over the KV cache: it needs temperature 0 and use_cache")
 
@@ -116,7 +126,7 @@ def _generate(model, points: np.ndarray, r, cfg: GenerateConfig, *, keys: np.nda
     rr = np.broadcast_to(np.asarray(r, dtype=np.float64), (cfg.n_samples,)).repeat(cfg.beam)
     rr = torch.as_tensor(rr, dtype=dtype, device=device)
     gen = torch.Generator().manual_seed(int(cfg.seed))
-    con = SeamConstraint(b, keys if cfg.on_mesh else None, order=cfg.order_mask)
+    con = SeamConstraint(b, keys if cfg.on_mesh else None, order=cfg.order_mask, min_segments=cfg.min_segments)
     t0 = time.perf_counter()
     with amp:
         mem, _ = model.memory(pts, rr, sample=False)
@@ -354,9 +364,11 @@ def mesh_condition(mesh, model, *, seed: int = 0, r: float | None = None) -> Mes
 def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 1, temperature: float = 0.0,
                    top_p: float = TOP_P_DEFAULT, seed: int = 0, on_mesh: bool = False, max_tokens: int | None = None,
                    device: str | None = None, model=None, threads: int = 1,
-                   beam: int | None = None, memory_mb: int = 0) -> tuple[np.ndarray, dict]:
+                   beam: int | None = None, memory_mb: int = 0,
+                   min_length: float = MIN_LENGTH_DEFAULT) -> tuple[np.ndarray, dict]:
     """Model-generated seams of `mesh` (a seam_extract.Mesh). beam: segment beam width of greedy
-    decoding (default BEAM_DEFAULT at temperature 0, 1 when sampling).
+    decoding (default BEAM_DEFAULT at temperature 0, 1 when sampling). min_length: the samples
+    may not end before writing this fraction of the segments R asks for (`min_segments`).
 
     Returns (segments (S, 2, 3) float64 in the mesh's input frame, info). With several samples,
     the one whose R is closest to the requested R is returned; info["samples"] has them all."""
@@ -364,6 +376,8 @@ def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 
         raise ValueError(f"{mesh.source or 'mesh'}: no faces to generate seams for")
     if r is not None and not (np.isfinite(r) and r > 0):
         raise ValueError(f"R must be a positive number, got {r}")
+    if not (np.isfinite(min_length) and 0 <= min_length <= 1):
+        raise ValueError(f"min_length must be in [0, 1], got {min_length}")
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
     if model is None:
         model, _ = _load(ckpt_path, device, memory_mb)
@@ -373,7 +387,7 @@ def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 
     r_target, norm, vq = c.r, c.norm, c.vertices_q
     cfg = GenerateConfig(temperature=temperature, top_p=top_p, n_samples=n_samples, seed=seed,
                          max_tokens=c.max_tokens if max_tokens is None else max_tokens, on_mesh=on_mesh,
-                         threads=threads, beam=beam)
+                         threads=threads, beam=beam, min_segments=min_segments(c.r, mesh.n_vertices, min_length))
     max_tokens = cfg.max_tokens
     seqs, gen_info = generate_tokens(model, c.points, r_target, cfg, keys=c.keys, anchors=c.anchors, device=device)
     # info stays JSON-ready (the infer report embeds it): plain ints / floats / lists
@@ -390,5 +404,6 @@ def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 
             "n_tokens": chosen["n_tokens"], "n_segments": chosen["n_segments"], "r_generated": chosen["r"],
             "endpoint_on_vertex_fraction": chosen["endpoint_on_vertex_fraction"], "on_mesh": on_mesh,
             "temperature": temperature, "top_p": top_p, "seed": seed, "beam": beam, "device": str(device),
+            "min_length": float(min_length), "min_segments": cfg.min_segments,
             "samples": samples, "n_bins": N_BINS}
     return detokenize(seqs[best], norm), info
