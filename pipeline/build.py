@@ -34,13 +34,12 @@ pipeline/summary.py (totals and the printed summary).
 from __future__ import annotations
 
 import json
-import os
 import sys
 import time
 from collections import Counter
 from pathlib import Path
 
-from pipeline.executor import ShardBuilder, ray_init, run_shard_tasks
+from pipeline.executor import make_executor
 from pipeline.plan import BuildError, build_lock, check_out, plan_shards, prepare_manifest, read_spec_arg, remove_stale_temps, shard_done
 from pipeline.spec import BuildSpec
 from pipeline.summary import format_summary, summarize
@@ -54,31 +53,6 @@ def _progress(total: int, done: int, enabled: bool):
     from tqdm import tqdm
 
     return tqdm(total=total, initial=done, unit="asset", disable=not enabled, dynamic_ncols=True, file=sys.stderr, smoothing=0.1)
-
-
-def _start_workers(spec: BuildSpec, todo: list, workers: int | None, use_ray: bool, address: str | None, log):
-    """(the ray module or None, whether this build started Ray, the worker count): Ray is
-    started (or joined) only when there is work; a worker count above the shards left is cut."""
-    requested = workers if workers is not None else spec.build.workers  # 0: every CPU there is
-    asked = "--workers" if workers is not None else "the spec's build.workers"
-    ray_mod = None
-    started = False
-    if use_ray and todo:
-        import ray as ray_mod
-
-        if not ray_mod.is_initialized():
-            ray_init(address, requested or os.cpu_count() or 1, len(todo), log)
-            started = True
-        n_workers = requested or int(ray_mod.cluster_resources().get("CPU", 1)) or 1
-    else:
-        n_workers = 1
-        if todo and requested and requested > 1:
-            log(f"{asked} {requested} reduced to 1: --no-ray builds in this process, one shard at a time")
-    if use_ray and todo and n_workers > len(todo):
-        if requested:  # asked for explicitly: say why fewer run
-            log(f"{asked} {n_workers} reduced to {len(todo)}: only {len(todo)} shard(s) left to build, and a shard is the unit of work")
-        n_workers = len(todo)
-    return ray_mod, started, n_workers
 
 
 def run_build(
@@ -106,15 +80,11 @@ def _run_build(spec: BuildSpec, out: Path, *, workers, use_ray, address, progres
     tasks = plan_shards(manifest, spec.build.shard_rows)
     todo = [t for t in tasks if not shard_done(out, t.name)]
     done_rows = manifest.num_rows - sum(t.length for t in todo)
-    ray_mod, started, n_workers = _start_workers(spec, todo, workers, use_ray, address, log)
-    log(f"build {spec.name}: {manifest.num_rows} assets in {len(tasks)} shards, {len(tasks) - len(todo)} already done, {n_workers} worker(s){' (Ray)' if use_ray and todo else ''}")
-    bar = _progress(manifest.num_rows, done_rows, progress)
     reasons: Counter = Counter()
     failures: list[str] = []
     results = []
-    t_run = time.perf_counter()
-
     live = Counter()  # per-asset progress of the in-process executor
+    bar = None  # the progress bar, started once the build's line is printed
 
     def on_asset(kind, reason):
         live["assets"] += 1
@@ -131,25 +101,23 @@ def _run_build(spec: BuildSpec, out: Path, *, workers, use_ray, address, progres
             bar.update(summary["rows"])
         bar.set_postfix(rejects=sum(reasons.values()) + live["rejects"], refresh=False)
 
-    spec_dict = spec.to_dict()
-    if todo and not use_ray:
-        builder = ShardBuilder(spec_dict, str(out), on_asset=on_asset)
+    executor = make_executor(spec, out, len(todo), workers=workers, use_ray=use_ray, address=address,
+                             on_asset=on_asset, log=log) if todo else None
+    n_workers = executor.workers if executor else 1
+    on_ray = bool(executor and executor.ray)
+    log(f"build {spec.name}: {manifest.num_rows} assets in {len(tasks)} shards, {len(tasks) - len(todo)} already done, {n_workers} worker(s){' (Ray)' if on_ray else ''}")
+    bar = _progress(manifest.num_rows, done_rows, progress)
+    t_run = time.perf_counter()
+    if executor is not None:
         try:
-            for t in todo:
-                account(builder({"name": t.name, "rows": t.rows(manifest)}))
-        finally:
-            builder.close()
-    elif todo:
-        try:
-            for t, res in run_shard_tasks(ray_mod, spec_dict, str(out), todo, manifest, n_workers):
+            for t, res in executor.run(todo, manifest):
                 if isinstance(res, dict):
                     account(res)
                 else:  # Ray's retries are spent: left without a marker, the next run redoes it
                     failures.append(f"{t.name}: {type(res).__name__}: {str(res).splitlines()[0] if str(res) else ''}")
                     bar.update(t.length)
         finally:
-            if started:
-                ray_mod.shutdown()
+            executor.close()
     bar.close()
     wall_run = time.perf_counter() - t_run
     summary = summarize(out, len(tasks), manifest.num_rows)
@@ -160,7 +128,7 @@ def _run_build(spec: BuildSpec, out: Path, *, workers, use_ray, address, progres
             "wall_s": round(wall_run, 3),
             "assets_per_s": round(sum(r["rows"] for r in results) / wall_run, 3) if results and wall_run > 0 else 0.0,
             "workers": n_workers,
-            "ray": bool(use_ray and todo),
+            "ray": on_ray,
             "failed_shards": failures,
             "cpu_s": round(sum(r.get("child_cpu_s", 0.0) + r.get("worker_cpu_s", 0.0) for r in results), 3),
             "total_wall_s": round(time.perf_counter() - t_start, 3),

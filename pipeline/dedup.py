@@ -124,15 +124,13 @@ def fingerprint_rows(rows: list[dict], spec, workers: int = 2, log=None) -> list
     memory limit, `workers` at a time. The spec is serialised only where it crosses into the child."""
     from pipeline.isolate import IsolatedRunner
 
-    timeout, memory = float(spec.build.asset_timeout_s), int(spec.build.asset_memory_mb)
-    spec_dict = spec.to_dict()
     workers = max(1, min(int(workers), len(rows) or 1))
     out: list[dict | None] = [None] * len(rows)
     chunks = [list(range(i, len(rows), workers)) for i in range(workers)]
     done = [0]
 
     def work(idx: list[int]) -> None:
-        with IsolatedRunner(spec_dict, timeout, memory, task="fingerprint") as runner:
+        with IsolatedRunner(spec, task="fingerprint") as runner:
             for i in idx:
                 kind, payload, _ = runner.run(rows[i])
                 out[i] = payload if kind == "fingerprint" else None

@@ -1,7 +1,12 @@
-"""Executors of a build: one shard's work (`ShardBuilder`), in this process or as Ray tasks.
+"""Executors of a build: one shard's work (`ShardBuilder`), in this process or as Ray tasks,
+behind one interface (`ShardExecutor`: `run(todo, manifest)` yields each shard's summary or
+the exception that ended it; `close()`), made by `make_executor`.
 
-    seamgpt data build manifests/demo.toml -o /tmp/smoke --no-ray      (ShardBuilder in-process)
-    seamgpt data build manifests/demo.toml -o data_out --workers 2     (run_shard_tasks on local Ray)
+    seamgpt data build manifests/demo.toml -o /tmp/smoke --no-ray      (LocalExecutor: ShardBuilder in-process)
+    seamgpt data build manifests/demo.toml -o data_out --workers 2     (RayExecutor on local Ray)
+
+The build's BuildSpec travels typed; it is serialised only where it leaves the process: into
+the Ray task (`build_shard_task`) and into the isolated child (pipeline/isolate.py).
 
 Ray schedules the tasks and reruns one whose worker process or node died (`max_retries`);
 per-asset crashes and hangs never reach Ray: pipeline/isolate.py turns them into reject rows.
@@ -14,7 +19,9 @@ import json
 import os
 import time
 from collections import Counter
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Protocol
 
 import pyarrow as pa
 
@@ -40,14 +47,13 @@ class ShardBuilder:
     """Builds one shard at a time (in a Ray task's worker process, or in-process). Its isolated
     child process starts once and is reused across shards (STYLE.md 9: heavy state in __init__)."""
 
-    def __init__(self, spec_dict: dict, out: str, on_asset=None):
+    def __init__(self, spec: BuildSpec, out: str | Path, on_asset=None):
         from pipeline.isolate import IsolatedRunner
 
         self.on_asset = on_asset  # in-process builds: per-asset progress (kind, reason)
-        self.spec = BuildSpec.from_dict(spec_dict)
+        self.spec = spec
         self.out = Path(out)
-        b = self.spec.build
-        self.runner = IsolatedRunner(spec_dict, b.asset_timeout_s, b.asset_memory_mb)
+        self.runner = IsolatedRunner(spec)
         self.runner._start()  # the child's imports overlap with the other workers' start-up
 
     def __call__(self, task: dict) -> dict:
@@ -101,14 +107,15 @@ _BUILDERS: dict[tuple[str, str], ShardBuilder] = {}
 
 
 def build_shard_task(spec_dict: dict, out: str, task: dict) -> dict:
-    """The Ray task of one shard: build it with this process's ShardBuilder."""
+    """The Ray task of one shard: build it with this process's ShardBuilder (the spec arrives
+    serialised: this is where it crosses the Ray boundary)."""
     key = (json.dumps(spec_dict, sort_keys=True), out)
     builder = _BUILDERS.get(key)
     if builder is None:
         for old in _BUILDERS.values():  # another build ran in this worker before: its child goes
             old.close()
         _BUILDERS.clear()
-        builder = _BUILDERS[key] = ShardBuilder(spec_dict, out)
+        builder = _BUILDERS[key] = ShardBuilder(BuildSpec.from_dict(spec_dict), out)
     return builder(task)
 
 
@@ -136,12 +143,12 @@ def ray_init(address: str | None, num_cpus: int, n_shards: int, log=print) -> No
     log(f"started a local Ray instance of {n} CPU(s) for this build (join a cluster with --address or RAY_ADDRESS)")
 
 
-def run_shard_tasks(ray, spec_dict: dict, out: str, todo: list[ShardTask], manifest: pa.Table, max_in_flight: int):
+def run_shard_tasks(ray, spec: BuildSpec, out: str, todo: list[ShardTask], manifest: pa.Table, max_in_flight: int):
     """Yield (task, summary or the exception) as shards finish. Ray schedules and retries:
     a task whose worker or node dies is rerun elsewhere (`max_retries`); at most `max_in_flight`
     shards are submitted at a time, so a 1.9M-row manifest is never materialised at once."""
     remote = ray.remote(num_cpus=1, max_retries=SHARD_RETRIES, retry_exceptions=[OSError])(build_shard_task)
-    spec_ref = ray.put(spec_dict)
+    spec_ref = ray.put(spec.to_dict())
     queue = iter(todo)
     inflight: dict = {}
 
@@ -161,3 +168,79 @@ def run_shard_tasks(ray, spec_dict: dict, out: str, todo: list[ShardTask], manif
             res = exc
         yield t, res
         submit()
+
+
+class ShardExecutor(Protocol):
+    """Where a build's shards run. `workers`: shards built at a time; `ray`: whether on Ray."""
+
+    workers: int
+    ray: bool
+
+    def run(self, todo: list[ShardTask], manifest: pa.Table) -> Iterator[tuple[ShardTask, dict | BaseException]]:
+        """Each shard of `todo` with its summary (the marker's contents), or the exception that
+        ended it once retries were spent, as the shards finish."""
+        ...
+
+    def close(self) -> None: ...
+
+
+class LocalExecutor:
+    """One shard at a time in this process (its isolated child does the assets); `on_asset`
+    gets each asset's (kind, reason) as it is done. An error ends the build (nothing retries)."""
+
+    ray = False
+
+    def __init__(self, spec: BuildSpec, out: Path, on_asset=None):
+        self.workers = 1
+        self._builder = ShardBuilder(spec, out, on_asset=on_asset)
+
+    def run(self, todo: list[ShardTask], manifest: pa.Table) -> Iterator[tuple[ShardTask, dict]]:
+        for t in todo:
+            yield t, self._builder({"name": t.name, "rows": t.rows(manifest)})
+
+    def close(self) -> None:
+        self._builder.close()
+
+
+class RayExecutor:
+    """One Ray task per shard, `workers` in flight, on a Ray instance this build starts (or the
+    one already initialised in this process, or a cluster joined on purpose: `address`)."""
+
+    ray = True
+
+    def __init__(self, spec: BuildSpec, out: Path, requested: int, n_shards: int, address: str | None, log=print):
+        import ray
+
+        self._ray, self._spec, self._out = ray, spec, str(out)
+        self._started = False
+        if not ray.is_initialized():
+            ray_init(address, requested or os.cpu_count() or 1, n_shards, log)
+            self._started = True
+        self.workers = requested or int(ray.cluster_resources().get("CPU", 1)) or 1
+
+    def run(self, todo: list[ShardTask], manifest: pa.Table) -> Iterator[tuple[ShardTask, dict | BaseException]]:
+        return run_shard_tasks(self._ray, self._spec, self._out, todo, manifest, self.workers)
+
+    def close(self) -> None:
+        if self._started:
+            self._ray.shutdown()
+            self._started = False
+
+
+def make_executor(spec: BuildSpec, out: Path, n_shards: int, *, workers: int | None, use_ray: bool,
+                  address: str | None, on_asset=None, log=print) -> ShardExecutor:
+    """The executor of a build with `n_shards` shards to do (at least one): Ray unless `use_ray`
+    is False; `workers` (None: the spec's build.workers; 0: every CPU there is) is cut to the
+    shards left, saying why when it was asked for."""
+    requested = workers if workers is not None else spec.build.workers
+    asked = "--workers" if workers is not None else "the spec's build.workers"
+    if not use_ray:
+        if requested and requested > 1:
+            log(f"{asked} {requested} reduced to 1: --no-ray builds in this process, one shard at a time")
+        return LocalExecutor(spec, out, on_asset=on_asset)
+    ex = RayExecutor(spec, out, requested, n_shards, address, log)
+    if ex.workers > n_shards:
+        if requested:  # asked for explicitly: say why fewer run
+            log(f"{asked} {ex.workers} reduced to {n_shards}: only {n_shards} shard(s) left to build, and a shard is the unit of work")
+        ex.workers = n_shards
+    return ex

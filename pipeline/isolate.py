@@ -79,13 +79,16 @@ class IsolatedRunner:
     the child ends, killed or not: a member extracted from an archive by a child that was
     killed mid-asset does not stay behind."""
 
-    def __init__(self, spec_dict: dict, timeout_s: float, memory_mb: int = 0, task: str = "build"):
+    def __init__(self, spec, timeout_s: float | None = None, memory_mb: int | None = None, task: str = "build"):
+        """spec: the build's pipeline.spec.BuildSpec, serialised only where it crosses into the
+        child; timeout_s / memory_mb: per asset, by default the spec's build.asset_timeout_s /
+        build.asset_memory_mb."""
         if task not in TASKS:
             raise ValueError(f"task must be one of {TASKS}, got {task!r}")
         self.task = task
-        self.spec_dict = spec_dict
-        self.timeout_s = float(timeout_s)
-        self.memory_mb = int(memory_mb)
+        self.spec = spec
+        self.timeout_s = float(spec.build.asset_timeout_s if timeout_s is None else timeout_s)
+        self.memory_mb = int(spec.build.asset_memory_mb if memory_mb is None else memory_mb)
         self.tmp: str | None = None
         self.proc: subprocess.Popen | None = None
         self.restarts = 0
@@ -113,7 +116,7 @@ class IsolatedRunner:
         )
         self._child_cpu = 0.0
         self.ready = False
-        _send(self.proc.stdin.fileno(), ("init", self.spec_dict, self.memory_mb, self.task))
+        _send(self.proc.stdin.fileno(), ("init", self.spec.to_dict(), self.memory_mb, self.task))
 
     def _remove_tmp(self) -> None:
         if self.tmp is not None:

@@ -193,8 +193,7 @@ def review_sheet(out: str | Path, reason: str, output: str | Path, limit: int = 
     total = len(rows)
     rows = rows[: max(1, limit)]
     cards = []
-    b = spec.build
-    with IsolatedRunner(spec.to_dict(), b.asset_timeout_s, b.asset_memory_mb, task="review") as runner:
+    with IsolatedRunner(spec, task="review") as runner:
         for r in rows:
             kind, payload, _ = runner.run({k: r.get(k) for k in ("asset_id", "source", "source_uid", "path", "file_type",
                                                                  "license", "stage", "reason", "detail")})

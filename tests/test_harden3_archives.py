@@ -237,7 +237,7 @@ def test_a_killed_archive_child_leaves_no_temporary_folder(tmp_path, monkeypatch
     with zipfile.ZipFile(z, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.write(tmp_path / "big.obj", "big.obj")
     spec = BuildSpec(name="t", sources=(SourceSpec(kind="demo", n_assets=1),))
-    with IsolatedRunner(spec.to_dict(), timeout_s=0.3) as runner:
+    with IsolatedRunner(spec, timeout_s=0.3) as runner:
         kind, rec, _ = runner.run({"asset_id": "a", "source_uid": "big", "path": f"{z}/big.obj"})
         assert (kind, rec["reason"], rec["stage"]) == ("reject", "timeout", "load")
         assert list(tmpdir.iterdir()) == []

@@ -168,14 +168,14 @@ def test_isolated_child_turns_crashes_and_hangs_into_rejects(assets, tmp_path, m
     rows = sorted(manifest_rows(assets), key=lambda r: r["source_uid"])
     victim, after = rows[0], rows[1]
     monkeypatch.setenv("SEAMGPT_TEST_CHILD_HOOK", "segv:" + victim["source_uid"])
-    with IsolatedRunner(spec.to_dict(), timeout_s=60) as runner:
+    with IsolatedRunner(spec, timeout_s=60) as runner:
         kind, rec, _ = runner.run(victim)
         assert kind == "reject" and rec["reason"] == "crash" and "SIGSEGV" in rec["detail"]
         assert rec["asset_id"] == victim["asset_id"]
         kind2, _, _ = runner.run(after)  # a fresh child takes over
         assert runner.restarts == 1
     monkeypatch.setenv("SEAMGPT_TEST_CHILD_HOOK", "hang:" + victim["source_uid"])
-    with IsolatedRunner(spec.to_dict(), timeout_s=3) as runner:
+    with IsolatedRunner(spec, timeout_s=3) as runner:
         kind, rec, _ = runner.run(victim)
         assert kind == "reject" and rec["reason"] == "timeout" and rec["stage"] == "load"
         runner.timeout_s = 60  # the fresh child's start-up alone can take 3 s on a loaded machine
