@@ -32,7 +32,7 @@ import pyarrow.parquet as pq  # noqa: E402
 
 from pipeline.build import run_build  # noqa: E402
 from pipeline.manifest.folder import scan_folder  # noqa: E402
-from pipeline.manifest.parquet import write_table_atomic  # noqa: E402
+from seam_extract.tables import write_table_atomic  # noqa: E402
 from pipeline.manifest.table import build_manifest  # noqa: E402
 from pipeline.spec import BuildConfig, BuildSpec, SourceSpec  # noqa: E402
 

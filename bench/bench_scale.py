@@ -179,7 +179,7 @@ def _write_shard(k: int) -> int:
     from pipeline.plan import shard_done
     from seam_extract.files import file_sha256
     from seam_extract.files import write_text_atomic
-    from pipeline.manifest.parquet import write_table_atomic
+    from seam_extract.tables import write_table_atomic
 
     st = _STATE
     t = st["tasks"][k]
@@ -192,7 +192,7 @@ def _write_shard(k: int) -> int:
     samples = synth_samples([a for a, s in zip(sid, sel) if s], [u for u, s in zip(suid, sel) if s], st["prof"], srng, b.max_tokens, st["spec_hash"], st["mesh"])
     rejects = synth_rejects([a for a, s in zip(sid, sel) if not s], [u for u, s in zip(suid, sel) if not s], st["prof"], srng)
     sp, rp = out / "shards" / f"{t.name}.parquet", out / "rejects" / f"{t.name.replace('shard', 'rejects', 1)}.parquet"
-    for table, path in ((samples, sp), (rejects, rp)):  # as pipeline.shards.write_shard writes
+    for table, path in ((samples, sp), (rejects, rp)):  # as seam_extract.tables.write_shard writes
         write_table_atomic(table, path, row_group_size=max(1, b.row_group_rows), write_statistics=True)
     marker = {"shard": t.name, "rows": t.length, "samples": samples.num_rows, "rejects": rejects.num_rows,
               "reasons": dict(Counter(rejects.column("reason").to_pylist())), "shard_bytes": sp.stat().st_size,
@@ -210,7 +210,8 @@ def write_synthetic_build(out: Path, n_samples: int, *, seed: int = 0, shard_row
     import multiprocessing as mp
 
     from pipeline.plan import plan_shards
-    from pipeline.manifest.parquet import read_manifest, write_table_atomic
+    from pipeline.manifest.parquet import read_manifest
+    from seam_extract.tables import write_table_atomic
     from pipeline.manifest.schema import MANIFEST_SCHEMA
     from pipeline.spec import load_spec
 

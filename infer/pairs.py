@@ -40,14 +40,16 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 
+from seam_extract.cluster import ray_init
 from seam_extract.files import atomic_path, file_sha256, remove_stale_temps, write_text_atomic
 from seam_extract.options import from_mapping
+from seam_extract.tables import sql_str, table_from_parquet, write_shard
 from train.generate import TOP_P_DEFAULT
 from train.preference import ARRAY_COLUMNS, PAIR_SCHEMA
 
 FAIL_COST = 10.0  # added to the cost of a sample the back end could not unwrap flip-free
+ROW_GROUP_ROWS = 16  # rows per Parquet row group of a pairs shard
 REJECT_SCHEMA = pa.schema([
     pa.field("asset_id", pa.string(), nullable=False),
     pa.field("split", pa.string(), nullable=False),
@@ -191,13 +193,6 @@ def _model(ckpt: str):
     return preload_model(ckpt, "cpu")[0]
 
 
-def _write(rows: list[dict], path: Path, schema: pa.Schema) -> None:
-    rows = sorted(rows, key=lambda r: r["asset_id"])
-    table = pa.Table.from_pylist([{f.name: r.get(f.name) for f in schema} for r in rows], schema=schema)
-    with atomic_path(path) as tmp:
-        pq.write_table(table, tmp, compression="zstd", row_group_size=max(1, min(len(rows), 16)))
-
-
 def run_shard(spec_dict: dict, ckpt: str, out: str, name: str, items: list[tuple]) -> dict:
     """One shard's pairs (a Ray task, or in-process): items are (split, Record); writes the
     shard, its rejects and then its marker; returns the marker's summary."""
@@ -215,8 +210,8 @@ def run_shard(spec_dict: dict, ckpt: str, out: str, name: str, items: list[tuple
         except (Exception, LimitExceeded) as exc:  # noqa: BLE001 - one mesh failing must not stop the shard
             row = {"asset_id": rec.asset_id, "split": split, "reason": "error", "detail": f"{type(exc).__name__}: {exc}"[:2000]}
         (rejects if "reason" in row else pairs).append(row)
-    _write(pairs, out / "shards" / f"{name}.parquet", PAIR_SCHEMA)
-    _write(rejects, out / "rejects" / f"{name}.parquet", REJECT_SCHEMA)
+    write_shard(pairs, out / "shards" / f"{name}.parquet", PAIR_SCHEMA, ROW_GROUP_ROWS)
+    write_shard(rejects, out / "rejects" / f"{name}.parquet", REJECT_SCHEMA, ROW_GROUP_ROWS)
     summary = {"shard": name, "meshes": len(items), "pairs": len(pairs), "rejects": len(rejects),
                "seconds": round(time.perf_counter() - t0, 3), "pid": os.getpid()}
     write_text_atomic(out / "_done" / f"{name}.json", json.dumps(summary))
@@ -288,11 +283,7 @@ def make_pairs(spec: PairSpec, out: str | Path, *, workers: int = 2, use_ray: bo
     if todo and use_ray:
         import ray
 
-        if address:
-            ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False)
-        else:
-            ray.init(address="local", num_cpus=max(1, min(workers, len(todo))), include_dashboard=False,
-                     log_to_driver=False, configure_logging=False)
+        ray_init(address or "local", workers, len(todo), log, job="pairs run")
         try:
             remote = ray.remote(num_cpus=1, max_retries=2)(run_shard)
             sd = spec.to_dict()
@@ -326,22 +317,18 @@ def index_pairs(out: str | Path) -> Path:
     remove_stale_temps(final)
     summary_cols = ", ".join(f.name for f in PAIR_SCHEMA if f.name not in ARRAY_COLUMNS + ("samples_json",))
 
-    def lst(sub):
-        return ", ".join("'" + str(out / sub / f"{n}.parquet").replace("'", "''") + "'" for n in names)
+    def files(sub):
+        return [str(out / sub / f"{n}.parquet") for n in names]
 
     with atomic_path(final) as tmp:
         con = duckdb.connect(str(tmp))
         try:
             for name, sub, schema, cols in (("pairs", "shards", PAIR_SCHEMA, summary_cols), ("rejects", "rejects", REJECT_SCHEMA, "*")):
-                if names:
-                    con.execute(f"CREATE TABLE {name} AS SELECT {cols} FROM read_parquet([{lst(sub)}]) ORDER BY asset_id")
-                else:
-                    con.register("empty", schema.empty_table())
-                    con.execute(f"CREATE TABLE {name} AS SELECT {cols} FROM empty")
-                    con.unregister("empty")
+                table_from_parquet(con, name, files(sub), schema, order=" ORDER BY asset_id", columns=cols)
             rows = []
             if names:
-                for aid, split, sj in con.execute(f"SELECT asset_id, split, samples_json FROM read_parquet([{lst('shards')}])").fetchall():
+                lst = ", ".join(sql_str(f) for f in files("shards"))
+                for aid, split, sj in con.execute(f"SELECT asset_id, split, samples_json FROM read_parquet([{lst}])").fetchall():
                     for s in json.loads(sj):
                         rows.append({"asset_id": aid, "split": split, **{k: s.get(k) for k in
                                      ("sample", "cost", "distortion", "charts", "seam", "valid", "segments", "tokens", "error")}})

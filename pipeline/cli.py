@@ -23,7 +23,7 @@ def _cli_error(msg: str):
 
 
 def _manifest(args) -> int:
-    from pipeline.manifest.parquet import write_table_atomic
+    from seam_extract.tables import write_table_atomic
     from pipeline.manifest.schema import missing_path_for, missing_table
     from pipeline.manifest.sources import scan
     from pipeline.manifest.table import build_manifest, manifest_summary
@@ -49,7 +49,7 @@ def _corpus(args) -> int:
     import json
 
     from pipeline.corpus import annotate, annotation_summary, read_repositories
-    from pipeline.manifest.parquet import write_table_atomic
+    from seam_extract.tables import write_table_atomic
 
     entries = read_repositories(args.repos)
     table, counts = annotate(args.root, entries)

@@ -26,10 +26,12 @@ from typing import Protocol
 import pyarrow as pa
 
 from seam_extract.files import file_sha256
-from pipeline.plan import BuildError, ShardTask
-from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA, write_shard
+from pipeline.plan import ShardTask
+from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA
 from pipeline.spec import BuildSpec
+from seam_extract.cluster import ray_init
 from seam_extract.files import write_text_atomic
+from seam_extract.tables import write_shard
 
 # A shard whose Ray worker process or node died is rerun by Ray itself (task `max_retries`)
 # this many times in the same run; OSError (shared storage hiccups) is retried as well. Past
@@ -117,30 +119,6 @@ def build_shard_task(spec_dict: dict, out: str, task: dict) -> dict:
         _BUILDERS.clear()
         builder = _BUILDERS[key] = ShardBuilder(BuildSpec.from_dict(spec_dict), out)
     return builder(task)
-
-
-def ray_init(address: str | None, num_cpus: int, n_shards: int, log=print) -> None:
-    """Start a Ray instance of this build's own, or join a running cluster when asked to.
-
-    A plain `ray.init()` attaches to whatever cluster it finds on the machine; `address="local"`
-    always starts a new instance, sized to the work, even while another cluster runs here.
-    """
-    import ray
-
-    addr = address or os.environ.get("RAY_ADDRESS") or None
-    if addr and addr != "local":
-        how = "--address" if address else "RAY_ADDRESS"
-        try:
-            ray.init(address=addr, include_dashboard=False, log_to_driver=False, configure_logging=False)
-        except (ConnectionError, RuntimeError, ValueError) as exc:
-            raise BuildError(f"cannot join the Ray cluster at {addr} (from {how}): {str(exc).splitlines()[0]}") from None
-        res = ray.cluster_resources()
-        nodes = [n for n in ray.nodes() if n.get("Alive")]
-        log(f"joined the Ray cluster at {addr} (from {how}): {len(nodes)} node(s), {res.get('CPU', 0):g} CPU(s); OUT must be on storage every node sees")
-        return
-    n = max(1, min(num_cpus, n_shards))
-    ray.init(address="local", num_cpus=n, include_dashboard=False, log_to_driver=False, configure_logging=False)
-    log(f"started a local Ray instance of {n} CPU(s) for this build (join a cluster with --address or RAY_ADDRESS)")
 
 
 def run_shard_tasks(ray, spec: BuildSpec, out: str, todo: list[ShardTask], manifest: pa.Table, max_in_flight: int):

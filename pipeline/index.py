@@ -55,6 +55,7 @@ from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA
 from pipeline.spec import SplitConfig
 from seam_extract.files import atomic_path, file_sha256, remove_stale_temps, temp_sibling
 from seam_extract.limits import resource_limits
+from seam_extract.tables import table_from_parquet
 from tokenizer.splits import SPLITS
 
 LIST_COLUMNS = ("tokens", "vertices", "faces")  # per-sample arrays: in samples_full only
@@ -82,10 +83,6 @@ def holdout_split(asset_id: str, cfg: SplitConfig, repository: str | None = None
     if h < cfg.val_fraction + cfg.test_fraction:
         return "test"
     return None
-
-
-def _sql_str(s: str) -> str:
-    return "'" + str(s).replace("'", "''") + "'"
 
 
 def _done_shards(out: Path) -> list[str]:
@@ -216,7 +213,7 @@ def build_index(out: str | Path, log=print, partial: bool = False, timings: dict
         try:
             shard_files = [str(out / "shards" / f"{n}.parquet") for n in names]
             reject_files = [str(out / "rejects" / f"{n.replace('shard', 'rejects', 1)}.parquet") for n in names]
-            _from_parquet(con, "samples_full", shard_files, SAMPLE_SCHEMA, view=True)
+            table_from_parquet(con, "samples_full", shard_files, SAMPLE_SCHEMA, view=True)
             # one scan of the shards' scalar columns into a table: every query over `samples` then
             # reads the index alone, not thousands of shard footers (a view over 4,900 shards spends
             # seconds per query opening them) nor the list columns
@@ -235,7 +232,7 @@ def build_index(out: str | Path, log=print, partial: bool = False, timings: dict
                 con.execute(f"CREATE TABLE {name} AS SELECT * FROM {name}_in ORDER BY {order}")
                 con.unregister(f"{name}_in")
             mark("assets")
-            _from_parquet(con, "rejects", [f for f in reject_files if Path(f).is_file()], REJECT_SCHEMA, order=" ORDER BY asset_id")
+            table_from_parquet(con, "rejects", [f for f in reject_files if Path(f).is_file()], REJECT_SCHEMA, order=" ORDER BY asset_id")
             mark("rejects")
             try:
                 # parsed and checked against the index's scalar columns, literals as parameters
@@ -284,18 +281,6 @@ def _index_writer(final: Path):
         raise DataIndexError(f"{final}: cannot write the index ({why}); {kept}") from None
     finally:
         wal.unlink(missing_ok=True)
-
-
-def _from_parquet(con, name: str, files: list[str], schema, *, view: bool = False, order: str = "") -> None:
-    """`name` over the Parquet files (a view, or a table in `order`); an empty table of `schema`
-    when there are none."""
-    if files:
-        lst = ", ".join(_sql_str(f) for f in files)
-        con.execute(f"CREATE {'VIEW' if view else 'TABLE'} {name} AS SELECT * FROM read_parquet([{lst}]){order}")
-    else:
-        con.register(f"empty_{name}", schema.empty_table())
-        con.execute(f"CREATE TABLE {name} AS SELECT * FROM empty_{name}")
-        con.unregister(f"empty_{name}")
 
 
 def _index_path(out: str | Path) -> Path:

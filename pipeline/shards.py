@@ -1,4 +1,5 @@
-"""Shard and reject Parquet schemas (explicit, STYLE.md 8) and their atomic writers.
+"""Shard and reject Parquet schemas (explicit, STYLE.md 8); they are written with
+seam_extract.tables.write_shard.
 
     python -c "from pipeline.shards import SAMPLE_SCHEMA; print(SAMPLE_SCHEMA)"
 
@@ -12,12 +13,9 @@ filter metrics and the quality score.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pyarrow as pa
 
 from filters import METRIC_COLUMNS
-from pipeline.manifest.parquet import write_table_atomic
 
 _PROVENANCE = [
     pa.field("asset_id", pa.string(), nullable=False),
@@ -67,32 +65,3 @@ REJECT_SCHEMA = pa.schema(
         pa.field("metrics_json", pa.string()),
     ]
 )
-
-
-def _column(rows: list[dict], field: pa.Field) -> pa.Array:
-    vals = [r.get(field.name) for r in rows]
-    if pa.types.is_list(field.type) or pa.types.is_fixed_size_list(field.type):
-        # numpy arrays go in without a Python round trip
-        import numpy as np
-
-        value_type = field.type.value_type
-        if vals and all(isinstance(v, np.ndarray) for v in vals):
-            lengths = np.array([len(v) for v in vals], np.int64)
-            offsets = np.zeros(len(vals) + 1, np.int32)
-            np.cumsum(lengths, out=offsets[1:])
-            flat = np.concatenate(vals) if len(vals) else np.zeros(0)
-            arr = pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), pa.array(flat, value_type))
-            return arr.cast(field.type) if arr.type != field.type else arr
-    return pa.array(vals, type=field.type)
-
-
-def rows_to_table(rows: list[dict], schema: pa.Schema) -> pa.Table:
-    return pa.Table.from_arrays([_column(rows, f) for f in schema], schema=schema)
-
-
-def write_shard(rows: list[dict], path: Path, schema: pa.Schema, row_group_rows: int) -> int:
-    """Rows sorted by asset_id -> Parquet (zstd, explicit schema), temp then rename; returns bytes."""
-    rows = sorted(rows, key=lambda r: r["asset_id"])
-    table = rows_to_table(rows, schema)
-    write_table_atomic(table, path, row_group_size=max(1, row_group_rows), write_statistics=True)
-    return Path(path).stat().st_size

@@ -15,7 +15,8 @@ from pipeline.demo import glb_bytes, make_demo_assets, write_obj
 from pipeline.isolate import IsolatedRunner
 from pipeline.manifest.folder import scan_folder
 from pipeline.manifest.table import build_manifest
-from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA, rows_to_table
+from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA
+from seam_extract.tables import rows_to_table
 from pipeline.spec import BuildSpec, load_spec
 from pipeline.stages import (
     PIPELINE_REASONS,
@@ -228,7 +229,7 @@ def test_rerun_with_another_spec_is_refused(assets, tmp_path):
 
 
 def test_cli_builds_a_bare_manifest_with_the_default_spec(assets, tmp_path, capsys):
-    from pipeline.manifest.parquet import write_table_atomic
+    from seam_extract.tables import write_table_atomic
     from seamgpt.cli import main
 
     cands, _ = scan_folder(assets)

@@ -10,13 +10,6 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from pipeline.manifest.schema import MANIFEST_SCHEMA, MISSING_CAUSES, MISSING_SCHEMA, ManifestError
-from seam_extract.files import atomic_path
-
-
-def write_table_atomic(table: pa.Table, path: Path, **kw) -> None:
-    """Write Parquet to a temporary name in the same folder, fsync, rename."""
-    with atomic_path(path, fsync=True) as tmp:
-        pq.write_table(table, tmp, compression="zstd", **kw)
 
 
 # A manifest (or missing table) may hold at most this many bytes of values once read: the larger

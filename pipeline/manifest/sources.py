@@ -11,7 +11,8 @@ import pyarrow as pa
 from pipeline.manifest.folder import scan_folder
 from pipeline.manifest.objaverse import scan_objaverse
 from pipeline.manifest.objaverse_xl import scan_objaverse_xl
-from pipeline.manifest.parquet import read_manifest, read_missing, write_table_atomic
+from pipeline.manifest.parquet import read_manifest, read_missing
+from seam_extract.tables import write_table_atomic
 from pipeline.manifest.schema import MANIFEST_SCHEMA, Candidate, ManifestError, missing_path_for, missing_table
 from pipeline.manifest.table import build_manifest, manifest_summary
 from pipeline.manifest.three_d_future import scan_3d_future
