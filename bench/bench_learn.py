@@ -156,6 +156,7 @@ def score_model(model, windows, *, batch_size: int, swap: bool = False) -> dict:
 
 
 def run(args) -> dict:
+    import train.objectives as objectives
     import train.trainer as trainer
     from train.cli import parse_threads, resolve_threads
     from train.data import open_source
@@ -190,7 +191,7 @@ def run(args) -> dict:
     n_params = count_parameters(init)
     del init
 
-    orig_loss, orig_save = trainer.token_loss, trainer.save_checkpoint
+    orig_loss, orig_save = objectives.token_loss, trainer.save_checkpoint
     deadline = time.perf_counter() + args.minutes * 60 if args.minutes else None
 
     def counting_loss(logits, targets):
@@ -214,7 +215,7 @@ def run(args) -> dict:
             raise _Budget()  # a time budget ends the run at the first val point after it
         return path
 
-    trainer.token_loss, trainer.save_checkpoint = counting_loss, scoring_save
+    objectives.token_loss, trainer.save_checkpoint = counting_loss, scoring_save
     try:
         with tempfile.TemporaryDirectory() as tmp:
             t_train = time.perf_counter()
@@ -224,7 +225,7 @@ def run(args) -> dict:
                 pass
             train_s = time.perf_counter() - t_train - state["eval_s"]
     finally:
-        trainer.token_loss, trainer.save_checkpoint = orig_loss, orig_save
+        objectives.token_loss, trainer.save_checkpoint = orig_loss, orig_save
     model = state["model"]
     final = score_model(model, windows, batch_size=bs)
     swapped = None if args.no_condition_gap else score_model(model, windows, batch_size=bs, swap=True)

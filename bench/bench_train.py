@@ -68,7 +68,7 @@ def _worker(conf: dict, q) -> None:
     from tokenizer import N_BINS
     from train.config import named_model_config
     from train.model import SeamGPT
-    from train.trainer import token_loss
+    from train.objectives import token_loss
 
     dev = torch.device(conf["device"])
     torch.manual_seed(0)

@@ -104,7 +104,8 @@ def test_tiny_run_beats_the_offset_baseline_it_is_measured_against(tmp_path):
     from train.config import named_run_config
     from train.data import eval_batches, open_source
     from train.data import SampleConfig
-    from train.trainer import evaluate, train
+    from train.objectives import evaluate
+    from train.trainer import train
 
     data = "procedural:48"
     cfg = named_run_config("tiny")

@@ -31,9 +31,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.distributed as dist
-import torch.nn.functional as F
 
-from tokenizer import PAD
 from train.checkpoint import (
     CheckpointError,
     latest_checkpoint,
@@ -45,10 +43,10 @@ from train.checkpoint import (
 )
 from train.config import RunConfig
 from seam_extract.files import write_text_atomic
-from train.data import BatchStream, SampleConfig, eval_batches, open_source
+from train.data import BatchStream
 from train.distributed import dist_env, finish_ddp
 from train.model import SeamGPT
-from train.preference import PairSource, PairStream, dpo_step, dpo_validate, reference_model
+from train.objectives import objective_for
 from train.run_folder import (  # noqa: F401  (read_run_record, resolve_device: train.cli takes them from here)
     RESUME_MUTABLE,
     check_out_folder,
@@ -60,38 +58,9 @@ from train.run_folder import (  # noqa: F401  (read_run_record, resolve_device: 
 )
 
 
-def _anchors(batch: dict, device) -> torch.Tensor | None:
-    a = batch.get("anchors")
-    return None if a is None else a.to(device)
-
-
-def token_loss(logits: torch.Tensor, targets: torch.Tensor) -> tuple[torch.Tensor, int]:
-    """Mean cross-entropy over non-PAD targets. logits (B, L, V), targets (B, L) -> (loss, n_tokens)."""
-    n = int((targets != PAD).sum())
-    ce = F.cross_entropy(logits.float().reshape(-1, logits.shape[-1]), targets.reshape(-1), ignore_index=PAD,
-                         reduction="sum")
-    return ce / max(n, 1), n
-
-
 def _step_seed(seed: int, step: int, rank: int) -> int:
     # the KL noise of step s is a function of (seed, s, rank): resumed runs draw the same noise
     return int(np.random.default_rng([seed, step, rank, 5]).integers(0, 2**62))
-
-
-@torch.no_grad()
-def evaluate(model, batches, device, amp) -> tuple[float, int]:
-    """(sum of token losses, token count) over the batches, posterior mean latents."""
-    total, count = 0.0, 0
-    model.eval()
-    for b in batches:
-        tok = b["tokens"].to(device)
-        with amp:
-            logits, _ = model(tok[:, :-1], b["points"].to(device), b["r"].to(device), sample=False,
-                              anchors=_anchors(b, device))
-        loss, n = token_loss(logits, tok[:, 1:])
-        total, count = total + float(loss) * n, count + n
-    model.train()
-    return total, count
 
 
 def _prepare_out(out: Path, data: str, device: torch.device, world: int, *, main: bool, resume: bool,
@@ -196,25 +165,6 @@ def _write_run_files(out: Path, cfg: RunConfig, data: str, run_rec: dict | None,
     write_text_atomic(out / "run.json", json.dumps(run, indent=1))
 
 
-def _forward_backward(ddp, micro: list[dict], device, amp, kl_weight: float, world: int) -> tuple[float, float, int]:
-    """One step's gradients, accumulated over its micro-batches (DDP syncs on the last one only);
-    returns (mean ce, mean kl, tokens) over the micro-batches."""
-    ce_sum = kl_sum = 0.0
-    tokens = 0
-    for m, batch in enumerate(micro):
-        tok = batch["tokens"].to(device)
-        sync = ddp.no_sync() if (world > 1 and m < len(micro) - 1) else nullcontext()
-        with sync:
-            with amp:
-                logits, kl = ddp(tok[:, :-1], batch["points"].to(device), batch["r"].to(device),
-                                 anchors=_anchors(batch, device))
-            ce, n = token_loss(logits, tok[:, 1:])
-            loss = (ce + kl_weight * kl.float()) / len(micro)
-            loss.backward()
-        ce_sum, kl_sum, tokens = ce_sum + float(ce.detach()), kl_sum + float(kl.detach()), tokens + n
-    return ce_sum / len(micro), kl_sum / len(micro), tokens
-
-
 def _over_ranks(ce: float, kl: float, tokens: int, world: int) -> tuple[float, float, int]:
     """(ce, kl) averaged and tokens summed over the ranks."""
     if world == 1:
@@ -267,49 +217,14 @@ def _ignore_interrupts(_worker: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _open_sources(t, data: str):
-    """(train source, val source or None): the build's samples, or with objective dpo the pairs
-    folder's pairs (train/preference.py; a pairs folder without the val split validates nothing)."""
-    if t.objective == "dpo":
-        train_src = PairSource(data, t.split)
-        val_src = PairSource(data, t.val_split, missing_ok=True) if t.eval_samples else None
-        return train_src, (val_src if val_src is not None and len(val_src) else None)
-    train_src = open_source(data, t.split, procedural_assets=t.procedural_assets, seed=t.seed)
-    val_src = open_source(data, t.val_split, procedural_assets=t.procedural_assets, seed=t.seed) if t.eval_samples else None
-    return train_src, val_src
-
-
-def _reference(cfg: RunConfig, run_rec: dict | None, init_from: str | None, device):
-    """DPO's frozen reference: the run's --init-from model (None for the ce objective)."""
-    if cfg.train.objective != "dpo":
-        return None
-    path = (run_rec or {}).get("init_from") or init_from
-    if not path:
-        raise ValueError("--objective dpo needs --init-from CKPT: the imitation model the run starts from and the "
-                         "frozen reference it is held to")
-    return reference_model(cfg, path, device)
-
-
-def _run_line(cfg: RunConfig, model, data: str, train_src, val_src, device, world: int, start: int, out: Path) -> str:
+def _run_line(cfg: RunConfig, what: str, model, data: str, train_src, val_src, device, world: int, start: int, out: Path) -> str:
     """The first line of a run: what trains, on what, from where to where."""
     t = cfg.train
     n = sum(p.numel() for p in model.parameters())
-    what = f"pairs, objective dpo (beta {t.dpo_beta:g})" if t.objective == "dpo" else "samples"
     val = f", {t.val_split} {len(val_src)}" if val_src is not None else ""
     return (f"seamgpt train: config {cfg.model.name} ({n:,} parameters), {torch.get_num_threads()} thread(s), device {device}"
             f"{f', {world} ranks' if world > 1 else ''}; data {data}: {t.split} {len(train_src)} {what}{val}; "
             f"steps {start} -> {t.max_steps}, batch {t.batch_size} x {t.grad_accum} accumulated; run folder {out}")
-
-
-def _validate(model, val_src, val_cfg: SampleConfig, t, rank: int, world: int, device, amp) -> float:
-    """Mean token loss on the validation samples, over every rank's share."""
-    total, count = evaluate(model, eval_batches(val_src, val_cfg, n_samples=t.eval_samples, batch_size=t.batch_size,
-                                                rank=rank, world=world), device, amp)
-    if world > 1:
-        red = torch.tensor([total, float(count)], dtype=torch.float64)
-        dist.all_reduce(red)
-        total, count = float(red[0]), int(red[1])
-    return total / max(count, 1)
 
 
 class _Log:
@@ -369,21 +284,15 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
     device = resolve_device(device, local)
     out, main = Path(out), rank == 0
     check_out_folder(out, resume=resume, overwrite=overwrite)
+    objective = objective_for(cfg)
     # the data first: a bad --data is refused before anything is written
-    train_src, val_src = _open_sources(t, data)
-    dpo = t.objective == "dpo"
+    train_src, val_src = objective.sources(data)
     created = main and not out.exists()
     try:
         run_rec = _prepare_out(out, data, device, world, main=main, resume=resume, overwrite=overwrite)
         model, optimizer, scheduler = _model_and_optimizer(cfg, device)
-        if dpo:
-            stream = PairStream(train_src, batch_size=t.batch_size, grad_accum=t.grad_accum, seed=t.seed, rank=rank,
-                                world=world)
-        else:
-            stream = BatchStream(train_src, SampleConfig.for_run(cfg, augment=True), batch_size=t.batch_size,
-                                 grad_accum=t.grad_accum, rank=rank, world=world, workers=t.workers,
-                                 shuffle_buffer=t.shuffle_buffer, token_budget=t.token_budget)
-        ref = _reference(cfg, run_rec, init_from, device)
+        stream = objective.stream(train_src, rank=rank, world=world)
+        objective.start(run_rec, init_from, device)
         start = _restore(cfg, out, model, optimizer, scheduler, stream, resume=resume, init_from=init_from, main=main)
         if main:
             _write_run_files(out, cfg, data, run_rec, init_from, world)
@@ -392,11 +301,10 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
             out.rmdir()  # a run that never started leaves no empty folder behind
         raise
     if main:
-        print(_run_line(cfg, model, data, train_src, val_src, device, world, start, out), file=sys.stderr, flush=True)
+        print(_run_line(cfg, objective.describe, model, data, train_src, val_src, device, world, start, out), file=sys.stderr, flush=True)
     amp = torch.autocast("cuda", dtype=torch.bfloat16) if device.type == "cuda" else nullcontext()
     ddp = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None) \
         if world > 1 else model
-    val_cfg = SampleConfig.for_run(cfg, augment=False)
     loader = iter(torch.utils.data.DataLoader(stream, batch_size=None, sampler=range(start, t.max_steps),
                                               num_workers=t.workers, persistent_workers=False,
                                               worker_init_fn=_ignore_interrupts if t.workers else None))
@@ -409,12 +317,7 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
     with _StopSignals() as signals:
         for step in range(start, t.max_steps):
             torch.manual_seed(_step_seed(t.seed, step, rank))
-            extra = None
-            if dpo:
-                extra, n = dpo_step(ddp, ref, next(loader), device, amp, t.dpo_beta, t.dpo_sft_weight)
-                ce, kl = extra["chosen_ce"], 0.0
-            else:
-                ce, kl, n = _forward_backward(ddp, next(loader), device, amp, t.kl_weight, world)
+            ce, kl, n, extra = objective.step(ddp, next(loader), device, amp, world)
             grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), t.grad_clip))
             optimizer.step()
             scheduler.step()
@@ -427,13 +330,9 @@ def train(cfg: RunConfig, data: str, out: Path, *, resume: bool = False, init_fr
             final = done == t.max_steps or stopping
             # a signal asks to stop soon: the checkpoint, not a validation pass
             evaluating = val_src is not None and (done % t.eval_every == 0 or final) and not signalled
-            if evaluating and dpo:
-                vm = dpo_validate(model, ref, val_src, device, amp, t.dpo_beta, n_pairs=t.eval_samples,
-                                  batch_size=t.batch_size)
-                last_val = vm["dpo_loss"]
-                extra = {**extra, "val_pair_acc": vm["pair_acc"], "val_margin": vm["margin"], "val_ref_kl": vm["ref_kl"]}
-            elif evaluating:
-                last_val = _validate(model, val_src, val_cfg, t, rank, world, device, amp)
+            if evaluating:
+                last_val, more = objective.validate(model, val_src, rank=rank, world=world, device=device, amp=amp)
+                extra = {**extra, **more} if more else extra
             if done % t.log_every == 0 or evaluating or final:  # the same on every rank
                 log.line(done, ce=ce, kl=kl, kl_weight=t.kl_weight, tokens_all=tokens_all, lr=scheduler.get_last_lr()[0],
                          grad_norm=grad_norm, val_loss=last_val if evaluating else None, last_val=last_val, extra=extra)
