@@ -90,6 +90,7 @@ def main(argv=None) -> dict:
     p.add_argument("--smoke", action="store_true")
     args = p.parse_args(argv)
     from infer.pairs import PairSpec, select
+    from train.data import read_records
 
     if args.smoke:
         args.build, args.ckpt, args.split, args.limit = _smoke_setup()
@@ -97,7 +98,7 @@ def main(argv=None) -> dict:
     if not args.build or not args.ckpt:
         p.error("--build and at least one --ckpt are needed (or --smoke)")
     spec = PairSpec(data=str(args.build), splits=(args.split,), limit=args.limit, max_faces=args.max_faces)
-    records = [r for _, r in select(spec) if len(r.faces) <= args.max_faces]
+    records = [r for r in read_records(args.build, [a for _, a in select(spec)]) if len(r.faces) <= args.max_faces]
     print(f"{len(records)} meshes of {args.build} split {args.split}")
     out = {"build": str(args.build), "split": args.split, "meshes": len(records), "models": []}
     base = None

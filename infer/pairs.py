@@ -194,16 +194,19 @@ def _model(ckpt: str):
 
 
 def run_shard(spec_dict: dict, ckpt: str, out: str, name: str, items: list[tuple]) -> dict:
-    """One shard's pairs (a Ray task, or in-process): items are (split, Record); writes the
-    shard, its rejects and then its marker; returns the marker's summary."""
+    """One shard's pairs (a Ray task, or in-process): items are (split, asset id), read here from
+    the build's shards; writes the shard, its rejects and then its marker; returns the marker's
+    summary."""
     from seam_extract.limits import LimitExceeded, resource_limits
+    from train.data import read_records
 
     spec = PairSpec.from_dict(spec_dict)
     model = _model(ckpt)
     out = Path(out)
     t0 = time.perf_counter()
     pairs, rejects = [], []
-    for split, rec in items:
+    records = read_records(Path(spec.data), [a for _, a in items])
+    for (split, _), rec in zip(items, records):
         try:
             with resource_limits(f"{rec.asset_id}: pairs", spec.timeout_s, 0):
                 row = pair_row(rec, split, model, spec)
@@ -218,26 +221,35 @@ def run_shard(spec_dict: dict, ckpt: str, out: str, name: str, items: list[tuple
     return summary
 
 
-def select(spec: PairSpec) -> list[tuple[str, object]]:
-    """(split, Record) of the meshes the spec picks: per split, the `limit` lowest hashes of
-    (seed, asset id) (all when 0), in that order."""
-    from train.data import ShardSource
+def select(spec: PairSpec) -> list[tuple[str, str]]:
+    """(split, asset id) of the meshes the spec picks: per split, the `limit` lowest hashes of
+    (seed, asset id) (all when 0), in that order. Only the ids are read (from the build's index);
+    each task reads its own meshes from the shards (`train.data.read_records`)."""
+    import duckdb
+
+    from tokenizer.splits import SPLITS
 
     root = Path(spec.data)
-    if not (root / "index.duckdb").is_file():
+    index = root / "index.duckdb"
+    if not index.is_file():
         raise PairsError(f"{root}: not an indexed build (no index.duckdb); run seamgpt data build and seamgpt data index")
     chosen = []
     for split in spec.splits:
+        if split not in SPLITS:
+            raise PairsError(f"unknown split {split!r} (one of {', '.join(SPLITS)})")
         try:
-            src = ShardSource(root, split)
-        except ValueError as exc:
-            raise PairsError(str(exc)) from None
-        key = lambda r: _rank(spec.seed, r.asset_id)  # noqa: E731
-        # with a limit only the `limit` chosen records are held, one row group read at a time
-        recs = heapq.nsmallest(spec.limit, src.iter_records(), key=key) if spec.limit else sorted(src.iter_records(), key=key)
-        if not recs:
+            con = duckdb.connect(str(index), read_only=True)
+            try:
+                ids = [a for (a,) in con.execute("SELECT asset_id FROM splits WHERE split = ?", [split]).fetchall()]
+            finally:
+                con.close()
+        except duckdb.Error as exc:
+            raise PairsError(f"{index}: cannot read split {split!r} ({exc})".replace("\n", " ")) from None
+        key = lambda a: _rank(spec.seed, a)  # noqa: E731
+        ids = heapq.nsmallest(spec.limit, ids, key=key) if spec.limit else sorted(ids, key=key)
+        if not ids:
             raise PairsError(f"{root}: split {split!r} has no assets")
-        chosen += [(split, r) for r in recs]
+        chosen += [(split, a) for a in ids]
     return chosen
 
 

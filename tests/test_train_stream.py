@@ -205,3 +205,21 @@ def test_one_lane_whose_epoch_fits_the_buffer_keeps_the_in_memory_order():
     got = [g for s in range(10) for g in _gids(st, [s])[0]]
     want = [int(np.random.default_rng([CFG.seed, k // n, 3]).permutation(n)[k % n]) for k in range(60)]
     assert got == want
+
+
+def test_read_records_by_id_equal_the_streamed_ones(out):
+    from train.data import read_records
+
+    root, splits = out
+    want = [splits["val"][5], splits["pretrain"][0], splits["val"][5], splits["pretrain"][-1]]
+    got = read_records(root, want)
+    assert [r.asset_id for r in got] == want
+    streamed = {r.asset_id: r for r in ShardSource(root, "pretrain").iter_records()}
+    streamed.update({r.asset_id: r for r in ShardSource(root, "val").iter_records()})
+    for r in got:
+        s = streamed[r.asset_id]
+        assert r.r == s.r and np.array_equal(r.tokens, s.tokens) and r.tokens.dtype == s.tokens.dtype
+        assert np.array_equal(r.vertices, s.vertices) and r.vertices.dtype == s.vertices.dtype
+        assert np.array_equal(r.faces, s.faces) and r.faces.dtype == s.faces.dtype
+    with pytest.raises(ValueError, match="no finished shard holds asset nope"):
+        read_records(root, [splits["val"][0], "nope"])

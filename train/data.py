@@ -165,14 +165,8 @@ class ShardSource:
             raise ValueError(f"{root}: no index.duckdb here (run `seamgpt data index`, or use --data procedural)")
         if split not in SPLITS:
             raise ValueError(f"unknown split {split!r} (one of {', '.join(SPLITS)})")
-        shards = sorted(glob.glob(str(root / "shards" / "*.parquet")))
-        if (root / "_done").is_dir():
-            done = {p.stem for p in (root / "_done").glob("shard-*.json")}
-            shards = [s for s in shards if Path(s).stem in done]
-        if not shards:
-            raise ValueError(f"{root / 'shards'}: no finished *.parquet shards")
         self.root, self.split, self.name = root, split, f"{root}[{split}]"
-        self.files = [str(Path(s).resolve()) for s in shards]
+        self.files = finished_shards(root)
         files_sql = ", ".join("'" + s.replace("'", "''") + "'" for s in self.files)
         try:
             con = duckdb.connect(str(index), read_only=True)
@@ -284,6 +278,47 @@ class ShardSource:
         """Every member once, in storage order, one row group in memory at a time."""
         for u in range(len(self.unit_start) - 1):
             yield from self.read_unit(u)
+
+
+def finished_shards(root: Path) -> list[str]:
+    """The shards of a build OUT that count, resolved: those with a completion marker
+    OUT/_done/shard-*.json when OUT/_done exists (as `seamgpt data index` decides), else every
+    OUT/shards/*.parquet; refused when there are none."""
+    root = Path(root)
+    shards = sorted(glob.glob(str(root / "shards" / "*.parquet")))
+    if (root / "_done").is_dir():
+        done = {p.stem for p in (root / "_done").glob("shard-*.json")}
+        shards = [s for s in shards if Path(s).stem in done]
+    if not shards:
+        raise ValueError(f"{root / 'shards'}: no finished *.parquet shards")
+    return [str(Path(s).resolve()) for s in shards]
+
+
+def read_records(root: Path, asset_ids: list[str]) -> list[Record]:
+    """The Records of `asset_ids` from a build's finished shards, in the order given. Shards are
+    sorted by asset_id with row-group statistics, so only the row groups that can hold them are
+    read; an id no shard holds is refused by name."""
+    import pyarrow as pa
+    import pyarrow.dataset as ds
+
+    files = finished_shards(root)
+    want = list(dict.fromkeys(asset_ids))
+    try:
+        table = ds.dataset(files, format="parquet").to_table(columns=list(ShardSource.COLUMNS),
+                                                              filter=ds.field("asset_id").isin(want))
+    except (OSError, pa.ArrowException) as exc:
+        raise ValueError(f"{Path(root) / 'shards'}: cannot read ({exc})") from None
+    ids = table.column("asset_id").to_pylist()
+    at = {a: i for i, a in enumerate(ids)}
+    missing = [a for a in want if a not in at]
+    if missing:
+        raise ValueError(f"{Path(root) / 'shards'}: no finished shard holds asset {missing[0]}"
+                         + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""))
+    cols = {c: table.column(c).to_pylist() for c in ("tokens", "vertices", "faces")}
+    rs = table.column("R").to_numpy()
+    return [_checked_record(f"{Path(root).name} asset {a}", a, np.asarray(cols["tokens"][at[a]]),
+                            np.asarray(cols["vertices"][at[a]], np.float32), np.asarray(cols["faces"][at[a]]),
+                            float(rs[at[a]])) for a in asset_ids]
 
 
 def _checked_record(where: str, aid: str, tokens, v, f, r: float) -> Record:
