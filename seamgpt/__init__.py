@@ -21,6 +21,36 @@ R
 
 __version__ = "0.1.0"
 
+# One import namespace (issue 26): the code imports as seamgpt.seam_extract, seamgpt.filters,
+# seamgpt.tokenizer, seamgpt.pipeline, seamgpt.train and seamgpt.infer, so a train.py (or
+# infer.py, pipeline.py, ...) in the working folder shadows nothing. Those folders stay at the
+# repository root, beside this one. Installed, pyproject's package-dir maps them: a wheel copies
+# them into site-packages/seamgpt/, and `pip install -e .` adds a finder that maps each
+# seamgpt.NAME onto its folder. In a source checkout (the repository root holds pyproject.toml
+# and the folders) the root is also put on this package's __path__, so that seamgpt.NAME is the
+# folder beside this seamgpt/, always: with PYTHONPATH=checkout and no install, and where the
+# environment's editable install is another checkout (a worktree: without this, seamgpt would
+# come from the current folder and seamgpt.train from the other checkout). What that also does,
+# in a checkout only: the root's other folders (bench, tests, docs) import as namespace
+# packages seamgpt.bench and so on; nothing imports them so. An installed seamgpt never has
+# pyproject.toml beside its folder and is left as it is.
+_SUBPACKAGES = ("seam_extract", "filters", "tokenizer", "pipeline", "train", "infer")
+
+
+def _checkout_root() -> str | None:
+    import os
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    if os.path.isfile(os.path.join(root, "pyproject.toml")) and all(
+            os.path.isfile(os.path.join(root, name, "__init__.py")) for name in _SUBPACKAGES):
+        return root
+    return None
+
+
+if (_root := _checkout_root()) is not None and _root not in __path__:
+    __path__.append(_root)
+del _root
+
 # The Python API (seamgpt/api.py, README "Python API"), imported on first use so that
 # `import seamgpt` loads no numpy, torch, trimesh or duckdb.
 _API = {
