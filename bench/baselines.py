@@ -22,7 +22,7 @@ from collections import Counter, defaultdict
 
 import numpy as np
 
-from tokenizer import EOS, N_BINS
+from seamgpt.tokenizer import EOS, N_BINS
 
 SLOT_NAMES = ("y1", "z1", "x1", "y2", "z2", "x2")
 _UNIGRAM_MIX = 0.1

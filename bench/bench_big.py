@@ -29,7 +29,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from seam_extract.mesh import Mesh  # noqa: E402
+from seamgpt.seam_extract.mesh import Mesh  # noqa: E402
 
 SHARED = Path(os.environ.get("SEAMGPT_SHARED_MESHES") or REPO / ".." / "shared" / "meshes").resolve()
 
@@ -56,8 +56,8 @@ def subdivide_uv(mesh: Mesh) -> Mesh:
 
 
 def check(mesh: Mesh, source: str) -> dict:
-    from infer.backend.unwrap import unwrap, written_areas
-    from infer.sources import seams_for
+    from seamgpt.infer.backend.unwrap import unwrap, written_areas
+    from seamgpt.infer.sources import seams_for
 
     t = time.perf_counter()
     s = seams_for(mesh, source)
@@ -82,10 +82,10 @@ def main(argv=None) -> int:
     ap.add_argument("--smoke", action="store_true")
     ap.add_argument("--json", default=str(REPO / "bench" / "results" / "bench_big.json"))
     args = ap.parse_args(argv)
-    from seam_extract.io import load_mesh
+    from seamgpt.seam_extract.io import load_mesh
 
     if args.smoke:
-        from seam_extract.procedural import PROCEDURAL
+        from seamgpt.seam_extract.procedural import PROCEDURAL
 
         meshes = [(k, f()) for k, f in PROCEDURAL.items()]
     else:

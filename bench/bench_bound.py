@@ -46,9 +46,9 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from infer.backend.bound import BoundConfig  # noqa: E402
-from infer.backend.unwrap import UnwrapConfig, unwrap, written_areas  # noqa: E402
-from seam_extract.mesh import Mesh  # noqa: E402
+from seamgpt.infer.backend.bound import BoundConfig  # noqa: E402
+from seamgpt.infer.backend.unwrap import UnwrapConfig, unwrap, written_areas  # noqa: E402
+from seamgpt.seam_extract.mesh import Mesh  # noqa: E402
 
 sys.path.insert(0, str(REPO / "bench"))
 from bench_unwrap import SHARED, timed_against_xatlas  # noqa: E402  (the same meshes and xatlas process as bench_unwrap)
@@ -97,8 +97,8 @@ def overlapping_charts(uv: np.ndarray, faces: np.ndarray, chart: np.ndarray, siz
 def pack_both(r) -> dict:
     """Packing efficiency of the same charts (those of result r) by our skyline and by xatlas's
     packer, at the same margin."""
-    from infer.backend.metrics import packing_efficiency
-    from infer.backend.pack import PackConfig, pack_charts
+    from seamgpt.infer.backend.metrics import packing_efficiency
+    from seamgpt.infer.backend.pack import PackConfig, pack_charts
 
     uvs, faces = [], []
     for c in range(r.n_charts):
@@ -116,7 +116,7 @@ def pack_both(r) -> dict:
 
 
 def xatlas_row(mesh: Mesh) -> dict:
-    from infer.eval_methods import run_xatlas
+    from seamgpt.infer.eval_methods import run_xatlas
 
     t = time.perf_counter()
     r, seams = run_xatlas(mesh)
@@ -125,7 +125,7 @@ def xatlas_row(mesh: Mesh) -> dict:
 
 
 def ours_row(mesh: Mesh, source: str, config: UnwrapConfig, ckpt: str | None = None) -> tuple[dict, object]:
-    from infer.sources import seams_for
+    from seamgpt.infer.sources import seams_for
 
     t = time.perf_counter()
     s = seams_for(mesh, source, ckpt=ckpt)
@@ -146,7 +146,7 @@ def process_times(path: Path, tau: float, repeat: int, work: Path) -> tuple[floa
 
 def mesh_list(which: str, max_faces: int) -> list[tuple[str, Path]]:
     if which == "fam":
-        from infer.evaluate import benchmark_meshes
+        from seamgpt.infer.evaluate import benchmark_meshes
 
         return benchmark_meshes(SHARED / "fam")
     out = []
@@ -158,7 +158,7 @@ def mesh_list(which: str, max_faces: int) -> list[tuple[str, Path]]:
 
 
 def smoke_meshes() -> list[tuple[str, Mesh]]:
-    from seam_extract.procedural import HELD_OUT, PROCEDURAL
+    from seamgpt.seam_extract.procedural import HELD_OUT, PROCEDURAL
 
     return [(k, f()) for k, f in {**PROCEDURAL, **HELD_OUT}.items()]
 
@@ -169,8 +169,8 @@ def med(rows: list[dict], key: str) -> float:
 
 
 def run_set(meshes, tau: float, args, work: Path, log=print) -> dict:
-    from seam_extract.io import load_mesh
-    from seam_extract.seams import uv_islands
+    from seamgpt.seam_extract.io import load_mesh
+    from seamgpt.seam_extract.seams import uv_islands
 
     config = UnwrapConfig(bound=BoundConfig(max_distortion=tau))
     rows = []
@@ -263,7 +263,7 @@ def subdivided(mesh: Mesh, faces: int) -> Mesh:
     """`mesh` simplified to faces / 4^k, then midpoint-subdivided k times to about `faces`."""
     import trimesh
 
-    from seam_extract.remesh.shape import simplify_shape
+    from seamgpt.seam_extract.remesh.shape import simplify_shape
 
     k = int(np.ceil(np.log(faces / mesh.n_faces) / np.log(4))) if faces > mesh.n_faces else 0
     base = simplify_shape(mesh, int(round(faces / 4 ** k))) if k else mesh
@@ -274,7 +274,7 @@ def subdivided(mesh: Mesh, faces: int) -> Mesh:
 
 
 def run_scale(args, log=print) -> dict:
-    from seam_extract.io import load_mesh
+    from seamgpt.seam_extract.io import load_mesh
 
     base = load_mesh(SHARED / "fam" / "libigl" / "armadillo.obj")
     config = UnwrapConfig(bound=BoundConfig(max_distortion=args.tau_default))

@@ -30,11 +30,11 @@ sys.path.insert(0, str(REPO))
 
 import pyarrow.parquet as pq  # noqa: E402
 
-from pipeline.build import run_build  # noqa: E402
-from pipeline.manifest.folder import scan_folder  # noqa: E402
-from seam_extract.tables import write_table_atomic  # noqa: E402
-from pipeline.manifest.table import build_manifest  # noqa: E402
-from pipeline.spec import BuildConfig, BuildSpec, SourceSpec  # noqa: E402
+from seamgpt.pipeline.build import run_build  # noqa: E402
+from seamgpt.pipeline.manifest.folder import scan_folder  # noqa: E402
+from seamgpt.seam_extract.tables import write_table_atomic  # noqa: E402
+from seamgpt.pipeline.manifest.table import build_manifest  # noqa: E402
+from seamgpt.pipeline.spec import BuildConfig, BuildSpec, SourceSpec  # noqa: E402
 
 
 def subset_manifest(root: Path, dest: Path, max_faces: int | None, repeat: int = 1) -> Path:
@@ -114,10 +114,10 @@ def bench_remesh(root: Path, target: int = 20_000) -> dict:
     faces; the seams must still separate the same islands, one to one."""
     import numpy as np
 
-    from seam_extract.io import load_mesh
-    from seam_extract.procedural import uv_sphere
-    from seam_extract.remesh.decimate import decimate
-    from seam_extract.seams import seam_stats, uv_islands
+    from seamgpt.seam_extract.io import load_mesh
+    from seamgpt.seam_extract.procedural import uv_sphere
+    from seamgpt.seam_extract.remesh.decimate import decimate
+    from seamgpt.seam_extract.seams import seam_stats, uv_islands
 
     meshes = [(rel, lambda rel=rel: load_mesh(root / rel)) for rel in REMESH_MESHES if (root / rel).is_file()]
     meshes.append(("procedural:uv_sphere(400,250)", lambda: uv_sphere(400, 250)))
@@ -164,7 +164,7 @@ def main() -> int:
     work = Path(tempfile.mkdtemp(prefix="bench_manifest_"))
     sets = {}
     if args.smoke:
-        from pipeline.demo import make_demo_assets
+        from seamgpt.pipeline.demo import make_demo_assets
 
         make_demo_assets(work / "assets", 40)
         sets["demo40"] = subset_manifest(work / "assets", work / "demo.parquet", None, args.repeat)

@@ -35,10 +35,10 @@ def _worker(conf: dict, q) -> None:
     rss_import = start_torch_worker(conf)
     import torch
 
-    from tokenizer import BOS, EOS, N_BINS
-    from train.config import named_model_config
-    from train.model import SeamGPT
-    from train.model.layers import KVCache
+    from seamgpt.tokenizer import BOS, EOS, N_BINS
+    from seamgpt.train.config import named_model_config
+    from seamgpt.train.model import SeamGPT
+    from seamgpt.train.model.layers import KVCache
 
     dev = torch.device(conf["device"])
     length = conf["length"]
@@ -116,7 +116,7 @@ def run_one(conf: dict) -> dict:
 
 
 def main(argv=None) -> int:
-    from train.generate import GenerateConfig
+    from seamgpt.train.generate import GenerateConfig
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--configs", nargs="+", default=["tiny", "small"])

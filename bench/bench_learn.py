@@ -38,8 +38,8 @@ sys.path.insert(0, str(REPO))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from tokenizer import EOS, PAD, segment_windows  # noqa: E402
-from train.config import RunConfig, load_run_config  # noqa: E402
+from seamgpt.tokenizer import EOS, PAD, segment_windows  # noqa: E402
+from seamgpt.train.config import RunConfig, load_run_config  # noqa: E402
 
 from baselines import SLOT_NAMES, CopyBaseline, OffsetBaseline, score  # noqa: E402  (bench/baselines.py, beside this script)
 
@@ -73,8 +73,8 @@ def configure(name: str, steps: int, model_sets, train_sets, eval_every: int) ->
 
 def val_windows(src, cfg: RunConfig) -> list[dict]:
     """Every target of every val asset once: windows on segment boundaries, fixed points."""
-    from train.data import make_sample
-    from train.data import SampleConfig
+    from seamgpt.train.data import make_sample
+    from seamgpt.train.data import SampleConfig
 
     scfg = SampleConfig.for_run(cfg, augment=False)
     w = cfg.train.max_window
@@ -110,7 +110,7 @@ def consecutive_windows(n: int, w: int) -> list[tuple[int, int]]:
 def score_model(model, windows, *, batch_size: int, swap: bool = False) -> dict:
     """CE and top-1 per slot over the windows; swap: each window gets the next asset's condition
     (its points, and its vertices where the model's anchors are the mesh's vertices)."""
-    from train.data import collate
+    from seamgpt.train.data import collate
 
     assets = sorted({w["asset"] for w in windows})
     cond_of = {w["asset"]: w for w in windows}
@@ -156,11 +156,11 @@ def score_model(model, windows, *, batch_size: int, swap: bool = False) -> dict:
 
 
 def run(args) -> dict:
-    import train.objectives as objectives
-    import train.trainer as trainer
-    from train.cli import parse_threads, resolve_threads
-    from train.data import open_source
-    from train.model import SeamGPT, count_parameters
+    import seamgpt.train.objectives as objectives
+    import seamgpt.train.trainer as trainer
+    from seamgpt.train.cli import parse_threads, resolve_threads
+    from seamgpt.train.data import open_source
+    from seamgpt.train.model import SeamGPT, count_parameters
 
     args.threads = resolve_threads(parse_threads(str(args.threads)), "cpu") or torch.get_num_threads()
     torch.set_num_threads(args.threads)
@@ -249,7 +249,7 @@ def run(args) -> dict:
 def score_checkpoint(args, val_src, baselines, t_base) -> dict:
     """--ckpt: no training; the figures of an existing run's checkpoint (its own config: its
     window and its condition's point counts) on the split the bench names."""
-    from train.checkpoint import latest_checkpoint, load_model
+    from seamgpt.train.checkpoint import latest_checkpoint, load_model
 
     path = Path(args.ckpt)
     ck = latest_checkpoint(path) if (path / "checkpoints").is_dir() else path

@@ -45,7 +45,7 @@ def _subdivide_to(mesh, n_faces: int):
     real mesh whose new vertices lie far in memory from their faces' other corners, as a scan's do."""
     import numpy as np
 
-    from seam_extract.mesh import Mesh
+    from seamgpt.seam_extract.mesh import Mesh
 
     v, f = mesh.vertices, mesh.faces
     while len(f) < n_faces:
@@ -64,8 +64,8 @@ def _fs_alone(mesh):
     import fast_simplification
     import numpy as np
 
-    from seam_extract.mesh import Mesh
-    from seam_extract.remesh.shape import SIMPLIFY_DIAGONAL
+    from seamgpt.seam_extract.mesh import Mesh
+    from seamgpt.seam_extract.remesh.shape import SIMPLIFY_DIAGONAL
 
     center = 0.5 * (mesh.vertices.min(0) + mesh.vertices.max(0))
     scale = SIMPLIFY_DIAGONAL / mesh.bbox_diagonal
@@ -99,7 +99,7 @@ def _timed(fn):
 def _islands_row(mesh, out) -> dict:
     import numpy as np
 
-    from seam_extract.seams import seam_stats, uv_islands
+    from seamgpt.seam_extract.seams import seam_stats, uv_islands
 
     row = {"faces": out.n_faces}
     if "birth_face" in out.stats:
@@ -114,7 +114,7 @@ def _islands_row(mesh, out) -> dict:
 
 
 def run_one(name: str, mesh, methods: dict, n_samples: int, repeat: int = 1) -> dict:
-    from seam_extract.remesh.distance import surface_distance
+    from seamgpt.seam_extract.remesh.distance import surface_distance
 
     res = {"faces_in": mesh.n_faces}
     times: dict = {meth: [] for meth in methods}
@@ -151,11 +151,11 @@ def main() -> int:
     ap.add_argument("--json", default=str(REPO / "bench" / "results" / "bench_remesh_backends.json"))
     args = ap.parse_args()
 
-    from seam_extract.io import load_mesh
-    from seam_extract.procedural import uv_sphere, uv_torus
-    from seam_extract.remesh.config import RemeshConfig
-    from seam_extract.remesh.decimate import decimate
-    from seam_extract.remesh.shape import simplify_shape
+    from seamgpt.seam_extract.io import load_mesh
+    from seamgpt.seam_extract.procedural import uv_sphere, uv_torus
+    from seamgpt.seam_extract.remesh.config import RemeshConfig
+    from seamgpt.seam_extract.remesh.decimate import decimate
+    from seamgpt.seam_extract.remesh.shape import simplify_shape
 
     try:
         import pymeshlab  # noqa: F401

@@ -53,7 +53,7 @@ def profile_from_build(out: Path) -> dict:
     """Scalar columns of every accepted sample of a real build, its reject reasons and its disk use."""
     import duckdb
 
-    from pipeline.shards import SAMPLE_SCHEMA
+    from seamgpt.pipeline.shards import SAMPLE_SCHEMA
 
     list_cols = {"norm_center", "vertices", "faces", "tokens"}
     text_cols = {"asset_id", "source", "source_uid", "path", "file_type", "license", "metrics_json", "spec_hash"}
@@ -96,8 +96,8 @@ def _list_array(lengths: np.ndarray, values: np.ndarray, typ: pa.DataType) -> pa
 def synth_samples(ids: list[str], uids: list[str], prof: dict, rng: np.random.Generator, max_tokens: int,
                   spec_hash: str, mesh: tuple[np.ndarray, np.ndarray]) -> pa.Table:
     """One shard's samples (ids sorted) in SAMPLE_SCHEMA, each drawn from a profile sample."""
-    from filters import METRIC_COLUMNS
-    from pipeline.shards import SAMPLE_SCHEMA
+    from seamgpt.filters import METRIC_COLUMNS
+    from seamgpt.pipeline.shards import SAMPLE_SCHEMA
 
     n = len(ids)
     cols = prof["columns"]
@@ -156,7 +156,7 @@ def synth_samples(ids: list[str], uids: list[str], prof: dict, rng: np.random.Ge
 
 
 def synth_rejects(ids: list[str], uids: list[str], prof: dict, rng: np.random.Generator) -> pa.Table:
-    from pipeline.shards import REJECT_SCHEMA
+    from seamgpt.pipeline.shards import REJECT_SCHEMA
 
     n = len(ids)
     keys = sorted(prof["rejects"])
@@ -176,10 +176,10 @@ _STATE: dict = {}  # what forked writer processes share (set before the fork, ne
 
 def _write_shard(k: int) -> int:
     """Write synthetic shard k (samples, rejects, done marker); returns its sample bytes."""
-    from pipeline.plan import shard_done
-    from seam_extract.files import file_sha256
-    from seam_extract.files import write_text_atomic
-    from seam_extract.tables import write_table_atomic
+    from seamgpt.pipeline.plan import shard_done
+    from seamgpt.seam_extract.files import file_sha256
+    from seamgpt.seam_extract.files import write_text_atomic
+    from seamgpt.seam_extract.tables import write_table_atomic
 
     st = _STATE
     t = st["tasks"][k]
@@ -209,11 +209,11 @@ def write_synthetic_build(out: Path, n_samples: int, *, seed: int = 0, shard_row
     interruption skips the shards whose done marker is there."""
     import multiprocessing as mp
 
-    from pipeline.plan import plan_shards
-    from pipeline.manifest.parquet import read_manifest
-    from seam_extract.tables import write_table_atomic
-    from pipeline.manifest.schema import MANIFEST_SCHEMA
-    from pipeline.spec import load_spec
+    from seamgpt.pipeline.plan import plan_shards
+    from seamgpt.pipeline.manifest.parquet import read_manifest
+    from seamgpt.seam_extract.tables import write_table_atomic
+    from seamgpt.pipeline.manifest.schema import MANIFEST_SCHEMA
+    from seamgpt.pipeline.spec import load_spec
 
     t0 = time.perf_counter()
     prof = json.loads(PROFILE.read_text())
@@ -303,7 +303,7 @@ def cpu_s() -> float:
 
 
 def time_queries(out: Path, cpu: dict | None = None) -> tuple[dict, dict]:
-    from pipeline.index import connect_ro
+    from seamgpt.pipeline.index import connect_ro
 
     first, second = {}, {}
     cpu = {} if cpu is None else cpu
@@ -321,8 +321,8 @@ def time_queries(out: Path, cpu: dict | None = None) -> tuple[dict, dict]:
 def open_loader(out: Path, split: str, seed: int = 0):
     """The trainer's loader over one split: an iterator of training samples, as `seamgpt train`
     reads them (train.data.ShardSource streams row groups; only the split's membership is held)."""
-    from train.config import named_run_config
-    from train.data import BatchStream, SampleConfig, ShardSource
+    from seamgpt.train.config import named_run_config
+    from seamgpt.train.data import BatchStream, SampleConfig, ShardSource
 
     run = named_run_config("small")
     e = run.model.encoder
@@ -380,7 +380,7 @@ def time_train_step(length: int) -> dict:
 
 
 def run_size(out: Path, rows: int, args, log=print) -> dict:
-    from pipeline.index import build_index, connect_ro, stats_text
+    from seamgpt.pipeline.index import build_index, connect_ro, stats_text
 
     res = {"rows": rows, "out": str(out)}
     if not args.reuse or not (out / "_done").is_dir():

@@ -29,9 +29,9 @@ sys.path.insert(0, str(REPO))
 
 
 def _stage_times(path: Path) -> dict:
-    from seam_extract.io import load_mesh
-    from seam_extract.seams import seam_edge_mask, uv_islands
-    from tokenizer import fit_normalization, sample_point_condition, tokenize_segments
+    from seamgpt.seam_extract.io import load_mesh
+    from seamgpt.seam_extract.seams import seam_edge_mask, uv_islands
+    from seamgpt.tokenizer import fit_normalization, sample_point_condition, tokenize_segments
 
     t0 = time.perf_counter()
     mesh = load_mesh(path)
@@ -70,7 +70,7 @@ def main(argv=None) -> int:
         import numpy as np
         import trimesh
 
-        from seam_extract.procedural import PROCEDURAL
+        from seamgpt.seam_extract.procedural import PROCEDURAL
 
         tmp = Path(tempfile.mkdtemp())
         files = []
@@ -87,7 +87,7 @@ def main(argv=None) -> int:
         if not root.is_dir():
             print(f"no meshes at {root}: run with --smoke, or put ../shared/meshes beside the repo")
             return 1
-        from seam_extract.io import MESH_SUFFIXES
+        from seamgpt.seam_extract.io import MESH_SUFFIXES
 
         files = sorted(p for p in root.rglob("*") if p.suffix.lower() in MESH_SUFFIXES)
     rows = []

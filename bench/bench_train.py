@@ -65,10 +65,10 @@ def _worker(conf: dict, q) -> None:
     rss_import = start_torch_worker(conf)
     import torch
 
-    from tokenizer import N_BINS
-    from train.config import named_model_config
-    from train.model import SeamGPT
-    from train.objectives import token_loss
+    from seamgpt.tokenizer import N_BINS
+    from seamgpt.train.config import named_model_config
+    from seamgpt.train.model import SeamGPT
+    from seamgpt.train.objectives import token_loss
 
     dev = torch.device(conf["device"])
     torch.manual_seed(0)
@@ -255,7 +255,7 @@ def launch_compare(configs: list[str], modes: list[str], steps: list[int], repea
     """Every launch mode on every config, in blocks A B C / B C A / C A B ... (a rotated order each
     repeat, so no mode always follows the same one); per config `summarise`. With `out`, the report
     so far is rewritten after every block, so a run stopped early keeps what it measured."""
-    from train.config import named_run_config
+    from seamgpt.train.config import named_run_config
 
     for m in modes:
         parse_mode(m)

@@ -46,11 +46,11 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from infer.backend.metrics import distortion  # noqa: E402
-from infer.backend.snap import snap_segments  # noqa: E402
-from infer.backend.unwrap import UnwrapConfig, unwrap  # noqa: E402
-from seam_extract.mesh import Mesh  # noqa: E402
-from seam_extract.seams import seam_segments, uv_islands  # noqa: E402
+from seamgpt.infer.backend.metrics import distortion  # noqa: E402
+from seamgpt.infer.backend.snap import snap_segments  # noqa: E402
+from seamgpt.infer.backend.unwrap import UnwrapConfig, unwrap  # noqa: E402
+from seamgpt.seam_extract.mesh import Mesh  # noqa: E402
+from seamgpt.seam_extract.seams import seam_segments, uv_islands  # noqa: E402
 
 # ../shared/meshes beside the repo; $SEAMGPT_SHARED_MESHES for a checkout elsewhere (a worktree), as in the tests
 SHARED = Path(os.environ.get("SEAMGPT_SHARED_MESHES") or REPO / ".." / "shared" / "meshes").resolve()
@@ -61,8 +61,8 @@ XATLAS_SCRIPT = """
 import sys
 import numpy as np
 import xatlas
-from seam_extract.io import load_mesh
-from infer.outputs.export import write_glb
+from seamgpt.seam_extract.io import load_mesh
+from seamgpt.infer.outputs.export import write_glb
 m = load_mesh(sys.argv[1])
 atlas = xatlas.Atlas()
 atlas.add_mesh(m.vertices.astype(np.float32), m.faces.astype(np.uint32))
@@ -97,7 +97,7 @@ def time_xatlas(mesh: Mesh):
 def atlas_fill(tri_uv: np.ndarray) -> float:
     """Share of the atlas square covered by charts: total UV area over the square on the
     atlas's longer side (a texture is square; the margin and each packer's gaps are the rest)."""
-    from seam_extract.geometry import signed_uv_areas
+    from seamgpt.seam_extract.geometry import signed_uv_areas
 
     p = tri_uv.reshape(-1, 2)
     side = float((p.max(0) - p.min(0)).max())
@@ -130,7 +130,7 @@ def blender_row(mesh: Mesh, segments: np.ndarray) -> dict | None:
 
     if importlib.util.find_spec("bpy") is None:
         return None
-    from infer.backend.flatten import FlattenConfig
+    from seamgpt.infer.backend.flatten import FlattenConfig
 
     s, r = time_ours(mesh, segments, UnwrapConfig(flatten=FlattenConfig(method="blender")))
     return {"seconds": s, "mean": r.distortion.mean, "flipped_frac": r.distortion.flipped_frac, "charts": r.n_charts}
@@ -153,7 +153,7 @@ def timed_against_xatlas(path: Path, ours_cmd: list[str], repeat: int, work: Pat
 
 
 def process_rows(path: Path, mesh: Mesh, segments: np.ndarray, config_args: list[str], repeat: int, work: Path) -> tuple[dict, dict]:
-    from seam_extract.segments import write_segments_ply
+    from seamgpt.seam_extract.segments import write_segments_ply
 
     seams = work / "seams.ply"
     write_segments_ply(seams, segments)
@@ -240,10 +240,10 @@ def main(argv=None) -> int:
     ap.add_argument("--json", "--out", dest="json", default=str(REPO / "bench" / "results" / "bench_unwrap.json"))
     args = ap.parse_args(argv)
 
-    from infer.backend.flatten import FlattenConfig
-    from infer.backend.pack import PackConfig
-    from seam_extract.io import load_mesh
-    from seam_extract.procedural import PROCEDURAL
+    from seamgpt.infer.backend.flatten import FlattenConfig
+    from seamgpt.infer.backend.pack import PackConfig
+    from seamgpt.seam_extract.io import load_mesh
+    from seamgpt.seam_extract.procedural import PROCEDURAL
 
     items: list[tuple[str, Path | None, Mesh]] = []
     if args.smoke:

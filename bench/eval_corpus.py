@@ -37,7 +37,7 @@ def split_meshes(build: Path, split: str, max_faces: int, per_repository: int = 
     """(name, path, faces) of the accepted assets of `split`, smallest first; `per_repository`:
     at most that many of each repository, the first by a stable hash of the asset id (so that a
     repository with many meshes does not make the set its own)."""
-    from pipeline.index import connect_ro
+    from seamgpt.pipeline.index import connect_ro
 
     con = connect_ro(build)
     try:
@@ -58,14 +58,14 @@ def split_meshes(build: Path, split: str, max_faces: int, per_repository: int = 
 
 
 def _score(mesh, seams, reference) -> dict:
-    from infer.backend.seam_match import seam_edge_scores
+    from seamgpt.infer.backend.seam_match import seam_edge_scores
 
     s = seam_edge_scores(mesh, seams, reference)
     return {k: s[k] for k in ("precision", "recall", "f1")}
 
 
 def _ours(mesh, cut, cfg, reference, given=None) -> dict:
-    from infer.eval_methods import run_ours
+    from seamgpt.infer.eval_methods import run_ours
 
     r = run_ours(mesh, cut, cfg, given=given)
     return {"mean": r["stats"].mean, "charts": r["charts"], "seam_length": r["seam_length"], "seconds": r["seconds"],
@@ -76,14 +76,14 @@ def _ours(mesh, cut, cfg, reference, given=None) -> dict:
 def evaluate(meshes, ckpt, tau: float, log=print, gen_kwargs=None, journal: Path | None = None) -> list[dict]:
     """Every mesh's record; with `journal`, each record is appended to it as it is done and
     meshes already there are not run again (a crash in native code loses no finished mesh)."""
-    from infer.backend.bound import BoundConfig
-    from infer.backend.snap import SnapConfig, snap_segments
-    from infer.backend.unwrap import UnwrapConfig
-    from infer.eval_methods import run_xatlas
-    from infer.sources import model_segments, seams_for
-    from seam_extract.io import load_mesh
-    from seam_extract.seams import seam_edge_mask, uv_islands
-    from train.checkpoint import load_model
+    from seamgpt.infer.backend.bound import BoundConfig
+    from seamgpt.infer.backend.snap import SnapConfig, snap_segments
+    from seamgpt.infer.backend.unwrap import UnwrapConfig
+    from seamgpt.infer.eval_methods import run_xatlas
+    from seamgpt.infer.sources import model_segments, seams_for
+    from seamgpt.seam_extract.io import load_mesh
+    from seamgpt.seam_extract.seams import seam_edge_mask, uv_islands
+    from seamgpt.train.checkpoint import load_model
 
     model, _ = load_model(Path(ckpt))
     gen = {"on_mesh": True, "model": model, "threads": 2, **(gen_kwargs or {})}
@@ -207,7 +207,7 @@ def main(argv=None) -> int:
     p.add_argument("--min-length", type=float, default=None,
                    help="model decoding: no EOS before this fraction of the segments R asks for (default: infer's)")
     args = p.parse_args(argv)
-    from infer.backend.bound import BoundConfig
+    from seamgpt.infer.backend.bound import BoundConfig
 
     tau = args.tau if args.tau is not None else BoundConfig().max_distortion
     if args.smoke:
@@ -215,11 +215,11 @@ def main(argv=None) -> int:
 
         import torch
 
-        from pipeline.demo import write_obj
-        from seam_extract.procedural import uv_cylinder, uv_torus
-        from train.checkpoint import save_checkpoint
-        from train.config import named_run_config
-        from train.model import SeamGPT
+        from seamgpt.pipeline.demo import write_obj
+        from seamgpt.seam_extract.procedural import uv_cylinder, uv_torus
+        from seamgpt.train.checkpoint import save_checkpoint
+        from seamgpt.train.config import named_run_config
+        from seamgpt.train.model import SeamGPT
 
         tmp = Path(tempfile.mkdtemp(prefix="seamgpt-evc-"))
         meshes = []
@@ -234,7 +234,7 @@ def main(argv=None) -> int:
     else:
         if args.build is None:
             p.error("--build is needed (or --smoke)")
-        from train.shipped import shipped_weights
+        from seamgpt.train.shipped import shipped_weights
 
         ckpt = Path(args.ckpt) if args.ckpt else shipped_weights()
         if ckpt is None:

@@ -41,8 +41,8 @@ import numpy as np  # noqa: E402
 
 
 def write_set(out: Path, n: int, seed: int) -> list[tuple[str, Path, int]]:
-    from pipeline.demo import write_obj
-    from seam_extract.procedural import generalisation_set
+    from seamgpt.pipeline.demo import write_obj
+    from seamgpt.seam_extract.procedural import generalisation_set
 
     folder = out / "meshes"
     folder.mkdir(parents=True, exist_ok=True)
@@ -76,7 +76,7 @@ def main(argv=None) -> None:
     p.add_argument("--json", type=Path, default=REPO / "bench" / "results" / "eval_generalise.json")
     args = p.parse_args(argv)
     if not args.write_only and not args.ckpt:
-        from infer.sources import model_checkpoint
+        from seamgpt.infer.sources import model_checkpoint
 
         try:
             args.ckpt = model_checkpoint(None)
@@ -88,13 +88,13 @@ def main(argv=None) -> None:
     print(f"wrote {len(meshes)} meshes to {args.out / 'meshes'}")
     if args.write_only:
         return
-    from tokenizer import decode, fit_normalization, quantize, tokenize_mesh
-    from train.generate import BEAM_DEFAULT, generate_seams, seam_edge_match
+    from seamgpt.tokenizer import decode, fit_normalization, quantize, tokenize_mesh
+    from seamgpt.train.generate import BEAM_DEFAULT, generate_seams, seam_edge_match
 
     args.beam = args.beam or BEAM_DEFAULT
 
-    from infer.evaluate import EvalConfig, run_eval
-    from seam_extract.io import load_mesh
+    from seamgpt.infer.evaluate import EvalConfig, run_eval
+    from seamgpt.seam_extract.io import load_mesh
 
     # each mesh read once, with its construction seams and quantised vertices in generate_seams' frame
     loaded = []
@@ -129,8 +129,8 @@ def main(argv=None) -> None:
         for run in free_runs.values():
             _print_free(run)
         return
-    from infer.backend.unwrap import UnwrapConfig
-    from infer.sources import ModelOptions
+    from seamgpt.infer.backend.unwrap import UnwrapConfig
+    from seamgpt.infer.sources import ModelOptions
 
     unwrap = UnwrapConfig()
     if args.max_distortion is not None:

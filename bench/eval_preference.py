@@ -27,9 +27,9 @@ def score_model(records: list, ckpt: str, spec, *, beam: int | None = None) -> l
     """Per record: the model's greedy on-mesh seams scored with the bound off."""
     import torch
 
-    from infer.pairs import score_seams
-    from seam_extract.mesh import Mesh
-    from train.generate import generate_seams, preload_model
+    from seamgpt.infer.pairs import score_seams
+    from seamgpt.seam_extract.mesh import Mesh
+    from seamgpt.train.generate import generate_seams, preload_model
 
     torch.set_num_threads(1)
     model, _ = preload_model(ckpt, "cpu")
@@ -50,13 +50,13 @@ def _smoke_setup() -> tuple[Path, list[str], str, int]:
 
     import torch
 
-    from pipeline.build import run_build
-    from pipeline.demo import make_demo_assets
-    from pipeline.index import build_index
-    from pipeline.spec import load_spec
-    from train.checkpoint import save_checkpoint
-    from train.config import named_run_config
-    from train.model import SeamGPT
+    from seamgpt.pipeline.build import run_build
+    from seamgpt.pipeline.demo import make_demo_assets
+    from seamgpt.pipeline.index import build_index
+    from seamgpt.pipeline.spec import load_spec
+    from seamgpt.train.checkpoint import save_checkpoint
+    from seamgpt.train.config import named_run_config
+    from seamgpt.train.model import SeamGPT
 
     tmp = Path(tempfile.mkdtemp(prefix="seamgpt-evp-"))
     make_demo_assets(tmp / "assets", 12, seed=2)
@@ -89,8 +89,8 @@ def main(argv=None) -> dict:
     p.add_argument("--json", type=Path, default=REPO / "bench" / "results" / "eval_preference.json")
     p.add_argument("--smoke", action="store_true")
     args = p.parse_args(argv)
-    from infer.pairs import PairSpec, select
-    from train.data import read_records
+    from seamgpt.infer.pairs import PairSpec, select
+    from seamgpt.train.data import read_records
 
     if args.smoke:
         args.build, args.ckpt, args.split, args.limit = _smoke_setup()

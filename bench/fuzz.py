@@ -231,8 +231,8 @@ def write_seeds(root: Path) -> dict[str, Path]:
     import numpy as np
     import trimesh
 
-    from pipeline.demo import glb_bytes, write_obj
-    from seam_extract.procedural import uv_cube, uv_torus
+    from seamgpt.pipeline.demo import glb_bytes, write_obj
+    from seamgpt.seam_extract.procedural import uv_cube, uv_torus
 
     seeds, canary = root / "seeds", root / "canary"
     for d in (seeds, canary, root / "out"):
@@ -275,7 +275,7 @@ def write_index(root: Path) -> Path:
     sys.path.insert(0, str(REPO / "bench"))
     import bench_scale
 
-    from pipeline.index import build_index
+    from seamgpt.pipeline.index import build_index
 
     out = root / "build"
     if not (out / "index.duckdb").is_file():
@@ -488,8 +488,8 @@ def run_condition(text: str) -> None:
     then applied to a small manifest table by DuckDB (pipeline.expr)."""
     import pyarrow as pa
 
-    from pipeline.expr import filter_table
-    from pipeline.manifest.schema import MANIFEST_SCHEMA
+    from seamgpt.pipeline.expr import filter_table
+    from seamgpt.pipeline.manifest.schema import MANIFEST_SCHEMA
 
     row = {f.name: None for f in MANIFEST_SCHEMA}
     row.update(asset_id="a" * 64, source="s", source_uid="u", path="/x.glb", file_type="glb", face_count=12, tags=["t"])
@@ -554,7 +554,7 @@ class Fuzz:
     def manifest(self, cols: dict, damage: bool, ops) -> str | None:
         self.n += 1
         p = write_manifest(self.root / "out" / f"m{self.n % 50}.parquet", cols, damage, ops)
-        return self.case("manifest", {"kind": "call", "call": "pipeline.manifest.parquet:read_manifest", "args": [str(p)]},
+        return self.case("manifest", {"kind": "call", "call": "seamgpt.pipeline.manifest.parquet:read_manifest", "args": [str(p)]},
                          f"columns {sorted(cols)} damaged={damage}")
 
     def sql(self, query: str) -> str | None:

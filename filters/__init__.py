@@ -1,6 +1,6 @@
 """Filters: pure functions on one mesh returning keep/reject, a reason code and metrics.
 
-    python -c "from filters import run_filters; from seam_extract.procedural import uv_cube; print(run_filters(uv_cube()))"
+    python -c "from seamgpt.filters import run_filters; from seamgpt.seam_extract.procedural import uv_cube; print(run_filters(uv_cube()))"
     python -m pytest tests/test_filters.py -q
 
 `run_filters(mesh, cfg)` runs them in a fixed order (cheap first, so the reason of a reject is
@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import math
 
-from filters.base import OK, REASONS, FilterConfig, FilterResult
-from filters.geometry import poor_topology, scan_like
-from filters.uv import MeshFacts, no_uv, overlapping_uv, palette_uv, random_uv, texture_groups, uv_overlap_metrics
+from seamgpt.filters.base import OK, REASONS, FilterConfig, FilterResult
+from seamgpt.filters.geometry import poor_topology, scan_like
+from seamgpt.filters.uv import MeshFacts, no_uv, overlapping_uv, palette_uv, random_uv, texture_groups, uv_overlap_metrics
 
 # Order matters: the first failing filter names the reason.
 FILTERS = (poor_topology, no_uv, palette_uv, random_uv, overlapping_uv, scan_like)

@@ -1,6 +1,6 @@
 """Filter result, the closed set of reason codes, and the filter configuration.
 
-    python -c "from filters import run_filters; from seam_extract.procedural import uv_cube; print(run_filters(uv_cube()))"
+    python -c "from seamgpt.filters import run_filters; from seamgpt.seam_extract.procedural import uv_cube; print(run_filters(uv_cube()))"
 
 Every filter is a pure function `f(mesh, cfg, facts) -> FilterResult` (STYLE.md 7): keep or
 reject, one reason code from `REASONS`, and the metrics it measured (floats/ints, JSON-able).
@@ -16,10 +16,10 @@ from functools import cached_property
 
 import numpy as np
 
-from seam_extract.geometry import signed_uv_areas
-from seam_extract.mesh import Mesh
-from seam_extract.options import check_keys
-from seam_extract.seams import seam_edge_mask, uv_islands
+from seamgpt.seam_extract.geometry import signed_uv_areas
+from seamgpt.seam_extract.mesh import Mesh
+from seamgpt.seam_extract.options import check_keys
+from seamgpt.seam_extract.seams import seam_edge_mask, uv_islands
 
 # Reason codes of the filters. The pipeline adds its own stage codes (see pipeline.stages).
 OK = "ok"

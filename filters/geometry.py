@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from filters.base import OK, FilterConfig, FilterResult, MeshFacts, is_disabled
-from seam_extract.mesh import Mesh
+from seamgpt.filters.base import OK, FilterConfig, FilterResult, MeshFacts, is_disabled
+from seamgpt.seam_extract.mesh import Mesh
 
 
 def poor_topology(mesh: Mesh, cfg: FilterConfig, facts: MeshFacts | None = None) -> FilterResult:

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from filters.base import OK, FilterConfig, FilterResult, MeshFacts, is_disabled
-from seam_extract.geometry import signed_uv_areas
-from seam_extract.mesh import Mesh
+from seamgpt.filters.base import OK, FilterConfig, FilterResult, MeshFacts, is_disabled
+from seamgpt.seam_extract.geometry import signed_uv_areas
+from seamgpt.seam_extract.mesh import Mesh
 
 
 def no_uv(mesh: Mesh, cfg: FilterConfig, facts: MeshFacts | None = None) -> FilterResult:

@@ -12,5 +12,5 @@ the runners, `eval_report` the tables and pages), `pairs` (`seamgpt pairs`), `pa
 model in train/.
 
     seamgpt infer ../shared/meshes/fam/common3d/spot.obj --seams artist -o spot_uv.glb
-    python -m infer.backend.unwrap          # CPU smoke run on the procedural meshes
+    python -m seamgpt.infer.backend.unwrap          # CPU smoke run on the procedural meshes
 """

@@ -23,7 +23,7 @@ COLUMNS = ("mesh", "seams", "faces", "charts", "distortion", "worst_chart", "sec
 
 def folder_meshes(folder: Path) -> list[Path]:
     """Every mesh file under `folder` (seam_extract.io.MESH_SUFFIXES), sorted."""
-    from seam_extract.io import MESH_SUFFIXES
+    from seamgpt.seam_extract.io import MESH_SUFFIXES
 
     return sorted(p for p in folder.rglob("*") if p.suffix.lower() in MESH_SUFFIXES and p.is_file())
 
@@ -42,11 +42,11 @@ def infer_folder(args) -> int:
     """The folder form of `seamgpt infer` (args: its parsed options, args.mesh a folder)."""
     from tqdm import tqdm
 
-    from infer.backend.unwrap import UnwrapError
-    from infer.cli import OUT_DIR, _load, _model_on_gpu, _refuse_default_clash, default_source, infer_config, source_tag
-    from infer.inference import existing_outputs, infer_mesh
-    from seam_extract.errors import CLIError
-    from seam_extract.limits import LimitExceeded, resource_limits
+    from seamgpt.infer.backend.unwrap import UnwrapError
+    from seamgpt.infer.cli import OUT_DIR, _load, _model_on_gpu, _refuse_default_clash, default_source, infer_config, source_tag
+    from seamgpt.infer.inference import existing_outputs, infer_mesh
+    from seamgpt.seam_extract.errors import CLIError
+    from seamgpt.seam_extract.limits import LimitExceeded, resource_limits
 
     folder = Path(args.mesh)
     explicit = args.output is not None
@@ -57,12 +57,12 @@ def infer_folder(args) -> int:
         raise CLIError(f"{out_dir}: exists and is not a folder")
     meshes = folder_meshes(folder)
     if not meshes:
-        from seam_extract.io import MESH_SUFFIXES
+        from seamgpt.seam_extract.io import MESH_SUFFIXES
 
         raise CLIError(f"{folder}: no mesh files under it ({', '.join(MESH_SUFFIXES)})")
     bases = output_bases(folder, meshes)
     if args.ckpt and (args.seams in (None, "model") or (args.compare and "model" in args.compare)):
-        from train.generate import preload_model
+        from seamgpt.train.generate import preload_model
 
         preload_model(args.ckpt, args.device, args.memory_mb)  # built once for every mesh
     mode = "rss" if args.ckpt and _model_on_gpu(args.device) else "as"  # as for one mesh (infer.cli._infer)
@@ -105,7 +105,7 @@ def infer_folder(args) -> int:
         bar.update(1)
     bar.close()
     out_dir.mkdir(parents=True, exist_ok=True)
-    from seam_extract.files import atomic_path
+    from seamgpt.seam_extract.files import atomic_path
 
     with atomic_path(out_dir / "summary.csv") as tmp, open(tmp, "w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, COLUMNS)

@@ -21,10 +21,10 @@ OUT_DIR = Path("seamgpt_out")  # where outputs go when no -o / --out is given (n
 
 
 def _unwrap_config(args):
-    from infer.backend.bound import BoundConfig
-    from infer.backend.flatten import FlattenConfig
-    from infer.backend.pack import PackConfig
-    from infer.backend.unwrap import UnwrapConfig
+    from seamgpt.infer.backend.bound import BoundConfig
+    from seamgpt.infer.backend.flatten import FlattenConfig
+    from seamgpt.infer.backend.pack import PackConfig
+    from seamgpt.infer.backend.unwrap import UnwrapConfig
 
     return UnwrapConfig(
         flatten=FlattenConfig(method=args.flattener, iterations=args.iterations, init=args.init),
@@ -42,7 +42,7 @@ def _add_unwrap_args(p) -> None:
                    help="chart packer (best: skyline and xatlas's packer, the tighter atlas kept)")
     p.add_argument("--margin", type=float, default=0.004, help="gap around charts, fraction of the atlas side")
     p.add_argument("--resolution", type=int, default=512, help="xatlas packer: atlas resolution in texels")
-    from infer.backend.bound import BoundConfig
+    from seamgpt.infer.backend.bound import BoundConfig
 
     tau = BoundConfig().max_distortion
     p.add_argument("--max-distortion", type=float, default=tau, metavar="TAU",
@@ -51,8 +51,8 @@ def _add_unwrap_args(p) -> None:
 
 
 def _load(path):
-    from seam_extract.errors import CLIError
-    from seam_extract.io import load_mesh
+    from seamgpt.seam_extract.errors import CLIError
+    from seamgpt.seam_extract.io import load_mesh
 
     if Path(path).is_dir():
         raise CLIError(f"{path}: is a folder; give one mesh file (seamgpt eval takes a folder of meshes)")
@@ -66,7 +66,7 @@ def _load(path):
 
 def _model_options(args):
     """The model source's options (infer.sources.ModelOptions) from the flags."""
-    from infer.sources import ModelOptions
+    from seamgpt.infer.sources import ModelOptions
 
     return ModelOptions(r=args.r, temperature=args.temperature, top_p=args.top_p, n_samples=args.samples,
                         seed=args.seed, on_mesh=args.on_mesh, max_tokens=args.max_tokens, device=args.device,
@@ -94,8 +94,8 @@ def _add_model_args(p) -> None:
 
 def _shipped_or_refuse(what: str) -> str:
     """The shipped weights for a model source given no --ckpt (train.shipped)."""
-    from infer.sources import model_checkpoint
-    from seam_extract.errors import CLIError
+    from seamgpt.infer.sources import model_checkpoint
+    from seamgpt.seam_extract.errors import CLIError
 
     try:
         return model_checkpoint(None)
@@ -104,30 +104,30 @@ def _shipped_or_refuse(what: str) -> str:
 
 
 def _infer(args) -> int:
-    from seam_extract.errors import CLIError
+    from seamgpt.seam_extract.errors import CLIError
 
     # the default source: the model with a checkpoint, else the mesh's own seams, else (no UVs:
     # decided once the mesh is loaded) auto
     if (args.seams == "model" or "model" in (args.compare or "").split(",")) and not args.ckpt:
         args.ckpt = _shipped_or_refuse("--seams model" if args.seams == "model" else "--compare model")
-    from infer.sources import SOURCES
+    from seamgpt.infer.sources import SOURCES
 
     if args.seams is not None and args.seams not in SOURCES and not Path(args.seams).is_file():
         raise CLIError(f"{args.seams}: seam file not found (use --seams artist, auto, xatlas, or a .ply/.obj seam file)")
     if Path(args.mesh).is_dir():
-        from infer.batch import infer_folder
+        from seamgpt.infer.batch import infer_folder
 
         return infer_folder(args)
     if args.output is not None:
         _refuse_existing(args.output, args.overwrite)
-    from seam_extract.limits import resource_limits
+    from seamgpt.seam_extract.limits import resource_limits
 
     # CUDA maps far more address space than it uses: an RLIMIT_AS cap would break it, so on a GPU
     # the host-side cap watches the resident set instead
     mode = "rss" if args.ckpt and _model_on_gpu(args.device) else "as"
     with resource_limits(args.mesh, args.timeout, args.memory_mb, memory_mode=mode):  # main reports LimitExceeded
         if args.ckpt and (args.seams == "model" or (args.compare and "model" in args.compare)):
-            from train.generate import preload_model
+            from seamgpt.train.generate import preload_model
 
             preload_model(args.ckpt, args.device, args.memory_mb)  # refused from its header before it is built
         return _infer_body(args)
@@ -136,7 +136,7 @@ def _infer(args) -> int:
 def source_tag(source: str) -> str:
     """A seam source as it appears in a default output name: artist, auto, xatlas, model, or a
     seam file's stem."""
-    from infer.sources import SOURCES
+    from seamgpt.infer.sources import SOURCES
 
     if source in SOURCES:
         return source
@@ -151,8 +151,8 @@ def default_output(mesh_path: str | Path, source: str, folder: Path = OUT_DIR) -
 
 def _refuse_existing(out, overwrite: bool) -> None:
     """An explicit output that exists is replaced only with --overwrite."""
-    from infer.inference import existing_outputs
-    from seam_extract.errors import CLIError
+    from seamgpt.infer.inference import existing_outputs
+    from seamgpt.seam_extract.errors import CLIError
 
     try:
         there = existing_outputs(out)
@@ -165,7 +165,7 @@ def _refuse_existing(out, overwrite: bool) -> None:
 
 def _report_at(out: Path) -> dict:
     """The report (OUT.json) of the files at `out`, {} when there is none to read."""
-    from infer.inference import output_paths
+    from seamgpt.infer.inference import output_paths
 
     try:
         rep = json.loads(output_paths(out)["report"].read_text())
@@ -183,7 +183,7 @@ def _same_job(rep: dict, mesh_path, source: str) -> bool:
         except (OSError, TypeError):
             return False
 
-    from infer.sources import SOURCES
+    from seamgpt.infer.sources import SOURCES
 
     was = rep.get("seams")
     same_source = was == source if source in SOURCES else same_file(was, source)
@@ -192,8 +192,8 @@ def _same_job(rep: dict, mesh_path, source: str) -> bool:
 
 def _refuse_default_clash(out: Path, mesh_path, source: str, overwrite: bool) -> None:
     """A default output name that holds another mesh's or source's files is refused without --overwrite."""
-    from infer.inference import existing_outputs
-    from seam_extract.errors import CLIError
+    from seamgpt.infer.inference import existing_outputs
+    from seamgpt.seam_extract.errors import CLIError
 
     if overwrite or not existing_outputs(out):
         return
@@ -215,7 +215,7 @@ def infer_options(args):
     """`seamgpt infer`'s flags as the typed options the Python API takes (infer.inference.InferOptions)."""
     from dataclasses import fields
 
-    from infer.inference import InferOptions
+    from seamgpt.infer.inference import InferOptions
 
     flags = {f.name: getattr(args, f.name) for f in fields(InferOptions) if f.name not in ("compare", "previews", "html")}
     return InferOptions(**flags, compare=args.compare or (), previews=not args.no_previews, html=not args.no_html)
@@ -223,9 +223,9 @@ def infer_options(args):
 
 def infer_config(args, seams: str):
     """The InferConfig of `seamgpt infer`'s options for one mesh whose seam source is `seams`."""
-    from seam_extract.errors import CLIError
+    from seamgpt.seam_extract.errors import CLIError
 
-    from infer.sources import SOURCES
+    from seamgpt.infer.sources import SOURCES
 
     options = infer_options(args)
     for c in options.compare:
@@ -239,8 +239,8 @@ def default_source(args, mesh) -> str:
 
 
 def _infer_body(args) -> int:
-    from infer.inference import infer_mesh
-    from seam_extract.errors import CLIError
+    from seamgpt.infer.inference import infer_mesh
+    from seamgpt.seam_extract.errors import CLIError
 
     mesh = _load(args.mesh)
     args.seams = default_source(args, mesh)
@@ -248,7 +248,7 @@ def _infer_body(args) -> int:
         args.output = str(default_output(args.mesh, args.seams))
         _refuse_default_clash(Path(args.output), args.mesh, args.seams, args.overwrite)
     cfg = infer_config(args, args.seams)
-    from infer.backend.unwrap import UnwrapError
+    from seamgpt.infer.backend.unwrap import UnwrapError
 
     try:
         report = infer_mesh(mesh, args.output, cfg)
@@ -265,15 +265,15 @@ def _infer_body(args) -> int:
 
 
 def _eval(args) -> int:
-    from infer.evaluate import DEFAULT_METHODS, EvalConfig, run_eval
+    from seamgpt.infer.evaluate import DEFAULT_METHODS, EvalConfig, run_eval
 
-    from seam_extract.errors import CLIError
+    from seamgpt.seam_extract.errors import CLIError
 
     if Path(args.bench_dir).is_file() and Path(args.bench_dir).suffix.lower() != ".csv":
         raise CLIError(f"{args.bench_dir}: is a file; eval takes a benchmark folder of meshes or a mesh list .csv "
                        "(seamgpt infer takes one mesh)")
     if Path(args.bench_dir).suffix.lower() == ".csv" and Path(args.bench_dir).is_file():
-        from infer.evaluate import mesh_list
+        from seamgpt.infer.evaluate import mesh_list
 
         try:
             mesh_list(Path(args.bench_dir))
@@ -298,7 +298,7 @@ def _eval(args) -> int:
     cfg = EvalConfig(methods=methods, max_faces=args.max_faces, limit=args.limit, seams_dir=args.seams_dir,
                      unwrap=_unwrap_config(args), ckpt=args.ckpt, generate=_model_options(args), html=not args.no_html,
                      timeout_s=args.timeout, memory_mb=args.memory_mb)
-    from seam_extract.limits import resource_limits
+    from seamgpt.seam_extract.limits import resource_limits
 
     # the whole sweep under the memory cap (the resident set with a model on CUDA), each method
     # and mesh under the time limit (an error row past it)
@@ -311,8 +311,8 @@ def _eval(args) -> int:
 
 
 def _pairs(args) -> int:
-    from infer.pairs import PairsError, PairSpec, make_pairs
-    from seam_extract.errors import CLIError
+    from seamgpt.infer.pairs import PairsError, PairSpec, make_pairs
+    from seamgpt.seam_extract.errors import CLIError
 
     try:
         spec = PairSpec(data=args.data, splits=tuple(x.strip() for x in args.splits.split(",") if x.strip()),
@@ -331,8 +331,8 @@ def _pairs(args) -> int:
 def _partseg(args) -> int:
     import numpy as np
 
-    from infer.partseg import load_labels, patch_majority, seam_patches, write_coloured
-    from infer.sources import seams_for
+    from seamgpt.infer.partseg import load_labels, patch_majority, seam_patches, write_coloured
+    from seamgpt.infer.sources import seams_for
 
     explicit = args.output is not None
     if args.output is None:
@@ -345,7 +345,7 @@ def _partseg(args) -> int:
     written = [out, out.with_name(out.name + ".labels.npy"), out.with_name(out.name + ".labels.txt")]
     there = [p for p in written if p.exists()]
     if explicit and there and not args.overwrite:  # after the inputs are checked: their errors come first
-        from seam_extract.errors import CLIError
+        from seamgpt.seam_extract.errors import CLIError
 
         raise CLIError(f"{there[0]}: already there; --overwrite replaces it, or give another -o")
     seam_in = seams_for(mesh, args.seams)
@@ -355,7 +355,7 @@ def _partseg(args) -> int:
     write_coloured(out, mesh, out_labels)
     # named after the whole output name: parts.ply and parts.glb each keep their own labels
     labels_path = out.with_name(out.name + ".labels.npy")
-    from seam_extract.files import atomic_path
+    from seamgpt.seam_extract.files import atomic_path
 
     with atomic_path(labels_path) as tmp, open(tmp, "wb") as fh:  # a file object: np.save adds no suffix
         np.save(fh, out_labels)
@@ -410,7 +410,7 @@ def register(sub) -> None:
     p.add_argument("--no-html", action="store_true", help="skip OUT.html, the self-contained web viewer")
     p.add_argument("--json", action="store_true", help="print the report summary as JSON")
     _add_unwrap_args(p)
-    from seam_extract.limits import add_limit_args
+    from seamgpt.seam_extract.limits import add_limit_args
 
     add_limit_args(p)
     p.set_defaults(func=_infer)

@@ -2,7 +2,7 @@
 Project) and our back end on a given cut. Each runner returns the row fields of one method on
 one mesh (`stats`, `charts`, `seam_length`, `seconds`, `folded`) plus what the viewer shows.
 
-    python -c "from infer.eval_methods import run_xatlas; from seam_extract.procedural import uv_sphere; print(run_xatlas(uv_sphere())[0]['stats'])"
+    python -c "from seamgpt.infer.eval_methods import run_xatlas; from seamgpt.seam_extract.procedural import uv_sphere; print(run_xatlas(uv_sphere())[0]['stats'])"
 """
 
 from __future__ import annotations
@@ -11,10 +11,10 @@ import time
 
 import numpy as np
 
-from infer.backend.cut import chart_labels
-from infer.backend.metrics import atlas_metrics, distortion
-from infer.backend.unwrap import UnwrapConfig, unwrap
-from seam_extract.mesh import Mesh
+from seamgpt.infer.backend.cut import chart_labels
+from seamgpt.infer.backend.metrics import atlas_metrics, distortion
+from seamgpt.infer.backend.unwrap import UnwrapConfig, unwrap
+from seamgpt.seam_extract.mesh import Mesh
 
 METHODS = ("xatlas", "smartuv", "artist", "auto", "xatlas-seams", "disk-only", "seams", "model")
 DEFAULT_METHODS = ("xatlas", "smartuv", "artist", "auto", "xatlas-seams")
@@ -34,7 +34,7 @@ def _seam_length(mesh: Mesh, mask: np.ndarray) -> float:
 
 def run_xatlas(mesh: Mesh) -> tuple[dict, np.ndarray]:
     """xatlas alone; returns (row fields, its seam mask over mesh.topology.edges)."""
-    from infer.sources import xatlas_atlas
+    from seamgpt.infer.sources import xatlas_atlas
 
     t = time.perf_counter()
     atlas = xatlas_atlas(mesh)
@@ -63,13 +63,13 @@ def run_ours(mesh: Mesh, cut: np.ndarray, config: UnwrapConfig, seconds_before: 
 
 
 def run_smartuv(mesh: Mesh) -> dict:
-    from infer.backend.blender import smart_uv_project
+    from seamgpt.infer.backend.blender import smart_uv_project
 
     t = time.perf_counter()
     corner_uv = smart_uv_project(mesh.vertices, mesh.faces)
     seconds = time.perf_counter() - t
     m2 = mesh.with_(corner_uv=corner_uv)
-    from seam_extract.seams import seam_edge_mask
+    from seamgpt.seam_extract.seams import seam_edge_mask
 
     seams = seam_edge_mask(m2)
     labels = chart_labels(mesh.faces, mesh.topology, seams)

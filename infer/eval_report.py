@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from infer.backend.metrics import TEXTURABLE
-from infer.eval_methods import METHODS
-from seam_extract.files import atomic_path, write_text_atomic
+from seamgpt.infer.backend.metrics import TEXTURABLE
+from seamgpt.infer.eval_methods import METHODS
+from seamgpt.seam_extract.files import atomic_path, write_text_atomic
 
 
 # the sections of table.md after the main table and the per-mesh one: (title, row field, format)

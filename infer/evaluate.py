@@ -35,14 +35,14 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from infer.backend.snap import SnapConfig, snap_segments
-from infer.backend.unwrap import UnwrapConfig
-from infer.eval_methods import COLUMNS, DEFAULT_METHODS, METHODS, has_bpy, run_ours, run_smartuv, run_xatlas
-from infer.eval_report import markdown_table, slug, unique_slug, write_csv, write_report_html, write_tables
-from infer.sources import ModelOptions
-from seam_extract.io import MESH_SUFFIXES
-from seam_extract.limits import LimitExceeded, resource_limits
-from seam_extract.mesh import Mesh
+from seamgpt.infer.backend.snap import SnapConfig, snap_segments
+from seamgpt.infer.backend.unwrap import UnwrapConfig
+from seamgpt.infer.eval_methods import COLUMNS, DEFAULT_METHODS, METHODS, has_bpy, run_ours, run_smartuv, run_xatlas
+from seamgpt.infer.eval_report import markdown_table, slug, unique_slug, write_csv, write_report_html, write_tables
+from seamgpt.infer.sources import ModelOptions
+from seamgpt.seam_extract.io import MESH_SUFFIXES
+from seamgpt.seam_extract.limits import LimitExceeded, resource_limits
+from seamgpt.seam_extract.mesh import Mesh
 
 # importable from here as before (tests, benches, infer.cli)
 __all__ = ["COLUMNS", "DEFAULT_METHODS", "METHODS", "EvalConfig", "benchmark_meshes", "evaluate_mesh",
@@ -125,7 +125,7 @@ def _row(name: str, method: str, mesh: Mesh, r: dict, reference=None) -> dict:
     st, mt = r["stats"], r["metrics"]
     match = {}
     if reference is not None:
-        from infer.backend.seam_match import seam_edge_scores
+        from seamgpt.infer.backend.seam_match import seam_edge_scores
 
         seams = r["result"].seams if "result" in r else r.get("seams")
         if seams is not None:
@@ -143,7 +143,7 @@ def _row(name: str, method: str, mesh: Mesh, r: dict, reference=None) -> dict:
 
 
 def _variant(method: str, mesh: Mesh, r: dict):
-    from infer.outputs.viewer import variant_from_mask, variant_from_unwrap
+    from seamgpt.infer.outputs.viewer import variant_from_mask, variant_from_unwrap
 
     if "result" in r:
         return variant_from_unwrap(method, mesh, r["result"])
@@ -157,7 +157,7 @@ def evaluate_mesh(name: str, mesh: Mesh, config: EvalConfig, blender_ok: bool,
     rows, errors = [], []
     reference = None
     if mesh.has_uv:
-        from seam_extract.seams import seam_edge_mask
+        from seamgpt.seam_extract.seams import seam_edge_mask
 
         reference = seam_edge_mask(mesh)
 
@@ -187,7 +187,7 @@ def evaluate_mesh(name: str, mesh: Mesh, config: EvalConfig, blender_ok: bool,
     if "smartuv" in config.methods and blender_ok:
         attempt("smartuv", lambda: run_smartuv(mesh))
     if "artist" in config.methods and mesh.has_uv:
-        from seam_extract.seams import seam_segments
+        from seamgpt.seam_extract.seams import seam_segments
 
         def artist():
             t = time.perf_counter()
@@ -196,7 +196,7 @@ def evaluate_mesh(name: str, mesh: Mesh, config: EvalConfig, blender_ok: bool,
 
         attempt("artist", artist)
     if "auto" in config.methods:
-        from infer.sources import seams_for
+        from seamgpt.infer.sources import seams_for
 
         def auto():
             t = time.perf_counter()
@@ -211,7 +211,7 @@ def evaluate_mesh(name: str, mesh: Mesh, config: EvalConfig, blender_ok: bool,
         off = replace(config.unwrap, bound=replace(config.unwrap.bound, max_distortion=0.0))
         attempt("disk-only", lambda: run_ours(mesh, None, off))
     if "seams" in config.methods or config.seams_dir:
-        from infer.sources import file_segments
+        from seamgpt.infer.sources import file_segments
 
         stem = Path(mesh.source).stem
         path = Path(config.seams_dir or ".") / f"{stem}.ply"
@@ -223,7 +223,7 @@ def evaluate_mesh(name: str, mesh: Mesh, config: EvalConfig, blender_ok: bool,
 
             attempt("seams", from_file)
     if "model" in config.methods:
-        from infer.sources import model_segments
+        from seamgpt.infer.sources import model_segments
 
         def model():
             t = time.perf_counter()
@@ -236,7 +236,7 @@ def evaluate_mesh(name: str, mesh: Mesh, config: EvalConfig, blender_ok: bool,
 
 
 def run_eval(bench_dir: str | Path, out_dir: str | Path, config: EvalConfig = EvalConfig(), log=print) -> list[dict]:
-    from seam_extract.io import load_mesh
+    from seamgpt.seam_extract.io import load_mesh
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -249,7 +249,7 @@ def run_eval(bench_dir: str | Path, out_dir: str | Path, config: EvalConfig = Ev
     if config.limit:
         meshes = meshes[: config.limit]
     if "model" in config.methods:
-        from train.generate import preload_model
+        from seamgpt.train.generate import preload_model
 
         # built once, for every mesh, after its header passed the memory cap (train.checkpoint)
         preload_model(config.ckpt, config.generate.device, config.memory_mb)
@@ -271,13 +271,13 @@ def run_eval(bench_dir: str | Path, out_dir: str | Path, config: EvalConfig = Ev
         rows += r
         errors += e
         if variants:
-            from infer.outputs.viewer import write_viewer
+            from seamgpt.infer.outputs.viewer import write_viewer
 
             rel = f"viewers/{unique_slug(name, viewers)}.html"
             write_viewer(out_dir / rel, mesh.vertices, mesh.faces, variants, title=name)
             viewers[name] = rel
         log(f"[{i}/{len(meshes)}] {name}: {len(r)} methods, {len(e)} failed, {time.perf_counter() - t:.1f} s")
-        from infer.backend.metrics import TEXTURABLE
+        from seamgpt.infer.backend.metrics import TEXTURABLE
 
         for x in r:
             log(f"{name:28s} {x['method']:13s} faces={x['faces']:7d} mean={x['mean']:.4f} worst={x['worst_chart']:.3f} "

@@ -3,7 +3,7 @@
     seamgpt infer ../shared/meshes/fam/common3d/spot.obj --seams artist -o spot_uv.glb
     seamgpt infer mesh.glb --seams seams.ply -o out.glb --flattener lscm --margin 0.01
     seamgpt infer mesh.glb --seams model --ckpt runs/ckpt -o out.glb --r 0.2 --samples 4
-    # CPU smoke run (a second): python -m infer.inference
+    # CPU smoke run (a second): python -m seamgpt.infer.inference
 
 In Python: `unwrap_mesh(mesh, InferOptions(...).config(seams))` -> `Atlas` (nothing written),
 `Atlas.save(OUT)` writes the files below; `seamgpt.unwrap` (seamgpt/api.py) wraps both.
@@ -23,11 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
-from infer.backend.snap import SnapConfig
-from infer.backend.unwrap import UnwrapConfig, unwrap
-from infer.outputs.export import write_json, write_uv_mesh
-from infer.sources import SOURCES, ModelOptions, seams_for
-from seam_extract.mesh import Mesh
+from seamgpt.infer.backend.snap import SnapConfig
+from seamgpt.infer.backend.unwrap import UnwrapConfig, unwrap
+from seamgpt.infer.outputs.export import write_json, write_uv_mesh
+from seamgpt.infer.sources import SOURCES, ModelOptions, seams_for
+from seamgpt.seam_extract.mesh import Mesh
 
 
 @dataclass(frozen=True)
@@ -100,14 +100,14 @@ class InferOptions:
     @classmethod
     def from_keywords(cls, **kw) -> "InferOptions":
         """InferOptions(**kw), an unknown keyword refused by name with the known ones listed."""
-        from seam_extract.options import from_mapping
+        from seamgpt.seam_extract.options import from_mapping
 
         return from_mapping(cls, kw, "seamgpt options", error=TypeError, noun="option")
 
     def unwrap_config(self) -> UnwrapConfig:
-        from infer.backend.bound import BoundConfig
-        from infer.backend.flatten import FlattenConfig
-        from infer.backend.pack import PackConfig
+        from seamgpt.infer.backend.bound import BoundConfig
+        from seamgpt.infer.backend.flatten import FlattenConfig
+        from seamgpt.infer.backend.pack import PackConfig
 
         return UnwrapConfig(flatten=FlattenConfig(method=self.flattener, iterations=self.iterations, init=self.init),
                             pack=PackConfig(packer=self.packer, margin=self.margin, resolution=self.resolution),
@@ -286,7 +286,7 @@ def infer_mesh(mesh: Mesh, out: str | Path, config: InferConfig = InferConfig())
 
 
 def _write(atlas: Atlas, paths: dict[str, Path]) -> dict:
-    from seam_extract.segments import write_segments_ply
+    from seamgpt.seam_extract.segments import write_segments_ply
 
     mesh, config, result, seam_in, others = atlas.mesh, atlas.config, atlas.result, atlas.seam_input, atlas.compare
     paths["mesh"].parent.mkdir(parents=True, exist_ok=True)
@@ -299,8 +299,8 @@ def _write(atlas: Atlas, paths: dict[str, Path]) -> dict:
     write_segments_ply(paths["seams"], seam_seg)
     timings["write"] = time.perf_counter() - t
     if config.previews:
-        from infer.backend.metrics import face_distortion
-        from infer.outputs.preview import mesh_views_png, uv_layout_png
+        from seamgpt.infer.backend.metrics import face_distortion
+        from seamgpt.infer.outputs.preview import mesh_views_png, uv_layout_png
 
         t = time.perf_counter()
         energy, _, _ = face_distortion(result.vertices, result.faces, result.corner_uv)  # (F,), the report's metric
@@ -358,7 +358,7 @@ def _write(atlas: Atlas, paths: dict[str, Path]) -> dict:
 def distortion_warnings(metrics: dict, name: str) -> list[str]:
     """What `infer` and `eval` warn about: an atlas a user could not texture with
     (`infer.backend.metrics.TEXTURABLE`)."""
-    from infer.backend.metrics import TEXTURABLE
+    from seamgpt.infer.backend.metrics import TEXTURABLE
 
     out = []
     if metrics["mean"] > TEXTURABLE:
@@ -389,12 +389,12 @@ def _compare_unwraps(mesh: Mesh, config: InferConfig) -> list[tuple[str, object]
 
 def _write_viewer(path: Path, mesh: Mesh, config: InferConfig, result, others) -> None:
     """OUT.html: this source, each --compare source and the input's own UVs (when it has them)."""
-    from infer.outputs.viewer import variant_from_mask, variant_from_unwrap, write_viewer
+    from seamgpt.infer.outputs.viewer import variant_from_mask, variant_from_unwrap, write_viewer
 
     variants = [variant_from_unwrap(source_name(config.seams), mesh, result, note="this run's seams")]
     variants += [variant_from_unwrap(name, mesh, r, note=f"--compare {name}") for name, r in others]
     if mesh.has_uv and np.isfinite(mesh.corner_uv).all():
-        from seam_extract.seams import seam_edge_mask
+        from seamgpt.seam_extract.seams import seam_edge_mask
 
         variants.append(variant_from_mask("input UVs", mesh, mesh.corner_uv, seam_edge_mask(mesh),
                                           note="the input's own UVs, as they are (not re-flattened)"))
@@ -404,7 +404,7 @@ def _write_viewer(path: Path, mesh: Mesh, config: InferConfig, result, others) -
 if __name__ == "__main__":
     import tempfile
 
-    from seam_extract.procedural import uv_torus
+    from seamgpt.seam_extract.procedural import uv_torus
 
     with tempfile.TemporaryDirectory() as d:
         rep = infer_mesh(uv_torus(), Path(d) / "torus_uv.glb")

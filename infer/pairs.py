@@ -41,12 +41,12 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from seam_extract.cluster import ray_init
-from seam_extract.files import atomic_path, file_sha256, remove_stale_temps, write_text_atomic
-from seam_extract.options import from_mapping
-from seam_extract.tables import sql_str, table_from_parquet, write_shard
-from train.generate import TOP_P_DEFAULT
-from train.preference import ARRAY_COLUMNS, PAIR_SCHEMA
+from seamgpt.seam_extract.cluster import ray_init
+from seamgpt.seam_extract.files import atomic_path, file_sha256, remove_stale_temps, write_text_atomic
+from seamgpt.seam_extract.options import from_mapping
+from seamgpt.seam_extract.tables import sql_str, table_from_parquet, write_shard
+from seamgpt.train.generate import TOP_P_DEFAULT
+from seamgpt.train.preference import ARRAY_COLUMNS, PAIR_SCHEMA
 
 FAIL_COST = 10.0  # added to the cost of a sample the back end could not unwrap flip-free
 ROW_GROUP_ROWS = 16  # rows per Parquet row group of a pairs shard
@@ -107,10 +107,10 @@ class PairSpec:
 def score_seams(mesh, segments: np.ndarray, spec: PairSpec, name: str = "sample") -> dict:
     """Snap, cut and unwrap `segments` on `mesh` with the bound off; returns the sample's
     distortion, charts, seam length / sqrt(area), whether it is valid, and its cost."""
-    from infer.backend.bound import BoundConfig
-    from infer.backend.metrics import distortion
-    from infer.backend.snap import SnapConfig, snap_segments
-    from infer.backend.unwrap import UnwrapConfig, unwrap
+    from seamgpt.infer.backend.bound import BoundConfig
+    from seamgpt.infer.backend.metrics import distortion
+    from seamgpt.infer.backend.snap import SnapConfig, snap_segments
+    from seamgpt.infer.backend.unwrap import UnwrapConfig, unwrap
 
     area = float(mesh.face_areas.sum())
     cfg = UnwrapConfig(bound=BoundConfig(max_distortion=0.0))
@@ -132,9 +132,9 @@ def score_seams(mesh, segments: np.ndarray, spec: PairSpec, name: str = "sample"
 
 def pair_row(rec, split: str, model, spec: PairSpec) -> dict:
     """One mesh (a train.data.Record) -> its PAIR_SCHEMA row, or a reject row {"reason", "detail"}."""
-    from seam_extract.mesh import Mesh
-    from tokenizer import decode, detokenize
-    from train.generate import GenerateConfig, generate_tokens, mesh_condition
+    from seamgpt.seam_extract.mesh import Mesh
+    from seamgpt.tokenizer import decode, detokenize
+    from seamgpt.train.generate import GenerateConfig, generate_tokens, mesh_condition
 
     mesh = Mesh(rec.vertices.astype(np.float64), rec.faces)
     base = {"asset_id": rec.asset_id, "split": split}
@@ -187,7 +187,7 @@ def _model(ckpt: str):
     """The sampling model, loaded once per worker process (train.generate's cache)."""
     import torch
 
-    from train.generate import preload_model
+    from seamgpt.train.generate import preload_model
 
     torch.set_num_threads(1)  # one-token decoding steps are latency-bound (GenerateConfig.threads)
     return preload_model(ckpt, "cpu")[0]
@@ -197,8 +197,8 @@ def run_shard(spec_dict: dict, ckpt: str, out: str, name: str, items: list[tuple
     """One shard's pairs (a Ray task, or in-process): items are (split, asset id), read here from
     the build's shards; writes the shard, its rejects and then its marker; returns the marker's
     summary."""
-    from seam_extract.limits import LimitExceeded, resource_limits
-    from train.data import read_records
+    from seamgpt.seam_extract.limits import LimitExceeded, resource_limits
+    from seamgpt.train.data import read_records
 
     spec = PairSpec.from_dict(spec_dict)
     model = _model(ckpt)
@@ -227,7 +227,7 @@ def select(spec: PairSpec) -> list[tuple[str, str]]:
     each task reads its own meshes from the shards (`train.data.read_records`)."""
     import duckdb
 
-    from tokenizer.splits import SPLITS
+    from seamgpt.tokenizer.splits import SPLITS
 
     root = Path(spec.data)
     index = root / "index.duckdb"
@@ -273,8 +273,8 @@ def _check_out(out: Path, spec: PairSpec) -> None:
 def make_pairs(spec: PairSpec, out: str | Path, *, workers: int = 2, use_ray: bool = True,
                address: str | None = None, log=print) -> dict:
     """Write the pairs of `spec` under `out` (resuming a run of the same spec), then the index."""
-    from infer.sources import model_checkpoint
-    from train.checkpoint import weights_file
+    from seamgpt.infer.sources import model_checkpoint
+    from seamgpt.train.checkpoint import weights_file
 
     out = Path(out)
     ckpt = str(model_checkpoint(spec.ckpt))

@@ -6,7 +6,7 @@ faces (ties go to the smallest label). Labels come from PartField or anything el
 with one label per face.
 
     seamgpt partseg MESH --labels partfield.npy --seams artist -o parts.ply
-    python -c "from infer.partseg import patch_majority; import numpy as np; \
+    python -c "from seamgpt.infer.partseg import patch_majority; import numpy as np; \
 print(patch_majority(np.array([0, 0, 1, 1]), np.array([5, 5, 7, 9])))"
 """
 
@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from infer.backend.cut import chart_labels
-from seam_extract.files import write_bytes_atomic
-from seam_extract.mesh import Mesh
+from seamgpt.infer.backend.cut import chart_labels
+from seamgpt.seam_extract.files import write_bytes_atomic
+from seamgpt.seam_extract.mesh import Mesh
 
 
 def load_labels(path: str | Path, n_faces: int) -> np.ndarray:

@@ -11,7 +11,7 @@ yet), so it is made by the fast shape-only simplifier
 (`seam_extract.remesh.shape.simplify_shape`), not by the seam-preserving remesh that the data
 engine needs.
 
-    python -c "from infer.sources import seams_for; from seam_extract.procedural import uv_cube; \
+    python -c "from seamgpt.infer.sources import seams_for; from seamgpt.seam_extract.procedural import uv_cube; \
 print(seams_for(uv_cube(), 'artist').info)"
 """
 
@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from infer.backend.cut import AUTO_SHARP_DEGREES, sharp_edges
-from infer.backend.snap import SnapConfig, SnapResult, snap_segments
-from seam_extract.mesh import Mesh
+from seamgpt.infer.backend.cut import AUTO_SHARP_DEGREES, sharp_edges
+from seamgpt.infer.backend.snap import SnapConfig, SnapResult, snap_segments
+from seamgpt.seam_extract.mesh import Mesh
 
 SOURCES = ("artist", "xatlas", "auto", "model")  # anything else is a seam file path
 
@@ -50,7 +50,7 @@ class ModelOptions:
 
     @classmethod
     def from_mapping(cls, d: dict | None) -> "ModelOptions":
-        from seam_extract.options import from_mapping
+        from seamgpt.seam_extract.options import from_mapping
 
         return from_mapping(cls, d, "model options")
 
@@ -75,7 +75,7 @@ class SeamInput:
 
 
 def artist_segments(mesh: Mesh) -> np.ndarray:
-    from seam_extract.seams import seam_segments
+    from seamgpt.seam_extract.seams import seam_segments
 
     if not mesh.has_uv:
         raise ValueError(f"{mesh.source or 'mesh'}: has no UVs, so it has no artist seams "
@@ -93,7 +93,7 @@ def xatlas_atlas(mesh: Mesh) -> dict:
     """
     import xatlas
 
-    from infer.backend.cut import seam_mask_from_split
+    from seamgpt.infer.backend.cut import seam_mask_from_split
 
     atlas = xatlas.Atlas()
     atlas.add_mesh(mesh.vertices.astype(np.float32), mesh.faces.astype(np.uint32))
@@ -109,7 +109,7 @@ def xatlas_atlas(mesh: Mesh) -> dict:
 
 
 def file_segments(path: str | Path) -> np.ndarray:
-    from seam_extract.segments import read_segments
+    from seamgpt.seam_extract.segments import read_segments
 
     path = Path(path)
     if not path.is_file():
@@ -124,7 +124,7 @@ def model_checkpoint(ckpt: str | Path | None) -> str:
     """`ckpt`, or the package's shipped weights when none is given (train.shipped)."""
     if ckpt:
         return str(ckpt)
-    from train.shipped import shipped_weights
+    from seamgpt.train.shipped import shipped_weights
 
     shipped = shipped_weights()
     if shipped is None:
@@ -137,12 +137,12 @@ def model_segments(mesh: Mesh, ckpt: str | Path | None, remesh_faces: int = 2000
     `ckpt` None: the shipped weights (unless a preloaded `model` is passed)."""
     if generate_kwargs.get("model") is None:
         ckpt = model_checkpoint(ckpt)
-    from train.generate import generate_seams
+    from seamgpt.train.generate import generate_seams
 
     info: dict = {"remeshed": False}
     work = mesh
     if mesh.n_faces > remesh_faces:
-        from seam_extract.remesh.shape import simplify_shape
+        from seamgpt.seam_extract.remesh.shape import simplify_shape
 
         t = time.perf_counter()
         work = simplify_shape(mesh, remesh_faces)

@@ -1,6 +1,6 @@
 """Mesh files read in place from the repository archives the `objaverse` package writes.
 
-    python -c "from pipeline.archives import split_archive_path as s; print(s('/x/github/repos/o/r.zip/a/b.obj'))"
+    python -c "from seamgpt.pipeline.archives import split_archive_path as s; print(s('/x/github/repos/o/r.zip/a/b.obj'))"
 
 `objaverse.xl.GitHubDownloader.download_objects(..., save_repo_format="zip" | "tar" | "tar.gz")`
 saves a repository as `ROOT/github/repos/<org>/<repo>.<format>` and names an object inside it

@@ -39,11 +39,11 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from pipeline.executor import make_executor
-from pipeline.plan import BuildError, build_lock, check_out, plan_shards, prepare_manifest, read_spec_arg, remove_stale_temps, shard_done
-from pipeline.spec import BuildSpec
-from pipeline.summary import format_summary, summarize
-from seam_extract.files import write_text_atomic
+from seamgpt.pipeline.executor import make_executor
+from seamgpt.pipeline.plan import BuildError, build_lock, check_out, plan_shards, prepare_manifest, read_spec_arg, remove_stale_temps, shard_done
+from seamgpt.pipeline.spec import BuildSpec
+from seamgpt.pipeline.summary import format_summary, summarize
+from seamgpt.seam_extract.files import write_text_atomic
 
 # the public names of a build, importable from here as before
 __all__ = ["BuildError", "format_summary", "plan_shards", "read_spec_arg", "run_build", "shard_done", "summarize"]

@@ -17,24 +17,24 @@ from pathlib import Path
 
 
 def _cli_error(msg: str):
-    from seam_extract.errors import CLIError
+    from seamgpt.seam_extract.errors import CLIError
 
     return CLIError(msg)
 
 
 def _manifest(args) -> int:
-    from seam_extract.tables import write_table_atomic
-    from pipeline.manifest.schema import missing_path_for, missing_table
-    from pipeline.manifest.sources import scan
-    from pipeline.manifest.table import build_manifest, manifest_summary
+    from seamgpt.seam_extract.tables import write_table_atomic
+    from seamgpt.pipeline.manifest.schema import missing_path_for, missing_table
+    from seamgpt.pipeline.manifest.sources import scan
+    from seamgpt.pipeline.manifest.table import build_manifest, manifest_summary
 
     if args.annotations and args.kind != "objaverse-xl":
         raise _cli_error("--annotations is read for objaverse-xl only")
     cands, missing = scan(args.kind, args.root, annotations=args.annotations)
     table, counts = build_manifest(cands, threads=args.threads, missing=missing)
     if args.dedup == "geometry":
-        from pipeline.dedup import deduplicate
-        from pipeline.spec import BuildSpec, SourceSpec
+        from seamgpt.pipeline.dedup import deduplicate
+        from seamgpt.pipeline.spec import BuildSpec, SourceSpec
 
         # the build's default per-asset limits (time, memory, file size) for the loads
         spec = BuildSpec(name="manifest", sources=(SourceSpec(kind="manifest", root=str(Path(args.output).resolve())),))
@@ -48,8 +48,8 @@ def _manifest(args) -> int:
 def _corpus(args) -> int:
     import json
 
-    from pipeline.corpus import annotate, annotation_summary, read_repositories
-    from seam_extract.tables import write_table_atomic
+    from seamgpt.pipeline.corpus import annotate, annotation_summary, read_repositories
+    from seamgpt.seam_extract.tables import write_table_atomic
 
     entries = read_repositories(args.repos)
     table, counts = annotate(args.root, entries)
@@ -62,9 +62,9 @@ def _corpus(args) -> int:
 
 
 def _build(args) -> int:
-    from pipeline.build import run_build
-    from pipeline.plan import read_spec_arg
-    from pipeline.summary import format_summary
+    from seamgpt.pipeline.build import run_build
+    from seamgpt.pipeline.plan import read_spec_arg
+    from seamgpt.pipeline.summary import format_summary
 
     if Path(args.spec).is_dir():
         raise _cli_error(f"{args.spec}: is a folder, not a spec or manifest; make a manifest of it first: "
@@ -94,14 +94,14 @@ def _build(args) -> int:
 
 
 def _index(args) -> int:
-    from pipeline.index import build_index
+    from seamgpt.pipeline.index import build_index
 
     build_index(args.out, partial=args.partial)
     return 0
 
 
 def _sql(args) -> int:
-    from pipeline.index import format_rows, query_rows
+    from seamgpt.pipeline.index import format_rows, query_rows
 
     cols, rows, more = query_rows(args.out, args.query, max_rows=args.max_rows, timeout_s=args.timeout,
                                   memory_mb=args.memory_mb, threads=args.threads)
@@ -116,8 +116,8 @@ def _sql(args) -> int:
 def _attribution(args) -> int:
     import csv
 
-    from pipeline.index import attribution_rows
-    from seam_extract.files import atomic_path
+    from seamgpt.pipeline.index import attribution_rows
+    from seamgpt.seam_extract.files import atomic_path
 
     cols, rows = attribution_rows(args.out, [s.strip() for s in args.splits.split(",") if s.strip()])
     with atomic_path(Path(args.output)) as tmp, tmp.open("w", newline="", encoding="utf-8") as fh:
@@ -130,14 +130,14 @@ def _attribution(args) -> int:
 
 
 def _stats(args) -> int:
-    from pipeline.index import stats_text
+    from seamgpt.pipeline.index import stats_text
 
     print(stats_text(args.out))
     return 0
 
 
 def _review(args) -> int:
-    from pipeline.review import review_sheet
+    from seamgpt.pipeline.review import review_sheet
 
     n = review_sheet(args.out, args.reason, args.output, limit=args.limit, order=args.order, log=lambda *a: None)
     print(f"{args.output}: {n} asset(s) of {args.out} with reason {args.reason}")
@@ -145,7 +145,7 @@ def _review(args) -> int:
 
 
 def _demo_assets(args) -> int:
-    from pipeline.demo import make_demo_assets
+    from seamgpt.pipeline.demo import make_demo_assets
 
     paths = make_demo_assets(args.dir, args.n, args.seed, args.assemblies)
     print(f"{args.dir}: {len(paths)} demo assets (+ INVENTORY.csv)")

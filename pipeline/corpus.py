@@ -38,10 +38,10 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from pipeline.licenses import gltf_asset_license, license_terms, model_license_beside, normalize_license
-from pipeline.manifest.files import sha256_file
-from pipeline.manifest.schema import ManifestError
-from seam_extract.io import MESH_SUFFIXES
+from seamgpt.pipeline.licenses import gltf_asset_license, license_terms, model_license_beside, normalize_license
+from seamgpt.pipeline.manifest.files import sha256_file
+from seamgpt.pipeline.manifest.schema import ManifestError
+from seamgpt.seam_extract.io import MESH_SUFFIXES
 
 RESERVED_REPOSITORIES = ("playcanvas/engine", "assimp/assimp", "rehg-lab/lowshot-shapebias")
 

@@ -1,7 +1,7 @@
 """Duplicates by geometry: the same model as .glb and .gltf, Draco or not, re-exported, moved,
 rotated, rescaled or with its vertices in another order.
 
-    python -c "from pipeline.dedup import geometry_descriptor; from seam_extract.procedural import uv_torus; \\
+    python -c "from seamgpt.pipeline.dedup import geometry_descriptor; from seamgpt.seam_extract.procedural import uv_torus; \\
 print(geometry_descriptor(uv_torus()))"
 
 The sha256 of the main file (the asset id) collapses byte-identical copies; this collapses
@@ -38,7 +38,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pyarrow as pa
 
-from pipeline.licenses import TERMS, license_terms
+from seamgpt.pipeline.licenses import TERMS, license_terms
 
 DESC_RTOL = 2e-3
 DESC_ATOL = 1e-5
@@ -96,12 +96,12 @@ class FingerprintPipeline:
     (the same signature as pipeline.stages.AssetPipeline)."""
 
     def __init__(self, spec):
-        from pipeline.stages import LoadStage
+        from seamgpt.pipeline.stages import LoadStage
 
         self.load = LoadStage(spec)
 
     def __call__(self, manifest_row: dict, on_stage=None) -> tuple[str, dict | None, dict]:
-        from pipeline.stages import Reject, reject_record
+        from seamgpt.pipeline.stages import Reject, reject_record
 
         if on_stage is not None:
             on_stage("load")
@@ -122,7 +122,7 @@ def fingerprint_rows(rows: list[dict], spec, workers: int = 2, log=None) -> list
     """Descriptors of manifest rows (None where the file did not load), each computed in an
     isolated child under the build's (`spec`, a pipeline.spec.BuildSpec) per-asset timeout and
     memory limit, `workers` at a time. The spec is serialised only where it crosses into the child."""
-    from pipeline.isolate import IsolatedRunner
+    from seamgpt.pipeline.isolate import IsolatedRunner
 
     workers = max(1, min(int(workers), len(rows) or 1))
     out: list[dict | None] = [None] * len(rows)

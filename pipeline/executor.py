@@ -25,13 +25,13 @@ from typing import Protocol
 
 import pyarrow as pa
 
-from seam_extract.files import file_sha256
-from pipeline.plan import ShardTask
-from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA
-from pipeline.spec import BuildSpec
-from seam_extract.cluster import ray_init
-from seam_extract.files import write_text_atomic
-from seam_extract.tables import write_shard
+from seamgpt.seam_extract.files import file_sha256
+from seamgpt.pipeline.plan import ShardTask
+from seamgpt.pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA
+from seamgpt.pipeline.spec import BuildSpec
+from seamgpt.seam_extract.cluster import ray_init
+from seamgpt.seam_extract.files import write_text_atomic
+from seamgpt.seam_extract.tables import write_shard
 
 # A shard whose Ray worker process or node died is rerun by Ray itself (task `max_retries`)
 # this many times in the same run; OSError (shared storage hiccups) is retried as well. Past
@@ -50,7 +50,7 @@ class ShardBuilder:
     child process starts once and is reused across shards (STYLE.md 9: heavy state in __init__)."""
 
     def __init__(self, spec: BuildSpec, out: str | Path, on_asset=None):
-        from pipeline.isolate import IsolatedRunner
+        from seamgpt.pipeline.isolate import IsolatedRunner
 
         self.on_asset = on_asset  # in-process builds: per-asset progress (kind, reason)
         self.spec = spec

@@ -1,6 +1,6 @@
 """Row conditions of build specs (`where`, `splits.finetune_where`): parsed, checked, compiled.
 
-    python -c "from pipeline.expr import compile_condition as c; print(c('license IN (\\'CC0-1.0\\') AND face_count < 5e4', {'license': 'str', 'face_count': 'num'}))"
+    python -c "from seamgpt.pipeline.expr import compile_condition as c; print(c('license IN (\\'CC0-1.0\\') AND face_count < 5e4', {'license': 'str', 'face_count': 'num'}))"
 
 A condition is one boolean expression over known columns, in a small SQL subset:
 

@@ -48,15 +48,15 @@ import duckdb
 import numpy as np
 import pyarrow as pa
 
-from pipeline.expr import ConditionError, column_types, compile_condition
-from pipeline.manifest.parquet import read_manifest, read_missing
-from pipeline.manifest.schema import MISSING_SCHEMA, ManifestError, missing_path_for
-from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA
-from pipeline.spec import SplitConfig
-from seam_extract.files import atomic_path, file_sha256, remove_stale_temps, temp_sibling
-from seam_extract.limits import resource_limits
-from seam_extract.tables import table_from_parquet
-from tokenizer.splits import SPLITS
+from seamgpt.pipeline.expr import ConditionError, column_types, compile_condition
+from seamgpt.pipeline.manifest.parquet import read_manifest, read_missing
+from seamgpt.pipeline.manifest.schema import MISSING_SCHEMA, ManifestError, missing_path_for
+from seamgpt.pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA
+from seamgpt.pipeline.spec import SplitConfig
+from seamgpt.seam_extract.files import atomic_path, file_sha256, remove_stale_temps, temp_sibling
+from seamgpt.seam_extract.limits import resource_limits
+from seamgpt.seam_extract.tables import table_from_parquet
+from seamgpt.tokenizer.splits import SPLITS
 
 LIST_COLUMNS = ("tokens", "vertices", "faces")  # per-sample arrays: in samples_full only
 

@@ -2,7 +2,7 @@
 
     python -m pytest tests/test_pipeline.py -q -k isolat
 
-`IsolatedRunner` keeps one child (`python -m pipeline.isolate`) alive across assets; it runs the
+`IsolatedRunner` keeps one child (`python -m seamgpt.pipeline.isolate`) alive across assets; it runs the
 build's per-asset pipeline, or (task "fingerprint") only the load and the geometry descriptor of
 pipeline.dedup, or (task "review") the cards of `data review`. Messages
 are length-prefixed pickles over the child's stdin/stdout (the child's own prints go to
@@ -25,7 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from pipeline.stages import reject_record
+from seamgpt.pipeline.stages import reject_record
 
 _HDR = struct.Struct("<Q")
 # the child runs pipeline.stages.AssetPipeline, pipeline.dedup.FingerprintPipeline or pipeline.review.ReviewCard
@@ -107,7 +107,7 @@ class IsolatedRunner:
         self.tmp = tempfile.mkdtemp(prefix="seamgpt-child-")
         env["TMPDIR"] = self.tmp
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "pipeline.isolate"],
+            [sys.executable, "-m", "seamgpt.pipeline.isolate"],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             env=env,
@@ -221,14 +221,14 @@ def _child_main() -> None:
             resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
         except (ValueError, OSError):
             pass
-    from pipeline.spec import BuildSpec
+    from seamgpt.pipeline.spec import BuildSpec
 
     if task == "fingerprint":
-        from pipeline.dedup import FingerprintPipeline as Pipeline
+        from seamgpt.pipeline.dedup import FingerprintPipeline as Pipeline
     elif task == "review":
-        from pipeline.review import ReviewCard as Pipeline
+        from seamgpt.pipeline.review import ReviewCard as Pipeline
     else:
-        from pipeline.stages import AssetPipeline as Pipeline
+        from seamgpt.pipeline.stages import AssetPipeline as Pipeline
     pipeline = Pipeline(BuildSpec.from_dict(spec_dict))
     _send(out_fd, ("ready",))
     while True:

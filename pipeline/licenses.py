@@ -2,7 +2,7 @@
 (`normalize_license`, for every manifest source), what a normalised license lets a model trained
 on the asset do, and licence statements read from the files repositories keep beside their models.
 
-    python -c "from pipeline.licenses import license_terms; print(license_terms('CC-BY-NC-4.0'))"
+    python -c "from seamgpt.pipeline.licenses import license_terms; print(license_terms('CC-BY-NC-4.0'))"
 
 `license_terms(license)` sorts every license into one of `TERMS`:
 

@@ -1,6 +1,6 @@
 """What a build runs: the spec, the manifest in OUT, the shard plan, and which shards are done.
 
-    python -c "from pipeline.plan import read_spec_arg, plan_shards; print(read_spec_arg('manifests/demo.toml').build)"
+    python -c "from seamgpt.pipeline.plan import read_spec_arg, plan_shards; print(read_spec_arg('manifests/demo.toml').build)"
 
 Shard k holds manifest rows [k * shard_rows, (k + 1) * shard_rows) of the asset_id order, so
 names and contents depend only on the manifest and the spec; a shard counts as done when its
@@ -19,8 +19,8 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from pipeline.spec import BuildSpec, default_spec_for_manifest, load_spec
-from seam_extract.files import write_text_atomic
+from seamgpt.pipeline.spec import BuildSpec, default_spec_for_manifest, load_spec
+from seamgpt.seam_extract.files import write_text_atomic
 
 
 class BuildError(ValueError):
@@ -44,7 +44,7 @@ def read_spec_arg(spec_path: str | Path) -> BuildSpec:
 def prepare_manifest(spec: BuildSpec, out: Path, log=print) -> pa.Table:
     """Scan the spec's sources into OUT/manifest.parquet and OUT/manifest.missing.parquet
     (reused when present), the spec's `where` applied (pipeline.manifest.sources.manifest_for_spec)."""
-    from pipeline.manifest.sources import manifest_for_spec
+    from seamgpt.pipeline.manifest.sources import manifest_for_spec
 
     return manifest_for_spec(spec, out, log=log)
 

@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
-from seam_extract.files import write_text_atomic
-from seam_extract.geometry import triangle_normals
+from seamgpt.seam_extract.files import write_text_atomic
+from seamgpt.seam_extract.geometry import triangle_normals
 
 ACCEPTED = ("accepted", "ok")
 _TINT = np.array([[200, 200, 200], [60, 120, 230], [230, 40, 40]], np.uint8)  # none, stacked, damaged
@@ -119,16 +119,16 @@ class ReviewCard:
     again here under the same limits; `__call__(row, on_stage)` -> ("card", html, timing)."""
 
     def __init__(self, spec) -> None:
-        from pipeline.stages import LoadStage
+        from seamgpt.pipeline.stages import LoadStage
 
         self.spec = spec
         self.loader = LoadStage(spec)
 
     def __call__(self, r: dict, on_stage=None) -> tuple[str, str, dict]:
-        from filters import run_filters
-        from filters.uv import MeshFacts, texture_groups, uv_overlap_metrics
-        from pipeline.stages import Reject
-        from seam_extract.seams import seam_edge_mask
+        from seamgpt.filters import run_filters
+        from seamgpt.filters.uv import MeshFacts, texture_groups, uv_overlap_metrics
+        from seamgpt.pipeline.stages import Reject
+        from seamgpt.seam_extract.seams import seam_edge_mask
 
         spec = self.spec
         title = html.escape(f"{r['source']}: {r['source_uid']}")
@@ -170,8 +170,8 @@ def review_sheet(out: str | Path, reason: str, output: str | Path, limit: int = 
     `output`; returns the number of assets shown. Each card is made in the isolated child under
     the build's per-asset limits (build.asset_timeout_s, build.asset_memory_mb): an asset over
     them gets a card that says so."""
-    from pipeline.isolate import IsolatedRunner
-    from pipeline.spec import BuildSpec
+    from seamgpt.pipeline.isolate import IsolatedRunner
+    from seamgpt.pipeline.spec import BuildSpec
 
     out = Path(out)
     spec_file = out / "spec.json"

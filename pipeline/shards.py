@@ -1,7 +1,7 @@
 """Shard and reject Parquet schemas (explicit, STYLE.md 8); they are written with
 seam_extract.tables.write_shard.
 
-    python -c "from pipeline.shards import SAMPLE_SCHEMA; print(SAMPLE_SCHEMA)"
+    python -c "from seamgpt.pipeline.shards import SAMPLE_SCHEMA; print(SAMPLE_SCHEMA)"
 
 Shard rows are what the trainer reads: ids and provenance, face/vertex counts before and after
 remesh, the normalisation (x_norm = (x - norm_center) / norm_scale), the geometry in the
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import pyarrow as pa
 
-from filters import METRIC_COLUMNS
+from seamgpt.filters import METRIC_COLUMNS
 
 _PROVENANCE = [
     pa.field("asset_id", pa.string(), nullable=False),

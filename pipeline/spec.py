@@ -1,6 +1,6 @@
 """Build specs: the TOML files of `manifests/` parsed into one validated dataclass.
 
-    python -c "from pipeline.spec import load_spec; print(load_spec('manifests/demo.toml').to_dict())"
+    python -c "from seamgpt.pipeline.spec import load_spec; print(load_spec('manifests/demo.toml').to_dict())"
 
 The schema is documented in manifests/SCHEMA.md; `BuildSpec.to_dict()` is saved beside every
 build as OUT/spec.json, and its hash guards resumption (a rerun into the same OUT with another
@@ -17,9 +17,9 @@ import tomllib
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
-from filters.base import FilterConfig
-from seam_extract.options import check_keys, from_mapping
-from seam_extract.remesh.config import RemeshConfig
+from seamgpt.filters.base import FilterConfig
+from seamgpt.seam_extract.options import check_keys, from_mapping
+from seamgpt.seam_extract.remesh.config import RemeshConfig
 
 SOURCE_SPEC_KINDS = ("objaverse", "objaverse-xl", "3d-future", "folder", "demo", "manifest")
 DEDUP_MODES = ("sha256", "geometry")
@@ -32,22 +32,22 @@ class SpecError(ValueError):
 
 def sample_columns() -> dict[str, str]:
     """Columns `splits.finetune_where` may use: the shard rows' (pipeline.shards)."""
-    from pipeline.expr import column_types
-    from pipeline.shards import SAMPLE_SCHEMA
+    from seamgpt.pipeline.expr import column_types
+    from seamgpt.pipeline.shards import SAMPLE_SCHEMA
 
     return column_types(SAMPLE_SCHEMA)
 
 
 def manifest_columns() -> dict[str, str]:
     """Columns the top-level `where` may use: the manifest's (pipeline.manifest.schema)."""
-    from pipeline.expr import column_types
-    from pipeline.manifest.schema import MANIFEST_SCHEMA
+    from seamgpt.pipeline.expr import column_types
+    from seamgpt.pipeline.manifest.schema import MANIFEST_SCHEMA
 
     return column_types(MANIFEST_SCHEMA)
 
 
 def check_condition(key: str, text: str, columns: dict[str, str]) -> None:
-    from pipeline.expr import ConditionError, parse_condition
+    from seamgpt.pipeline.expr import ConditionError, parse_condition
 
     try:
         parse_condition(text, columns)

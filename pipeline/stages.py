@@ -20,13 +20,13 @@ import traceback
 
 import numpy as np
 
-from filters import METRIC_COLUMNS, run_filters
-from pipeline.archives import ArchiveError, RepoArchive, member_leaves, split_archive_path
-from seam_extract.files import json_default
-from seam_extract.io import FaceLimitError, load_mesh
-from seam_extract.remesh.decimate import remesh_if_needed
-from seam_extract.seams import seam_stats, uv_islands
-from pipeline.spec import BuildSpec
+from seamgpt.filters import METRIC_COLUMNS, run_filters
+from seamgpt.pipeline.archives import ArchiveError, RepoArchive, member_leaves, split_archive_path
+from seamgpt.seam_extract.files import json_default
+from seamgpt.seam_extract.io import FaceLimitError, load_mesh
+from seamgpt.seam_extract.remesh.decimate import remesh_if_needed
+from seamgpt.seam_extract.seams import seam_stats, uv_islands
+from seamgpt.pipeline.spec import BuildSpec
 
 # Reason codes the pipeline adds to the filters' (filters.REASONS).
 PIPELINE_REASONS = (
@@ -189,7 +189,7 @@ class TokenizeStage:
         self.min_segments = spec.build.min_segments
 
     def __call__(self, row: dict) -> dict:
-        from tokenizer import fit_normalization, tokenize_mesh
+        from seamgpt.tokenizer import fit_normalization, tokenize_mesh
 
         mesh = row["mesh"]
         norm = fit_normalization(mesh.vertices)

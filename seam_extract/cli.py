@@ -10,16 +10,16 @@ import json
 
 
 def _seams(args) -> int:
-    from seam_extract.limits import resource_limits
+    from seamgpt.seam_extract.limits import resource_limits
 
     with resource_limits(args.mesh, args.timeout, args.memory_mb):  # main reports LimitExceeded
         return _seams_body(args)
 
 
 def _seams_body(args) -> int:
-    from seam_extract.io import load_mesh
-    from seam_extract.seams import seam_edge_mask, seam_stats
-    from seam_extract.segments import write_segments_ply
+    from seamgpt.seam_extract.io import load_mesh
+    from seamgpt.seam_extract.seams import seam_edge_mask, seam_stats
+    from seamgpt.seam_extract.segments import write_segments_ply
 
     mesh = load_mesh(args.mesh)
     stats = seam_stats(mesh)
@@ -30,7 +30,7 @@ def _seams_body(args) -> int:
     if args.out:
         from pathlib import Path
 
-        from seam_extract.errors import CLIError
+        from seamgpt.seam_extract.errors import CLIError
 
         if Path(args.out).exists() and not args.overwrite:
             raise CLIError(f"{args.out}: already there; --overwrite replaces it, or give another --out")
@@ -56,7 +56,7 @@ def _seams_body(args) -> int:
 
 
 def register(sub) -> None:
-    from seam_extract.limits import add_limit_args
+    from seamgpt.seam_extract.limits import add_limit_args
 
     p = sub.add_parser("seams", help="ground-truth seams of a mesh (from its UVs)")
     p.add_argument("mesh")

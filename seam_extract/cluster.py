@@ -1,7 +1,7 @@
 """The Ray instance of a job that runs its work as Ray tasks (a data build, a pairs run):
 one of its own on this machine, or a cluster joined on purpose.
 
-    python -c "from seam_extract.cluster import ray_init; ray_init(None, 1, 1); import ray; ray.shutdown()"
+    python -c "from seamgpt.seam_extract.cluster import ray_init; ray_init(None, 1, 1); import ray; ray.shutdown()"
 """
 
 from __future__ import annotations

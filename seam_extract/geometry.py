@@ -1,6 +1,6 @@
 """Per-triangle geometry every layer shares: normals, areas, signed UV areas.
 
-    python -c "from seam_extract.geometry import *; from seam_extract.procedural import uv_cube; \
+    python -c "from seamgpt.seam_extract.geometry import *; from seamgpt.seam_extract.procedural import uv_cube; \
 m = uv_cube(); print(triangle_areas(m.vertices[m.faces]).sum(), signed_uv_areas(m.corner_uv).sum())"
 
 Functions take stacked triangles, `tri = vertices[faces]`, so that callers with their own

@@ -20,7 +20,7 @@ from urllib.parse import unquote
 
 import numpy as np
 
-from seam_extract.scene import flatten_instances
+from seamgpt.seam_extract.scene import flatten_instances
 
 _COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
 _NORMALIZE_DIV = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from seam_extract.gltf import DEFAULT_MAX_FACES, GLTFError, GLTFFaceLimit, read_gltf, safe_relative
-from seam_extract.mesh import Mesh
-from seam_extract.scene import flatten_instances
-from seam_extract.weld import weld_mesh
+from seamgpt.seam_extract.gltf import DEFAULT_MAX_FACES, GLTFError, GLTFFaceLimit, read_gltf, safe_relative
+from seamgpt.seam_extract.mesh import Mesh
+from seamgpt.seam_extract.scene import flatten_instances
+from seamgpt.seam_extract.weld import weld_mesh
 
 MESH_SUFFIXES = (".glb", ".gltf", ".obj", ".ply", ".off", ".stl")
 MAX_FILE_BYTES = 2 << 30  # 2 GiB: anything larger is refused before it is read

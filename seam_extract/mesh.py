@@ -16,7 +16,7 @@ from functools import cached_property
 
 import numpy as np
 
-from seam_extract.geometry import triangle_areas, triangle_normals, unit_normals
+from seamgpt.seam_extract.geometry import triangle_areas, triangle_normals, unit_normals
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 refused by name, with the known ones listed (a misspelt TOML key, `--set` field or keyword
 otherwise silently does nothing).
 
-    python -c "from seam_extract.options import from_mapping; from seam_extract.remesh import RemeshConfig; from_mapping(RemeshConfig, {'max_face': 1}, '[remesh]')"
+    python -c "from seamgpt.seam_extract.options import from_mapping; from seamgpt.seam_extract.remesh import RemeshConfig; from_mapping(RemeshConfig, {'max_face': 1}, '[remesh]')"
 """
 
 from __future__ import annotations

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from seam_extract.geometry import triangle_normals
-from seam_extract.mesh import Mesh
-from seam_extract.weld import weld_mesh
+from seamgpt.seam_extract.geometry import triangle_normals
+from seamgpt.seam_extract.mesh import Mesh
+from seamgpt.seam_extract.weld import weld_mesh
 
 
 def _grid_patch(pos: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

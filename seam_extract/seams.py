@@ -12,7 +12,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from seam_extract.mesh import Mesh
+from seamgpt.seam_extract.mesh import Mesh
 
 
 def _half_edge_groups(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:

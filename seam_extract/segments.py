@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from seam_extract.files import write_bytes_atomic
+from seamgpt.seam_extract.files import write_bytes_atomic
 
 _PLY_TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",

@@ -2,7 +2,7 @@
 manifests (pipeline) and the preference pairs (infer.pairs) are written and indexed the same
 way, from here.
 
-    python -c "from seam_extract.tables import rows_to_table; import pyarrow as pa; \
+    python -c "from seamgpt.seam_extract.tables import rows_to_table; import pyarrow as pa; \
 print(rows_to_table([{'a': 1}], pa.schema([('a', pa.int32())])))"
 """
 
@@ -13,7 +13,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from seam_extract.files import atomic_path
+from seamgpt.seam_extract.files import atomic_path
 
 
 def write_table_atomic(table: pa.Table, path: Path, **kw) -> None:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from seam_extract.geometry import triangle_normals
-from seam_extract.mesh import Mesh
+from seamgpt.seam_extract.geometry import triangle_normals
+from seamgpt.seam_extract.mesh import Mesh
 
 
 def weld_positions(positions: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:

@@ -57,8 +57,8 @@ _API = {
     "unwrap": "seamgpt.api",
     "open_index": "seamgpt.api",
     "Index": "seamgpt.api",
-    "InferOptions": "infer.inference",
-    "Atlas": "infer.inference",
+    "InferOptions": "seamgpt.infer.inference",
+    "Atlas": "seamgpt.infer.inference",
 }
 __all__ = ["__version__", *_API]
 

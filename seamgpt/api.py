@@ -22,12 +22,12 @@ def as_mesh(mesh, *, weld_tol: float = 1e-8):
     """A `seam_extract.mesh.Mesh` from a path (any file `seamgpt infer` reads), a
     `trimesh.Trimesh` (its per-vertex `visual.uv`, when it has them, become the corner UVs;
     positions are welded as the loader welds them) or a `trimesh.Scene` (flattened), or a Mesh."""
-    from seam_extract.mesh import Mesh
+    from seamgpt.seam_extract.mesh import Mesh
 
     if isinstance(mesh, Mesh):
         return mesh
     if isinstance(mesh, (str, os.PathLike)):
-        from seam_extract.io import load_mesh
+        from seamgpt.seam_extract.io import load_mesh
 
         path = Path(mesh)
         if path.is_dir():
@@ -40,7 +40,7 @@ def as_mesh(mesh, *, weld_tol: float = 1e-8):
         mesh = mesh.to_mesh()
     if not isinstance(mesh, trimesh.Trimesh):
         raise TypeError(f"mesh must be a path, a trimesh.Trimesh or Scene, or a seam_extract Mesh; got {type(mesh).__name__}")
-    from seam_extract.weld import weld_mesh
+    from seamgpt.seam_extract.weld import weld_mesh
 
     faces = np.asarray(mesh.faces, np.int64)
     uv = getattr(mesh.visual, "uv", None)
@@ -72,8 +72,8 @@ def unwrap(mesh, seams: str | os.PathLike | None = None, *, options=None, **kw):
     >>> atlas.n_charts >= 1 and atlas.metrics["flipped_frac"] == 0
     True
     """
-    from infer.inference import InferOptions, unwrap_mesh
-    from infer.sources import model_checkpoint
+    from seamgpt.infer.inference import InferOptions, unwrap_mesh
+    from seamgpt.infer.sources import model_checkpoint
 
     if options is not None and kw:
         raise TypeError("give options= or option keywords, not both")
@@ -101,7 +101,7 @@ class Index:
     connection (a few milliseconds), so nothing stays open between calls."""
 
     def __init__(self, out: str | os.PathLike, *, memory_mb: int | None = None, threads: int | None = None) -> None:
-        from pipeline.index import SQL_MEMORY_MB, connect_ro, verify_shards
+        from seamgpt.pipeline.index import SQL_MEMORY_MB, connect_ro, verify_shards
 
         self.out = Path(out)
         self.path = self.out / "index.duckdb"
@@ -122,7 +122,7 @@ class Index:
         `pipeline.index.DataIndexError` with the reason, as `seamgpt data sql` prints it."""
         import duckdb
 
-        from pipeline.index import DataIndexError, connect_ro, read_only_statement
+        from seamgpt.pipeline.index import DataIndexError, connect_ro, read_only_statement
 
         st = read_only_statement(query)
         con = connect_ro(self.out, memory_mb=self.memory_mb, threads=self.threads)
@@ -141,7 +141,7 @@ class Index:
         frame, faces (F, 3) int64, r). With a `train.data.SampleConfig`: one epoch in training
         order as the trainer sees it (augmented, points sampled, a window): dicts with tokens,
         points, asset_id (`train.data.iter_samples`)."""
-        from train.data import ShardSource, iter_samples
+        from seamgpt.train.data import ShardSource, iter_samples
 
         src = ShardSource(self.out, split)
         if sample is None:

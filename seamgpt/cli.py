@@ -20,10 +20,10 @@ import argparse
 import importlib
 import sys
 
-from seam_extract.errors import CLIError  # re-exported: the type every command raises
+from seamgpt.seam_extract.errors import CLIError  # re-exported: the type every command raises
 
 # Packages that contribute subcommands, in help order.
-_COMMAND_MODULES = ("seam_extract.cli", "tokenizer.cli", "pipeline.cli", "train.cli", "infer.cli", "seamgpt.blender_addon.cli")
+_COMMAND_MODULES = ("seamgpt.seam_extract.cli", "seamgpt.tokenizer.cli", "seamgpt.pipeline.cli", "seamgpt.train.cli", "seamgpt.infer.cli", "seamgpt.blender_addon.cli")
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     own = getattr(args, "_parser", parser)  # the subcommand that parsed the arguments
-    from seam_extract.limits import LimitExceeded
+    from seamgpt.seam_extract.limits import LimitExceeded
 
     try:
         rc = args.func(args)

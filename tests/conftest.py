@@ -48,10 +48,10 @@ def one_torch_thread():
 def demo_index(tmp: Path, name: str, n_assets: int, seed: int, tables: str) -> Path:
     """A small indexed build of `n_assets` demo assets (the folder source, in-process, no Ray):
     the spec is `name` and the folder source plus `tables` (its [build] and [splits] TOML)."""
-    from pipeline.build import run_build
-    from pipeline.demo import make_demo_assets
-    from pipeline.index import build_index
-    from pipeline.spec import load_spec
+    from seamgpt.pipeline.build import run_build
+    from seamgpt.pipeline.demo import make_demo_assets
+    from seamgpt.pipeline.index import build_index
+    from seamgpt.pipeline.spec import load_spec
 
     make_demo_assets(tmp / "assets", n_assets, seed=seed)
     spec = tmp / "spec.toml"

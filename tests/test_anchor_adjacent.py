@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-import tokenizer
-from seam_extract.procedural import uv_cylinder, uv_torus
-from train.config import named_model_config
-from train.data import Record, SampleConfig, collate, make_sample, pad_anchors
-from train.model import SeamGPT
+from seamgpt import tokenizer
+from seamgpt.seam_extract.procedural import uv_cylinder, uv_torus
+from seamgpt.train.config import named_model_config
+from seamgpt.train.data import Record, SampleConfig, collate, make_sample, pad_anchors
+from seamgpt.train.model import SeamGPT
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 import seamgpt
-from infer.inference import Atlas, InferOptions
-from seam_extract.procedural import uv_torus
-from seam_extract.seams import uv_islands
+from seamgpt.infer.inference import Atlas, InferOptions
+from seamgpt.seam_extract.procedural import uv_torus
+from seamgpt.seam_extract.seams import uv_islands
 from seamgpt.cli import build_parser, main
 from test_infer_cli import write_obj_with_uv
 
@@ -102,7 +102,7 @@ def test_options_are_typed():
 
 
 def test_cli_defaults_are_the_options_defaults():
-    from infer.cli import infer_options
+    from seamgpt.infer.cli import infer_options
 
     args = build_parser().parse_args(["infer", "m.obj"])
     assert infer_options(args) == InferOptions()
@@ -111,15 +111,15 @@ def test_cli_defaults_are_the_options_defaults():
 
 
 def test_model_seams_use_the_shipped_weights(monkeypatch, tmp_path):
-    import infer.inference
-    import train.shipped
+    import seamgpt.infer.inference
+    import seamgpt.train.shipped
 
-    monkeypatch.setattr(train.shipped, "shipped_weights", lambda: None)
+    monkeypatch.setattr(seamgpt.train.shipped, "shipped_weights", lambda: None)
     with pytest.raises(ValueError, match="no shipped weights"):
         seamgpt.unwrap(uv_torus(), seams="model")
     seen = {}
-    monkeypatch.setattr(train.shipped, "shipped_weights", lambda: tmp_path / "shipped.safetensors")
-    monkeypatch.setattr(infer.inference, "unwrap_mesh", lambda mesh, config: seen.setdefault("config", config))
+    monkeypatch.setattr(seamgpt.train.shipped, "shipped_weights", lambda: tmp_path / "shipped.safetensors")
+    monkeypatch.setattr(seamgpt.infer.inference, "unwrap_mesh", lambda mesh, config: seen.setdefault("config", config))
     seamgpt.unwrap(uv_torus(), seams="model", r=0.2)
     assert seen["config"].ckpt == str(tmp_path / "shipped.safetensors") and seen["config"].generate.r == 0.2
 
@@ -133,8 +133,8 @@ def build(tmp_path_factory) -> Path:
 
 
 def test_open_index_reads_as_data_sql(build, capsys):
-    from pipeline.index import DataIndexError
-    from train.data import Record, SampleConfig
+    from seamgpt.pipeline.index import DataIndexError
+    from seamgpt.train.data import Record, SampleConfig
 
     index = seamgpt.open_index(build)
     rows = index.sql("SELECT split, count(*) AS n FROM splits GROUP BY split ORDER BY split").to_pylist()

@@ -17,10 +17,10 @@ sys.path.insert(0, str(REPO / "bench"))
 
 import bench_scale  # noqa: E402
 
-from pipeline.plan import plan_shards, shard_done  # noqa: E402
-from pipeline.index import build_index, connect_ro  # noqa: E402
-from pipeline.manifest.parquet import read_manifest  # noqa: E402
-from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA  # noqa: E402
+from seamgpt.pipeline.plan import plan_shards, shard_done  # noqa: E402
+from seamgpt.pipeline.index import build_index, connect_ro  # noqa: E402
+from seamgpt.pipeline.manifest.parquet import read_manifest  # noqa: E402
+from seamgpt.pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA  # noqa: E402
 
 
 @pytest.fixture(scope="module")

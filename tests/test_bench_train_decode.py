@@ -77,7 +77,7 @@ def test_train_bench_step_runs_the_anchor_head():
 
 
 def test_decode_bench_runs_the_anchor_head_at_the_tools_threads():
-    from train.generate import GenerateConfig
+    from seamgpt.train.generate import GenerateConfig
 
     res = bench_decode.run_one({"config": "tiny", "length": 24, "device": "cpu", "threads": GenerateConfig().threads,
                                 "uncached_samples": 1})

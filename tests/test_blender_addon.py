@@ -11,8 +11,8 @@ import pytest
 from seamgpt.blender_addon import bridge
 from seamgpt.blender_addon.cli import ADDON_NAME, write_zip
 from seamgpt.cli import main
-from seam_extract.weld import weld_mesh
-from seam_extract.seams import seam_edge_mask
+from seamgpt.seam_extract.weld import weld_mesh
+from seamgpt.seam_extract.seams import seam_edge_mask
 
 SEAMGPT = f"{sys.executable} -m seamgpt"
 

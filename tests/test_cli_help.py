@@ -8,7 +8,7 @@ import pytest
 
 from seamgpt import __version__
 from seamgpt.cli import build_parser, main
-from seam_extract.procedural import uv_torus
+from seamgpt.seam_extract.procedural import uv_torus
 from test_infer_cli import write_obj_with_uv
 
 

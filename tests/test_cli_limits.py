@@ -13,15 +13,15 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from seam_extract.limits import DEFAULT_MEMORY_MB, DEFAULT_TIMEOUT_S, LimitExceeded, resource_limits
-from seam_extract.procedural import uv_cube
+from seamgpt.seam_extract.limits import DEFAULT_MEMORY_MB, DEFAULT_TIMEOUT_S, LimitExceeded, resource_limits
+from seamgpt.seam_extract.procedural import uv_cube
 from seamgpt.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 def test_defaults_are_the_data_engines():
-    from pipeline.spec import BuildConfig
+    from seamgpt.pipeline.spec import BuildConfig
 
     assert (DEFAULT_TIMEOUT_S, DEFAULT_MEMORY_MB) == (BuildConfig().asset_timeout_s, BuildConfig().asset_memory_mb)
 
@@ -100,7 +100,7 @@ def _cube_glb(tmp_path):
 
 @pytest.mark.parametrize("cmd", ["seams", "tokens", "infer"])
 def test_commands_report_their_limits_in_one_line(tmp_path, monkeypatch, capsys, cmd):
-    import seam_extract.io
+    import seamgpt.seam_extract.io
 
     path = _cube_glb(tmp_path)
     extra = ["-o", str(tmp_path / "o.glb"), "--no-previews"] if cmd == "infer" else []
@@ -108,7 +108,7 @@ def test_commands_report_their_limits_in_one_line(tmp_path, monkeypatch, capsys,
     def slow(*a, **k):
         time.sleep(300)
 
-    monkeypatch.setattr(seam_extract.io, "load_mesh", slow)
+    monkeypatch.setattr(seamgpt.seam_extract.io, "load_mesh", slow)
     assert main([cmd, str(path), "--timeout", "0.5", *extra]) == 2
     err = capsys.readouterr().err
     assert "cube.glb: over the 0.5 s time limit (--timeout)" in err and "Traceback" not in err
@@ -116,7 +116,7 @@ def test_commands_report_their_limits_in_one_line(tmp_path, monkeypatch, capsys,
     def greedy(*a, **k):
         return np.ones(1 << 31)
 
-    monkeypatch.setattr(seam_extract.io, "load_mesh", greedy)
+    monkeypatch.setattr(seamgpt.seam_extract.io, "load_mesh", greedy)
     assert main([cmd, str(path), "--memory-mb", "128", *extra]) == 2
     assert "cube.glb: out of memory: over the 128 MB cap (--memory-mb)" in capsys.readouterr().err
 

@@ -11,15 +11,15 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline.corpus import ANNOTATION_SCHEMA, annotate, read_repositories
-from pipeline.dedup import collapse_geometry, geometry_descriptor, same_geometry
-from pipeline.demo import glb_bytes, write_obj
-from pipeline.licenses import TERMS, license_terms, parse_sketchfab_license, spdx_of_license_text
-from pipeline.manifest.objaverse_xl import repository_of
-from pipeline.manifest.parquet import read_manifest
-from pipeline.manifest.schema import ManifestError
-from seam_extract.mesh import Mesh
-from seam_extract.procedural import uv_cylinder, uv_sphere, uv_torus
+from seamgpt.pipeline.corpus import ANNOTATION_SCHEMA, annotate, read_repositories
+from seamgpt.pipeline.dedup import collapse_geometry, geometry_descriptor, same_geometry
+from seamgpt.pipeline.demo import glb_bytes, write_obj
+from seamgpt.pipeline.licenses import TERMS, license_terms, parse_sketchfab_license, spdx_of_license_text
+from seamgpt.pipeline.manifest.objaverse_xl import repository_of
+from seamgpt.pipeline.manifest.parquet import read_manifest
+from seamgpt.pipeline.manifest.schema import ManifestError
+from seamgpt.seam_extract.mesh import Mesh
+from seamgpt.seam_extract.procedural import uv_cylinder, uv_sphere, uv_torus
 from seamgpt.cli import main
 from tests.gltf_fixtures import gltf_document, write_glb
 
@@ -184,7 +184,7 @@ def test_geometry_descriptor_is_invariant_and_discriminates():
 def test_collapse_keeps_the_open_license_then_the_more_complete_copy():
     import pyarrow as pa
 
-    from pipeline.manifest.schema import MANIFEST_SCHEMA
+    from seamgpt.pipeline.manifest.schema import MANIFEST_SCHEMA
 
     t = uv_torus(24, 12)
     d = geometry_descriptor(t)
@@ -208,9 +208,9 @@ def test_collapse_keeps_the_open_license_then_the_more_complete_copy():
 
 
 def test_corpus_through_the_xl_reader_dedup_and_repository_splits(tmp_path, capsys):
-    from pipeline.build import run_build
-    from pipeline.index import build_index, connect_ro, holdout_split, stats_text
-    from pipeline.spec import SplitConfig, load_spec
+    from seamgpt.pipeline.build import run_build
+    from seamgpt.pipeline.index import build_index, connect_ro, holdout_split, stats_text
+    from seamgpt.pipeline.spec import SplitConfig, load_spec
 
     repos = make_corpus(tmp_path / "dl")
     ann = tmp_path / "github.parquet"
@@ -234,7 +234,7 @@ def test_corpus_through_the_xl_reader_dedup_and_repository_splits(tmp_path, caps
     chair = next(r for r in t if r["source_uid"].endswith("chair/scene.glb"))
     assert chair["license_terms"] == "non_commercial" and json.loads(chair["metadata"])["metadata"]["author"] == "Jane Doe"
     with pytest.raises(ManifestError, match="annotations file not found"):
-        from pipeline.manifest.sources import scan
+        from seamgpt.pipeline.manifest.sources import scan
 
         scan("objaverse-xl", tmp_path / "dl", annotations=tmp_path / "nope.parquet")
 
@@ -287,7 +287,7 @@ salt = "t"
     finally:
         con.close()
     assert capped.get("orgA/repo1") == "pretrain"
-    from pipeline.index import attribution_rows
+    from seamgpt.pipeline.index import attribution_rows
 
     cols, rows = attribution_rows(build, ["pretrain", "val", "test"])
     assert cols[:4] == ["repository", "path", "commit", "license"] and {r[0] for r in rows} <= {"orgA/repo1", "orgC/repo3"}
@@ -298,8 +298,8 @@ salt = "t"
 
 
 def test_holdout_by_repository_keeps_a_repository_together():
-    from pipeline.index import holdout_split
-    from pipeline.spec import SplitConfig
+    from seamgpt.pipeline.index import holdout_split
+    from seamgpt.pipeline.spec import SplitConfig
 
     cfg = SplitConfig(val_fraction=0.3, test_fraction=0.3, holdout_by="repository")
     for repo in ("a/b", "c/d", "e/f", "g/h"):
@@ -311,8 +311,8 @@ def test_holdout_by_repository_keeps_a_repository_together():
 
 
 def test_a_giant_repository_always_trains():
-    from pipeline.index import holdout_split
-    from pipeline.spec import SplitConfig
+    from seamgpt.pipeline.index import holdout_split
+    from seamgpt.pipeline.spec import SplitConfig
 
     cfg = SplitConfig(val_fraction=0.5, test_fraction=0.49, holdout_by="repository", holdout_max_share=0.05)
     held = [r for r in (f"org/r{i}" for i in range(50)) if holdout_split("x", cfg, repository=r)]

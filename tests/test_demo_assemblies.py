@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from filters import run_filters
-from filters.base import FilterConfig
-from pipeline.demo import _assembly, _procedural, make_demo_assets
-from pipeline.spec import SourceSpec
-from seam_extract.io import load_mesh
-from seam_extract.seams import uv_islands
+from seamgpt.filters import run_filters
+from seamgpt.filters.base import FilterConfig
+from seamgpt.pipeline.demo import _assembly, _procedural, make_demo_assets
+from seamgpt.pipeline.spec import SourceSpec
+from seamgpt.seam_extract.io import load_mesh
+from seamgpt.seam_extract.seams import uv_islands
 
 
 def test_an_assembly_adds_parts_with_their_own_islands_and_passes_the_uv_filters():

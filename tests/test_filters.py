@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from filters import REASONS, FilterConfig, run_filters, uv_overlap_metrics
-from filters.geometry import poor_topology, scan_like
-from filters.uv import MeshFacts, overlapping_uv, random_uv
-from seam_extract.mesh import Mesh
-from seam_extract.procedural import PROCEDURAL, uv_cube, uv_cylinder, uv_sphere, uv_torus
+from seamgpt.filters import REASONS, FilterConfig, run_filters, uv_overlap_metrics
+from seamgpt.filters.geometry import poor_topology, scan_like
+from seamgpt.filters.uv import MeshFacts, overlapping_uv, random_uv
+from seamgpt.seam_extract.mesh import Mesh
+from seamgpt.seam_extract.procedural import PROCEDURAL, uv_cube, uv_cylinder, uv_sphere, uv_torus
 
 GOOD = [uv_cube(1), uv_cube(3), uv_cylinder(12, 3), uv_cylinder(32, 8), uv_sphere(12, 6), uv_sphere(40, 20), uv_torus(12, 6), uv_torus(48, 16)]
 
@@ -119,7 +119,7 @@ def test_gltf_parts_carry_their_material(tmp_path):
     import base64
     import json as _json
 
-    from seam_extract.io import load_mesh
+    from seamgpt.seam_extract.io import load_mesh
 
     a, b = uv_cube(1), uv_cube(1)
     meshes, views, accessors, blob = [], [], [], b""
@@ -144,7 +144,7 @@ def test_gltf_parts_carry_their_material(tmp_path):
            "buffers": [{"byteLength": len(blob), "uri": "data:application/octet-stream;base64," + base64.b64encode(blob).decode()}]}
     (tmp_path / "two.gltf").write_text(_json.dumps(doc))
     mesh = load_mesh(tmp_path / "two.gltf")
-    from filters import texture_groups
+    from seamgpt.filters import texture_groups
 
     groups = texture_groups(mesh)
     assert len(np.unique(groups)) == 2 and len(np.unique(groups[mesh.face_part == 0])) == 1
@@ -272,7 +272,7 @@ def test_config_round_trip_and_unknown_keys():
 
 @pytest.mark.shared
 def test_real_meshes_palette_and_artist(shared_meshes):
-    from seam_extract.io import load_mesh
+    from seamgpt.seam_extract.io import load_mesh
 
     casual = load_mesh(shared_meshes / "artist/quaternius/modular_men/Casual.glb")
     assert run_filters(casual).reason == "palette_uv"
@@ -294,7 +294,7 @@ def test_procedural_registry_covered():
 
 def test_review_sheet_of_a_build(tmp_path, capsys):
     """`seamgpt data review OUT --reason R`: one card per asset of that reason, UV panels and a view."""
-    from pipeline.demo import glb_bytes
+    from seamgpt.pipeline.demo import glb_bytes
     from seamgpt.cli import main
 
     assets = tmp_path / "assets"

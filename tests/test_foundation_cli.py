@@ -7,8 +7,8 @@ import json
 import numpy as np
 
 from gltf_fixtures import gltf_document, write_glb
-from seam_extract.procedural import uv_cylinder
-from seam_extract.segments import read_segments, write_segments_ply
+from seamgpt.seam_extract.procedural import uv_cylinder
+from seamgpt.seam_extract.segments import read_segments, write_segments_ply
 from seamgpt.cli import main
 
 

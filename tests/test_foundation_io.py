@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from gltf_fixtures import gltf_document, write_glb, write_gltf
-from seam_extract.io import MeshLoadError, load_mesh
-from seam_extract.procedural import uv_cube, uv_cylinder
-from seam_extract.seams import seam_stats
+from seamgpt.seam_extract.io import MeshLoadError, load_mesh
+from seamgpt.seam_extract.procedural import uv_cube, uv_cylinder
+from seamgpt.seam_extract.seams import seam_stats
 
 
 def _unwelded(mesh):

@@ -9,8 +9,8 @@ from __future__ import annotations
 import pytest
 
 from conftest import SHARED_MESHES, inventory_rows, shared_meshes_or_skip
-from seam_extract.io import MeshLoadError, load_mesh
-from seam_extract.seams import seam_stats
+from seamgpt.seam_extract.io import MeshLoadError, load_mesh
+from seamgpt.seam_extract.seams import seam_stats
 
 # Files whose inventory count we do not reproduce, each with the reason we believe ours.
 KNOWN_DEVIATIONS = {

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from seam_extract.mesh import Mesh, edge_topology
-from seam_extract.procedural import PROCEDURAL, expected_seams, uv_cube, uv_cylinder, uv_sphere, uv_torus
-from seam_extract.seams import seam_chains, seam_edge_mask, seam_segments, seam_stats, uv_islands
-from seam_extract.weld import weld_mesh
+from seamgpt.seam_extract.mesh import Mesh, edge_topology
+from seamgpt.seam_extract.procedural import PROCEDURAL, expected_seams, uv_cube, uv_cylinder, uv_sphere, uv_torus
+from seamgpt.seam_extract.seams import seam_chains, seam_edge_mask, seam_segments, seam_stats, uv_islands
+from seamgpt.seam_extract.weld import weld_mesh
 
 CASES = [
     ("cube", {"n": 1}), ("cube", {"n": 3}),

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from seam_extract.procedural import PROCEDURAL, uv_cylinder, uv_torus
-from seam_extract.seams import seam_segments
-from tokenizer import (
+from seamgpt.seam_extract.procedural import PROCEDURAL, uv_cylinder, uv_torus
+from seamgpt.seam_extract.seams import seam_segments
+from seamgpt.tokenizer import (
     BOS, EOS, N_BINS, PAD, TOKENS_PER_SEGMENT, canonical_segments, decode, dequantize, detokenize,
     encode, fit_normalization, quantize, sample_point_condition, sample_points, segment_windows,
     tokenize_mesh, tokenize_segments,

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 import torch
 
-from seam_extract.procedural import uv_cube, uv_torus
-from tokenizer import BOS, EOS, N_BINS, PAD, VOCAB_SIZE, decode, fit_normalization, sample_point_condition, vertex_keys
-from train.config import named_model_config
-from train.decoding import SeamConstraint, mesh_keys, sequence_admitted
-from train.data import pad_anchors
-from train.generate import GenerateConfig, _segment_beam, generate_tokens, mesh_anchors
-from train.model import SeamGPT
+from seamgpt.seam_extract.procedural import uv_cube, uv_torus
+from seamgpt.tokenizer import BOS, EOS, N_BINS, PAD, VOCAB_SIZE, decode, fit_normalization, sample_point_condition, vertex_keys
+from seamgpt.train.config import named_model_config
+from seamgpt.train.decoding import SeamConstraint, mesh_keys, sequence_admitted
+from seamgpt.train.data import pad_anchors
+from seamgpt.train.generate import GenerateConfig, _segment_beam, generate_tokens, mesh_anchors
+from seamgpt.train.model import SeamGPT
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -207,7 +207,7 @@ def test_beam_ends_where_eos_is_likelier_than_the_whole_next_segment(good):
 
 
 def test_seam_edge_match_counts_edges_through_the_vertices_within_one_bin():
-    from train.generate import seam_edge_match
+    from seamgpt.train.generate import seam_edge_match
 
     v = np.array([[0, 0, 0], [10, 0, 0], [10, 10, 0], [0, 10, 0]])
     ref = np.array([[v[0], v[1]], [v[1], v[2]], [v[2], v[3]]])
@@ -256,7 +256,7 @@ def test_beam_writes_on_to_the_floor_where_it_would_have_stopped():
 
 
 def test_min_length_is_a_floor_on_the_segments_r_asks_for():
-    from train.generate import generate_seams, min_segments
+    from seamgpt.train.generate import generate_seams, min_segments
 
     model = _model()
     step = model.decoder.step

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 import torch
 
-from train.decoding import mesh_keys, sequence_admitted
-from train.generate import GenerateConfig, generate_seams, generate_tokens
-from seam_extract.procedural import uv_cube, uv_torus
-from tokenizer import BOS, EOS, decode, fit_normalization, quantize, sample_point_condition, vertex_keys
-from train.config import named_model_config
-from train.model import SeamGPT
+from seamgpt.train.decoding import mesh_keys, sequence_admitted
+from seamgpt.train.generate import GenerateConfig, generate_seams, generate_tokens
+from seamgpt.seam_extract.procedural import uv_cube, uv_torus
+from seamgpt.tokenizer import BOS, EOS, decode, fit_normalization, quantize, sample_point_condition, vertex_keys
+from seamgpt.train.config import named_model_config
+from seamgpt.train.model import SeamGPT
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -87,8 +87,8 @@ def test_length_control_reaches_the_decoder():
 
 
 def test_generate_seams_from_a_checkpoint_in_the_input_frame(tmp_path):
-    from train.checkpoint import save_checkpoint
-    from train.config import named_run_config
+    from seamgpt.train.checkpoint import save_checkpoint
+    from seamgpt.train.config import named_run_config
 
     cfg = named_run_config("tiny")
     torch.manual_seed(0)

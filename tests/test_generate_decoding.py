@@ -7,9 +7,9 @@ import itertools
 import numpy as np
 import pytest
 
-from train.decoding import SeamConstraint, mesh_keys, sequence_admitted
+from seamgpt.train.decoding import SeamConstraint, mesh_keys, sequence_admitted
 from conftest import inventory_rows, shared_meshes_or_skip
-from tokenizer import BOS, EOS, N_BINS, PAD, VOCAB_SIZE, canonical_segments, decode, encode, tokenize_mesh, vertex_keys
+from seamgpt.tokenizer import BOS, EOS, N_BINS, PAD, VOCAB_SIZE, canonical_segments, decode, encode, tokenize_mesh, vertex_keys
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -106,7 +106,7 @@ def test_order_mask_edge_cases():
 
 
 def test_procedural_ground_truth_is_never_blocked():
-    from seam_extract.procedural import PROCEDURAL
+    from seamgpt.seam_extract.procedural import PROCEDURAL
 
     for name, make in PROCEDURAL.items():
         mesh = make()
@@ -120,7 +120,7 @@ def test_procedural_ground_truth_is_never_blocked():
 @pytest.mark.shared
 def test_real_mesh_ground_truth_is_never_blocked():
     root = shared_meshes_or_skip()
-    from seam_extract.io import load_mesh
+    from seamgpt.seam_extract.io import load_mesh
 
     rows = [r for r in inventory_rows() if r["has_uv"] == "True" and 0 < int(r["n_faces"]) <= 6000]
     rows = sorted(rows, key=lambda r: r["path"])[:: max(1, len(rows) // 8)][:8]

@@ -11,14 +11,14 @@ import json
 import numpy as np
 import pytest
 
-from train.generate import GenerateConfig, generate_tokens
-from seam_extract.procedural import uv_cube, uv_sphere, uv_torus
+from seamgpt.train.generate import GenerateConfig, generate_tokens
+from seamgpt.seam_extract.procedural import uv_cube, uv_sphere, uv_torus
 from test_train_trainer import _write_fake_out
-from tokenizer import fit_normalization, sample_points, tokenize_mesh
-from train.checkpoint import load_model
-from train.config import named_run_config
-from train.data import Record
-from train.trainer import train
+from seamgpt.tokenizer import fit_normalization, sample_points, tokenize_mesh
+from seamgpt.train.checkpoint import load_model
+from seamgpt.train.config import named_run_config
+from seamgpt.train.data import Record
+from seamgpt.train.trainer import train
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -55,8 +55,8 @@ def test_tiny_model_overfits_and_regenerates_seams_that_unwrap_to_the_artist_cha
         (seq,), _ = generate_tokens(model, pts, rec.r, GenerateConfig(max_tokens=len(rec.tokens) + 12))
         assert np.array_equal(seq, rec.tokens), rec.asset_id
 
-    from infer.inference import InferConfig, infer_mesh
-    from infer.sources import ModelOptions
+    from seamgpt.infer.inference import InferConfig, infer_mesh
+    from seamgpt.infer.sources import ModelOptions
 
     ckpt = tmp_path / "run" / "checkpoints" / "step_00000300" / "model.safetensors"
     for name, mesh in meshes.items():

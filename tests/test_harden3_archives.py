@@ -18,13 +18,13 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline.demo import write_obj
-from pipeline.manifest.parquet import read_manifest
-from pipeline.manifest.schema import ManifestError
-from pipeline.manifest.sources import scan
-from pipeline.manifest.table import build_manifest
-from pipeline.spec import BuildSpec, SourceSpec
-from seam_extract.procedural import uv_cube, uv_torus
+from seamgpt.pipeline.demo import write_obj
+from seamgpt.pipeline.manifest.parquet import read_manifest
+from seamgpt.pipeline.manifest.schema import ManifestError
+from seamgpt.pipeline.manifest.sources import scan
+from seamgpt.pipeline.manifest.table import build_manifest
+from seamgpt.pipeline.spec import BuildSpec, SourceSpec
+from seamgpt.seam_extract.procedural import uv_cube, uv_torus
 
 REPO = Path(__file__).resolve().parents[1]
 TRI = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\n"
@@ -68,7 +68,7 @@ def test_archive_member_named_to_leave_the_archive_is_outside_root(tmp_path):
     assert [(m["cause"], m["file_identifier"]) for m in missing] == [("outside_root", "https://github.com/o/r/blob/c/x.obj")]
     assert "leaves r.tar" in missing[0]["detail"]
     # a hand-made manifest row with such a path is refused by the load stage, nothing read
-    from pipeline.stages import LoadStage, Reject
+    from seamgpt.pipeline.stages import LoadStage, Reject
 
     stage = LoadStage(BuildSpec(name="t", sources=(SourceSpec(kind="demo", n_assets=1),)))
     with pytest.raises(Reject, match="leaves r.tar") as err:
@@ -90,7 +90,7 @@ def test_a_zip_bomb_obj_is_one_missing_row_not_a_dead_scan(tmp_path, monkeypatch
     """`companions` read up to 512 MB of an archived OBJ into memory (ignoring max_bytes) and
     split it: MemoryError for the whole scan. Now the read streams and stops at its limit, and
     that one file becomes an `unreadable_archive` row with the reason."""
-    import pipeline.archives as archives
+    import seamgpt.pipeline.archives as archives
 
     monkeypatch.setattr(archives, "MAX_SCAN_BYTES", 8 << 20)
     root = tmp_path / "xl"
@@ -111,7 +111,7 @@ def test_reference_lines_are_streamed_in_bounded_memory():
     """One 64 MB line with no newline, then a real mtllib line: found, in a few MB."""
     import tracemalloc
 
-    from pipeline.archives import ref_lines
+    from seamgpt.pipeline.archives import ref_lines
 
     class Stream:
         def __init__(self):
@@ -134,7 +134,7 @@ def test_reference_lines_are_streamed_in_bounded_memory():
 
 
 def test_an_mtl_that_names_itself_does_not_loop(tmp_path):
-    from pipeline.manifest.files import companions_of
+    from seamgpt.pipeline.manifest.files import companions_of
 
     (tmp_path / "m.obj").write_bytes(b"mtllib m.mtl\n" + TRI)
     (tmp_path / "m.mtl").write_text("mtllib m.mtl\nmap_Kd t.png\n")
@@ -158,7 +158,7 @@ def test_a_manifest_that_inflates_is_refused_in_bounded_memory(tmp_path):
     assert path.stat().st_size < 100_000
     probe = (
         "import resource, sys, time\n"
-        "from pipeline.manifest.parquet import read_manifest\nfrom pipeline.manifest.schema import ManifestError\n"
+        "from seamgpt.pipeline.manifest.parquet import read_manifest\nfrom seamgpt.pipeline.manifest.schema import ManifestError\n"
         "t = time.time()  # after the imports: a loaded machine's start-up is not the read\n"
         "try:\n    read_manifest(sys.argv[1]); print('read')\n"
         "except ManifestError as e:\n    print('refused:', e)\n"
@@ -184,8 +184,8 @@ def test_a_healthy_manifest_reads_as_before(tmp_path):
 
 def test_a_tar_gz_of_many_members_is_opened_once_for_its_assets(tmp_path, monkeypatch):
     """Before, the load stage reopened the archive (decompressing the whole member list) per asset."""
-    import pipeline.stages as stages
-    from pipeline.archives import RepoArchive
+    import seamgpt.pipeline.stages as stages
+    from seamgpt.pipeline.archives import RepoArchive
 
     tgz = tmp_path / "repos" / "o" / "r.tar.gz"
     tgz.parent.mkdir(parents=True)
@@ -225,7 +225,7 @@ def test_a_killed_archive_child_leaves_no_temporary_folder(tmp_path, monkeypatch
     its seamgpt-archive-* folder; the parent now removes the child's own temporary folder."""
     import tempfile
 
-    from pipeline.isolate import IsolatedRunner
+    from seamgpt.pipeline.isolate import IsolatedRunner
 
     tmpdir = tmp_path / "tmp"
     tmpdir.mkdir()
@@ -246,8 +246,8 @@ def test_a_killed_archive_child_leaves_no_temporary_folder(tmp_path, monkeypatch
 
 @pytest.fixture(scope="module")
 def small_build(tmp_path_factory):
-    from pipeline.build import run_build
-    from pipeline.spec import load_spec
+    from seamgpt.pipeline.build import run_build
+    from seamgpt.pipeline.spec import load_spec
 
     tmp = tmp_path_factory.mktemp("review")
     spec = tmp / "spec.toml"

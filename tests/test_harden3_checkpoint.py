@@ -17,9 +17,9 @@ import pytest
 import torch
 from safetensors.torch import save_file
 
-from train.checkpoint import FORMAT, VERSION, CheckpointError, load_model, save_checkpoint
-from train.config import named_run_config
-from train.model import SeamGPT
+from seamgpt.train.checkpoint import FORMAT, VERSION, CheckpointError, load_model, save_checkpoint
+from seamgpt.train.config import named_run_config
+from seamgpt.train.model import SeamGPT
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -34,7 +34,7 @@ def _crafted(path: Path, *, encoder: dict | None = None, decoder: dict | None = 
 
 
 def _probe_load(path: Path, memory_mb: int) -> tuple[str, float, int]:
-    code = ("import resource, sys, time\nfrom train.checkpoint import CheckpointError, load_model\nt = time.time()\n"
+    code = ("import resource, sys, time\nfrom seamgpt.train.checkpoint import CheckpointError, load_model\nt = time.time()\n"
             "try:\n    load_model(sys.argv[1], memory_mb=int(sys.argv[2])); print('loaded')\n"
             "except CheckpointError as e:\n    print('refused:', e)\n"
             "print(time.time() - t, int(next(l for l in open('/proc/self/status') if l.startswith('VmHWM')).split()[1]) // 1024)\n")
@@ -119,8 +119,8 @@ def test_a_real_checkpoint_loads_tensor_by_tensor_to_the_same_weights(tmp_path):
 
 
 def _cube(tmp_path: Path) -> Path:
-    from pipeline.demo import write_obj
-    from seam_extract.procedural import uv_cube
+    from seamgpt.pipeline.demo import write_obj
+    from seamgpt.seam_extract.procedural import uv_cube
 
     m = uv_cube(2)
     p = tmp_path / "cube.obj"
@@ -142,22 +142,22 @@ def test_infer_refuses_a_crafted_checkpoint_in_one_line(tmp_path, capsys):
 
 def test_the_host_side_cap_stays_on_cuda(tmp_path, monkeypatch):
     """Before: `--device cuda` dropped the memory cap altogether."""
-    import infer.cli
-    import seam_extract.limits
+    import seamgpt.infer.cli
+    import seamgpt.seam_extract.limits
 
     seen = []
-    real = seam_extract.limits.resource_limits
+    real = seamgpt.seam_extract.limits.resource_limits
 
     def spy(what, timeout_s, memory_mb, **kw):
         seen.append((memory_mb, kw.get("memory_mode", "as")))
         return real(what, timeout_s, 0)
 
-    monkeypatch.setattr(seam_extract.limits, "resource_limits", spy)
-    monkeypatch.setattr(infer.cli, "_model_on_gpu", lambda device: True)
-    monkeypatch.setattr(infer.cli, "_infer_body", lambda args: 0)
-    import train.generate
+    monkeypatch.setattr(seamgpt.seam_extract.limits, "resource_limits", spy)
+    monkeypatch.setattr(seamgpt.infer.cli, "_model_on_gpu", lambda device: True)
+    monkeypatch.setattr(seamgpt.infer.cli, "_infer_body", lambda args: 0)
+    import seamgpt.train.generate
 
-    monkeypatch.setattr(train.generate, "preload_model", lambda *a, **k: None)
+    monkeypatch.setattr(seamgpt.train.generate, "preload_model", lambda *a, **k: None)
     from seamgpt.cli import main
 
     assert main(["infer", str(_cube(tmp_path)), "--ckpt", "some.ckpt", "--device", "cuda", "-o", str(tmp_path / "o.glb")]) == 0
@@ -166,8 +166,8 @@ def test_the_host_side_cap_stays_on_cuda(tmp_path, monkeypatch):
 
 def test_eval_builds_the_model_once_under_the_cap(tmp_path, capsys, monkeypatch):
     """Before: no limits, and a model that failed to build was rebuilt for every mesh (9.9 GB, 110 s)."""
-    import train.checkpoint
-    import train.generate
+    import seamgpt.train.checkpoint
+    import seamgpt.train.generate
     from seamgpt.cli import main
 
     bench = tmp_path / "bench"
@@ -184,9 +184,9 @@ def test_eval_builds_the_model_once_under_the_cap(tmp_path, capsys, monkeypatch)
     cfg = named_run_config("tiny")
     save_checkpoint(tmp_path / "run", step=1, config=cfg.to_dict(), model=SeamGPT(cfg.model))
     calls = []
-    real = train.checkpoint.load_model
-    monkeypatch.setattr(train.checkpoint, "load_model", lambda *a, **k: calls.append(k) or real(*a, **k))
-    train.generate._MODELS.clear()
+    real = seamgpt.train.checkpoint.load_model
+    monkeypatch.setattr(seamgpt.train.checkpoint, "load_model", lambda *a, **k: calls.append(k) or real(*a, **k))
+    seamgpt.train.generate._MODELS.clear()
     assert main(["eval", str(bench), "--out", str(tmp_path / "ev2"), "--methods", "disk-only", "--ckpt", str(tmp_path / "run"),
                  "--no-html", "--device", "cpu", "--max-tokens", "40"]) == 0
     assert len(calls) == 1 and calls[0]["memory_mb"] == 8192
@@ -196,21 +196,21 @@ def test_eval_builds_the_model_once_under_the_cap(tmp_path, capsys, monkeypatch)
 
 
 def test_eval_stops_a_method_at_its_time_limit_and_goes_on(tmp_path, capsys, monkeypatch):
-    import infer.evaluate
+    import seamgpt.infer.evaluate
     from seamgpt.cli import main
 
     bench = tmp_path / "bench"
     bench.mkdir()
     for name in ("a.obj", "b.obj"):
         _cube(tmp_path).rename(bench / name)
-    real = infer.evaluate.run_ours
+    real = seamgpt.infer.evaluate.run_ours
 
     def slow(mesh, cut, cfg, *a):
         if Path(mesh.source).name == "a.obj":
             time.sleep(120)
         return real(mesh, cut, cfg, *a)
 
-    monkeypatch.setattr(infer.evaluate, "run_ours", slow)
+    monkeypatch.setattr(seamgpt.infer.evaluate, "run_ours", slow)
     t = time.monotonic()
     assert main(["eval", str(bench), "--out", str(tmp_path / "ev"), "--methods", "disk-only", "--no-html", "--timeout", "1"]) == 0
     assert time.monotonic() - t < 60

@@ -16,8 +16,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline.demo import write_obj
-from seam_extract.procedural import uv_cube
+from seamgpt.pipeline.demo import write_obj
+from seamgpt.seam_extract.procedural import uv_cube
 from seamgpt.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
@@ -39,7 +39,7 @@ def _assets(folder: Path, n: int = 3) -> Path:
 
 def test_a_second_build_into_the_same_folder_is_refused(tmp_path, capsys):
     """Before: the second died on the first one's shared temporary files (or removed them)."""
-    from pipeline.plan import build_lock
+    from seamgpt.pipeline.plan import build_lock
 
     spec = _spec(tmp_path, _assets(tmp_path / "a"))
     out = tmp_path / "out"
@@ -58,8 +58,8 @@ def test_a_second_build_into_the_same_folder_is_refused(tmp_path, capsys):
 
 
 def test_a_face_count_over_the_spec_key_has_its_own_reason(tmp_path):
-    from pipeline.build import run_build
-    from pipeline.spec import load_spec
+    from seamgpt.pipeline.build import run_build
+    from seamgpt.pipeline.spec import load_spec
 
     spec = _spec(tmp_path, _assets(tmp_path / "a", 1), "max_file_faces = 10\n")
     out = tmp_path / "out"
@@ -67,7 +67,7 @@ def test_a_face_count_over_the_spec_key_has_its_own_reason(tmp_path):
     rej = pq.read_table(out / "rejects" / "rejects-00000.parquet").to_pylist()
     assert [(r["stage"], r["reason"]) for r in rej] == [("load", "face_limit")]
     assert "over the limit of 10 faces" in rej[0]["detail"] and "build.max_file_faces" in rej[0]["detail"]
-    from pipeline.spec import BuildSpec, SourceSpec
+    from seamgpt.pipeline.spec import BuildSpec, SourceSpec
 
     default = BuildSpec(name="t", sources=(SourceSpec(kind="demo", n_assets=1),))
     assert "max_file_faces" not in default.to_dict()["build"]  # specs written before the key keep their hash
@@ -134,9 +134,9 @@ def _fsize_limited(code: str, limit: int) -> subprocess.CompletedProcess:
 
 def test_a_full_disk_during_data_index_is_one_line_and_leaves_no_temporary_files(tmp_path):
     """Before: a raw DuckDB traceback and .index.duckdb.tmp-PID(.wal) files nothing removed."""
-    from pipeline.build import run_build
-    from pipeline.index import build_index
-    from pipeline.spec import load_spec
+    from seamgpt.pipeline.build import run_build
+    from seamgpt.pipeline.index import build_index
+    from seamgpt.pipeline.spec import load_spec
 
     out = tmp_path / "out"
     run_build(load_spec(_spec(tmp_path, _assets(tmp_path / "a"))), out, use_ray=False, progress=False, log=lambda *a: None)
@@ -160,9 +160,9 @@ def test_a_full_disk_during_a_checkpoint_save_is_one_line_and_latest_stays(tmp_p
     """Before: a raw safetensors traceback."""
     import torch
 
-    from train.checkpoint import save_checkpoint
-    from train.config import named_run_config
-    from train.model import SeamGPT
+    from seamgpt.train.checkpoint import save_checkpoint
+    from seamgpt.train.config import named_run_config
+    from seamgpt.train.model import SeamGPT
 
     cfg = named_run_config("tiny")
     run = tmp_path / "run"
@@ -170,8 +170,8 @@ def test_a_full_disk_during_a_checkpoint_save_is_one_line_and_latest_stays(tmp_p
     stale = run / "checkpoints" / ".step_00000007.tmp-999999999"  # a save killed with SIGKILL
     stale.mkdir()
     (stale / "model.safetensors").write_bytes(b"x")
-    code = ("import torch\nfrom train.checkpoint import CheckpointError, save_checkpoint\n"
-            "from train.config import named_run_config\nfrom train.model import SeamGPT\n"
+    code = ("import torch\nfrom seamgpt.train.checkpoint import CheckpointError, save_checkpoint\n"
+            "from seamgpt.train.config import named_run_config\nfrom seamgpt.train.model import SeamGPT\n"
             "cfg = named_run_config('tiny')\n"
             "try:\n"
             f"    save_checkpoint({str(run)!r}, step=2, config=cfg.to_dict(), model=SeamGPT(cfg.model),\n"

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.index import DataIndexError, build_index, query_rows, run_sql
+from seamgpt.pipeline.index import DataIndexError, build_index, query_rows, run_sql
 from seamgpt.cli import main
 
 REPO = Path(__file__).resolve().parents[1]

@@ -12,9 +12,9 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline.shards import SAMPLE_SCHEMA
-from pipeline.index import DataIndexError, build_index, connect_ro, holdout_split, run_sql, stats_text
-from pipeline.spec import SplitConfig
+from seamgpt.pipeline.shards import SAMPLE_SCHEMA
+from seamgpt.pipeline.index import DataIndexError, build_index, connect_ro, holdout_split, run_sql, stats_text
+from seamgpt.pipeline.spec import SplitConfig
 from seamgpt.cli import main
 
 from conftest import demo_index

@@ -10,7 +10,7 @@ from pathlib import Path
 import duckdb
 import pytest
 
-from pipeline.index import DataIndexError, build_index, connect_ro, run_sql, stats_text
+from seamgpt.pipeline.index import DataIndexError, build_index, connect_ro, run_sql, stats_text
 from seamgpt.cli import main
 
 from conftest import demo_index

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from seamgpt.cli import main
-from seam_extract.io import load_mesh
-from seam_extract.procedural import uv_cylinder, uv_torus
-from seam_extract.seams import seam_segments, uv_islands
-from seam_extract.segments import write_segments_ply
+from seamgpt.seam_extract.io import load_mesh
+from seamgpt.seam_extract.procedural import uv_cylinder, uv_torus
+from seamgpt.seam_extract.seams import seam_segments, uv_islands
+from seamgpt.seam_extract.segments import write_segments_ply
 
 
 def write_obj_with_uv(path, mesh):
@@ -125,9 +125,9 @@ def test_error_bad_output_suffix(tmp_path, capsys):
 
 def test_model_source_needs_ckpt(tmp_path, capsys, monkeypatch):
     """An install without the shipped weights (a build that left the package data out)."""
-    import train.shipped
+    import seamgpt.train.shipped
 
-    monkeypatch.setattr(train.shipped, "SHIPPED", tmp_path / "absent.safetensors")
+    monkeypatch.setattr(seamgpt.train.shipped, "SHIPPED", tmp_path / "absent.safetensors")
     src = tmp_path / "in.obj"
     write_obj_with_uv(src, uv_torus())
     assert main(["infer", str(src), "--seams", "model", "-o", str(tmp_path / "o.glb")]) == 2

@@ -5,9 +5,9 @@ import csv
 import numpy as np
 import pytest
 
-from infer.evaluate import COLUMNS, benchmark_meshes
+from seamgpt.infer.evaluate import COLUMNS, benchmark_meshes
 from seamgpt.cli import main
-from seam_extract.procedural import uv_cylinder, uv_torus
+from seamgpt.seam_extract.procedural import uv_cylinder, uv_torus
 from test_infer_cli import write_obj_with_uv
 
 

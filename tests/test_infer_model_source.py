@@ -11,11 +11,11 @@ import json
 import numpy as np
 import pytest
 
-import train.generate
-from infer.inference import InferConfig, infer_mesh
-from infer.sources import seams_for
-from seam_extract.procedural import uv_cylinder
-from seam_extract.seams import seam_edge_mask, seam_segments, uv_islands
+import seamgpt.train.generate
+from seamgpt.infer.inference import InferConfig, infer_mesh
+from seamgpt.infer.sources import seams_for
+from seamgpt.seam_extract.procedural import uv_cylinder
+from seamgpt.seam_extract.seams import seam_edge_mask, seam_segments, uv_islands
 
 
 @pytest.fixture
@@ -34,8 +34,8 @@ def fake_model(monkeypatch):
         on_copy = igl.point_mesh_squared_distance(seg, mesh.vertices, mesh.faces)[2]  # closest points
         return on_copy.reshape(-1, 2, 3), {"R": 0.0, "stand_in": True}
 
-    monkeypatch.setattr(train.generate, "generate_seams", fake_generate_seams)
-    monkeypatch.setattr(train.generate, "preload_model", lambda *a, **k: None)  # eval and infer load the model up front
+    monkeypatch.setattr(seamgpt.train.generate, "generate_seams", fake_generate_seams)
+    monkeypatch.setattr(seamgpt.train.generate, "preload_model", lambda *a, **k: None)  # eval and infer load the model up front
     return seen
 
 
@@ -50,7 +50,7 @@ def test_big_mesh_is_remeshed_and_seams_carried_back(fake_model):
     # carried back onto the original: the cut set lives on the original's edges and separates
     # the same islands as the original's own seams
     assert s.cut.shape == (len(m.topology.edges),)
-    from infer.backend.cut import chart_labels
+    from seamgpt.infer.backend.cut import chart_labels
 
     labels = chart_labels(m.faces, m.topology, s.cut)
     assert labels.max() + 1 == uv_islands(m).max() + 1
@@ -67,9 +67,9 @@ def test_small_mesh_goes_to_the_model_as_is(fake_model, tmp_path):
 
 def test_model_source_without_ckpt_is_refused(tmp_path, monkeypatch):
     """Without --ckpt and without the shipped weights (a build that left the package data out)."""
-    import train.shipped
+    import seamgpt.train.shipped
 
-    monkeypatch.setattr(train.shipped, "SHIPPED", tmp_path / "absent.safetensors")
+    monkeypatch.setattr(seamgpt.train.shipped, "SHIPPED", tmp_path / "absent.safetensors")
     with pytest.raises(ValueError, match="--ckpt"):
         seams_for(uv_cylinder(), "model")
 
@@ -79,8 +79,8 @@ def test_eval_adds_the_model_row(fake_model, tmp_path):
     """`seamgpt eval --ckpt` puts the model's seams through our back end beside the others."""
     import trimesh
 
-    from infer.evaluate import EvalConfig, run_eval
-    from infer.sources import ModelOptions
+    from seamgpt.infer.evaluate import EvalConfig, run_eval
+    from seamgpt.infer.sources import ModelOptions
 
     bench = tmp_path / "bench"
     bench.mkdir()

@@ -5,9 +5,9 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from infer.backend.snap import SnapConfig, edge_lookup, snap_segments
-from seam_extract.procedural import PROCEDURAL, uv_sphere, uv_torus
-from seam_extract.seams import seam_chains, seam_edge_mask, seam_segments
+from seamgpt.infer.backend.snap import SnapConfig, edge_lookup, snap_segments
+from seamgpt.seam_extract.procedural import PROCEDURAL, uv_sphere, uv_torus
+from seamgpt.seam_extract.seams import seam_chains, seam_edge_mask, seam_segments
 
 
 @pytest.mark.parametrize("name", sorted(PROCEDURAL))

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from seamgpt.cli import main
-from seam_extract.io import load_mesh
-from seam_extract.procedural import uv_torus
+from seamgpt.seam_extract.io import load_mesh
+from seamgpt.seam_extract.procedural import uv_torus
 
 pytest.importorskip("xatlas")
 
@@ -33,8 +33,8 @@ def test_no_uvs_no_checkpoint_unwraps_with_auto(tmp_path, capsys):
 
 
 def test_xatlas_source_matches_eval_row(tmp_path):
-    from infer.evaluate import EvalConfig, evaluate_mesh
-    from infer.sources import seams_for, xatlas_atlas
+    from seamgpt.infer.evaluate import EvalConfig, evaluate_mesh
+    from seamgpt.infer.sources import seams_for, xatlas_atlas
 
     src = tmp_path / "bare.obj"
     _no_uv_obj(src, uv_torus())

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 import torch
 
-import tokenizer
-from train.config import named_model_config
-from train.model import SeamGPT
+from seamgpt import tokenizer
+from seamgpt.train.config import named_model_config
+from seamgpt.train.model import SeamGPT
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from baselines import CopyBaseline, OffsetBaseline, score  # noqa: E402
@@ -100,12 +100,12 @@ def test_tiny_run_beats_the_offset_baseline_it_is_measured_against(tmp_path):
     val target) must end below the offset and copy baselines fitted on the same training split,
     and well below the untrained model's (the copy head alone starts below the offset baseline
     on such regular meshes, so that comparison alone would not show learning)."""
-    from train.checkpoint import latest_checkpoint, load_model
-    from train.config import named_run_config
-    from train.data import eval_batches, open_source
-    from train.data import SampleConfig
-    from train.objectives import evaluate
-    from train.trainer import train
+    from seamgpt.train.checkpoint import latest_checkpoint, load_model
+    from seamgpt.train.config import named_run_config
+    from seamgpt.train.data import eval_batches, open_source
+    from seamgpt.train.data import SampleConfig
+    from seamgpt.train.objectives import evaluate
+    from seamgpt.train.trainer import train
 
     data = "procedural:48"
     cfg = named_run_config("tiny")
@@ -212,9 +212,9 @@ def test_anchors_are_the_whole_vertex_set_and_every_target_keeps_mass(augment):
     head's masks (prefix rule, order) never leave a target with only the token head's share at
     -inf. (Some procedural seam endpoints are no mesh vertex: sample 1 of procedural:48 has 4
     of 74 off the anchors, so "every endpoint is an anchor" is not an invariant of the data.)"""
-    from train.config import named_run_config
-    from train.data import collate, make_sample, open_source
-    from train.data import SampleConfig
+    from seamgpt.train.config import named_run_config
+    from seamgpt.train.data import collate, make_sample, open_source
+    from seamgpt.train.data import SampleConfig
 
     cfg = named_run_config("tiny")
     src = open_source("procedural:48", "pretrain")

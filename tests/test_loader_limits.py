@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from gltf_fixtures import gltf_document, write_glb
-from seam_extract.io import MeshLoadError, declared_size, load_mesh
-from seam_extract.procedural import uv_cube
-from seam_extract.seams import seam_stats
-from seam_extract.segments import SegmentFileError, read_segments
+from seamgpt.seam_extract.io import MeshLoadError, declared_size, load_mesh
+from seamgpt.seam_extract.procedural import uv_cube
+from seamgpt.seam_extract.seams import seam_stats
+from seamgpt.seam_extract.segments import SegmentFileError, read_segments
 
 
 def _unwelded(mesh):
@@ -245,7 +245,7 @@ def test_draco_data_larger_than_its_accessors_is_refused(tmp_path):
 
 
 def test_external_buffer_over_the_size_limit_is_not_read(tmp_path, monkeypatch):
-    import seam_extract.gltf as G
+    import seamgpt.seam_extract.gltf as G
     from gltf_fixtures import write_gltf
 
     doc, blob = _triangle_doc()

@@ -12,14 +12,14 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline.demo import glb_bytes, make_demo_assets, write_obj
-from pipeline.archives import RepoArchive, split_archive_path
-from pipeline.manifest.parquet import read_manifest
-from pipeline.manifest.schema import MANIFEST_SCHEMA, MISSING_CAUSES, ManifestError
-from pipeline.manifest.sources import scan
-from pipeline.manifest.table import build_manifest
-from pipeline.spec import BuildSpec, SpecError, load_spec
-from seam_extract.procedural import uv_cube, uv_sphere, uv_torus
+from seamgpt.pipeline.demo import glb_bytes, make_demo_assets, write_obj
+from seamgpt.pipeline.archives import RepoArchive, split_archive_path
+from seamgpt.pipeline.manifest.parquet import read_manifest
+from seamgpt.pipeline.manifest.schema import MANIFEST_SCHEMA, MISSING_CAUSES, ManifestError
+from seamgpt.pipeline.manifest.sources import scan
+from seamgpt.pipeline.manifest.table import build_manifest
+from seamgpt.pipeline.spec import BuildSpec, SpecError, load_spec
+from seamgpt.seam_extract.procedural import uv_cube, uv_sphere, uv_torus
 from seamgpt.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
@@ -74,7 +74,7 @@ def test_folder_manifest_hashes_and_collapses_duplicates(tmp_path):
 
 
 def test_gltf_companions_and_obj_mtl(tmp_path):
-    from pipeline.manifest.files import companions_of
+    from seamgpt.pipeline.manifest.files import companions_of
 
     (tmp_path / "a.bin").write_bytes(b"\0" * 8)
     (tmp_path / "a.gltf").write_text(json.dumps({"asset": {"version": "2.0"}, "buffers": [{"uri": "a.bin", "byteLength": 8}]}))
@@ -451,7 +451,7 @@ def test_objaverse_hf_cache_snapshot_symlinks_stay_in_the_cache(tmp_path):
     row = [r for r in table.to_pylist() if r["source_uid"] == "aaa111"][0]
     assert row["license"] == "CC0-1.0" and row["face_count"] == 12 and row["origin"] == "sketchfab"
     # the path keeps the snapshot's file name (the blob it links to has no extension) and loads
-    from pipeline.stages import LoadStage
+    from seamgpt.pipeline.stages import LoadStage
 
     assert row["path"].endswith("snapshots/8f9a1b/glbs/000-000/aaa111.glb") and row["file_type"] == "glb"
     spec = BuildSpec.from_dict({"name": "x", "sources": [{"kind": "folder", "root": str(tmp_path)}]})
@@ -546,7 +546,7 @@ def test_3d_future_layout(tmp_path):
     assert set(rows) == {"0001-a", "0002-b", "0004-d"}
     assert rows["0004-d"]["metadata"] is None and rows["0004-d"]["categories"] is None
     assert counts["notes"] == {"no_metadata": 1}
-    from pipeline.manifest.table import manifest_summary
+    from seamgpt.pipeline.manifest.table import manifest_summary
 
     assert manifest_summary("m", counts, missing).endswith("; 1 kept without metadata (no_metadata)")
     assert json.loads(rows["0001-a"]["metadata"])["category"] == "Armchair"
@@ -583,8 +583,8 @@ def test_finetune_where_is_one_checked_boolean_expression(tmp_path, text, needle
 
 
 def test_where_compiles_to_parameters_only():
-    from pipeline.expr import compile_condition
-    from pipeline.spec import manifest_columns
+    from seamgpt.pipeline.expr import compile_condition
+    from seamgpt.pipeline.spec import manifest_columns
 
     sql, params = compile_condition(
         "license IN ('CC0-1.0', 'it''s') AND age_restricted IS NOT TRUE AND NOT list_contains(tags, 'scan') "
@@ -598,8 +598,8 @@ def test_where_compiles_to_parameters_only():
 
 
 def test_where_filters_the_manifest_before_the_build(tmp_path):
-    from pipeline.manifest.schema import missing_path_for
-    from pipeline.manifest.sources import manifest_for_spec
+    from seamgpt.pipeline.manifest.schema import missing_path_for
+    from seamgpt.pipeline.manifest.sources import manifest_for_spec
 
     root = tmp_path / "objaverse"
     expect, _ = make_xl(root)
@@ -625,9 +625,9 @@ def test_where_filters_the_manifest_before_the_build(tmp_path):
 
 
 def test_xl_build_reads_archives_in_place_and_index_has_missing_and_typed_assets(tmp_path):
-    from pipeline.build import run_build
-    from pipeline.index import build_index, connect_ro
-    from pipeline.stages import LoadStage
+    from seamgpt.pipeline.build import run_build
+    from seamgpt.pipeline.index import build_index, connect_ro
+    from seamgpt.pipeline.stages import LoadStage
 
     root = tmp_path / "objaverse"
     expect, _ = make_xl(root)
@@ -698,7 +698,7 @@ def test_objaverse_xl_ambiguous_rows(tmp_path):
 def test_archive_members_never_extract_outside_their_folder(tmp_path):
     import zipfile
 
-    from pipeline.archives import ArchiveError, extract_archive_member
+    from seamgpt.pipeline.archives import ArchiveError, extract_archive_member
 
     z = tmp_path / "repos" / "o" / "evil.zip"
     z.parent.mkdir(parents=True)
@@ -721,6 +721,6 @@ def test_archive_members_never_extract_outside_their_folder(tmp_path):
      ("Apache License 2.0", "Apache-2.0"), ("", None), (None, None), ("CC0 (Kenney) per CREDITS.md", "CC0 (Kenney) per CREDITS.md")],
 )
 def test_license_normalisation(raw, norm):
-    from pipeline.licenses import normalize_license
+    from seamgpt.pipeline.licenses import normalize_license
 
     assert normalize_license(raw) == norm

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from infer.backend.metrics import distortion, face_distortion
-from seam_extract.procedural import PROCEDURAL
+from seamgpt.infer.backend.metrics import distortion, face_distortion
+from seamgpt.seam_extract.procedural import PROCEDURAL
 
 
 def _planar(seed=0, n=30):

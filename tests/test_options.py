@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import pytest
 
-from seam_extract.options import check_keys, from_mapping
+from seamgpt.seam_extract.options import check_keys, from_mapping
 
 
 @dataclass
@@ -26,9 +26,9 @@ def test_from_mapping_builds_the_dataclass_and_names_unknown_keys():
 
 
 def test_every_options_mapping_refuses_a_misspelt_key_by_name(tmp_path):
-    from infer.pairs import PairSpec
-    from pipeline.spec import BuildSpec
-    from train.config import RunConfig, named_run_config
+    from seamgpt.infer.pairs import PairSpec
+    from seamgpt.pipeline.spec import BuildSpec
+    from seamgpt.train.config import RunConfig, named_run_config
 
     with pytest.raises(ValueError, match=r"\[remesh\]: unknown key max_face; the known keys are .*max_faces"):
         BuildSpec.from_dict({"name": "b", "remesh": {"max_face": 10}})

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from infer.inference import output_paths
-from seam_extract.procedural import uv_cylinder, uv_torus
+from seamgpt.infer.inference import output_paths
+from seamgpt.seam_extract.procedural import uv_cylinder, uv_torus
 from seamgpt.cli import main
 from test_infer_cli import write_obj_with_uv
 

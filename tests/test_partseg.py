@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from infer.partseg import load_labels, patch_majority, seam_patches
+from seamgpt.infer.partseg import load_labels, patch_majority, seam_patches
 from seamgpt.cli import main
-from seam_extract.procedural import uv_cylinder
-from seam_extract.seams import seam_edge_mask, uv_islands
+from seamgpt.seam_extract.procedural import uv_cylinder
+from seamgpt.seam_extract.seams import seam_edge_mask, uv_islands
 
 
 def _noisy_labels(patch, seed=0, noise=0.3):
@@ -71,7 +71,7 @@ def test_partseg_cli(tmp_path, capsys):
     m = uv_cylinder(24, 6)
     src = tmp_path / "cyl.obj"
     write_obj_with_uv(src, m)
-    from seam_extract.io import load_mesh
+    from seamgpt.seam_extract.io import load_mesh
 
     mesh = load_mesh(src)
     patch = uv_islands(mesh)
@@ -93,8 +93,8 @@ def test_partseg_cli(tmp_path, capsys):
 
 @pytest.mark.shared
 def test_partseg_on_spot_patches_are_its_13_islands(shared_meshes):
-    from seam_extract.io import load_mesh
-    from infer.sources import seams_for
+    from seamgpt.seam_extract.io import load_mesh
+    from seamgpt.infer.sources import seams_for
 
     m = load_mesh(shared_meshes / "fam" / "common3d" / "spot.obj")
     patch = seam_patches(m, seams_for(m, "artist").cut)

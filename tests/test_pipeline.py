@@ -10,15 +10,15 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline.build import run_build
-from pipeline.demo import glb_bytes, make_demo_assets, write_obj
-from pipeline.isolate import IsolatedRunner
-from pipeline.manifest.folder import scan_folder
-from pipeline.manifest.table import build_manifest
-from pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA
-from seam_extract.tables import rows_to_table
-from pipeline.spec import BuildSpec, load_spec
-from pipeline.stages import (
+from seamgpt.pipeline.build import run_build
+from seamgpt.pipeline.demo import glb_bytes, make_demo_assets, write_obj
+from seamgpt.pipeline.isolate import IsolatedRunner
+from seamgpt.pipeline.manifest.folder import scan_folder
+from seamgpt.pipeline.manifest.table import build_manifest
+from seamgpt.pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA
+from seamgpt.seam_extract.tables import rows_to_table
+from seamgpt.pipeline.spec import BuildSpec, load_spec
+from seamgpt.pipeline.stages import (
     PIPELINE_REASONS,
     AssetPipeline,
     FilterStage,
@@ -29,10 +29,10 @@ from pipeline.stages import (
     SeamStage,
     TokenizeStage,
 )
-from filters import REASONS
-from seam_extract.procedural import uv_sphere, uv_torus
-from seam_extract.seams import seam_segments
-from tokenizer import BOS, EOS, N_BINS, decode, dequantize
+from seamgpt.filters import REASONS
+from seamgpt.seam_extract.procedural import uv_sphere, uv_torus
+from seamgpt.seam_extract.seams import seam_segments
+from seamgpt.tokenizer import BOS, EOS, N_BINS, decode, dequantize
 
 
 def spec_for(folder: Path, tmp: Path, **build) -> BuildSpec:
@@ -229,7 +229,7 @@ def test_rerun_with_another_spec_is_refused(assets, tmp_path):
 
 
 def test_cli_builds_a_bare_manifest_with_the_default_spec(assets, tmp_path, capsys):
-    from seam_extract.tables import write_table_atomic
+    from seamgpt.seam_extract.tables import write_table_atomic
     from seamgpt.cli import main
 
     cands, _ = scan_folder(assets)

@@ -8,9 +8,9 @@ import json
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline.build import run_build
-from pipeline.demo import make_demo_assets
-from pipeline.spec import load_spec
+from seamgpt.pipeline.build import run_build
+from seamgpt.pipeline.demo import make_demo_assets
+from seamgpt.pipeline.spec import load_spec
 
 
 @pytest.fixture(scope="module")

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.build import run_build
-from pipeline.demo import make_demo_assets
-from pipeline.spec import load_spec
+from seamgpt.pipeline.build import run_build
+from seamgpt.pipeline.demo import make_demo_assets
+from seamgpt.pipeline.spec import load_spec
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -13,7 +13,7 @@ import pyarrow.parquet as pq
 import pytest
 import torch
 
-from train.preference import PAIR_SCHEMA, PairSource, PairStream, collate_pairs, dpo_loss
+from seamgpt.train.preference import PAIR_SCHEMA, PairSource, PairStream, collate_pairs, dpo_loss
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -104,8 +104,8 @@ def test_pair_source_errors_name_the_folder_and_the_reason(tmp_path):
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory) -> Path:
-    from train.config import named_run_config
-    from train.trainer import train
+    from seamgpt.train.config import named_run_config
+    from seamgpt.train.trainer import train
 
     cfg = named_run_config("tiny")
     t = cfg.train
@@ -125,9 +125,9 @@ def build(tmp_path_factory) -> Path:
 
 
 def test_score_prefers_artist_seams_to_none_on_a_cylinder():
-    from infer.pairs import FAIL_COST, PairSpec, score_seams
-    from seam_extract.procedural import uv_cylinder
-    from seam_extract.seams import seam_segments
+    from seamgpt.infer.pairs import FAIL_COST, PairSpec, score_seams
+    from seamgpt.seam_extract.procedural import uv_cylinder
+    from seamgpt.seam_extract.seams import seam_segments
 
     mesh = uv_cylinder()
     spec = PairSpec(data="unused")
@@ -142,7 +142,7 @@ def test_score_prefers_artist_seams_to_none_on_a_cylinder():
 def test_make_pairs_writes_indexed_shards_resumes_and_refuses_another_spec(tiny_run, build, tmp_path):
     import duckdb
 
-    from infer.pairs import PairsError, PairSpec, make_pairs
+    from seamgpt.infer.pairs import PairsError, PairSpec, make_pairs
 
     spec = PairSpec(data=str(build), ckpt=str(tiny_run), samples=3, limit=3, min_gap=0.0, shard_assets=2,
                     timeout_s=120)
@@ -175,9 +175,9 @@ def test_make_pairs_writes_indexed_shards_resumes_and_refuses_another_spec(tiny_
 
 
 def test_dpo_run_starts_at_log2_and_resumes_bit_for_bit(tiny_run, tmp_path):
-    from train.checkpoint import load_checkpoint
-    from train.config import RunConfig, named_run_config
-    from train.trainer import train
+    from seamgpt.train.checkpoint import load_checkpoint
+    from seamgpt.train.config import RunConfig, named_run_config
+    from seamgpt.train.trainer import train
 
     rng = np.random.default_rng(0)
     rows = []

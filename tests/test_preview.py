@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from infer.outputs.preview import LEGEND_H, STRETCH_MAX, mesh_views_png, stretch_rgb, uv_layout_png
-from seam_extract.procedural import uv_torus
-from seam_extract.seams import seam_segments
+from seamgpt.infer.outputs.preview import LEGEND_H, STRETCH_MAX, mesh_views_png, stretch_rgb, uv_layout_png
+from seamgpt.seam_extract.procedural import uv_torus
+from seamgpt.seam_extract.seams import seam_segments
 
 
 def test_stretch_colours():
@@ -51,7 +51,7 @@ def test_views_fill_quadrants_label_and_legend(tmp_path, torus):
 
 
 def test_uv_layout_distortion_and_chart_outlines(tmp_path, torus):
-    from infer.backend.unwrap import unwrap
+    from seamgpt.infer.backend.unwrap import unwrap
 
     r = unwrap(torus)
     uv_layout_png(r.uv, r.faces, r.chart, tmp_path / "a.png", size=256, energy=np.zeros(len(r.faces)), legend="x")

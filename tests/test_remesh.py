@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from seam_extract.mesh import Mesh
-from seam_extract.procedural import uv_cube, uv_cylinder, uv_sphere, uv_torus
-from seam_extract.remesh.config import RemeshConfig
-from seam_extract.remesh.decimate import decimate, remesh_if_needed
-from seam_extract.remesh.distance import surface_distance
-from seam_extract.seams import seam_edge_mask, seam_stats, uv_islands
+from seamgpt.seam_extract.mesh import Mesh
+from seamgpt.seam_extract.procedural import uv_cube, uv_cylinder, uv_sphere, uv_torus
+from seamgpt.seam_extract.remesh.config import RemeshConfig
+from seamgpt.seam_extract.remesh.decimate import decimate, remesh_if_needed
+from seamgpt.seam_extract.remesh.distance import surface_distance
+from seamgpt.seam_extract.seams import seam_edge_mask, seam_stats, uv_islands
 
 
 def _uv_area(uv: np.ndarray) -> np.ndarray:
@@ -120,7 +120,7 @@ def test_config_validation(bad):
 
 @pytest.mark.shared
 def test_real_mesh_islands_survive(shared_meshes):
-    from seam_extract.io import load_mesh
+    from seamgpt.seam_extract.io import load_mesh
 
     mesh = load_mesh(shared_meshes / "artist/odedstein/human_neutral.obj")  # ~21K faces, 14 islands
     out = decimate(mesh, 8000)
@@ -134,7 +134,7 @@ def test_real_mesh_islands_survive(shared_meshes):
 @pytest.mark.shared
 @pytest.mark.parametrize("rel", ["artist/bevy/FlightHelmet/FlightHelmet.gltf", "artist/odedstein/pizza.obj", "artist/bevy/MixedLightingExample/MixedLightingExample.gltf"])
 def test_large_real_meshes_to_20k(shared_meshes, rel):
-    from seam_extract.io import load_mesh
+    from seamgpt.seam_extract.io import load_mesh
 
     mesh = load_mesh(shared_meshes / rel)
     out = decimate(mesh, 20_000)
@@ -146,8 +146,8 @@ def test_large_real_meshes_to_20k(shared_meshes, rel):
 def test_vectorised_rounds_alone_keep_the_invariants(mesh):
     """cylinder: 14.6K faces, 3 islands joined by seam loops; plane: 16.2K faces, one island
     inside an open boundary loop."""
-    from seam_extract.remesh.collapse import _classify, _features
-    from seam_extract.remesh.rounds import _parallel_rounds
+    from seamgpt.seam_extract.remesh.collapse import _classify, _features
+    from seamgpt.seam_extract.remesh.rounds import _parallel_rounds
 
     cfg = RemeshConfig(max_faces=1000, target_faces=1000)
     mid, birth, state = _parallel_rounds(mesh, 1000, cfg, 100)
@@ -171,7 +171,7 @@ def test_vectorised_rounds_alone_keep_the_invariants(mesh):
 def test_heap_pass_started_small_pops_in_the_full_heaps_order(monkeypatch):
     """The heap pass starts from the cheapest entries only and merges the rest in before
     anything dearer is popped: the result equals a heap that held every entry from the start."""
-    import seam_extract.remesh.heap as heap
+    import seamgpt.seam_extract.remesh.heap as heap
 
     mesh = uv_torus(64, 24)  # 3K faces, ~9K candidate entries
     cfg = RemeshConfig(max_faces=1500, target_faces=1500)

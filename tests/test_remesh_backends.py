@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from seam_extract.procedural import uv_cylinder, uv_sphere, uv_torus
-from seam_extract.remesh.config import RemeshConfig
-from seam_extract.remesh.decimate import decimate, remesh_if_needed
-from seam_extract.remesh.distance import surface_distance
-from seam_extract.remesh.shape import simplify_shape
-from seam_extract.seams import seam_stats, uv_islands
+from seamgpt.seam_extract.procedural import uv_cylinder, uv_sphere, uv_torus
+from seamgpt.seam_extract.remesh.config import RemeshConfig
+from seamgpt.seam_extract.remesh.decimate import decimate, remesh_if_needed
+from seamgpt.seam_extract.remesh.distance import surface_distance
+from seamgpt.seam_extract.remesh.shape import simplify_shape
+from seamgpt.seam_extract.seams import seam_stats, uv_islands
 
 
 def test_surface_distance_measures_an_offset():
@@ -40,7 +40,7 @@ def test_simplify_shape_clusters_big_meshes_first():
     """Over SIMPLIFY_CLUSTER_OVER x the target, a vertex clustering to about
     SIMPLIFY_CLUSTER_FACES x the target runs before the quadric collapse; the result still reaches
     the budget and stays on the surface, and the input's face order hardly matters to it."""
-    from seam_extract.remesh.shape import SIMPLIFY_CLUSTER_FACES, SIMPLIFY_CLUSTER_OVER
+    from seamgpt.seam_extract.remesh.shape import SIMPLIFY_CLUSTER_FACES, SIMPLIFY_CLUSTER_OVER
 
     m = uv_torus(400, 200)  # 160K faces
     target = 4000
@@ -81,7 +81,7 @@ def test_backend_is_validated_and_stays_out_of_old_spec_hashes():
     with pytest.raises(ValueError, match="backend"):
         RemeshConfig(backend="blender")
     assert RemeshConfig.from_dict({"backend": "pymeshlab"}).backend == "pymeshlab"
-    from pipeline.spec import BuildSpec
+    from seamgpt.pipeline.spec import BuildSpec
 
     base = {"name": "t", "sources": [{"kind": "folder", "root": "/tmp"}]}
     plain = BuildSpec.from_dict(base)

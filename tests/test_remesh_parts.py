@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from seam_extract.procedural import uv_sphere
-from seam_extract.remesh.config import RemeshConfig
-from seam_extract.remesh.decimate import decimate, remesh_if_needed
-from seam_extract.seams import seam_edge_mask, seam_stats
+from seamgpt.seam_extract.procedural import uv_sphere
+from seamgpt.seam_extract.remesh.config import RemeshConfig
+from seamgpt.seam_extract.remesh.decimate import decimate, remesh_if_needed
+from seamgpt.seam_extract.seams import seam_edge_mask, seam_stats
 
 
 def two_part_sphere():

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from infer.backend.seam_match import seam_edge_scores
-from seam_extract.procedural import uv_torus
-from seam_extract.seams import seam_edge_mask
+from seamgpt.infer.backend.seam_match import seam_edge_scores
+from seamgpt.seam_extract.procedural import uv_torus
+from seamgpt.seam_extract.seams import seam_edge_mask
 
 
 def test_identity_disjoint_and_near_miss():

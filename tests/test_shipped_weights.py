@@ -9,10 +9,10 @@ import pytest
 import torch
 
 from seamgpt.cli import main
-from train.checkpoint import load_checkpoint, load_model, save_checkpoint
-from train.config import named_run_config
-from train.model import SeamGPT
-from train.shipped import MAX_SHIPPED_BYTES, SHIPPED, export_weights, shipped_info, shipped_weights  # noqa: F401
+from seamgpt.train.checkpoint import load_checkpoint, load_model, save_checkpoint
+from seamgpt.train.config import named_run_config
+from seamgpt.train.model import SeamGPT
+from seamgpt.train.shipped import MAX_SHIPPED_BYTES, SHIPPED, export_weights, shipped_info, shipped_weights  # noqa: F401
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -65,8 +65,8 @@ SIZE_FIELDS = {"encoder": {"n_vertex_points", "n_edge_points", "n_latents", "wid
 def test_the_defaults_are_the_shipped_model_and_presets_set_only_sizes():
     from dataclasses import asdict
 
-    from train.config import PRESETS, named_model_config
-    from train.model import DecoderConfig, EncoderConfig
+    from seamgpt.train.config import PRESETS, named_model_config
+    from seamgpt.train.model import DecoderConfig, EncoderConfig
 
     for name, preset in PRESETS.items():
         for part in ("encoder", "decoder"):
@@ -83,8 +83,8 @@ def test_the_defaults_are_the_shipped_model_and_presets_set_only_sizes():
 
 
 def test_model_source_without_ckpt_uses_the_shipped_weights(tmp_path, monkeypatch, capsys):
-    import train.shipped as shipped
-    from seam_extract.procedural import uv_cylinder
+    import seamgpt.train.shipped as shipped
+    from seamgpt.seam_extract.procedural import uv_cylinder
     from test_infer_cli import write_obj_with_uv
 
     mesh = tmp_path / "cyl.obj"

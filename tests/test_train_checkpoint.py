@@ -7,7 +7,7 @@ import json
 import pytest
 import torch
 
-from train.checkpoint import (
+from seamgpt.train.checkpoint import (
     CheckpointError,
     latest_checkpoint,
     load_checkpoint,
@@ -16,8 +16,8 @@ from train.checkpoint import (
     restore_training_state,
     save_checkpoint,
 )
-from train.config import RunConfig, named_run_config
-from train.model import SeamGPT
+from seamgpt.train.config import RunConfig, named_run_config
+from seamgpt.train.model import SeamGPT
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -145,7 +145,7 @@ def _format1(path, model_state, *, encoder=None, decoder=None, drop=()):
     """A weights file as format 1 wrote it: version "1", the dead options in its config."""
     from safetensors.torch import save_file
 
-    from train.checkpoint import FORMAT
+    from seamgpt.train.checkpoint import FORMAT
 
     cfg = named_run_config("tiny").to_dict()
     cfg["model"]["encoder"].update({"point_tokens": False, "point_freqs": 8, **(encoder or {})})
@@ -160,8 +160,8 @@ def _format1(path, model_state, *, encoder=None, decoder=None, drop=()):
 def test_format1_files_are_converted_on_load_and_exported_as_format2(tmp_path):
     from safetensors import safe_open
 
-    from train.checkpoint import VERSION
-    from train.shipped import export_weights
+    from seamgpt.train.checkpoint import VERSION
+    from seamgpt.train.shipped import export_weights
 
     assert VERSION == 2
     cfg = named_run_config("tiny")
@@ -212,7 +212,7 @@ def test_format1_with_a_dead_option_on_is_refused_in_one_line(tmp_path, encoder,
 def test_an_unknown_format_version_is_refused(tmp_path):
     from safetensors.torch import save_file
 
-    from train.checkpoint import FORMAT
+    from seamgpt.train.checkpoint import FORMAT
 
     p = tmp_path / "v9.safetensors"
     save_file({"x": torch.zeros(1)}, str(p), metadata={"format": FORMAT, "version": "9", "step": "1",

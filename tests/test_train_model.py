@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-import tokenizer
-from train.config import named_model_config
-from train.model import DecoderConfig, EncoderConfig, ModelConfig, SeamGPT
-from train.model.encoder import farthest_point_sample
+from seamgpt import tokenizer
+from seamgpt.train.config import named_model_config
+from seamgpt.train.model import DecoderConfig, EncoderConfig, ModelConfig, SeamGPT
+from seamgpt.train.model.encoder import farthest_point_sample
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from train.data import BatchStream, SampleConfig, ShardSource, iter_samples, procedural_records
+from seamgpt.train.data import BatchStream, SampleConfig, ShardSource, iter_samples, procedural_records
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -181,7 +181,7 @@ def test_iter_samples_yields_training_windows(out):
     got = [s for _, s in zip(range(10), iter_samples(src, CFG, shuffle_buffer=32))]
     assert all(len(s["tokens"]) <= CFG.max_window and s["points"].shape == (32, 7) for s in got)
     assert len({s["asset_id"] for s in got}) == 10
-    from tokenizer import BOS, N_BINS
+    from seamgpt.tokenizer import BOS, N_BINS
 
     for s in got:  # each is a window of its own asset's seams, cut at a segment boundary
         rec = _BASE[int(s["asset_id"][1:]) % len(_BASE)][0]
@@ -197,7 +197,7 @@ def test_iter_samples_yields_training_windows(out):
 def test_one_lane_whose_epoch_fits_the_buffer_keeps_the_in_memory_order():
     """Small splits (the demo build, procedural data) read in the order of the stream before
     streaming: the split permuted by (seed, epoch), global sample k at perm_e[k mod n]."""
-    from train.data import ProceduralSource
+    from seamgpt.train.data import ProceduralSource
 
     src = ProceduralSource("pretrain", 24)
     st = BatchStream(src, CFG, batch_size=3, grad_accum=2)
@@ -208,7 +208,7 @@ def test_one_lane_whose_epoch_fits_the_buffer_keeps_the_in_memory_order():
 
 
 def test_read_records_by_id_equal_the_streamed_ones(out):
-    from train.data import read_records
+    from seamgpt.train.data import read_records
 
     root, splits = out
     want = [splits["val"][5], splits["pretrain"][0], splits["val"][5], splits["pretrain"][-1]]

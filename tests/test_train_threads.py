@@ -8,7 +8,7 @@ import argparse
 import pytest
 
 from seamgpt.cli import build_parser
-from train import cli as train_cli
+from seamgpt.train import cli as train_cli
 
 
 @pytest.mark.parametrize("cpus, ranks, load, want", [
@@ -66,9 +66,9 @@ def test_train_sets_the_resolved_thread_count(tmp_path, monkeypatch):
         seen["threads"] = torch.get_num_threads()
         return {"steps": 0, "last": {}, "val_loss": None, "world_size": 1}
 
-    import train.trainer
+    import seamgpt.train.trainer
 
-    monkeypatch.setattr(train.trainer, "train", fake_train)
+    monkeypatch.setattr(seamgpt.train.trainer, "train", fake_train)
     monkeypatch.setattr(train_cli, "cpus_available", lambda: 4)
     monkeypatch.setattr(train_cli, "load_average", lambda: 2.2)
     monkeypatch.delenv("LOCAL_WORLD_SIZE", raising=False)

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 import torch
 
-from tokenizer import BOS, EOS, canonical_segments, decode
-from train.config import load_run_config, named_run_config
-from train.data import BatchStream, ProceduralSource, SampleConfig, ShardSource, make_sample, procedural_records
-from train.trainer import train
+from seamgpt.tokenizer import BOS, EOS, canonical_segments, decode
+from seamgpt.train.config import load_run_config, named_run_config
+from seamgpt.train.data import BatchStream, ProceduralSource, SampleConfig, ShardSource, make_sample, procedural_records
+from seamgpt.train.trainer import train
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -48,7 +48,7 @@ def test_stop_and_resume_reproduces_the_uninterrupted_curve(tmp_path):
     summary = train(cfg, "procedural", tmp_path / "b", progress=False, resume=True)
     assert summary["start"] == 3
     assert _losses(tmp_path / "a") == _losses(tmp_path / "b")  # bit-identical, log rewritten after step 4
-    from train.checkpoint import load_checkpoint
+    from seamgpt.train.checkpoint import load_checkpoint
 
     ca, cb = load_checkpoint(tmp_path / "a"), load_checkpoint(tmp_path / "b")
     assert ca.step == cb.step == 6
@@ -77,7 +77,7 @@ def test_killed_cli_run_resumes_to_the_same_curve(tmp_path):
 
 
 def test_init_from_loads_pretrained_weights_and_uses_the_finetune_split(tmp_path):
-    from train.checkpoint import load_checkpoint
+    from seamgpt.train.checkpoint import load_checkpoint
 
     train(_tiny(max_steps=3, ckpt_every=3), "procedural", tmp_path / "pre", progress=False)
     # one step at a negligible lr: the finetune run's weights are the pretrained ones, not a fresh init
@@ -267,7 +267,7 @@ def test_config_file_with_base_and_overrides(tmp_path):
 
 @pytest.mark.parametrize("name", ["tiny", "small", "medium", "paper", "flat-tiny", "flat-small", "flat-medium", "flat-paper"])
 def test_named_configs_are_valid_and_round_trip(name):
-    from train.config import RunConfig
+    from seamgpt.train.config import RunConfig
 
     cfg = named_run_config(name)
     assert RunConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))).to_dict() == cfg.to_dict()
@@ -353,8 +353,8 @@ def test_data_position_is_restored_and_a_foreign_one_refused(tmp_path):
     moved = json.loads(json.dumps(state))
     moved["data_position"]["lanes"] = [[6, 0, 6]]
     (ck / "state.json").write_text(json.dumps(moved))
-    from train.data import BatchStream, open_source
-    from train.data import SampleConfig
+    from seamgpt.train.data import BatchStream, open_source
+    from seamgpt.train.data import SampleConfig
 
     st = BatchStream(open_source("procedural:16", "pretrain"), SampleConfig.for_run(cfg, augment=True), batch_size=2,
                      grad_accum=1)

@@ -5,13 +5,13 @@ import pytest
 
 pytest.importorskip("bpy")
 
-from infer.backend.blender import smart_uv_project  # noqa: E402
-from infer.backend.flatten import FlattenConfig  # noqa: E402
-from seam_extract.geometry import signed_uv_areas  # noqa: E402
-from infer.backend.metrics import distortion  # noqa: E402
-from infer.backend.unwrap import UnwrapConfig, unwrap  # noqa: E402
-from seam_extract.procedural import uv_cylinder, uv_torus  # noqa: E402
-from seam_extract.seams import seam_edge_mask, uv_islands  # noqa: E402
+from seamgpt.infer.backend.blender import smart_uv_project  # noqa: E402
+from seamgpt.infer.backend.flatten import FlattenConfig  # noqa: E402
+from seamgpt.seam_extract.geometry import signed_uv_areas  # noqa: E402
+from seamgpt.infer.backend.metrics import distortion  # noqa: E402
+from seamgpt.infer.backend.unwrap import UnwrapConfig, unwrap  # noqa: E402
+from seamgpt.seam_extract.procedural import uv_cylinder, uv_torus  # noqa: E402
+from seamgpt.seam_extract.seams import seam_edge_mask, uv_islands  # noqa: E402
 
 
 def test_smart_uv_project_gives_corner_uvs():

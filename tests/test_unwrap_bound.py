@@ -5,14 +5,14 @@ never contradict each other."""
 import numpy as np
 import pytest
 
-from infer.backend.bound import BoundConfig
-from infer.backend.cut import sharp_edges
-from infer.backend.metrics import atlas_metrics, check_orientation, orientation
-from infer.backend.unwrap import UnwrapConfig, unwrap, written_areas
-from infer.sources import seams_for
-from seam_extract.mesh import Mesh
-from seam_extract.procedural import HELD_OUT, PROCEDURAL
-from seam_extract.seams import seam_edge_mask
+from seamgpt.infer.backend.bound import BoundConfig
+from seamgpt.infer.backend.cut import sharp_edges
+from seamgpt.infer.backend.metrics import atlas_metrics, check_orientation, orientation
+from seamgpt.infer.backend.unwrap import UnwrapConfig, unwrap, written_areas
+from seamgpt.infer.sources import seams_for
+from seamgpt.seam_extract.mesh import Mesh
+from seamgpt.seam_extract.procedural import HELD_OUT, PROCEDURAL
+from seamgpt.seam_extract.seams import seam_edge_mask
 
 SHAPES = {**PROCEDURAL, **HELD_OUT}
 
@@ -89,7 +89,7 @@ def test_the_statue_case_cannot_leave(tau):
     # the statue: UVs that are flip-free in float64 but fold (or collapse) as written in
     # float32. Here a sliver: its float64 area is positive, its float32 area after packing is 0.
     m = _sliver_square(1e-10)
-    from seam_extract.geometry import signed_uv_areas
+    from seamgpt.seam_extract.geometry import signed_uv_areas
 
     r = unwrap(m, None, UnwrapConfig(bound=BoundConfig(max_distortion=tau)))
     assert (signed_uv_areas(r.uv[r.faces]) > 0).all()
@@ -171,8 +171,8 @@ def test_merge_never_joins_across_an_edge_of_three_faces():
 def test_an_unwrap_error_is_one_line(tmp_path, capsys, monkeypatch):
     # issue 26: `seamgpt infer MESH --seams xatlas` ended in a raw UnwrapError traceback on big
     # real meshes; a broken invariant that still occurs is one line naming the mesh and what failed
-    import infer.inference
-    from infer.backend.unwrap import UnwrapError
+    import seamgpt.infer.inference
+    from seamgpt.infer.backend.unwrap import UnwrapError
     from seamgpt.cli import main
 
     src = tmp_path / "big.obj"
@@ -182,7 +182,7 @@ def test_an_unwrap_error_is_one_line(tmp_path, capsys, monkeypatch):
     def broken(*a, **k):
         raise UnwrapError("big.obj: 0 NaN UVs and 1 flipped or degenerate faces (float32, as written) after the unwrap; nothing written")
 
-    monkeypatch.setattr(infer.inference, "infer_mesh", broken)
+    monkeypatch.setattr(seamgpt.infer.inference, "infer_mesh", broken)
     assert main(["infer", str(src), "--seams", "auto", "-o", str(tmp_path / "o.glb"), "--no-html", "--no-previews"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "big.obj" in err[0] and "flipped or degenerate" in err[0] and "Traceback" not in err[0]
@@ -207,7 +207,7 @@ def test_coarse_path_carries_few_charts_over():
     # auto on a big mesh decides its charts on a decimated copy; the labels carried back must not
     # fall apart into single faces (FlightHelmet x4: 128,796 charts before two tiny neighbours
     # stopped swapping labels), and the bound still holds at full resolution
-    from seam_extract.procedural import uv_sphere
+    from seamgpt.seam_extract.procedural import uv_sphere
 
     m = uv_sphere(96, 48)
     cfg = UnwrapConfig(bound=BoundConfig(max_distortion=0.2, coarse_above=2000, coarse_faces=1000))
@@ -224,7 +224,7 @@ def test_a_singular_chart_does_not_fail_the_whole_round(monkeypatch):
     # faces); now the union is solved in halves and only the chart that fails on its own does
     import igl
 
-    from infer.backend.flatten import lscm_union
+    from seamgpt.infer.backend.flatten import lscm_union
 
     m = PROCEDURAL["sphere"](24, 12)
     n = m.n_vertices

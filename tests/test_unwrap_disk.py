@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from infer.backend.cut import chart_labels, cut_faces, orientation_cuts, seam_mask_from_split
-from infer.backend.disk import charts_from_cut, ensure_disks
-from seam_extract.mesh import Mesh, edge_topology
-from seam_extract.procedural import uv_cube, uv_cylinder, uv_sphere, uv_torus
+from seamgpt.infer.backend.cut import chart_labels, cut_faces, orientation_cuts, seam_mask_from_split
+from seamgpt.infer.backend.disk import charts_from_cut, ensure_disks
+from seamgpt.seam_extract.mesh import Mesh, edge_topology
+from seamgpt.seam_extract.procedural import uv_cube, uv_cylinder, uv_sphere, uv_torus
 
 
 def _euler_and_loops(faces):
@@ -84,7 +84,7 @@ def test_tube_loops_joined_by_one_path():
 
 
 def test_artist_seams_are_already_disks():
-    from seam_extract.seams import seam_edge_mask
+    from seamgpt.seam_extract.seams import seam_edge_mask
 
     for make in (uv_cube, uv_cylinder, uv_sphere, uv_torus):
         m = make()
@@ -140,7 +140,7 @@ def test_inconsistent_winding_is_cut():
 
 
 def test_batch_disk_flags_match_per_chart_topology():
-    from infer.backend.disk import chart_topology, disk_flags
+    from seamgpt.infer.backend.disk import chart_topology, disk_flags
 
     m = uv_torus(16, 8)
     rng = np.random.default_rng(7)

@@ -3,15 +3,15 @@
 import numpy as np
 import pytest
 
-from infer.backend.bound import BoundConfig
-from infer.backend.flatten import FlattenConfig, flatten_chart, is_valid
-from seam_extract.geometry import signed_uv_areas
-from infer.backend.metrics import distortion
-from infer.backend.pack import PackConfig
-from infer.backend.unwrap import UnwrapConfig, unwrap
-from seam_extract.mesh import Mesh
-from seam_extract.procedural import PROCEDURAL
-from seam_extract.seams import seam_edge_mask, uv_islands
+from seamgpt.infer.backend.bound import BoundConfig
+from seamgpt.infer.backend.flatten import FlattenConfig, flatten_chart, is_valid
+from seamgpt.seam_extract.geometry import signed_uv_areas
+from seamgpt.infer.backend.metrics import distortion
+from seamgpt.infer.backend.pack import PackConfig
+from seamgpt.infer.backend.unwrap import UnwrapConfig, unwrap
+from seamgpt.seam_extract.mesh import Mesh
+from seamgpt.seam_extract.procedural import PROCEDURAL
+from seamgpt.seam_extract.seams import seam_edge_mask, uv_islands
 
 
 def _check(mesh, r):
@@ -92,7 +92,7 @@ def test_packing_is_rigid_and_overlap_free(packer):
     r = unwrap(m, cut, UnwrapConfig(pack=PackConfig(packer=packer)))
     assert r.packer == packer and r.n_charts > 5
     # per chart, the packed UVs are a similarity of a fresh flattening of the same chart
-    from infer.backend.flatten import flatten_charts
+    from seamgpt.infer.backend.flatten import flatten_charts
 
     for c in range(r.n_charts):
         f = r.faces[r.chart == c]
@@ -136,7 +136,7 @@ def test_a_pinched_chart_is_no_disk_and_never_reaches_libigl():
     Decentraland button); it is refused as no disk, so the caller splits it."""
     import pytest
 
-    from infer.backend.flatten import FlattenConfig, _boundary_loop, _per_chart_starts
+    from seamgpt.infer.backend.flatten import FlattenConfig, _boundary_loop, _per_chart_starts
 
     v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [-1, 0, 0], [-1, -1, 0]], float)
     f = np.array([[0, 1, 2], [0, 3, 4]])
@@ -149,7 +149,7 @@ def test_faces_a_flattener_squeezes_to_nothing_leave_as_their_own_charts(monkeyp
     """The trophy of the corpus's test split: bound off, the flattener left faces of area 1e-20 of
     their chart's; a repack moved some of them across zero in float32. Every face within 1e12 of
     the atlas's area leaves its chart, and what is written has no face of non-positive float32 area."""
-    import infer.backend.unwrap as U
+    import seamgpt.infer.backend.unwrap as U
 
     real = U.flatten_charts
     squeezed = {}

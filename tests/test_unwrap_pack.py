@@ -4,8 +4,8 @@ array-wide rotation finds each chart's minimum-area rectangle."""
 import numpy as np
 import pytest
 
-from seam_extract.geometry import signed_uv_areas
-from infer.backend.pack import PackConfig, _rotate_all, pack_charts
+from seamgpt.seam_extract.geometry import signed_uv_areas
+from seamgpt.infer.backend.pack import PackConfig, _rotate_all, pack_charts
 
 pytest.importorskip("xatlas")
 

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from seam_extract.geometry import signed_uv_areas
-from infer.sources import seams_for
-from infer.backend.bound import BoundConfig
-from infer.backend.unwrap import UnwrapConfig, unwrap
-from seam_extract.io import load_mesh
-from seam_extract.seams import seam_edge_mask, uv_islands
+from seamgpt.seam_extract.geometry import signed_uv_areas
+from seamgpt.infer.sources import seams_for
+from seamgpt.infer.backend.bound import BoundConfig
+from seamgpt.infer.backend.unwrap import UnwrapConfig, unwrap
+from seamgpt.seam_extract.io import load_mesh
+from seamgpt.seam_extract.seams import seam_edge_mask, uv_islands
 
 pytestmark = pytest.mark.shared
 

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from seamgpt.cli import main
-from seam_extract.procedural import uv_torus
+from seamgpt.seam_extract.procedural import uv_torus
 from test_infer_cli import write_obj_with_uv
 
-from infer.outputs.viewer import THREE_DIR, THREE_FILES
+from seamgpt.infer.outputs.viewer import THREE_DIR, THREE_FILES
 
 
 def _page_data(html: str) -> dict:
@@ -258,7 +258,7 @@ def test_chromium_draws_checker_and_links_charts(torus_out, tmp_path, browser):
 
 def test_eval_report_links_each_cell_to_its_viewer(tmp_path):
     pytest.importorskip("xatlas")
-    from infer.evaluate import EvalConfig, run_eval
+    from seamgpt.infer.evaluate import EvalConfig, run_eval
 
     bench = tmp_path / "bench"
     bench.mkdir()
@@ -317,7 +317,7 @@ def _box(size):
 
 
 def test_view_direction_frames_the_broad_side():
-    from infer.outputs.viewer import view_direction
+    from seamgpt.infer.outputs.viewer import view_direction
 
     front = np.array([0.0, np.sin(np.arctan2(0.25, 1.55)), np.cos(np.arctan2(0.25, 1.55))])
     assert np.allclose(view_direction(*_box((1.0, 1.6, 0.5))), front)  # a figure wider than deep: its front
@@ -330,8 +330,8 @@ def test_view_direction_frames_the_broad_side():
 
 @pytest.mark.shared
 def test_spot_opens_in_profile_not_from_behind(shared_meshes):
-    from infer.outputs.viewer import view_direction
-    from seam_extract.io import load_mesh
+    from seamgpt.infer.outputs.viewer import view_direction
+    from seamgpt.seam_extract.io import load_mesh
 
     spot = load_mesh(shared_meshes / "fam" / "common3d" / "spot.obj")
     v = spot.vertices
@@ -343,8 +343,8 @@ def test_spot_opens_in_profile_not_from_behind(shared_meshes):
 def test_page_and_pngs_share_one_palette(tmp_path):
     from PIL import Image
 
-    from infer.outputs.preview import FOLD_RGB, SEAM_RGB, STRETCH_STOPS, mesh_views_png, palette, rgb8, stretch_rgb
-    from infer.outputs.viewer import HERE, Variant, viewer_html
+    from seamgpt.infer.outputs.preview import FOLD_RGB, SEAM_RGB, STRETCH_STOPS, mesh_views_png, palette, rgb8, stretch_rgb
+    from seamgpt.infer.outputs.viewer import HERE, Variant, viewer_html
 
     v, f, uv = _plate()
     data = _page_data(viewer_html(v, f, [Variant("plate", uv, np.zeros(len(f), np.int64), np.zeros((0, 2), np.int64))]))
@@ -355,7 +355,7 @@ def test_page_and_pngs_share_one_palette(tmp_path):
         assert literal not in js
     # seams are SEAM_RGB in the views with and without distortion colouring (grey views had red seams)
     m = uv_torus()
-    from seam_extract.seams import seam_segments
+    from seamgpt.seam_extract.seams import seam_segments
 
     for energy in (None, np.zeros(m.n_faces)):
         png = tmp_path / "v.png"
@@ -367,8 +367,8 @@ def test_page_and_pngs_share_one_palette(tmp_path):
 
 
 def test_chromium_shows_the_pngs_colours_and_frames_the_broad_side(tmp_path, browser):
-    from infer.outputs.preview import SEAM_RGB, STRETCH_STOPS, stretch_rgb
-    from infer.outputs.viewer import Variant, write_viewer
+    from seamgpt.infer.outputs.preview import SEAM_RGB, STRETCH_STOPS, stretch_rgb
+    from seamgpt.infer.outputs.viewer import Variant, write_viewer
 
     # a plate facing the camera, every face past the ramp's top: the PNGs' dark red, lit
     v, f, uv = _plate()

@@ -1,7 +1,7 @@
 """Seams <-> token sequences, and the point condition the model reads."""
 
-from tokenizer.points import PointCondition, anchor_neighbours, sample_point_condition, sample_points, vertex_anchors
-from tokenizer.tokens import (
+from seamgpt.tokenizer.points import PointCondition, anchor_neighbours, sample_point_condition, sample_points, vertex_anchors
+from seamgpt.tokenizer.tokens import (
     AXIS_ORDER,
     BOS,
     EOS,

@@ -12,16 +12,16 @@ import numpy as np
 
 
 def _tokens(args) -> int:
-    from seam_extract.limits import resource_limits
+    from seamgpt.seam_extract.limits import resource_limits
 
     with resource_limits(args.mesh, args.timeout, args.memory_mb):  # main reports LimitExceeded
         return _tokens_body(args)
 
 
 def _tokens_body(args) -> int:
-    from seam_extract.io import load_mesh
-    from seam_extract.seams import seam_segments
-    from tokenizer.tokens import dequantize, detokenize, fit_normalization, tokenize_segments
+    from seamgpt.seam_extract.io import load_mesh
+    from seamgpt.seam_extract.seams import seam_segments
+    from seamgpt.tokenizer.tokens import dequantize, detokenize, fit_normalization, tokenize_segments
 
     mesh = load_mesh(args.mesh)
     norm = fit_normalization(mesh.vertices)
@@ -60,7 +60,7 @@ def _tokens_body(args) -> int:
 
 
 def register(sub) -> None:
-    from seam_extract.limits import add_limit_args
+    from seamgpt.seam_extract.limits import add_limit_args
 
     p = sub.add_parser("tokens", help="seam token sequence of a mesh and its round trip")
     p.add_argument("mesh")

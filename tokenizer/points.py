@@ -11,9 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from seam_extract.mesh import edge_topology
-from seam_extract.mesh import vertex_normals as _vertex_normals
-from tokenizer.tokens import bin_lookup, dequantize, quantize
+from seamgpt.seam_extract.mesh import edge_topology
+from seamgpt.seam_extract.mesh import vertex_normals as _vertex_normals
+from seamgpt.tokenizer.tokens import bin_lookup, dequantize, quantize
 
 N_VERTEX_POINTS = 30_720
 N_EDGE_POINTS = 30_720

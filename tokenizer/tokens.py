@@ -1,6 +1,6 @@
 """Seams <-> token sequences.
 
-    python -m tokenizer.tokens            (no CLI here; use `seamgpt tokens MESH`)
+    python -m seamgpt.tokenizer.tokens            (no CLI here; use `seamgpt tokens MESH`)
 
 Conventions (DESIGN.md "Tokens"):
 - coordinates are normalised to [-1, 1]^3 (`fit_normalization`: bounding-box centre, largest
@@ -182,7 +182,7 @@ def tokenize_segments(segments: np.ndarray, normalization: Normalization) -> Tok
 
 def tokenize_mesh(mesh, normalization: Normalization | None = None) -> TokenizedSeams:
     """The ground-truth seams of `mesh` (a seam_extract.Mesh) as tokens."""
-    from seam_extract.seams import seam_segments
+    from seamgpt.seam_extract.seams import seam_segments
 
     norm = normalization or fit_normalization(mesh.vertices)
     return tokenize_segments(seam_segments(mesh), norm)

@@ -1,6 +1,6 @@
 """The one checkpoint module, used by `train/` and `infer/`.
 
-    python -c "from train.checkpoint import load_model; print(load_model('runs/tiny')[1])"
+    python -c "from seamgpt.train.checkpoint import load_model; print(load_model('runs/tiny')[1])"
 
 A checkpoint is a folder `RUN_DIR/checkpoints/step_XXXXXXXX/` holding
     model.safetensors   weights; its metadata header carries the run config (JSON) and the step,
@@ -31,7 +31,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
-from seam_extract.files import atomic_path, json_default, remove_stale_temps, write_text_atomic
+from seamgpt.seam_extract.files import atomic_path, json_default, remove_stale_temps, write_text_atomic
 
 FORMAT = "seamgpt-checkpoint"
 # 2: the dead model options are gone and the config defaults are the trained model. A format-1
@@ -392,7 +392,7 @@ def weights_header(weights: Path) -> tuple[dict, dict[str, tuple[int, ...]]]:
 
 def _header_config(weights: Path, meta: dict):
     """The RunConfig a weights file's header carries, checked; CheckpointError naming the file."""
-    from train.config import RunConfig
+    from seamgpt.train.config import RunConfig
 
     if meta.get("format") != FORMAT:
         raise CheckpointError(f"{weights}: not a seamgpt checkpoint (metadata format={meta.get('format')!r})")
@@ -429,7 +429,7 @@ def shape_mismatch(own: dict[str, tuple], theirs: dict[str, tuple]) -> str | Non
 def model_memory(cfg, *, batch: int = 1) -> dict:
     """{'parameters', 'parameter_bytes', 'activation_bytes', 'shapes'} of the model `cfg`
     describes, from a model built on the meta device (no memory behind its tensors)."""
-    from train.model import SeamGPT, inference_activation_bytes
+    from seamgpt.train.model import SeamGPT, inference_activation_bytes
 
     m, d = cfg.model.encoder, cfg.model.decoder
     blocks = m.n_self_layers + d.n_layers
@@ -451,7 +451,7 @@ def load_model(path: Path, device: str | torch.device = "cpu", memory_mb: int = 
     build) and refused past `memory_mb` (0: no cap), and the header's tensor names and shapes
     are compared with that model's. Only then is the model built and the tensors read, one at
     a time, into it."""
-    from train.model import SeamGPT
+    from seamgpt.train.model import SeamGPT
 
     weights, _ = _resolve(path)
     meta, shapes = weights_header(weights)

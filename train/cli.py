@@ -23,8 +23,8 @@ def _parse_value(raw: str):
 
 
 def build_config(args):
-    from seam_extract.options import check_keys
-    from train.config import RunConfig, TrainConfig, load_run_config
+    from seamgpt.seam_extract.options import check_keys
+    from seamgpt.train.config import RunConfig, TrainConfig, load_run_config
 
     cfg = args.config if isinstance(args.config, RunConfig) else load_run_config(args.config)
     over = {}
@@ -110,9 +110,9 @@ def resolve_threads(threads: int | str, device_type: str) -> int:
 def _init_config(init_from: str):
     """The RunConfig of a finetune from `init_from` with no --config: the model its weights'
     header records, with the train settings of that model's preset (the defaults when it is none)."""
-    from seam_extract.errors import CLIError
-    from train.checkpoint import CheckpointError, weights_config
-    from train.config import RunConfig, TrainConfig, named_run_config
+    from seamgpt.seam_extract.errors import CLIError
+    from seamgpt.train.checkpoint import CheckpointError, weights_config
+    from seamgpt.train.config import RunConfig, TrainConfig, named_run_config
 
     try:
         cfg = weights_config(init_from)
@@ -128,9 +128,9 @@ def _init_config(init_from: str):
 def _run_config_file(path: Path):
     """A run folder's config.json as a RunConfig; one written before checkpoint format 2 (it still
     names the dead model options) is converted as its checkpoints are (train.checkpoint.upgrade_config)."""
-    from seam_extract.errors import CLIError
-    from train.checkpoint import CheckpointError, names_format1_options, upgrade_config
-    from train.config import RunConfig
+    from seamgpt.seam_extract.errors import CLIError
+    from seamgpt.train.checkpoint import CheckpointError, names_format1_options, upgrade_config
+    from seamgpt.train.config import RunConfig
 
     try:
         d = json.loads(path.read_text())
@@ -143,8 +143,8 @@ def _run_config_file(path: Path):
 
 
 def run_train(args) -> int:
-    from seam_extract.errors import CLIError
-    from train.trainer import read_run_record, resolve_device, train
+    from seamgpt.seam_extract.errors import CLIError
+    from seamgpt.train.trainer import read_run_record, resolve_device, train
 
     out = Path(args.out)
     if args.resume and args.init_from:
@@ -212,9 +212,9 @@ def run_train(args) -> int:
 def run_export(args) -> int:
     import json as _json
 
-    from seam_extract.errors import CLIError
-    from train.checkpoint import CheckpointError
-    from train.shipped import export_weights
+    from seamgpt.seam_extract.errors import CLIError
+    from seamgpt.train.checkpoint import CheckpointError
+    from seamgpt.train.shipped import export_weights
 
     prov = {}
     if args.provenance:

@@ -16,8 +16,8 @@ import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from seam_extract.options import check_keys, from_mapping
-from train.model import DecoderConfig, EncoderConfig, ModelConfig
+from seamgpt.seam_extract.options import check_keys, from_mapping
+from seamgpt.train.model import DecoderConfig, EncoderConfig, ModelConfig
 
 
 @dataclass

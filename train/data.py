@@ -22,7 +22,7 @@ boundary.
 
 Iterating a split's samples given a data folder (benchmarks, notebooks):
 
-    from train.data import SampleConfig, ShardSource, iter_samples
+    from seamgpt.train.data import SampleConfig, ShardSource, iter_samples
     src = ShardSource("data_out", "pretrain")         # membership only: len(src) samples
     for rec in src.iter_records(): ...                # Records in storage order, one row group held
     cfg = SampleConfig(n_vertex_points=256, n_edge_points=256, max_window=384, augment=True)
@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from tokenizer import (
+from seamgpt.tokenizer import (
     PAD,
     anchor_neighbours,
     bin_lookup,
@@ -56,7 +56,7 @@ from tokenizer import (
     tokenize_segments,
     vertex_anchors,
 )
-from tokenizer.splits import SPLITS
+from seamgpt.tokenizer.splits import SPLITS
 
 
 
@@ -85,7 +85,7 @@ def procedural_split(i: int) -> tuple[str, ...]:
 
 def procedural_records(n_assets: int, seed: int = 0) -> list[tuple[Record, tuple[str, ...]]]:
     """`n_assets` variants of the procedural UV meshes (random resolution and anisotropic scale)."""
-    from seam_extract.procedural import uv_cube, uv_cylinder, uv_sphere, uv_torus
+    from seamgpt.seam_extract.procedural import uv_cube, uv_cylinder, uv_sphere, uv_torus
 
     out = []
     for i in range(n_assets):

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tokenizer import BOS, EOS, N_BINS, PAD, VOCAB_SIZE, quantize, token_order_key, vertex_keys
+from seamgpt.tokenizer import BOS, EOS, N_BINS, PAD, VOCAB_SIZE, quantize, token_order_key, vertex_keys
 
 _SPAN = (N_BINS * N_BINS, N_BINS, 1)  # weight of coordinate j of a vertex key
 _FULL_MAX = N_BINS**3 - 1

@@ -11,7 +11,7 @@ from pathlib import Path
 import torch
 import torch.distributed as dist
 
-from seam_extract.files import write_text_atomic
+from seamgpt.seam_extract.files import write_text_atomic
 
 
 def dist_env() -> tuple[int, int, int]:

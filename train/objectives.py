@@ -19,10 +19,10 @@ import torch
 import torch.distributed as dist
 import torch.nn.functional as F
 
-from tokenizer import PAD
-from train.config import RunConfig
-from train.data import BatchStream, SampleConfig, eval_batches, open_source
-from train.preference import PairSource, PairStream, dpo_step, dpo_validate, reference_model
+from seamgpt.tokenizer import PAD
+from seamgpt.train.config import RunConfig
+from seamgpt.train.data import BatchStream, SampleConfig, eval_batches, open_source
+from seamgpt.train.preference import PairSource, PairStream, dpo_step, dpo_validate, reference_model
 
 
 def _anchors(batch: dict, device) -> torch.Tensor | None:

@@ -29,8 +29,8 @@ import pyarrow.parquet as pq
 import torch
 import torch.nn.functional as F
 
-from tokenizer import PAD
-from train.data import pad_anchors
+from seamgpt.tokenizer import PAD
+from seamgpt.train.data import pad_anchors
 
 # one row per mesh: the condition, the two sequences and how the back end scored them; the
 # summary columns (everything but the arrays) are what infer/pairs.py's index.duckdb holds
@@ -216,8 +216,8 @@ def dpo_loss(policy: torch.Tensor, reference: torch.Tensor, counts: torch.Tensor
 
 def reference_model(cfg, path: str | Path, device):
     """The frozen reference policy: the model of `cfg` with the weights at `path`, in eval mode."""
-    from train.checkpoint import load_checkpoint, load_weights
-    from train.model import SeamGPT
+    from seamgpt.train.checkpoint import load_checkpoint, load_weights
+    from seamgpt.train.model import SeamGPT
 
     ref = SeamGPT(cfg.model).to(device)
     shapes = {k: tuple(v.shape) for k, v in ref.state_dict().items()}

@@ -1,7 +1,7 @@
 """The run folder of `seamgpt train` and the checks before a run starts: the device, a folder
 that already holds a run, the run record (RUN_DIR/run.json) and what a resume may change.
 
-    python -c "from train.run_folder import resolve_device; print(resolve_device(None))"
+    python -c "from seamgpt.train.run_folder import resolve_device; print(resolve_device(None))"
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import torch
 
-from train.config import RunConfig
+from seamgpt.train.config import RunConfig
 
 
 # options that may change on --resume: they decide what is logged, evaluated and kept, not the
@@ -92,7 +92,7 @@ def contradictions(saved: dict, cfg: RunConfig) -> list[str]:
     """Run-shaping train options where `cfg` differs from a checkpoint's saved config."""
     from dataclasses import asdict
 
-    from train.config import TrainConfig
+    from seamgpt.train.config import TrainConfig
 
     mine = cfg.to_dict()["train"]
     defaults = json.loads(json.dumps(asdict(TrainConfig())))  # tuples as lists, as saved

@@ -1,7 +1,7 @@
 """The weights that ship inside the package, and how a run becomes them.
 
     seamgpt export-weights seamgpt_out/runs/ft -o model.safetensors          # a run -> fp16 weights only
-    python -c "from train.shipped import shipped_weights; print(shipped_weights())"
+    python -c "from seamgpt.train.shipped import shipped_weights; print(shipped_weights())"
 
 `seamgpt infer MESH --seams model` and `seamgpt eval --methods model` use `SHIPPED` when no
 `--ckpt` is given, so a fresh clone unwraps with learned seams and no training. The file is a
@@ -20,8 +20,8 @@ import torch
 from safetensors import safe_open
 from safetensors.torch import save_file
 
-from seam_extract.files import atomic_path
-from train.checkpoint import FORMAT, VERSION, CheckpointError, load_checkpoint
+from seamgpt.seam_extract.files import atomic_path
+from seamgpt.train.checkpoint import FORMAT, VERSION, CheckpointError, load_checkpoint
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 SHIPPED = WEIGHTS_DIR / "seamgpt-corpus.safetensors"

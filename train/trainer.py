@@ -32,7 +32,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
-from train.checkpoint import (
+from seamgpt.train.checkpoint import (
     CheckpointError,
     latest_checkpoint,
     load_checkpoint,
@@ -41,13 +41,13 @@ from train.checkpoint import (
     save_checkpoint,
     weights_header,
 )
-from train.config import RunConfig
-from seam_extract.files import write_text_atomic
-from train.data import BatchStream
-from train.distributed import dist_env, finish_ddp
-from train.model import SeamGPT
-from train.objectives import objective_for
-from train.run_folder import (  # noqa: F401  (read_run_record, resolve_device: train.cli takes them from here)
+from seamgpt.train.config import RunConfig
+from seamgpt.seam_extract.files import write_text_atomic
+from seamgpt.train.data import BatchStream
+from seamgpt.train.distributed import dist_env, finish_ddp
+from seamgpt.train.model import SeamGPT
+from seamgpt.train.objectives import objective_for
+from seamgpt.train.run_folder import (  # noqa: F401  (read_run_record, resolve_device: train.cli takes them from here)
     RESUME_MUTABLE,
     check_out_folder,
     contradictions,

@@ -25,5 +25,5 @@ charts, sharp edges), `disk` (disk guarantee), `flatten` (SLIM / LSCM / ARAP per
 `pack` (our skyline packer, the tighter of it and xatlas's by default), `unwrap` (the whole
 back end), `seam_match` (a seam set against the artist's). It imports nothing else of `infer`.
 
-    python -m infer.backend.unwrap          # CPU smoke run on the procedural meshes
+    python -m seamgpt.infer.backend.unwrap          # CPU smoke run on the procedural meshes
 """

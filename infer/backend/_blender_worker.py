@@ -1,4 +1,4 @@
-"""Blender worker process (see infer/backend/blender.py): python -m infer.backend._blender_worker IN.npz OUT.npy
+"""Blender worker process (see infer/backend/blender.py): python -m seamgpt.infer.backend._blender_worker IN.npz OUT.npy
 
 Reads vertices/faces/mode, resets Blender to an empty factory scene, unwraps, writes (F, 3, 2)
 per-corner UVs in face-corner order.

@@ -3,10 +3,10 @@
     pip install 'seamgpt[blender]'
     seamgpt infer MESH --seams artist --flattener blender -o out.glb    # MINIMUM_STRETCH per chart
     seamgpt eval ../shared/meshes/fam --out eval_fam                     # adds the smartuv row
-    # smoke: python -c "from infer.backend.blender import smart_uv_project; import numpy as np; \
+    # smoke: python -c "from seamgpt.infer.backend.blender import smart_uv_project; import numpy as np; \
 print(smart_uv_project(np.eye(3), np.array([[0, 1, 2]])))"
 
-Blender runs in a separate Python process (`python -m infer.backend._blender_worker`), one per call,
+Blender runs in a separate Python process (`python -m seamgpt.infer.backend._blender_worker`), one per call,
 with the scene reset to factory settings first: a crash, a hang or leftover state in Blender
 cannot take the caller down, and a timeout turns a hang into a clear error.
 """
@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from infer.backend.disk import Chart
+from seamgpt.infer.backend.disk import Chart
 
 TIMEOUT_S = 600
 
@@ -40,7 +40,7 @@ def _run(vertices: np.ndarray, faces: np.ndarray, mode: str, timeout: float = TI
         repo = str(Path(__file__).resolve().parents[1])
         try:
             proc = subprocess.run(
-                [sys.executable, "-m", "infer.backend._blender_worker", str(inp), str(out)],
+                [sys.executable, "-m", "seamgpt.infer.backend._blender_worker", str(inp), str(out)],
                 cwd=repo, capture_output=True, text=True, timeout=timeout,
             )
         except subprocess.TimeoutExpired as exc:
@@ -66,7 +66,7 @@ def blender_flatten_charts(vertices: np.ndarray, charts: list[Chart]) -> list[np
     """MINIMUM_STRETCH unwrap of every chart (all charts in one Blender call: they are disjoint
     pieces, so Blender's islands are our charts). Returns (n_i, 2) UVs per chart, scaled to the
     chart's 3D area and counter-clockwise, or None where Blender's result is not usable."""
-    from infer.backend.flatten import _orient_and_scale
+    from seamgpt.infer.backend.flatten import _orient_and_scale
 
     offs = np.cumsum([0] + [len(c.parent) for c in charts])
     pos = np.concatenate([vertices[c.parent] for c in charts])

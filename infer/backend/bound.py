@@ -8,7 +8,7 @@ still flattens within tau with no flipped face, small charts first. Seam edges t
 marks as given (the user's, the model's, xatlas's) are never merged away; only cuts the back
 end added, and all of `--seams auto`'s, are.
 
-    python -m infer.backend.bound          # CPU smoke run: a sphere with no seams, within the bound
+    python -m seamgpt.infer.backend.bound          # CPU smoke run: a sphere with no seams, within the bound
 
 How a chart is split: the conformal map (LSCM, one linear solve for all charts of a round)
 measures where the surface has to shrink or grow to lie flat: the log of each face's area
@@ -35,12 +35,12 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.sparse import coo_matrix
 
-from infer.backend.cut import seam_mask_from_split
-from infer.backend.disk import Chart, charts_from_cut, ensure_disks
-from infer.backend.flatten import FlattenConfig, flatten_charts, lscm_union
-from infer.backend.metrics import chart_distortion
-from seam_extract.geometry import triangle_areas
-from seam_extract.mesh import EdgeTopology, edge_topology
+from seamgpt.infer.backend.cut import seam_mask_from_split
+from seamgpt.infer.backend.disk import Chart, charts_from_cut, ensure_disks
+from seamgpt.infer.backend.flatten import FlattenConfig, flatten_charts, lscm_union
+from seamgpt.infer.backend.metrics import chart_distortion
+from seamgpt.seam_extract.geometry import triangle_areas
+from seamgpt.seam_extract.mesh import EdgeTopology, edge_topology
 
 
 @dataclass(frozen=True)
@@ -103,7 +103,7 @@ def estimate(vertices: np.ndarray, charts: list[Chart]) -> tuple[np.ndarray, lis
     failed = np.bincount(vc, ~np.isfinite(uv).all(1), minlength=n_c) > 0  # charts LSCM could not solve
     uv = np.where(np.isfinite(uv), uv, 0.0)
     _, energy, _ = chart_distortion(V, faces, uv[faces], fc, n_c)
-    from seam_extract.geometry import signed_uv_areas
+    from seamgpt.seam_extract.geometry import signed_uv_areas
 
     a3 = triangle_areas(V[faces])
     # area-weighted: LSCM blows a sliver up (a decimated scan has dozens), SLIM does not; the
@@ -489,9 +489,9 @@ def merge_within_bound(vertices: np.ndarray, faces: np.ndarray, topo: EdgeTopolo
 
 
 if __name__ == "__main__":
-    from infer.backend.bound import BoundConfig as Bound  # the module's own class, not __main__'s
-    from infer.backend.unwrap import UnwrapConfig, unwrap
-    from seam_extract.procedural import uv_sphere
+    from seamgpt.infer.backend.bound import BoundConfig as Bound  # the module's own class, not __main__'s
+    from seamgpt.infer.backend.unwrap import UnwrapConfig, unwrap
+    from seamgpt.seam_extract.procedural import uv_sphere
 
     m = uv_sphere()
     for tau in (0.0, 0.2, 0.1):

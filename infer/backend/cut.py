@@ -5,7 +5,7 @@ uncut edges. It is done on face corners: two corners of the same vertex are merg
 their faces share an uncut manifold edge through that vertex. Edges with more than two
 faces never join faces, so the output is always vertex- and edge-manifold.
 
-    python -c "from infer.backend.cut import *; from seam_extract.procedural import uv_cube; \
+    python -c "from seamgpt.infer.backend.cut import *; from seamgpt.seam_extract.procedural import uv_cube; \
 m = uv_cube(); print(chart_labels(m.faces, m.topology, np.zeros(len(m.topology.edges), bool)))"
 """
 
@@ -15,7 +15,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from seam_extract.mesh import EdgeTopology, Mesh
+from seamgpt.seam_extract.mesh import EdgeTopology, Mesh
 
 # `auto` proposes cuts along edges sharper than this dihedral angle (degrees): a box comes apart
 # into its flat sides, which the bound merges back where they still flatten within it

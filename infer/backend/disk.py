@@ -10,7 +10,7 @@ boundary loop. Otherwise it gets extra cuts, each counted by kind:
              interior join every loop to the largest one
     fallback a chart still not a disk after a few rounds: cut into its single triangles
 
-    python -c "from infer.backend.disk import *; from seam_extract.procedural import uv_torus; \
+    python -c "from seamgpt.infer.backend.disk import *; from seamgpt.seam_extract.procedural import uv_torus; \
 m = uv_torus(); ch = charts_from_cut(m.vertices, m.faces, np.zeros(len(m.topology.edges), bool)); \
 print(ensure_disks(ch, m.vertices)[1])"
 """
@@ -23,8 +23,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 
-from infer.backend.cut import chart_labels, cut_faces
-from seam_extract.mesh import EdgeTopology, edge_topology
+from seamgpt.infer.backend.cut import chart_labels, cut_faces
+from seamgpt.seam_extract.mesh import EdgeTopology, edge_topology
 
 KINDS = ("orientation", "closed", "genus", "loops", "split", "fallback")
 

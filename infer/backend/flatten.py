@@ -13,7 +13,7 @@ method, a result with a NaN or a flipped face is replaced by the next start in t
 (LSCM -> harmonic -> Tutte, which is injective on a disk with a convex boundary); if even
 that flips, `flatten_chart` returns None and the caller splits the chart.
 
-    python -c "import numpy as np; from infer.backend.flatten import flatten_chart; from seam_extract.procedural import uv_cube; \
+    python -c "import numpy as np; from seamgpt.infer.backend.flatten import flatten_chart; from seamgpt.seam_extract.procedural import uv_cube; \
 m = uv_cube(); u, f = np.unique(m.faces[:16], return_inverse=True); print(flatten_chart(m.vertices[u], f.reshape(-1, 3)))"
 """
 
@@ -25,7 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
-from seam_extract.geometry import cross, signed_uv_areas, triangle_areas, triangle_normals
+from seamgpt.seam_extract.geometry import cross, signed_uv_areas, triangle_areas, triangle_normals
 
 METHODS = ("slim", "arap", "lscm", "blender")
 
@@ -207,7 +207,7 @@ def _per_chart_starts(vertices: np.ndarray, faces: np.ndarray, config: FlattenCo
         if config.method == "lscm" or config.iterations == 0:
             return uv0
         if config.skip_below > 0:
-            from infer.backend.metrics import mean_distortion
+            from seamgpt.infer.backend.metrics import mean_distortion
 
             if mean_distortion(vertices, faces, uv0[faces]) < config.skip_below:
                 return uv0
@@ -354,7 +354,7 @@ def flatten_charts(charts: list[tuple[np.ndarray, np.ndarray]], config: FlattenC
             if config.method == "lscm" or config.iterations == 0:
                 take(full, ok)
             else:
-                from infer.backend.metrics import face_distortion
+                from seamgpt.infer.backend.metrics import face_distortion
 
                 e, _, meas = face_distortion(V, F, full[F])
                 e = np.where(meas & np.isfinite(e), e, 0.0)

@@ -5,7 +5,7 @@ Per face: the Jacobian J of the 3D -> UV map, singular values s1 >= s2, energy
 (atlases come packed into [0, 1]), so a chart that is only uniformly scaled scores 0. The mean
 over faces is the headline figure; median, p95 and the fraction of flipped faces sit beside it.
 
-    python -c "from infer.backend.metrics import distortion; from seam_extract.procedural import uv_cube; \
+    python -c "from seamgpt.infer.backend.metrics import distortion; from seamgpt.seam_extract.procedural import uv_cube; \
 print(distortion(uv_cube().vertices, uv_cube().faces, uv_cube().corner_uv))"
 """
 
@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from seam_extract.geometry import cross
+from seamgpt.seam_extract.geometry import cross
 
 # A UV triangle this small relative to its 3D triangle is "collapsed": its energy is finite
 # (log of the floor) instead of infinite, so one palette face cannot make the mean inf.

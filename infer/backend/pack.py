@@ -22,7 +22,7 @@ is one array computation over all charts (no per-chart loop: meshes with a thous
 common). If xatlas does not keep our charts (a different chart count, a flipped face), a simple
 shelf packer of our own places them instead.
 
-    python -c "from infer.backend.pack import *; import numpy as np; \
+    python -c "from seamgpt.infer.backend.pack import *; import numpy as np; \
 print(skyline_pack([np.array([[0,0],[1,0],[0,1.]])], [np.array([[0,1,2]])], 0.01)[0])"
 """
 
@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from seam_extract.geometry import signed_uv_areas
+from seamgpt.seam_extract.geometry import signed_uv_areas
 
 
 PACKERS = ("best", "skyline", "xatlas", "shelf")
@@ -489,7 +489,7 @@ def pack_charts(positions: list[np.ndarray] | None, uvs: list[np.ndarray], faces
     if config.packer == "best":
         from dataclasses import replace
 
-        from infer.backend.metrics import packing_efficiency
+        from seamgpt.infer.backend.metrics import packing_efficiency
 
         sky = skyline_pack(uvs, faces, config.margin, config.rotate)
         try:

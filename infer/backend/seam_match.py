@@ -1,7 +1,7 @@
 """How well a cut matches reference seams (the artist's), edge by edge on the mesh.
 
-    python -c "from infer.backend.seam_match import seam_edge_scores; from seam_extract.procedural import uv_torus; \\
-from seam_extract.seams import seam_edge_mask; m = uv_torus(); s = seam_edge_mask(m); print(seam_edge_scores(m, s, s))"
+    python -c "from seamgpt.infer.backend.seam_match import seam_edge_scores; from seamgpt.seam_extract.procedural import uv_torus; \\
+from seamgpt.seam_extract.seams import seam_edge_mask; m = uv_torus(); s = seam_edge_mask(m); print(seam_edge_scores(m, s, s))"
 
 Both cuts are boolean masks over `mesh.topology.edges`, so a seam source that was snapped onto
 the mesh (the model's, a seam file) is compared where it actually cuts. Reported:
@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse import coo_matrix
 
-from seam_extract.mesh import Mesh
+from seamgpt.seam_extract.mesh import Mesh
 
 
 def _f1(p: float | None, r: float | None) -> float | None:

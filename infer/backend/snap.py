@@ -4,8 +4,8 @@ Each segment end snaps to its nearest mesh vertex; the two snapped ends are join
 shortest path along mesh edges (weighted by length); the cut set is the union. The same
 routine carries seams found on a remeshed copy back to the user's original mesh.
 
-    python -c "from infer.backend.snap import *; from seam_extract.procedural import uv_cube; \
-from seam_extract.seams import seam_segments; m = uv_cube(); print(snap_segments(m, seam_segments(m)).to_dict())"
+    python -c "from seamgpt.infer.backend.snap import *; from seamgpt.seam_extract.procedural import uv_cube; \
+from seamgpt.seam_extract.seams import seam_segments; m = uv_cube(); print(snap_segments(m, seam_segments(m)).to_dict())"
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from seam_extract.mesh import Mesh
+from seamgpt.seam_extract.mesh import Mesh
 
 
 @dataclass(frozen=True)

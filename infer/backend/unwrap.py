@@ -1,7 +1,7 @@
 """The unwrap back end: cut set -> cut -> disk charts -> flatten -> pack.
 
-    python -m infer.backend.unwrap                       # CPU smoke run on the procedural meshes
-    python -c "from infer.backend.unwrap import unwrap; from seam_extract.procedural import uv_torus; \
+    python -m seamgpt.infer.backend.unwrap                       # CPU smoke run on the procedural meshes
+    python -c "from seamgpt.infer.backend.unwrap import unwrap; from seamgpt.seam_extract.procedural import uv_torus; \
 print(unwrap(uv_torus()).summary())"
 
 `unwrap(mesh, cut)` keeps the input's faces, in order, and splits vertices only where the
@@ -18,14 +18,14 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import breadth_first_order
 
-from infer.backend.bound import BoundConfig, bound_charts
-from infer.backend.cut import orientation_cuts, seam_mask_from_split, sharp_edges
-from infer.backend.disk import KINDS, Chart, charts_from_cut, ensure_disks
-from infer.backend.flatten import FlattenConfig, flatten_chart, flatten_charts, is_valid
-from infer.backend.metrics import DistortionStats, chart_distortion, distortion
-from infer.backend.pack import PackConfig, pack_charts
-from seam_extract.geometry import signed_uv_areas, triangle_areas
-from seam_extract.mesh import EdgeTopology, Mesh, edge_topology
+from seamgpt.infer.backend.bound import BoundConfig, bound_charts
+from seamgpt.infer.backend.cut import orientation_cuts, seam_mask_from_split, sharp_edges
+from seamgpt.infer.backend.disk import KINDS, Chart, charts_from_cut, ensure_disks
+from seamgpt.infer.backend.flatten import FlattenConfig, flatten_chart, flatten_charts, is_valid
+from seamgpt.infer.backend.metrics import DistortionStats, chart_distortion, distortion
+from seamgpt.infer.backend.pack import PackConfig, pack_charts
+from seamgpt.seam_extract.geometry import signed_uv_areas, triangle_areas
+from seamgpt.seam_extract.mesh import EdgeTopology, Mesh, edge_topology
 
 
 class UnwrapError(RuntimeError):
@@ -103,7 +103,7 @@ class UnwrapResult:
     @property
     def metrics(self) -> dict:
         """`infer.backend.metrics.atlas_metrics` of the UVs as written (float32)."""
-        from infer.backend.metrics import atlas_metrics
+        from seamgpt.infer.backend.metrics import atlas_metrics
 
         return atlas_metrics(self.vertices, self.faces, self.corner_uv, self.chart)
 
@@ -144,7 +144,7 @@ def _halve(ch: Chart) -> np.ndarray:
 
 def _flatten_all(charts: list[Chart], vertices: np.ndarray, config: UnwrapConfig, extra: dict) -> tuple[list[Chart], list[np.ndarray]]:
     if config.flatten.method == "blender":
-        from infer.backend.blender import blender_flatten_charts
+        from seamgpt.infer.backend.blender import blender_flatten_charts
 
         uvs = blender_flatten_charts(vertices, charts)
         bad = [i for i, (c, u) in enumerate(zip(charts, uvs)) if not is_valid(u, c.faces)]
@@ -277,7 +277,7 @@ def coarse_charts(mesh: Mesh, cut: np.ndarray, config: UnwrapConfig) -> tuple[np
     """
     from scipy.spatial import cKDTree
 
-    from seam_extract.remesh.shape import simplify_shape
+    from seamgpt.seam_extract.remesh.shape import simplify_shape
 
     bound = config.bound
     small = simplify_shape(mesh, bound.coarse_faces)
@@ -425,8 +425,8 @@ def unwrap(mesh: Mesh, cut: np.ndarray | None = None, config: UnwrapConfig = Unw
 
 
 if __name__ == "__main__":
-    from seam_extract.procedural import PROCEDURAL
-    from seam_extract.seams import seam_edge_mask
+    from seamgpt.seam_extract.procedural import PROCEDURAL
+    from seamgpt.seam_extract.seams import seam_edge_mask
 
     for name, make in PROCEDURAL.items():
         m = make()

@@ -3,5 +3,5 @@ PNG previews (`preview`: UV layout, four views) and the web viewer (`viewer`: on
 HTML page with three.js embedded). It imports the back end (`infer.backend`) and nothing else of
 `infer`.
 
-    python -m infer.outputs.viewer /tmp/torus.html        # CPU smoke run (a second): a procedural torus
+    python -m seamgpt.infer.outputs.viewer /tmp/torus.html        # CPU smoke run (a second): a procedural torus
 """

@@ -1,7 +1,7 @@
 """Writing the unwrapped mesh: GLB (trimesh) and OBJ (our own writer: v, vt, f v/vt).
 
-    python -c "from infer.outputs.export import write_uv_mesh; from infer.backend.unwrap import unwrap; \
-from seam_extract.procedural import uv_cube; r = unwrap(uv_cube()); write_uv_mesh('/tmp/cube_uv.glb', r.vertices, r.faces, r.uv)"
+    python -c "from seamgpt.infer.outputs.export import write_uv_mesh; from seamgpt.infer.backend.unwrap import unwrap; \
+from seamgpt.seam_extract.procedural import uv_cube; r = unwrap(uv_cube()); write_uv_mesh('/tmp/cube_uv.glb', r.vertices, r.faces, r.uv)"
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from seam_extract.files import json_default, write_bytes_atomic
+from seamgpt.seam_extract.files import json_default, write_bytes_atomic
 
 
 def write_obj(path: str | Path, vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray) -> None:

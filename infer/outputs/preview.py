@@ -10,8 +10,8 @@ which the web viewer (`infer.outputs.viewer`) is given too. Each view is scaled 
 layout outlines chart boundaries, and single faces only below a face budget (beyond it a
 wireframe is grey noise).
 
-    python -c "from infer.outputs.preview import *; from seam_extract.procedural import uv_torus; \
-m = uv_torus(); from seam_extract.seams import seam_segments; \
+    python -c "from seamgpt.infer.outputs.preview import *; from seamgpt.seam_extract.procedural import uv_torus; \
+m = uv_torus(); from seamgpt.seam_extract.seams import seam_segments; \
 mesh_views_png(m.vertices, m.faces, seam_segments(m), '/tmp/torus_views.png')"
 """
 
@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from seam_extract.files import atomic_path
-from seam_extract.geometry import signed_uv_areas, triangle_normals
+from seamgpt.seam_extract.files import atomic_path
+from seamgpt.seam_extract.geometry import signed_uv_areas, triangle_normals
 
 # (yaw degrees) of the four views around the vertical y axis: front, right, back, left
 VIEW_YAWS = (0.0, 90.0, 180.0, 270.0)

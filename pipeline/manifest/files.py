@@ -10,8 +10,8 @@ import json
 import os
 from pathlib import Path
 
-from pipeline.archives import MAX_GLTF_JSON_BYTES, ref_lines
-from pipeline.manifest.schema import ManifestError
+from seamgpt.pipeline.archives import MAX_GLTF_JSON_BYTES, ref_lines
+from seamgpt.pipeline.manifest.schema import ManifestError
 
 
 def sha256_file(path: Path, chunk: int = 1 << 20) -> str:

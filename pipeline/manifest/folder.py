@@ -8,10 +8,10 @@ import csv
 import os
 from pathlib import Path
 
-from pipeline.licenses import normalize_license
-from pipeline.manifest.files import allowed_roots, companions_of, inside
-from pipeline.manifest.schema import Candidate, missing_row
-from seam_extract.io import MESH_SUFFIXES
+from seamgpt.pipeline.licenses import normalize_license
+from seamgpt.pipeline.manifest.files import allowed_roots, companions_of, inside
+from seamgpt.pipeline.manifest.schema import Candidate, missing_row
+from seamgpt.seam_extract.io import MESH_SUFFIXES
 
 
 def scan_folder(root: Path, source: str = "folder") -> tuple[list[Candidate], list[dict]]:

@@ -10,9 +10,9 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.licenses import normalize_license
-from pipeline.manifest.files import _read_json_gz, _tmp_of, allowed_roots, inside
-from pipeline.manifest.schema import Candidate, ManifestError, missing_row
+from seamgpt.pipeline.licenses import normalize_license
+from seamgpt.pipeline.manifest.files import _read_json_gz, _tmp_of, allowed_roots, inside
+from seamgpt.pipeline.manifest.schema import Candidate, ManifestError, missing_row
 
 
 def _objaverse_typed(m: dict | None) -> dict:

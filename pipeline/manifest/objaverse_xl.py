@@ -28,13 +28,13 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
-from pipeline.archives import ArchiveError, RepoArchive, member_leaves, split_archive_path
-from pipeline.licenses import normalize_license
-from pipeline.manifest.files import _tmp_of, allowed_roots, companions_of, inside, sha256_file
-from pipeline.manifest.objaverse import ObjaverseAnnotations, _objaverse_candidate, read_objaverse_annotations
-from pipeline.manifest.parquet import _one_line, check_read_budget
-from pipeline.manifest.schema import Candidate, ManifestError, missing_row
-from seam_extract.io import MESH_SUFFIXES
+from seamgpt.pipeline.archives import ArchiveError, RepoArchive, member_leaves, split_archive_path
+from seamgpt.pipeline.licenses import normalize_license
+from seamgpt.pipeline.manifest.files import _tmp_of, allowed_roots, companions_of, inside, sha256_file
+from seamgpt.pipeline.manifest.objaverse import ObjaverseAnnotations, _objaverse_candidate, read_objaverse_annotations
+from seamgpt.pipeline.manifest.parquet import _one_line, check_read_budget
+from seamgpt.pipeline.manifest.schema import Candidate, ManifestError, missing_row
+from seamgpt.seam_extract.io import MESH_SUFFIXES
 
 
 def _xl_annotation_files(root: Path) -> list[Path]:

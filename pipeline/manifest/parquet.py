@@ -9,7 +9,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pipeline.manifest.schema import MANIFEST_SCHEMA, MISSING_CAUSES, MISSING_SCHEMA, ManifestError
+from seamgpt.pipeline.manifest.schema import MANIFEST_SCHEMA, MISSING_CAUSES, MISSING_SCHEMA, ManifestError
 
 
 # A manifest (or missing table) may hold at most this many bytes of values once read: the larger

@@ -8,14 +8,14 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from pipeline.manifest.folder import scan_folder
-from pipeline.manifest.objaverse import scan_objaverse
-from pipeline.manifest.objaverse_xl import scan_objaverse_xl
-from pipeline.manifest.parquet import read_manifest, read_missing
-from seam_extract.tables import write_table_atomic
-from pipeline.manifest.schema import MANIFEST_SCHEMA, Candidate, ManifestError, missing_path_for, missing_table
-from pipeline.manifest.table import build_manifest, manifest_summary
-from pipeline.manifest.three_d_future import scan_3d_future
+from seamgpt.pipeline.manifest.folder import scan_folder
+from seamgpt.pipeline.manifest.objaverse import scan_objaverse
+from seamgpt.pipeline.manifest.objaverse_xl import scan_objaverse_xl
+from seamgpt.pipeline.manifest.parquet import read_manifest, read_missing
+from seamgpt.seam_extract.tables import write_table_atomic
+from seamgpt.pipeline.manifest.schema import MANIFEST_SCHEMA, Candidate, ManifestError, missing_path_for, missing_table
+from seamgpt.pipeline.manifest.table import build_manifest, manifest_summary
+from seamgpt.pipeline.manifest.three_d_future import scan_3d_future
 
 SOURCE_KINDS = ("objaverse", "objaverse-xl", "3d-future", "folder")
 
@@ -46,7 +46,7 @@ def manifest_for_spec(spec, out: Path, log=print) -> pa.Table:
     """Scan a build spec's sources into OUT/manifest.parquet and OUT/manifest.missing.parquet
     (both reused when the manifest is present), keeping only the assets that pass the spec's
     `where` (pipeline.expr). Returns the manifest table."""
-    from pipeline.expr import ConditionError, filter_table
+    from seamgpt.pipeline.expr import ConditionError, filter_table
 
     out = Path(out)
     mpath = out / "manifest.parquet"
@@ -57,7 +57,7 @@ def manifest_for_spec(spec, out: Path, log=print) -> pa.Table:
     missing: list[dict] = []
     for s in spec.sources:
         if s.kind == "demo":
-            from pipeline.demo import make_demo_assets
+            from seamgpt.pipeline.demo import make_demo_assets
 
             folder = out / "demo_assets"
             make_demo_assets(folder, s.n_assets, s.seed, s.assemblies)
@@ -84,7 +84,7 @@ def manifest_for_spec(spec, out: Path, log=print) -> pa.Table:
                 keep.append(i)
         table = merged.take(pa.array(keep, pa.int64())).sort_by("asset_id")
     if spec.dedup == "geometry":
-        from pipeline.dedup import deduplicate
+        from seamgpt.pipeline.dedup import deduplicate
 
         workers = spec.build.workers or max(1, min(4, os.cpu_count() or 1))
         table = deduplicate(table, counts, spec, workers=workers, source_order=[s.name for s in spec.sources], log=log)

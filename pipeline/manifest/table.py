@@ -11,11 +11,11 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from pipeline.archives import ArchiveError, RepoArchive, split_archive_path
-from pipeline.licenses import license_terms
-from pipeline.manifest.files import sha256_file
-from pipeline.manifest.objaverse_xl import repository_of
-from pipeline.manifest.schema import MANIFEST_SCHEMA, TYPED_FIELDS, Candidate, cause_counts, missing_row
+from seamgpt.pipeline.archives import ArchiveError, RepoArchive, split_archive_path
+from seamgpt.pipeline.licenses import license_terms
+from seamgpt.pipeline.manifest.files import sha256_file
+from seamgpt.pipeline.manifest.objaverse_xl import repository_of
+from seamgpt.pipeline.manifest.schema import MANIFEST_SCHEMA, TYPED_FIELDS, Candidate, cause_counts, missing_row
 
 
 def _licenses(*values) -> list[str]:

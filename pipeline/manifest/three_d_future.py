@@ -6,8 +6,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from pipeline.manifest.files import _read_json, _tmp_of, allowed_roots, companions_of, inside
-from pipeline.manifest.schema import Candidate, ManifestError, missing_row
+from seamgpt.pipeline.manifest.files import _read_json, _tmp_of, allowed_roots, companions_of, inside
+from seamgpt.pipeline.manifest.schema import Candidate, ManifestError, missing_row
 
 _FUTURE_FILES = ("raw_model.obj", "normalized_model.obj", "model.mtl", "texture.png", "image.jpg")
 

@@ -1,6 +1,6 @@
 """Seam-preserving decimation: reduce a mesh to a face budget while its UV seams survive.
 
-    python -c "from seam_extract.remesh.decimate import decimate; from seam_extract.procedural import uv_sphere; m = uv_sphere(96, 48); print(m.n_faces, decimate(m, 2000).n_faces)"
+    python -c "from seamgpt.seam_extract.remesh.decimate import decimate; from seamgpt.seam_extract.procedural import uv_sphere; m = uv_sphere(96, 48); print(m.n_faces, decimate(m, 2000).n_faces)"
     python -m pytest tests/test_remesh.py -q
 
 Method: quadric-error half-edge collapses (a vertex b moves onto a neighbour a, so every

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from seam_extract.geometry import cross, signed_uv_areas, triangle_normals
-from seam_extract.mesh import Mesh
-from seam_extract.seams import seam_edge_mask
+from seamgpt.seam_extract.geometry import cross, signed_uv_areas, triangle_normals
+from seamgpt.seam_extract.mesh import Mesh
+from seamgpt.seam_extract.seams import seam_edge_mask
 
 # Flat regions have zero quadric error everywhere: a small edge-length term (same units as the
 # quadric, length^4) makes short edges go first there, and a valence cap keeps fans bounded.

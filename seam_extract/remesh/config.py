@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from seam_extract.options import from_mapping
+from seamgpt.seam_extract.options import from_mapping
 
 BACKENDS = ("ours", "pymeshlab")
 

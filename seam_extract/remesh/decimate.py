@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from seam_extract.mesh import Mesh
-from seam_extract.remesh.config import RemeshConfig
-from seam_extract.remesh.heap import _heap_pass
-from seam_extract.remesh.meshlab import _decimate_pymeshlab
-from seam_extract.remesh.rounds import _parallel_rounds
+from seamgpt.seam_extract.mesh import Mesh
+from seamgpt.seam_extract.remesh.config import RemeshConfig
+from seamgpt.seam_extract.remesh.heap import _heap_pass
+from seamgpt.seam_extract.remesh.meshlab import _decimate_pymeshlab
+from seamgpt.seam_extract.remesh.rounds import _parallel_rounds
 
 # Vectorised collapse rounds do the bulk; the exact greedy heap pass (pure Python, slower per
 # collapse) removes the last HEAP_TAIL_SHARE x target faces (at least HEAP_TAIL_MIN).

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from seam_extract.mesh import Mesh
+from seamgpt.seam_extract.mesh import Mesh
 
 
 def sample_surface(mesh: Mesh, n: int, seed: int = 0) -> np.ndarray:

@@ -9,10 +9,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from seam_extract.mesh import Mesh
-from seam_extract.remesh.collapse import CHAIN, DEAD, FREE, LENGTH_WEIGHT, MAX_VALENCE, _classify, _features, _monomials, _quadrics
-from seam_extract.remesh.config import RemeshConfig
-from seam_extract.seams import _half_edge_groups, uv_islands
+from seamgpt.seam_extract.mesh import Mesh
+from seamgpt.seam_extract.remesh.collapse import CHAIN, DEAD, FREE, LENGTH_WEIGHT, MAX_VALENCE, _classify, _features, _monomials, _quadrics
+from seamgpt.seam_extract.remesh.config import RemeshConfig
+from seamgpt.seam_extract.seams import _half_edge_groups, uv_islands
 
 HEAP_FIRST_MIN = 4096  # entries the heap starts with: at least this many,
 HEAP_FIRST_PER_FACE = 16  # and this many per face to remove (see _heap_pass)

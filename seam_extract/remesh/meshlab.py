@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from seam_extract.mesh import Mesh
+from seamgpt.seam_extract.mesh import Mesh
 
 
 def _decimate_pymeshlab(mesh: Mesh, target_faces: int) -> tuple[Mesh, np.ndarray]:

@@ -10,10 +10,10 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from seam_extract.mesh import Mesh
-from seam_extract.remesh.collapse import CHAIN, DEAD, FREE, LENGTH_WEIGHT, _admissible, _classify, _features, _monomials, _quadrics
-from seam_extract.remesh.config import RemeshConfig
-from seam_extract.seams import _half_edge_groups, uv_islands
+from seamgpt.seam_extract.mesh import Mesh
+from seamgpt.seam_extract.remesh.collapse import CHAIN, DEAD, FREE, LENGTH_WEIGHT, _admissible, _classify, _features, _monomials, _quadrics
+from seamgpt.seam_extract.remesh.config import RemeshConfig
+from seamgpt.seam_extract.seams import _half_edge_groups, uv_islands
 
 ROUND_POOL = 1.0  # a round picks from the (ROUND_POOL x collapses still needed) cheapest candidates
 ROUND_POOL_FLOOR = 0.2  # ... and at least this share of all candidates (late rounds would be tiny)

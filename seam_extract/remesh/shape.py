@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 
-from seam_extract.geometry import cross
-from seam_extract.mesh import Mesh
+from seamgpt.seam_extract.geometry import cross
+from seamgpt.seam_extract.mesh import Mesh
 
 SIMPLIFY_DIAGONAL = 100.0  # bbox diagonal the shape-only simplifier works at (see simplify_shape)
 # simplify_shape vertex-clusters meshes over SIMPLIFY_CLUSTER_OVER x target to about

@@ -14,7 +14,7 @@ from __future__ import annotations
 import zipfile
 from pathlib import Path
 
-from seam_extract.files import atomic_path
+from seamgpt.seam_extract.files import atomic_path
 
 ADDON_DIR = Path(__file__).resolve().parent
 ADDON_NAME = "seamgpt_blender"

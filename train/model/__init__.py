@@ -19,10 +19,10 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from train.model.configs import DecoderConfig, EncoderConfig, ModelConfig
-from train.model.decoder import HourglassDecoder
-from train.model.encoder import PointEncoder
-from train.model.layers import fourier
+from seamgpt.train.model.configs import DecoderConfig, EncoderConfig, ModelConfig
+from seamgpt.train.model.decoder import HourglassDecoder
+from seamgpt.train.model.encoder import PointEncoder
+from seamgpt.train.model.layers import fourier
 
 __all__ = ["DecoderConfig", "EncoderConfig", "ModelConfig", "SeamGPT", "count_parameters", "inference_activation_bytes"]
 

@@ -1,6 +1,6 @@
 """The model's configs: one validated dataclass per component, saved beside every checkpoint.
 
-    python -c "from train.model import ModelConfig; print(ModelConfig().to_dict())"   # the paper's size
+    python -c "from seamgpt.train.model import ModelConfig; print(ModelConfig().to_dict())"   # the paper's size
 """
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 
-from seam_extract.options import check_keys, from_mapping
-from tokenizer.tokens import N_BINS, VOCAB_SIZE  # tokens 0..N_BINS-1 are coordinate bins, then BOS, EOS, PAD
+from seamgpt.seam_extract.options import check_keys, from_mapping
+from seamgpt.tokenizer.tokens import N_BINS, VOCAB_SIZE  # tokens 0..N_BINS-1 are coordinate bins, then BOS, EOS, PAD
 
 
 # The defaults are the trained model (the shipped weights' options) at the paper's size; the

@@ -16,9 +16,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from tokenizer.tokens import N_BINS, token_order_key
-from train.model.configs import DecoderConfig
-from train.model.layers import fourier
+from seamgpt.tokenizer.tokens import N_BINS, token_order_key
+from seamgpt.train.model.configs import DecoderConfig
+from seamgpt.train.model.layers import fourier
 
 
 # The hidden state at position t predicts token t+1: coordinate j = t mod 3 of endpoint

@@ -25,10 +25,10 @@ import torch
 import torch.utils.checkpoint
 from torch import nn
 
-from tokenizer.tokens import N_BINS
-from train.model.configs import DecoderConfig
-from train.model.copy_head import CopyHead
-from train.model.layers import Block, KVCache, rope_table, value_features
+from seamgpt.tokenizer.tokens import N_BINS
+from seamgpt.train.model.configs import DecoderConfig
+from seamgpt.train.model.copy_head import CopyHead
+from seamgpt.train.model.layers import Block, KVCache, rope_table, value_features
 
 
 class LevelCache:

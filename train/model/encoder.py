@@ -10,8 +10,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from train.model.configs import EncoderConfig
-from train.model.layers import Block, fourier
+from seamgpt.train.model.configs import EncoderConfig
+from seamgpt.train.model.layers import Block, fourier
 
 
 def farthest_point_sample(x: torch.Tensor, m: int) -> torch.Tensor:

@@ -12,7 +12,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from tokenizer.tokens import N_BINS
+from seamgpt.tokenizer.tokens import N_BINS
 
 
 def rope_table(pos: torch.Tensor, head_dim: int) -> tuple[torch.Tensor, torch.Tensor]:

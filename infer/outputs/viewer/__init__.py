@@ -2,7 +2,7 @@
 
     seamgpt infer ../shared/meshes/fam/common3d/spot.obj --seams artist -o seamgpt_out/spot.glb   # + spot.html
     seamgpt infer MESH --seams xatlas --compare artist -o seamgpt_out/m.glb   # toggle between two sources
-    python -m infer.outputs.viewer /tmp/torus.html        # CPU smoke run (a second): a procedural torus
+    python -m seamgpt.infer.outputs.viewer /tmp/torus.html        # CPU smoke run (a second): a procedural torus
 
 The page shows the mesh with a checker texture, or coloured by the per-face distortion of the
 report (`infer.backend.metrics.face_distortion`: the same area-normalised |log s1| + |log s2|), or by
@@ -27,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from infer.backend.metrics import TEXTURABLE
-from infer.outputs.preview import STRETCH_MAX, palette  # one colour scale and palette for the PNGs and the page
-from seam_extract.files import write_text_atomic
+from seamgpt.infer.backend.metrics import TEXTURABLE
+from seamgpt.infer.outputs.preview import STRETCH_MAX, palette  # one colour scale and palette for the PNGs and the page
+from seamgpt.seam_extract.files import write_text_atomic
 
 HERE = Path(__file__).resolve().parent
 THREE_DIR = HERE / "three"
@@ -68,7 +68,7 @@ def variant_from_unwrap(name: str, mesh, result, note: str = "") -> Variant:
 
 def variant_from_mask(name: str, mesh, corner_uv: np.ndarray, seams: np.ndarray, note: str = "") -> Variant:
     """A Variant from corner UVs and a seam mask over mesh.topology.edges (xatlas, input UVs)."""
-    from infer.backend.cut import chart_labels
+    from seamgpt.infer.backend.cut import chart_labels
 
     return Variant(name, np.asarray(corner_uv), chart_labels(mesh.faces, mesh.topology, seams),
                    mesh.topology.edges[seams], note)
@@ -86,7 +86,7 @@ def view_direction(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
     vertices : (V, 3) float; faces : (F, 3) int64
     """
-    from seam_extract.geometry import triangle_normals
+    from seamgpt.seam_extract.geometry import triangle_normals
 
     n = np.abs(triangle_normals(np.asarray(vertices, np.float64)[np.asarray(faces, np.int64)])).sum(0)  # (3,) x, y, z
     ax, ay, az = (float(a) for a in n)
@@ -101,7 +101,7 @@ def _b64(a: np.ndarray) -> str:
 
 def variant_payload(vertices: np.ndarray, faces: np.ndarray, v: Variant) -> dict:
     """What the page needs of one variant, with the report's per-face distortion."""
-    from infer.backend.metrics import face_distortion, jacobian_singular_values
+    from seamgpt.infer.backend.metrics import face_distortion, jacobian_singular_values
 
     f = len(faces)
     uv = np.asarray(v.corner_uv, np.float64).reshape(f, 3, 2)
@@ -110,7 +110,7 @@ def variant_payload(vertices: np.ndarray, faces: np.ndarray, v: Variant) -> dict
         raise ValueError(f"{v.name}: {len(chart)} chart ids for {f} faces")
     if not np.isfinite(uv).all():
         raise ValueError(f"{v.name}: UVs with NaN or inf")
-    from infer.backend.metrics import atlas_metrics, orientation
+    from seamgpt.infer.backend.metrics import atlas_metrics, orientation
 
     energy, _, measured = face_distortion(vertices, faces, uv)
     # folded and flipped: `infer.backend.metrics.orientation`, one definition each, on the UVs as written

@@ -1,11 +1,11 @@
-"""python -m infer.outputs.viewer [OUT.html]: a CPU smoke run (a second), the viewer of a procedural torus."""
+"""python -m seamgpt.infer.outputs.viewer [OUT.html]: a CPU smoke run (a second), the viewer of a procedural torus."""
 
 import sys
 
-from infer.outputs.viewer import variant_from_mask, variant_from_unwrap, write_viewer
-from infer.backend.unwrap import unwrap
-from seam_extract.procedural import uv_torus
-from seam_extract.seams import seam_edge_mask
+from seamgpt.infer.outputs.viewer import variant_from_mask, variant_from_unwrap, write_viewer
+from seamgpt.infer.backend.unwrap import unwrap
+from seamgpt.seam_extract.procedural import uv_torus
+from seamgpt.seam_extract.seams import seam_edge_mask
 
 m = uv_torus()
 r = unwrap(m)
