@@ -31,7 +31,10 @@ _HDR = struct.Struct("<Q")
 # the child runs pipeline.stages.AssetPipeline, pipeline.dedup.FingerprintPipeline or pipeline.review.ReviewCard
 TASKS = ("build", "fingerprint", "review")
 STARTUP_TIMEOUT_S = 120.0  # a child's imports and pipeline set-up, before any asset's own timeout
-_REPO = str(Path(__file__).resolve().parents[1])
+# The folder that holds the seamgpt package (a checkout's root, or site-packages): the child runs
+# there, with it first on PYTHONPATH, so it imports this same seamgpt whatever the working
+# folder holds. (Not parents[1] of this file: installed, this file is seamgpt/pipeline/isolate.py.)
+_REPO = str(Path(sys.modules[__package__.partition(".")[0]].__file__).resolve().parents[1])
 
 
 def _send(fd: int, obj) -> None:

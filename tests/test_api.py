@@ -27,8 +27,8 @@ FAST = dict(flattener="lscm", max_distortion=0.0, previews=False, html=False)
 
 
 def test_import_seamgpt_is_cheap():
-    code = ("import sys, seamgpt; heavy = [m for m in ('numpy', 'torch', 'trimesh', 'duckdb', 'pyarrow', 'scipy', 'infer', "
-            "'pipeline', 'train') if m in sys.modules]; print(heavy); assert not heavy, heavy; "
+    code = ("import sys, seamgpt; heavy = [m for m in ('numpy', 'torch', 'trimesh', 'duckdb', 'pyarrow', 'scipy', 'seamgpt.infer', "
+            "'seamgpt.pipeline', 'seamgpt.train') if m in sys.modules]; print(heavy); assert not heavy, heavy; "
             "assert {'unwrap', 'open_index', 'InferOptions', 'Atlas', 'Index'} <= set(dir(seamgpt))")
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)

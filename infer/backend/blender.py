@@ -37,7 +37,9 @@ def _run(vertices: np.ndarray, faces: np.ndarray, mode: str, timeout: float = TI
     with tempfile.TemporaryDirectory(prefix="seamgpt_blender_") as d:
         inp, out = Path(d) / "in.npz", Path(d) / "out.npy"
         np.savez(inp, vertices=np.asarray(vertices, np.float64), faces=np.asarray(faces, np.int64), mode=np.array(mode))
-        repo = str(Path(__file__).resolve().parents[1])
+        # run in the folder that holds the seamgpt package (a checkout's root, or site-packages),
+        # so `-m seamgpt...` finds this same seamgpt and nothing in the user's working folder
+        repo = str(Path(sys.modules[__package__.partition(".")[0]].__file__).resolve().parents[1])
         try:
             proc = subprocess.run(
                 [sys.executable, "-m", "seamgpt.infer.backend._blender_worker", str(inp), str(out)],
