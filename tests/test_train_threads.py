@@ -55,6 +55,15 @@ def test_cpus_available_is_this_process_share():
     assert 1 <= n <= (os.cpu_count() or n)
     if hasattr(os, "sched_getaffinity"):
         assert n == len(os.sched_getaffinity(0))
+        # a process pinned to one CPU (taskset, a container's cpuset) counts one, not the machine's
+        import subprocess
+        import sys
+
+        one = min(os.sched_getaffinity(0))
+        code = (f"import os; os.sched_setaffinity(0, {{{one}}}); "
+                "from seamgpt.train.cli import cpus_available; print(cpus_available())")
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0 and r.stdout.split() == ["1"], r.stderr[-500:]
 
 
 def test_train_sets_the_resolved_thread_count(tmp_path, monkeypatch):
