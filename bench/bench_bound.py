@@ -172,7 +172,7 @@ def run_set(meshes, tau: float, args, work: Path, log=print) -> dict:
     from seamgpt.seam_extract.io import load_mesh
     from seamgpt.seam_extract.seams import uv_islands
 
-    config = UnwrapConfig(bound=BoundConfig(max_distortion=tau))
+    config = UnwrapConfig(bound=BoundConfig(max_distortion=tau, partial_merge=args.partial_merge))
     rows = []
     for i, (name, src) in enumerate(meshes, 1):
         mesh = src if isinstance(src, Mesh) else load_mesh(src)
@@ -364,6 +364,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-process", action="store_true")
     ap.add_argument("--no-artist", action="store_true")
     ap.add_argument("--no-pack", dest="pack", action="store_false")
+    ap.add_argument("--no-partial-merge", dest="partial_merge", action="store_false",
+                    help="in-memory rows: merges along whole shared seams only (BoundConfig.partial_merge off)")
     ap.add_argument("--ckpt", default=None)
     ap.add_argument("--scale", action="store_true", help="auto at 200K, 500K and 1M faces (subdivided armadillo)")
     ap.add_argument("--smoke", action="store_true")

@@ -246,3 +246,35 @@ def test_a_singular_chart_does_not_fail_the_whole_round(monkeypatch):
     r = unwrap(two, None, UnwrapConfig(bound=BoundConfig(max_distortion=0.2)))
     _valid(two, r)
     assert r.worst_chart <= 0.2 + 1e-9 and r.n_charts <= 16
+
+
+def test_a_cube_unfolds_into_one_net_by_partial_merges():
+    """Its six faces as charts (auto's sharp edges): joined along whole shared seams, three faces
+    around a corner make it interior and cannot flatten, so whole-seam merges end at 3 charts; one
+    run of the seam at a time, split at the corners (cones), they end in one net, unstretched."""
+    from seamgpt.infer.backend.bound import BoundConfig
+    from seamgpt.infer.sources import seams_for
+    from seamgpt.seam_extract.procedural import uv_cube
+
+    m = uv_cube(2)
+    s = seams_for(m, "auto")
+    whole = unwrap(m, s.cut, UnwrapConfig(bound=BoundConfig(partial_merge=False)), given=s.given)
+    net = unwrap(m, s.cut, UnwrapConfig(), given=s.given)
+    assert whole.n_charts == 3 and net.n_charts == 1
+    assert net.distortion.mean < 1e-6 and net.worst_chart < 1e-6
+    _valid(m, net)
+
+
+def test_longest_runs_stop_at_cones_and_branches():
+    from seamgpt.infer.backend.bound import _longest_runs
+
+    # trial 0: the path 0-1-2-3-4 with a cone at 2: runs {0-1, 1-2} (length 3) and {2-3, 3-4} (5)
+    # trial 1: a star at vertex 5 (three edges meet: no chaining through it), the longest edge wins
+    ev = np.array([[0, 1], [1, 2], [2, 3], [3, 4], [5, 6], [5, 7], [5, 8]])
+    trial = np.array([0, 0, 0, 0, 1, 1, 1])
+    length = np.array([1.0, 2.0, 2.0, 3.0, 1.0, 4.0, 2.0])
+    cone = np.zeros(9, bool)
+    cone[2] = True
+    assert _longest_runs(ev, trial, length, cone, 9).tolist() == [False, False, True, True, False, True, False]
+    cone[2] = False  # no cone: the whole path is one run
+    assert _longest_runs(ev, trial, length, cone, 9).tolist() == [True, True, True, True, False, True, False]

@@ -34,6 +34,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from seamgpt.infer.backend.cut import seam_mask_from_split
 from seamgpt.infer.backend.disk import Chart, charts_from_cut, ensure_disks
@@ -52,6 +53,9 @@ class BoundConfig:
     merge_estimate: float = 3.0  # a merge whose LSCM figure is over merge_estimate * tau is not tried
     max_rounds: int = 24  # split rounds; what is left after them is kept as flattened
     merge_rounds: int = 8
+    # a pair whose union along their whole shared seam fails is tried once more joined along one
+    # run of it only, split at cone vertices (`_longest_runs`): a box's faces unfold into a net
+    partial_merge: bool = True
     # with nothing given (auto) on a mesh over coarse_above faces, the charts are decided on a
     # copy decimated to coarse_faces and carried over (infer.backend.unwrap.coarse_charts); 0: never
     coarse_above: int = 150000
@@ -377,6 +381,44 @@ def _resplit(vertices, charts, uvs, fig, ok, config: BoundConfig, flatten: Flatt
     return charts, uvs, fig, ok
 
 
+# a vertex whose angle defect (2 pi minus its corner angles) is over this is a cone: a merge
+# that made it interior would have to stretch around it (a cube's corners: pi / 2)
+CONE_DEFECT = 0.25
+
+
+def _cones(vertices: np.ndarray, faces: np.ndarray, topo: EdgeTopology) -> np.ndarray:
+    """(V,) bool: interior vertices whose angle defect is over CONE_DEFECT."""
+    p = vertices[faces]  # (F, 3, 3)
+    a = p[:, [1, 2, 0]] - p
+    b = p[:, [2, 0, 1]] - p
+    cos = (a * b).sum(-1) / np.maximum(np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1), 1e-300)
+    angle = np.bincount(faces.reshape(-1), np.arccos(np.clip(cos, -1.0, 1.0)).reshape(-1), minlength=len(vertices))
+    on_boundary = np.zeros(len(vertices), bool)
+    on_boundary[topo.edges[topo.face_count != 2].reshape(-1)] = True
+    return ~on_boundary & (np.abs(2 * np.pi - angle) > CONE_DEFECT)
+
+
+def _longest_runs(ev: np.ndarray, trial: np.ndarray, length: np.ndarray, cone: np.ndarray, n_v: int) -> np.ndarray:
+    """(m,) bool: of each trial's shared seam edges (vertex pairs ev (m, 2), trial (m,), lengths
+    (m,)) its longest run, edges chained through the vertices where exactly two of them meet and
+    which are no cone. Joined along one run, two disks make a disk, and no cone turns interior."""
+    m = len(ev)
+    keys = (trial[:, None] * n_v + ev).reshape(-1)  # (2m,) one node per (trial, vertex)
+    _, inv, cnt = np.unique(keys, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    through = np.flatnonzero((cnt[inv] == 2) & ~cone[ev.reshape(-1)])
+    pairs = through[np.argsort(inv[through], kind="stable")] // 2  # the two edges of each node, adjacent
+    g = coo_matrix((np.ones(len(pairs) // 2), (pairs[0::2], pairs[1::2])), shape=(m, m))
+    _, comp = connected_components(g, directed=False)
+    clen = np.bincount(comp, length)
+    ct = np.zeros(len(clen), np.int64)
+    ct[comp] = trial
+    o = np.lexsort((-clen, ct))
+    best = np.zeros(len(clen), bool)
+    best[o[np.r_[True, ct[o][1:] != ct[o][:-1]]]] = True  # per trial its longest component
+    return best[comp]
+
+
 def _split_faces(mesh_faces: np.ndarray, charts: list[Chart]) -> np.ndarray:
     """(F, 3) the mesh's faces with each chart's own vertex copies (ids unique per chart)."""
     out = np.zeros_like(mesh_faces)
@@ -393,7 +435,9 @@ def merge_within_bound(vertices: np.ndarray, faces: np.ndarray, topo: EdgeTopolo
     real flattener gets within tau with no flipped face (tried only where its LSCM figure is
     within merge_estimate x tau); each round pairs every chart with at most one neighbour, the
     charts with the shortest boundary first, each with the neighbour it shares the longest seam
-    with. Charts with a None UV (the caller's fallback) take no part.
+    with. Charts with a None UV (the caller's fallback) take no part. A pair that fails is tried
+    again (`partial_merge`) joined along the longest run of their shared seam that passes no cone
+    (`_longest_runs`), the rest of it left a slit; a pair that fails that too is not tried again.
     returns (charts, their UVs, merges made)."""
     tau = config.max_distortion
     lim = tau * config.merge_estimate
@@ -404,6 +448,8 @@ def merge_within_bound(vertices: np.ndarray, faces: np.ndarray, topo: EdgeTopolo
     bnd = topo.face_count == 1
     bf = topo.edge_face_idx[topo.edge_face_ptr[:-1][bnd]]
     rejected: set = set()
+    full_failed: set = set()  # pairs whose whole-seam union failed: next time, one run of it
+    cone = _cones(vertices, faces, topo) if config.partial_merge else None
     merges = 0
     charts, uvs = list(charts), list(uvs)
     start = [False] * len(charts)  # uvs[i] is an LSCM map still to be flattened
@@ -448,6 +494,12 @@ def merge_within_bound(vertices: np.ndarray, faces: np.ndarray, topo: EdgeTopolo
         ids = np.concatenate([np.concatenate([charts[a].face_ids, charts[b].face_ids]) for a, b, _ in trial])
         joined = movable.copy()
         joined[movable] = (pair_of[la[movable]] >= 0) & (pair_of[la[movable]] == pair_of[lb[movable]])
+        partial = np.array([sig in full_failed for _, _, sig in trial], bool)
+        if partial.any():
+            pos = np.flatnonzero(joined)
+            pos = pos[partial[pair_of[la[pos]]]]
+            run = _longest_runs(topo.edges[e_id[pos]], pair_of[la[pos]], elen[e_id[pos]], cone, n_v)
+            joined[pos[~run]] = False
         # an edge with more than two faces in the mesh may have two in the union: never join there
         sub_cut = cut | (topo.face_count != 2)
         sub_cut[e_id[joined]] = False
@@ -471,7 +523,7 @@ def merge_within_bound(vertices: np.ndarray, faces: np.ndarray, topo: EdgeTopolo
         acc += [(good[j][0], good[j][1], st[j], True) for j in easy]
         accepted = {t for _, t, _, _ in acc}
         for t in set(range(len(trial))) - accepted:
-            rejected.add(trial[t][2])
+            (rejected if partial[t] or not config.partial_merge else full_failed).add(trial[t][2])
         if not accepted:
             continue
         drop = {i for t in accepted for i in trial[t][:2]}
