@@ -18,7 +18,7 @@ costs FAIL_COST more than any valid one. The lowest-cost sample is `chosen`, the
 `rejected`; a mesh whose best and worst are closer than `min_gap` gives no pair (a reject row
 says so). Rows are `train.preference.PAIR_SCHEMA`.
 
-The work is Ray tasks of `shard_assets` meshes each (a local instance, or `--address`), each
+The work is Ray tasks of `shard_assets` meshes each (a local instance, or `--address` / RAY_ADDRESS, as `data build`), each
 writing PAIRS/shards/pairs-NNNNN.parquet and then its marker PAIRS/_done/pairs-NNNNN.json
 (rejects: PAIRS/rejects/); a rerun skips the shards that have their marker and redoes the
 rest, so an interrupted run loses at most its unfinished shards. The selection and every
@@ -295,7 +295,7 @@ def make_pairs(spec: PairSpec, out: str | Path, *, workers: int = 2, use_ray: bo
     if todo and use_ray:
         import ray
 
-        ray_init(address or "local", workers, len(todo), log, job="pairs run")
+        ray_init(address, workers, len(todo), log, job="pairs run")
         try:
             remote = ray.remote(num_cpus=1, max_retries=2)(run_shard)
             sd = spec.to_dict()
