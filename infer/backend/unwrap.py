@@ -281,7 +281,9 @@ def coarse_charts(mesh: Mesh, cut: np.ndarray, config: UnwrapConfig) -> tuple[np
 
     bound = config.bound
     small = simplify_shape(mesh, bound.coarse_faces)
-    r = unwrap(small, sharp_edges(small), replace(config, bound=replace(bound, coarse_above=0)), given=np.zeros(len(small.topology.edges), bool))
+    # no partial merges on the copy: a slit (a seam inside one chart) does not survive the labels' transfer
+    r = unwrap(small, sharp_edges(small), replace(config, bound=replace(bound, coarse_above=0, partial_merge=False)),
+               given=np.zeros(len(small.topology.edges), bool))
     cen_small = small.vertices[small.faces].mean(1)
     cen = mesh.vertices[mesh.faces].mean(1)
     _, near = cKDTree(cen_small).query(cen, workers=1)
