@@ -228,11 +228,16 @@ def select(spec: PairSpec) -> list[tuple[str, str]]:
     import duckdb
 
     from seamgpt.tokenizer.splits import SPLITS
+    from seamgpt.train.data import finished_shards
 
     root = Path(spec.data)
     index = root / "index.duckdb"
     if not index.is_file():
         raise PairsError(f"{root}: not an indexed build (no index.duckdb); run seamgpt data build and seamgpt data index")
+    try:
+        finished_shards(root)  # the tasks read the meshes from them: none is refused here, by name
+    except ValueError as exc:
+        raise PairsError(str(exc)) from None
     chosen = []
     for split in spec.splits:
         if split not in SPLITS:

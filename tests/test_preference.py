@@ -172,6 +172,13 @@ def test_make_pairs_writes_indexed_shards_resumes_and_refuses_another_spec(tiny_
         make_pairs(PairSpec(**{**spec.to_dict(), "samples": 4, "splits": spec.splits}), out, use_ray=False, log=lines.append)
     with pytest.raises(PairsError, match="not an indexed build"):
         make_pairs(PairSpec(data=str(tmp_path), ckpt=str(tiny_run)), tmp_path / "p2", use_ray=False, log=lines.append)
+    # an index whose shards are gone: refused before any task would read them
+    import shutil
+
+    (tmp_path / "bare").mkdir()
+    shutil.copy(build / "index.duckdb", tmp_path / "bare" / "index.duckdb")
+    with pytest.raises(PairsError, match="no finished"):
+        make_pairs(PairSpec(data=str(tmp_path / "bare"), ckpt=str(tiny_run)), tmp_path / "p3", use_ray=False, log=lines.append)
 
 
 def test_dpo_run_starts_at_log2_and_resumes_bit_for_bit(tiny_run, tmp_path):
