@@ -47,7 +47,9 @@ from seamgpt.seam_extract.mesh import EdgeTopology, edge_topology
 @dataclass(frozen=True)
 class BoundConfig:
     # tau on the per-chart metric; 0 turns the bound off (charts are only made disks)
-    max_distortion: float = 0.2
+    # 0.18 chosen by bench_bound with partial merges (bench/RESULTS.md): lower distortion and fewer
+    # charts than the 0.2 of whole-seam merges on the artist set and the corpus test repositories
+    max_distortion: float = 0.18
     merge: bool = True  # merge neighbours that still flatten within tau (never across given seams)
     estimate: float = 2.0  # a chart whose LSCM figure is over estimate * tau is split unflattened
     merge_estimate: float = 3.0  # a merge whose LSCM figure is over merge_estimate * tau is not tried
