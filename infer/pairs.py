@@ -238,19 +238,21 @@ def select(spec: PairSpec) -> list[tuple[str, str]]:
         finished_shards(root)  # the tasks read the meshes from them: none is refused here, by name
     except ValueError as exc:
         raise PairsError(str(exc)) from None
-    chosen = []
     for split in spec.splits:
         if split not in SPLITS:
             raise PairsError(f"unknown split {split!r} (one of {', '.join(SPLITS)})")
+    try:
+        con = duckdb.connect(str(index), read_only=True)
         try:
-            con = duckdb.connect(str(index), read_only=True)
-            try:
-                ids = [a for (a,) in con.execute("SELECT asset_id FROM splits WHERE split = ?", [split]).fetchall()]
-            finally:
-                con.close()
-        except duckdb.Error as exc:
-            raise PairsError(f"{index}: cannot read split {split!r} ({exc})".replace("\n", " ")) from None
-        key = lambda a: _rank(spec.seed, a)  # noqa: E731
+            ids_of = [(split, [a for (a,) in con.execute("SELECT asset_id FROM splits WHERE split = ?", [split]).fetchall()])
+                      for split in spec.splits]
+        finally:
+            con.close()
+    except duckdb.Error as exc:
+        raise PairsError(f"{index}: cannot read its splits ({exc})".replace("\n", " ")) from None
+    key = lambda a: _rank(spec.seed, a)  # noqa: E731
+    chosen = []
+    for split, ids in ids_of:
         ids = heapq.nsmallest(spec.limit, ids, key=key) if spec.limit else sorted(ids, key=key)
         if not ids:
             raise PairsError(f"{root}: split {split!r} has no assets")

@@ -251,20 +251,7 @@ class ShardSource:
             table = table.take(pa.array(rows))
         except (OSError, pa.ArrowException) as exc:
             raise ValueError(f"{path}: cannot read row group {int(self.unit_rg[u])} ({exc})") from None
-        cols = {}
-        for c in ("tokens", "vertices", "faces"):
-            arr = table.column(c).combine_chunks()
-            cols[c] = (arr.values.to_numpy(zero_copy_only=False), arr.offsets.to_numpy().astype(np.int64))
-        ids = table.column("asset_id").to_pylist()
-        rs = table.column("R").to_numpy()
-        out = []
-        for i, aid in enumerate(ids):
-            def col(c):
-                values, off = cols[c]
-                return values[off[i] : off[i + 1]]
-            out.append(_checked_record(f"{Path(path).name} asset {aid}", aid, col("tokens"), col("vertices"),
-                                       col("faces"), float(rs[i])))
-        return out
+        return _table_records(table, Path(path).name)
 
     def __getitem__(self, i: int) -> Record:
         if not 0 <= i < len(self):
@@ -308,17 +295,29 @@ def read_records(root: Path, asset_ids: list[str]) -> list[Record]:
                                                               filter=ds.field("asset_id").isin(want))
     except (OSError, pa.ArrowException) as exc:
         raise ValueError(f"{Path(root) / 'shards'}: cannot read ({exc})") from None
-    ids = table.column("asset_id").to_pylist()
-    at = {a: i for i, a in enumerate(ids)}
-    missing = [a for a in want if a not in at]
+    by_id = {r.asset_id: r for r in _table_records(table, Path(root).name)}
+    missing = [a for a in want if a not in by_id]
     if missing:
         raise ValueError(f"{Path(root) / 'shards'}: no finished shard holds asset {missing[0]}"
                          + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""))
-    cols = {c: table.column(c).to_pylist() for c in ("tokens", "vertices", "faces")}
+    return [by_id[a] for a in asset_ids]
+
+
+def _table_records(table, where: str) -> list[Record]:
+    """Records of a table of ShardSource.COLUMNS, in row order (`where` names the file in errors)."""
+    cols = {}
+    for c in ("tokens", "vertices", "faces"):
+        arr = table.column(c).combine_chunks()
+        cols[c] = (arr.values.to_numpy(zero_copy_only=False), arr.offsets.to_numpy().astype(np.int64))
+    ids = table.column("asset_id").to_pylist()
     rs = table.column("R").to_numpy()
-    return [_checked_record(f"{Path(root).name} asset {a}", a, np.asarray(cols["tokens"][at[a]]),
-                            np.asarray(cols["vertices"][at[a]], np.float32), np.asarray(cols["faces"][at[a]]),
-                            float(rs[at[a]])) for a in asset_ids]
+    out = []
+    for i, aid in enumerate(ids):
+        def col(c):
+            values, off = cols[c]
+            return values[off[i] : off[i + 1]]
+        out.append(_checked_record(f"{where} asset {aid}", aid, col("tokens"), col("vertices"), col("faces"), float(rs[i])))
+    return out
 
 
 def _checked_record(where: str, aid: str, tokens, v, f, r: float) -> Record:
