@@ -6,6 +6,7 @@ in the same run, per mesh and median.
     python bench/bench_bound.py --set artist               # the shared artist meshes of at most 20K faces
     python bench/bench_bound.py --set fam --no-process     # in-memory timings only (no subprocesses)
     python bench/bench_bound.py --set fam --tau 0.1,0.15,0.2 --no-process   # the sweep that chose the default
+    python bench/bench_bound.py --set artist --no-process --partial-shrink 0 --merge-rounds 8   # the merge rule before shorter joins
     python bench/bench_bound.py --scale                    # auto on a FAM mesh subdivided to 200K, 500K, 1M faces
     python bench/bench_bound.py --set fam --ckpt RUN       # adds the model's seams with the bound
     python bench/bench_bound.py --table bench/results/bench_bound.json   # the markdown tables of a run
@@ -172,7 +173,9 @@ def run_set(meshes, tau: float, args, work: Path, log=print) -> dict:
     from seamgpt.seam_extract.io import load_mesh
     from seamgpt.seam_extract.seams import uv_islands
 
-    config = UnwrapConfig(bound=BoundConfig(max_distortion=tau, partial_merge=args.partial_merge))
+    shrink = {} if args.partial_shrink is None else {"partial_shrink": args.partial_shrink}
+    rounds = {} if args.merge_rounds is None else {"merge_rounds": args.merge_rounds}
+    config = UnwrapConfig(bound=BoundConfig(max_distortion=tau, partial_merge=args.partial_merge, **shrink, **rounds))
     rows = []
     for i, (name, src) in enumerate(meshes, 1):
         mesh = src if isinstance(src, Mesh) else load_mesh(src)
@@ -366,6 +369,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-pack", dest="pack", action="store_false")
     ap.add_argument("--no-partial-merge", dest="partial_merge", action="store_false",
                     help="in-memory rows: merges along whole shared seams only (BoundConfig.partial_merge off)")
+    ap.add_argument("--partial-shrink", type=int, default=None, metavar="N",
+                    help="in-memory rows: retries on shorter joins (BoundConfig.partial_shrink; 0: the rule before)")
+    ap.add_argument("--merge-rounds", type=int, default=None, metavar="N", help="in-memory rows: BoundConfig.merge_rounds")
     ap.add_argument("--ckpt", default=None)
     ap.add_argument("--scale", action="store_true", help="auto at 200K, 500K and 1M faces (subdivided armadillo)")
     ap.add_argument("--smoke", action="store_true")

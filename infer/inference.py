@@ -64,7 +64,7 @@ class InferOptions:
     the InferConfig of one run; `seamgpt.unwrap(mesh, seams, **options)` takes these keywords."""
 
     # the back end (infer.backend.unwrap.UnwrapConfig)
-    max_distortion: float = 0.18  # split any chart over it, merge neighbours within it; 0: off
+    max_distortion: float = 0.175  # split any chart over it, merge neighbours within it; 0: off
     flattener: str = "slim"  # slim | arap | lscm | blender
     iterations: int = 5
     init: str = "lscm"  # lscm | harmonic

@@ -278,3 +278,47 @@ def test_longest_runs_stop_at_cones_and_branches():
     assert _longest_runs(ev, trial, length, cone, 9).tolist() == [False, False, True, True, False, True, False]
     cone[2] = False  # no cone: the whole path is one run
     assert _longest_runs(ev, trial, length, cone, 9).tolist() == [True, True, True, True, False, True, False]
+
+
+def test_middle_of_runs_keeps_the_central_fraction_of_each_chain():
+    from seamgpt.infer.backend.bound import _middle_of_runs
+
+    # trial 0: the path 0-1-...-8 of eight unit edges, listed out of order; trial 1: a closed
+    # square 10-11-12-13 of unit edges; trial 2: one edge
+    ev = np.array([[4, 5], [0, 1], [7, 8], [2, 3], [1, 2], [6, 7], [3, 4], [5, 6],
+                   [10, 11], [11, 12], [12, 13], [13, 10], [20, 21]])
+    trial = np.array([0] * 8 + [1] * 4 + [2])
+    length = np.ones(len(ev))
+    half = _middle_of_runs(ev, trial, length, np.array([0.5, 0.5, 0.5]))
+    # the path's middle half: the edges 2-3, 3-4, 4-5, 5-6
+    assert sorted(map(tuple, ev[:8][half[:8]].tolist())) == [(2, 3), (3, 4), (4, 5), (5, 6)]
+    assert half[8:12].sum() == 2 and half[12]  # a loop keeps a connected half; one edge stays
+    assert _middle_of_runs(ev, trial, length, np.array([1.0, 1.0, 1.0])).all()
+    tiny = _middle_of_runs(ev, trial, length, np.array([0.01, 0.01, 0.01]))
+    assert tiny[:8].sum() == 1 and tuple(ev[:8][tiny[:8]][0]) in {(3, 4), (4, 5)}  # at least the middle edge
+    # unequal lengths: the middle is by length, not by edge count
+    long_first = np.array([6.0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1])  # the edge 4-5 is 6 long
+    mid = _middle_of_runs(ev, trial, long_first, np.array([0.2, 1.0, 1.0]))
+    assert tuple(ev[:8][mid[:8]][0]) == (4, 5) and mid[:8].sum() == 1
+
+
+def test_shorter_joins_merge_what_one_whole_run_cannot():
+    """A sphere from auto (no sharp edges): the pairs that fail joined along the longest run of
+    their seam are tried on its middle half, quarter and eighth (`partial_shrink`): fewer charts,
+    each still within tau, every atlas valid."""
+    from seamgpt.infer.backend.bound import BoundConfig
+    from seamgpt.infer.sources import seams_for
+    from seamgpt.seam_extract.procedural import uv_sphere
+
+    m = uv_sphere()
+    s = seams_for(m, "auto")
+    one = unwrap(m, s.cut, UnwrapConfig(bound=BoundConfig(partial_shrink=0)), given=s.given)
+    short = unwrap(m, s.cut, UnwrapConfig(), given=s.given)
+    assert BoundConfig().partial_shrink > 0
+    assert short.n_charts < one.n_charts
+    tau = BoundConfig().max_distortion
+    for r in (one, short):
+        _valid(m, r)
+        assert r.worst_chart <= tau + 1e-9
+    with pytest.raises(ValueError, match="partial_shrink"):
+        BoundConfig(partial_shrink=9)

@@ -54,10 +54,14 @@ def test_flatteners_and_packers(method):
 
 
 def test_slim_improves_on_its_start():
+    # the bound off: the same charts both ways (the bound decides charts by what the flattener
+    # gives, so with it on the two runs would compare different atlases)
     m = PROCEDURAL["sphere"](24, 12)
-    base = unwrap(m, seam_edge_mask(m), UnwrapConfig(flatten=FlattenConfig(iterations=0)))
-    slim = unwrap(m, seam_edge_mask(m))
-    assert slim.distortion.mean < base.distortion.mean
+    off = BoundConfig(max_distortion=0.0)
+    base = unwrap(m, seam_edge_mask(m), UnwrapConfig(flatten=FlattenConfig(iterations=0), bound=off))
+    slim = unwrap(m, seam_edge_mask(m), UnwrapConfig(bound=off))
+    assert slim.n_charts == base.n_charts
+    assert slim.distortion.mean < 0.9 * base.distortion.mean
 
 
 def test_random_cuts_never_flip():

@@ -26,6 +26,11 @@ once with the real flattener; split again, verified by the flattener, what it le
 merge (a union whose LSCM figure is within tau is taken and flattened once after the last
 round, one within `merge_estimate` x tau is flattened to decide); split again what the merges
 left over tau.
+
+How a pair is joined: first along the whole seam it shares; if that fails, along the longest run
+of it that passes no cone (`partial_merge`), the rest left a slit; then along that run's middle
+half, quarter and eighth (`partial_shrink`): a shorter join leaves the union freer to lie flat.
+Each retry is a merge round of its own, hence the rounds (`merge_rounds`).
 """
 
 from __future__ import annotations
@@ -47,17 +52,20 @@ from seamgpt.seam_extract.mesh import EdgeTopology, edge_topology
 @dataclass(frozen=True)
 class BoundConfig:
     # tau on the per-chart metric; 0 turns the bound off (charts are only made disks)
-    # 0.18 chosen by bench_bound with partial merges (bench/RESULTS.md): lower distortion and fewer
-    # charts than the 0.2 of whole-seam merges on the artist set and the corpus test repositories
-    max_distortion: float = 0.18
+    # 0.175 chosen by bench_bound with shrinking partial merges (bench/RESULTS.md): on the artist
+    # set the fewest charts (27, xatlas / 5) at a distortion under xatlas's (0.18: 27 at 0.0826)
+    max_distortion: float = 0.175
     merge: bool = True  # merge neighbours that still flatten within tau (never across given seams)
     estimate: float = 2.0  # a chart whose LSCM figure is over estimate * tau is split unflattened
     merge_estimate: float = 3.0  # a merge whose LSCM figure is over merge_estimate * tau is not tried
     max_rounds: int = 24  # split rounds; what is left after them is kept as flattened
-    merge_rounds: int = 8
+    merge_rounds: int = 24  # the retries on shorter joins take rounds: 8 -> 24 on the artist set, 36 -> 27 charts
     # a pair whose union along their whole shared seam fails is tried once more joined along one
     # run of it only, split at cone vertices (`_longest_runs`): a box's faces unfold into a net
     partial_merge: bool = True
+    # a pair that fails joined along that run too is tried again joined along its middle half,
+    # then its middle quarter, ... this many times (a shorter join leaves the union more freedom)
+    partial_shrink: int = 3
     # with nothing given (auto) on a mesh over coarse_above faces, the charts are decided on a
     # copy decimated to coarse_faces and carried over (infer.backend.unwrap.coarse_charts); 0: never
     coarse_above: int = 150000
@@ -68,6 +76,8 @@ class BoundConfig:
             raise ValueError(f"max_distortion must be a finite number >= 0, got {self.max_distortion}")
         if not (1.0 <= self.estimate <= 10.0) or not (1.0 <= self.merge_estimate <= 10.0):
             raise ValueError(f"estimate and merge_estimate must be in [1, 10], got {self.estimate}, {self.merge_estimate}")
+        if not (0 <= self.partial_shrink <= 8):
+            raise ValueError(f"partial_shrink must be in [0, 8], got {self.partial_shrink}")
         if not (1 <= self.max_rounds <= 64) or not (0 <= self.merge_rounds <= 64):
             raise ValueError("max_rounds must be in [1, 64] and merge_rounds in [0, 64]")
         if self.coarse_above < 0 or not (1000 <= self.coarse_faces <= 1_000_000):
@@ -421,6 +431,44 @@ def _longest_runs(ev: np.ndarray, trial: np.ndarray, length: np.ndarray, cone: n
     return best[comp]
 
 
+def _middle_of_runs(ev: np.ndarray, trial: np.ndarray, length: np.ndarray, frac: np.ndarray) -> np.ndarray:
+    """(m,) bool: of each trial's run (edges ev (m, 2) forming one chain per trial, lengths (m,))
+    the edges whose middle lies within the central `frac[trial]` of the chain's length; at least
+    the chain's middle edge."""
+    keep = np.zeros(len(ev), bool)
+    order_t = np.argsort(trial, kind="stable")
+    starts = np.flatnonzero(np.r_[True, trial[order_t][1:] != trial[order_t][:-1]])
+    for idx in np.split(order_t, starts[1:]):
+        f = float(frac[trial[idx[0]]])
+        if f >= 1.0 or len(idx) < 2:
+            keep[idx] = True
+            continue
+        nbr: dict = {}
+        for k in idx.tolist():
+            for v in ev[k].tolist():
+                nbr.setdefault(v, []).append(k)
+        ends = [v for v, ks in nbr.items() if len(ks) == 1]
+        v = ends[0] if ends else int(ev[idx[0], 0])  # a closed run: start anywhere
+        order, seen = [], set()
+        while True:
+            nxt = [k for k in nbr[v] if k not in seen]
+            if not nxt:
+                break
+            k = nxt[0]
+            seen.add(k)
+            order.append(k)
+            a, b = ev[k].tolist()
+            v = b if a == v else a
+        order = np.asarray(order, np.int64)
+        cum = np.cumsum(length[order])
+        mid = (cum - 0.5 * length[order]) / max(cum[-1], 1e-300)
+        inside = np.abs(mid - 0.5) <= 0.5 * f
+        if not inside.any():
+            inside[np.argmin(np.abs(mid - 0.5))] = True
+        keep[order[inside]] = True
+    return keep
+
+
 def _split_faces(mesh_faces: np.ndarray, charts: list[Chart]) -> np.ndarray:
     """(F, 3) the mesh's faces with each chart's own vertex copies (ids unique per chart)."""
     out = np.zeros_like(mesh_faces)
@@ -450,7 +498,10 @@ def merge_within_bound(vertices: np.ndarray, faces: np.ndarray, topo: EdgeTopolo
     bnd = topo.face_count == 1
     bf = topo.edge_face_idx[topo.edge_face_ptr[:-1][bnd]]
     rejected: set = set()
-    full_failed: set = set()  # pairs whose whole-seam union failed: next time, one run of it
+    # pairs whose whole-seam union failed, and how often since: next time one run of the seam,
+    # then its middle half, its middle quarter, ... (`partial_shrink`)
+    failed: dict = {}
+    last_level = 1 + config.partial_shrink if config.partial_merge else 0
     cone = _cones(vertices, faces, topo) if config.partial_merge else None
     merges = 0
     charts, uvs = list(charts), list(uvs)
@@ -496,12 +547,17 @@ def merge_within_bound(vertices: np.ndarray, faces: np.ndarray, topo: EdgeTopolo
         ids = np.concatenate([np.concatenate([charts[a].face_ids, charts[b].face_ids]) for a, b, _ in trial])
         joined = movable.copy()
         joined[movable] = (pair_of[la[movable]] >= 0) & (pair_of[la[movable]] == pair_of[lb[movable]])
-        partial = np.array([sig in full_failed for _, _, sig in trial], bool)
+        level = np.array([failed.get(sig, 0) for _, _, sig in trial], np.int64)
+        partial = level > 0
         if partial.any():
             pos = np.flatnonzero(joined)
             pos = pos[partial[pair_of[la[pos]]]]
             run = _longest_runs(topo.edges[e_id[pos]], pair_of[la[pos]], elen[e_id[pos]], cone, n_v)
             joined[pos[~run]] = False
+            pos = pos[run]
+            if (level > 1).any():
+                mid = _middle_of_runs(topo.edges[e_id[pos]], pair_of[la[pos]], elen[e_id[pos]], 0.5 ** (level - 1.0))
+                joined[pos[~mid]] = False
         # an edge with more than two faces in the mesh may have two in the union: never join there
         sub_cut = cut | (topo.face_count != 2)
         sub_cut[e_id[joined]] = False
@@ -525,7 +581,11 @@ def merge_within_bound(vertices: np.ndarray, faces: np.ndarray, topo: EdgeTopolo
         acc += [(good[j][0], good[j][1], st[j], True) for j in easy]
         accepted = {t for _, t, _, _ in acc}
         for t in set(range(len(trial))) - accepted:
-            (rejected if partial[t] or not config.partial_merge else full_failed).add(trial[t][2])
+            sig = trial[t][2]
+            if level[t] >= last_level:
+                rejected.add(sig)
+            else:
+                failed[sig] = int(level[t]) + 1
         if not accepted:
             continue
         drop = {i for t in accepted for i in trial[t][:2]}

@@ -228,7 +228,7 @@ def check_orientation(flipped: np.ndarray, folded: np.ndarray, mirrored: np.ndar
 
 # An atlas whose mean distortion is over this is one a user could not texture with: at 0.5 a
 # face's texels are stretched (or squashed) by a factor e^0.5 = 1.65 in area or in aspect, where
-# painted or baked detail visibly smears; the bound's default keeps every chart under 0.18, and
+# painted or baked detail visibly smears; the bound's default keeps every chart under 0.175, and
 # xatlas's atlases measure 0.02-0.17 on the FAM meshes. `infer` and `eval` warn above it.
 TEXTURABLE = 0.5
 
