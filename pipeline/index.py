@@ -55,7 +55,7 @@ from seamgpt.pipeline.shards import REJECT_SCHEMA, SAMPLE_SCHEMA
 from seamgpt.pipeline.spec import SplitConfig
 from seamgpt.seam_extract.files import atomic_path, file_sha256, remove_stale_temps, temp_sibling
 from seamgpt.seam_extract.limits import resource_limits
-from seamgpt.seam_extract.tables import table_from_parquet
+from seamgpt.seam_extract.tables import done_markers, table_from_parquet
 from seamgpt.tokenizer.splits import SPLITS
 
 LIST_COLUMNS = ("tokens", "vertices", "faces")  # per-sample arrays: in samples_full only
@@ -86,8 +86,7 @@ def holdout_split(asset_id: str, cfg: SplitConfig, repository: str | None = None
 
 
 def _done_shards(out: Path) -> list[str]:
-    names = sorted(p.stem for p in (out / "_done").glob("shard-*.json"))
-    return [n for n in names if (out / "shards" / f"{n}.parquet").is_file()]
+    return [n for n in done_markers(out) if (out / "shards" / f"{n}.parquet").is_file()]
 
 
 # The split rules as one statement: the stable hash of holdout_split (sha256 of "salt:<key>", the key
@@ -132,7 +131,7 @@ def verify_shards(out: str | Path, names: list[str] | None = None, checksum: boo
     out = Path(out)
     _refuse_links(out)
     unchecked = 0
-    names = names if names is not None else sorted(p.stem for p in (out / "_done").glob("shard-*.json"))
+    names = names if names is not None else done_markers(out)
     for name in names:
         marker = out / "_done" / f"{name}.json"
         try:
@@ -190,8 +189,7 @@ def build_index(out: str | Path, log=print, partial: bool = False, timings: dict
     manifest = out / "manifest.parquet"
     if not manifest.is_file():
         raise DataIndexError(f"{manifest}: missing; the build did not get past its manifest")
-    all_done = sorted(p.stem for p in (out / "_done").glob("shard-*.json"))
-    unchecked = verify_shards(out, all_done)
+    unchecked = verify_shards(out, done_markers(out))
     if unchecked:
         log(f"warning: {unchecked} shard file(s) have done markers without a checksum (written before checksums); checked by size only")
     names = _done_shards(out)

@@ -7,6 +7,8 @@ import json
 from collections import Counter
 from pathlib import Path
 
+from seamgpt.seam_extract.tables import done_markers
+
 
 def summarize(out: Path, n_shards: int, n_manifest: int) -> dict:
     """Totals over all completion markers of OUT."""
@@ -14,8 +16,8 @@ def summarize(out: Path, n_shards: int, n_manifest: int) -> dict:
     reasons: Counter = Counter()
     timing: Counter = Counter()
     peak = peak_worker = cpu = 0.0
-    for m in sorted((out / "_done").glob("shard-*.json")):
-        d = json.loads(m.read_text())
+    for name in done_markers(out):
+        d = json.loads((out / "_done" / f"{name}.json").read_text())
         done += 1
         rows += d["rows"]
         samples += d["samples"]

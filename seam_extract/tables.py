@@ -53,6 +53,12 @@ def write_shard(rows: list[dict], path: Path, schema: pa.Schema, row_group_rows:
     return Path(path).stat().st_size
 
 
+def done_markers(out: Path) -> list[str]:
+    """The shard names (`shard-*`) of a build OUT with a completion marker OUT/_done/NAME.json,
+    sorted: what `seamgpt data index` and the trainer count as finished."""
+    return sorted(p.stem for p in (Path(out) / "_done").glob("shard-*.json"))
+
+
 def sql_str(s) -> str:
     """A SQL string literal of `s` (quotes doubled)."""
     return "'" + str(s).replace("'", "''") + "'"

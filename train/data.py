@@ -274,7 +274,9 @@ def finished_shards(root: Path) -> list[str]:
     root = Path(root)
     shards = sorted(glob.glob(str(root / "shards" / "*.parquet")))
     if (root / "_done").is_dir():
-        done = {p.stem for p in (root / "_done").glob("shard-*.json")}
+        from seamgpt.seam_extract.tables import done_markers
+
+        done = set(done_markers(root))
         shards = [s for s in shards if Path(s).stem in done]
     if not shards:
         raise ValueError(f"{root / 'shards'}: no finished *.parquet shards")
