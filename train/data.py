@@ -57,6 +57,7 @@ from seamgpt.tokenizer import (
     vertex_anchors,
 )
 from seamgpt.tokenizer.splits import SPLITS
+from seamgpt.train.config import TrainConfig
 
 
 
@@ -360,11 +361,12 @@ class SampleConfig:
     n_edge_points: int
     max_window: int
     augment: bool
-    scale_range: tuple = (0.95, 1.05)
-    rotate: str = "y"
-    jitter: float = 0.01
-    mask_prob: float = 0.5
-    mask_max: float = 0.2
+    # the augmentation's defaults are the run config's (`for_run` passes a run's own values)
+    scale_range: tuple = TrainConfig.scale_range
+    rotate: str = TrainConfig.rotate
+    jitter: float = TrainConfig.jitter
+    mask_prob: float = TrainConfig.mask_prob
+    mask_max: float = TrainConfig.mask_max
     seed: int = 0
     # > 0: each sample also carries up to this many of its mesh's distinct vertices, clean (no
     # jitter, no masking) at their bin centres, for the decoder's anchor head (`vertex_anchors`)
