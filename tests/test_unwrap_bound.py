@@ -322,3 +322,31 @@ def test_shorter_joins_merge_what_one_whole_run_cannot():
         assert r.worst_chart <= tau + 1e-9
     with pytest.raises(ValueError, match="partial_shrink"):
         BoundConfig(partial_shrink=9)
+
+
+@pytest.mark.parametrize("shape", ["cube", "cylinder"])
+def test_sharp_edges_are_proposals_beside_given_seams(shape):
+    """A short given seam (three sharp edges at one corner) on a cube or a capped cylinder with
+    no UVs: the back end's own cuts start from the sharp edges (`sharp_proposals`, as auto's do)
+    and merge them away where they can, so the shape unfolds into one unstretched net; without
+    them the bound's splits start from the disk cut and end stretched. The given seam stays a
+    seam either way. (One given edge alone would be no seam: a slit with both ends interior
+    does not open.)"""
+    from seamgpt.infer.backend.bound import BoundConfig
+    from seamgpt.infer.backend.cut import seam_mask_from_split, sharp_edges
+    from seamgpt.seam_extract.procedural import uv_cube, uv_cylinder
+
+    src = uv_cube(2) if shape == "cube" else uv_cylinder()
+    m = Mesh(src.vertices, src.faces, source=shape)
+    sharp, ev = sharp_edges(m), m.topology.edges
+    corner = ev[np.flatnonzero(sharp)[0]]
+    given = np.zeros(len(ev), bool)
+    given[np.flatnonzero(sharp & np.isin(ev, corner).any(axis=1))[:3]] = True
+    off = unwrap(m, given, UnwrapConfig(bound=BoundConfig(sharp_proposals=False)))
+    on = unwrap(m, given, UnwrapConfig())
+    assert BoundConfig().sharp_proposals
+    assert on.n_charts == 1 and on.distortion.mean < 1e-6
+    assert off.distortion.mean > 0.05 and on.n_charts <= off.n_charts
+    for r in (on, off):
+        _valid(m, r)
+        assert seam_mask_from_split(m.topology, r.faces)[given].all()

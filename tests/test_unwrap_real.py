@@ -36,14 +36,18 @@ def test_spot_artist_seams_give_13_charts(shared_meshes):
 @pytest.mark.parametrize("rel", ["artist/bevy/Fox.glb", "artist/trimesh/fuze.obj", "artist/raylib/greenman.glb"])
 def test_small_artist_meshes_unwrap_flip_free(shared_meshes, rel):
     m = load_mesh(shared_meshes / rel)
-    r = unwrap(m, seams_for(m, "artist").cut)
-    assert (signed_uv_areas(r.uv[r.faces]) > 0).all()
-    # charts never merge islands: the cut gives one chart per island, each final chart lies in
-    # one island, and every island keeps at least one chart
+    cut = seams_for(m, "artist").cut
+    r = unwrap(m, cut)
+    alone = unwrap(m, cut, UnwrapConfig(bound=BoundConfig(sharp_proposals=False)))
     isl = uv_islands(m)
     n_isl = int(isl.max()) + 1
-    assert r.extra_cuts["input_charts"] == n_isl
-    owner = [np.unique(isl[r.chart == c]) for c in range(r.n_charts)]
-    assert all(len(o) == 1 for o in owner)
-    assert sorted({int(o[0]) for o in owner}) == list(range(n_isl))
-    assert r.distortion.flipped_frac == 0
+    # the artist's cut alone gives one chart per island (the sharp edges are proposals beside it)
+    assert alone.extra_cuts["input_charts"] == n_isl
+    for res in (r, alone):
+        assert (signed_uv_areas(res.uv[res.faces]) > 0).all()
+        # charts never merge islands: each final chart lies in one island, and every island
+        # keeps at least one chart
+        owner = [np.unique(isl[res.chart == c]) for c in range(res.n_charts)]
+        assert all(len(o) == 1 for o in owner)
+        assert sorted({int(o[0]) for o in owner}) == list(range(n_isl))
+        assert res.distortion.flipped_frac == 0

@@ -355,6 +355,8 @@ def unwrap(mesh: Mesh, cut: np.ndarray | None = None, config: UnwrapConfig = Unw
         cut, info["coarse_faces"] = coarse_charts(mesh, cut, config)
         bound = replace(bound, merge=False)
         timings["coarse"] = time.perf_counter() - t
+    elif bound.on and bound.sharp_proposals:
+        cut |= sharp_edges(mesh)  # proposals: `given` stays as it is
 
     t = time.perf_counter()
     if config.cut_orientation:
