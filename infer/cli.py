@@ -29,7 +29,7 @@ def _unwrap_config(args):
     return UnwrapConfig(
         flatten=FlattenConfig(method=args.flattener, iterations=args.iterations, init=args.init),
         pack=PackConfig(packer=args.packer, margin=args.margin, resolution=args.resolution),
-        bound=BoundConfig(max_distortion=args.max_distortion),
+        bound=BoundConfig(max_distortion=args.max_distortion, sharp_proposals=args.sharp_proposals),
     )
 
 
@@ -48,6 +48,9 @@ def _add_unwrap_args(p) -> None:
     p.add_argument("--max-distortion", type=float, default=tau, metavar="TAU",
                    help=f"split any chart whose mean per-face distortion is over TAU, merge neighbours that stay "
                         f"within it (given seams are kept); 0: off (default {tau})")
+    p.add_argument("--no-sharp-proposals", dest="sharp_proposals", action="store_false",
+                   help="with the bound on, start its own cuts from the given seams alone, not also from the "
+                        "mesh's sharp edges (the default adds them as proposals, merged away where they can be)")
 
 
 def _load(path):

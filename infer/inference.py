@@ -65,6 +65,7 @@ class InferOptions:
 
     # the back end (infer.backend.unwrap.UnwrapConfig)
     max_distortion: float = 0.175  # split any chart over it, merge neighbours within it; 0: off
+    sharp_proposals: bool = True  # the bound's cuts start from the sharp edges too (--no-sharp-proposals)
     flattener: str = "slim"  # slim | arap | lscm | blender
     iterations: int = 5
     init: str = "lscm"  # lscm | harmonic
@@ -111,7 +112,7 @@ class InferOptions:
 
         return UnwrapConfig(flatten=FlattenConfig(method=self.flattener, iterations=self.iterations, init=self.init),
                             pack=PackConfig(packer=self.packer, margin=self.margin, resolution=self.resolution),
-                            bound=BoundConfig(max_distortion=self.max_distortion))
+                            bound=BoundConfig(max_distortion=self.max_distortion, sharp_proposals=self.sharp_proposals))
 
     def model_options(self) -> ModelOptions:
         return ModelOptions(r=self.r, temperature=self.temperature, top_p=self.top_p, n_samples=self.samples,

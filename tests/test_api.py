@@ -108,6 +108,10 @@ def test_cli_defaults_are_the_options_defaults():
     assert infer_options(args) == InferOptions()
     args = build_parser().parse_args(["infer", "m.obj", "--max-distortion", "0.3", "--no-html", "--compare", "xatlas"])
     assert infer_options(args) == InferOptions(max_distortion=0.3, html=False, compare=("xatlas",))
+    args = build_parser().parse_args(["infer", "m.obj", "--no-sharp-proposals"])
+    assert infer_options(args) == InferOptions(sharp_proposals=False)
+    assert not InferOptions(sharp_proposals=False).unwrap_config().bound.sharp_proposals
+    assert InferOptions().unwrap_config().bound.sharp_proposals
 
 
 def test_model_seams_use_the_shipped_weights(monkeypatch, tmp_path):
