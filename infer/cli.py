@@ -20,17 +20,15 @@ from pathlib import Path
 OUT_DIR = Path("seamgpt_out")  # where outputs go when no -o / --out is given (never the working folder itself)
 
 
-def _unwrap_config(args):
-    from seamgpt.infer.backend.bound import BoundConfig
-    from seamgpt.infer.backend.flatten import FlattenConfig
-    from seamgpt.infer.backend.pack import PackConfig
-    from seamgpt.infer.backend.unwrap import UnwrapConfig
+def _shared_options(args):
+    """The back-end and model flags that infer and eval share, as InferOptions (whose
+    `unwrap_config()` and `model_options()` build the component configs); the rest default."""
+    from dataclasses import fields
 
-    return UnwrapConfig(
-        flatten=FlattenConfig(method=args.flattener, iterations=args.iterations, init=args.init),
-        pack=PackConfig(packer=args.packer, margin=args.margin, resolution=args.resolution),
-        bound=BoundConfig(max_distortion=args.max_distortion, sharp_proposals=args.sharp_proposals),
-    )
+    from seamgpt.infer.inference import InferOptions
+
+    own = ("compare", "previews", "html")
+    return InferOptions(**{f.name: getattr(args, f.name) for f in fields(InferOptions) if f.name not in own and hasattr(args, f.name)})
 
 
 def _add_unwrap_args(p) -> None:
@@ -65,15 +63,6 @@ def _load(path):
     if mesh.n_faces == 0:
         raise CLIError(f"{path}: mesh has no faces")
     return mesh
-
-
-def _model_options(args):
-    """The model source's options (infer.sources.ModelOptions) from the flags."""
-    from seamgpt.infer.sources import ModelOptions
-
-    return ModelOptions(r=args.r, temperature=args.temperature, top_p=args.top_p, n_samples=args.samples,
-                        seed=args.seed, on_mesh=args.on_mesh, max_tokens=args.max_tokens, device=args.device,
-                        beam=args.beam, min_length=args.min_length, memory_mb=args.memory_mb)
 
 
 def _add_model_args(p) -> None:
@@ -216,12 +205,9 @@ def _model_on_gpu(device: str | None) -> bool:
 
 def infer_options(args):
     """`seamgpt infer`'s flags as the typed options the Python API takes (infer.inference.InferOptions)."""
-    from dataclasses import fields
+    from dataclasses import replace
 
-    from seamgpt.infer.inference import InferOptions
-
-    flags = {f.name: getattr(args, f.name) for f in fields(InferOptions) if f.name not in ("compare", "previews", "html")}
-    return InferOptions(**flags, compare=args.compare or (), previews=not args.no_previews, html=not args.no_html)
+    return replace(_shared_options(args), compare=args.compare or (), previews=not args.no_previews, html=not args.no_html)
 
 
 def infer_config(args, seams: str):
@@ -298,8 +284,9 @@ def _eval(args) -> int:
         methods = methods + ("model",)
     if "model" in methods and not args.ckpt:
         args.ckpt = _shipped_or_refuse("--methods model")
+    options = _shared_options(args)
     cfg = EvalConfig(methods=methods, max_faces=args.max_faces, limit=args.limit, seams_dir=args.seams_dir,
-                     unwrap=_unwrap_config(args), ckpt=args.ckpt, generate=_model_options(args), html=not args.no_html,
+                     unwrap=options.unwrap_config(), ckpt=args.ckpt, generate=options.model_options(), html=not args.no_html,
                      timeout_s=args.timeout, memory_mb=args.memory_mb)
     from seamgpt.seam_extract.limits import resource_limits
 
