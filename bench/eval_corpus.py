@@ -67,7 +67,10 @@ def _score(mesh, seams, reference) -> dict:
 def _ours(mesh, cut, cfg, reference, given=None) -> dict:
     from seamgpt.infer.eval_methods import run_ours
 
-    r = run_ours(mesh, cut, cfg, given=given)
+    return _row(mesh, run_ours(mesh, cut, cfg, given=given), reference)
+
+
+def _row(mesh, r: dict, reference) -> dict:
     return {"mean": r["stats"].mean, "charts": r["charts"], "seam_length": r["seam_length"], "seconds": r["seconds"],
             "worst_chart": r["metrics"]["worst_chart"], "folded_frac": r["metrics"]["folded_frac"],
             **_score(mesh, r["result"].seams, reference)}
@@ -79,14 +82,17 @@ def evaluate(meshes, ckpt, tau: float, log=print, gen_kwargs=None, journal: Path
     from seamgpt.infer.backend.bound import BoundConfig
     from seamgpt.infer.backend.snap import SnapConfig, snap_segments
     from seamgpt.infer.backend.unwrap import UnwrapConfig
-    from seamgpt.infer.eval_methods import run_xatlas
-    from seamgpt.infer.sources import model_segments, seams_for
+    from seamgpt.infer.eval_methods import ours_row, run_xatlas
+    from seamgpt.infer.judge import choose
+    from seamgpt.infer.sources import model_seam_sets, model_segments, seams_for
     from seamgpt.seam_extract.io import load_mesh
     from seamgpt.seam_extract.seams import seam_edge_mask, uv_islands
     from seamgpt.train.checkpoint import load_model
 
     model, _ = load_model(Path(ckpt))
     gen = {"on_mesh": True, "model": model, "threads": 2, **(gen_kwargs or {})}
+    select = gen.pop("select", "atlas")
+    by_atlas = gen.get("n_samples", 1) > 1 and select == "atlas"
     on = UnwrapConfig(bound=BoundConfig(max_distortion=tau))
     off = replace(on, bound=replace(on.bound, max_distortion=0.0))
     out = []
@@ -117,13 +123,29 @@ def evaluate(meshes, ckpt, tau: float, log=print, gen_kwargs=None, journal: Path
             au = seams_for(mesh, "auto")
             rec["auto_on"] = _ours(mesh, au.cut, on, ref, given=au.given)
             tg = time.perf_counter()
-            seg, info = model_segments(mesh, None, **gen)
-            cut = snap_segments(mesh, seg, SnapConfig(), name=f"{name}: model seams").cut
-            rec["model_generate_s"] = time.perf_counter() - tg
-            rec["model_tokens"] = int(info.get("n_tokens", 0) or 0)
-            rec["model_cut"] = _score(mesh, cut, ref)
-            rec["model_off"] = _ours(mesh, cut, off, ref)
-            rec["model_on"] = _ours(mesh, cut, on, ref)
+            if by_atlas:
+                # the sets drawn once; each row keeps the cheapest atlas of its own back-end config,
+                # as `seamgpt infer --samples N` does (infer.judge)
+                sets, info = model_seam_sets(mesh, None, **gen)
+                cuts = [snap_segments(mesh, seg, SnapConfig(), name=f"{name}: model seams, set {i}").cut for i, seg in enumerate(sets)]
+                rec["model_generate_s"] = time.perf_counter() - tg
+                for key, cfg in (("model_off", off), ("model_on", on)):
+                    t = time.perf_counter()
+                    best, results, scores = choose(mesh, cuts, cfg)
+                    rec[key] = _row(mesh, ours_row(results[best], time.perf_counter() - t), ref)
+                    rec[key].update(chosen=best, costs=[sc["cost"] for sc in scores])
+                chosen_on = rec["model_on"]["chosen"]
+                cut = cuts[chosen_on]
+                rec["model_tokens"] = int(info["samples"][chosen_on]["n_tokens"])
+                rec["model_cut"] = _score(mesh, cut, ref)
+            else:
+                seg, info = model_segments(mesh, None, **gen)
+                cut = snap_segments(mesh, seg, SnapConfig(), name=f"{name}: model seams").cut
+                rec["model_generate_s"] = time.perf_counter() - tg
+                rec["model_tokens"] = int(info.get("n_tokens", 0) or 0)
+                rec["model_cut"] = _score(mesh, cut, ref)
+                rec["model_off"] = _ours(mesh, cut, off, ref)
+                rec["model_on"] = _ours(mesh, cut, on, ref)
         except Exception as exc:  # one mesh failing must not end the benchmark; it is reported
             rec["error"] = f"{type(exc).__name__}: {exc}"
         rec["seconds"] = time.perf_counter() - t0
@@ -203,7 +225,10 @@ def main(argv=None) -> int:
     p.add_argument("--resume", action="store_true", help="keep the meshes already in the JSON's .partial.jsonl journal")
     p.add_argument("--beam", type=int, default=None, help="model decoding: segment beam width (default: infer's)")
     p.add_argument("--temperature", type=float, default=None, help="model decoding: sampling temperature (default: infer's, greedy)")
-    p.add_argument("--samples", type=int, default=None, help="model decoding: samples drawn, the one nearest R kept")
+    p.add_argument("--samples", type=int, default=None,
+                   help="model decoding: seam sets drawn (at temperature 0 the greedy decode and N-1 at temperature 1; default: infer's)")
+    p.add_argument("--select", default=None, choices=("atlas", "r"),
+                   help="model decoding, with --samples N > 1: the cheapest atlas of each row's config, or the set nearest R (default: infer's)")
     p.add_argument("--min-length", type=float, default=None,
                    help="model decoding: no EOS before this fraction of the segments R asks for (default: infer's)")
     args = p.parse_args(argv)
@@ -244,7 +269,7 @@ def main(argv=None) -> int:
         if args.limit:
             meshes = meshes[: args.limit]
         gen = {k: v for k, v in (("beam", args.beam), ("temperature", args.temperature), ("n_samples", args.samples),
-                                 ("min_length", args.min_length)) if v is not None}
+                                 ("min_length", args.min_length), ("select", args.select)) if v is not None}
     print(f"{len(meshes)} meshes of split {args.split!r}; model {name} ({ckpt}); tau {tau}", flush=True)
     t = time.perf_counter()
     out = args.json or (args.out / f"eval_corpus_{name}.json" if args.out else REPO / "bench" / "results" / f"eval_corpus_{name}.json")

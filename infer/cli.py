@@ -72,7 +72,13 @@ def _add_model_args(p) -> None:
     p.add_argument("--temperature", type=float, default=0.0, help="model: sampling temperature (0: greedy)")
     p.add_argument("--top-p", type=float, default=None,
                    help="model: nucleus sampling mass (default: the sampler's, train.generate.TOP_P_DEFAULT)")
-    p.add_argument("--samples", type=int, default=1, help="model: samples drawn, the one closest to R kept")
+    p.add_argument("--samples", type=int, default=1,
+                   help="model: seam sets drawn (at --temperature 0: the greedy decode and N-1 sampled at temperature 1), "
+                        "one kept by --select")
+    p.add_argument("--select", default="atlas", choices=("atlas", "r"),
+                   help="model, with --samples N > 1: atlas (default), each set unwrapped as configured and the cheapest "
+                        "atlas kept (distortion + 0.01 per chart + 0.02 per unit of seam, infer.judge); r, the set "
+                        "whose length is closest to R")
     p.add_argument("--beam", type=int, default=None,
                    help="model: segment beam width of greedy decoding (default 2; 1: token-wise greedy; sampling: 1)")
     p.add_argument("--min-length", type=float, default=None,

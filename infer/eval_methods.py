@@ -54,7 +54,11 @@ def run_ours(mesh: Mesh, cut: np.ndarray, config: UnwrapConfig, seconds_before: 
              given: np.ndarray | None = None) -> dict:
     t = time.perf_counter()
     r = unwrap(mesh, cut, config, given=given)
-    seconds = seconds_before + time.perf_counter() - t
+    return ours_row(r, seconds_before + time.perf_counter() - t)
+
+
+def ours_row(r, seconds: float) -> dict:
+    """The row fields of one of our atlases (an UnwrapResult) that took `seconds`."""
     return dict(
         stats=distortion(r.vertices, r.faces, r.corner_uv), charts=r.n_charts, seam_length=r.seam_length,
         seconds=seconds, metrics=r.metrics,

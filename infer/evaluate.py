@@ -37,7 +37,7 @@ from pathlib import Path
 
 from seamgpt.infer.backend.snap import SnapConfig, snap_segments
 from seamgpt.infer.backend.unwrap import UnwrapConfig
-from seamgpt.infer.eval_methods import COLUMNS, DEFAULT_METHODS, METHODS, has_bpy, run_ours, run_smartuv, run_xatlas
+from seamgpt.infer.eval_methods import COLUMNS, DEFAULT_METHODS, METHODS, has_bpy, ours_row, run_ours, run_smartuv, run_xatlas
 from seamgpt.infer.eval_report import markdown_table, slug, unique_slug, write_csv, write_report_html, write_tables
 from seamgpt.infer.sources import ModelOptions
 from seamgpt.seam_extract.io import MESH_SUFFIXES
@@ -227,6 +227,11 @@ def evaluate_mesh(name: str, mesh: Mesh, config: EvalConfig, blender_ok: bool,
 
         def model():
             t = time.perf_counter()
+            if config.generate.by_atlas:
+                from seamgpt.infer.judge import best_model_seams
+
+                _, r = best_model_seams(mesh, config.ckpt, config.unwrap, config.generate, name=name)
+                return ours_row(r, time.perf_counter() - t)
             seg, _ = model_segments(mesh, config.ckpt, **config.generate.kwargs())
             cut = snap_segments(mesh, seg, SnapConfig(), name=f"{name}: model seams").cut
             return run_ours(mesh, cut, config.unwrap, time.perf_counter() - t)

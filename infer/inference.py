@@ -78,6 +78,7 @@ class InferOptions:
     temperature: float = 0.0
     top_p: float | None = None  # None: the sampler's default (train.generate.TOP_P_DEFAULT)
     samples: int = 1
+    select: str = "atlas"  # with samples > 1: atlas (the cheapest atlas of the sets, infer.judge) | r (nearest R)
     beam: int | None = None
     min_length: float | None = None  # None: the sampler's default (train.generate.MIN_LENGTH_DEFAULT)
     seed: int = 0
@@ -116,7 +117,7 @@ class InferOptions:
 
     def model_options(self) -> ModelOptions:
         return ModelOptions(r=self.r, temperature=self.temperature, top_p=self.top_p, n_samples=self.samples,
-                            seed=self.seed, on_mesh=self.on_mesh, max_tokens=self.max_tokens, device=self.device,
+                            select=self.select, seed=self.seed, on_mesh=self.on_mesh, max_tokens=self.max_tokens, device=self.device,
                             beam=self.beam, min_length=self.min_length, memory_mb=self.memory_mb)
 
     def config(self, seams: str) -> InferConfig:
@@ -264,14 +265,14 @@ def unwrap_mesh(mesh: Mesh, config: InferConfig = InferConfig()) -> Atlas:
     if mesh.n_faces == 0:
         raise ValueError(f"{mesh.source or 'mesh'}: mesh has no faces")
     t0 = time.perf_counter()
-    gen = dict(config.generate.kwargs(), remesh_faces=config.remesh_faces) if config.seams == "model" else {}
-    seam_in = seams_for(mesh, config.seams, ckpt=config.ckpt, snap=config.snap, **gen)
-    result = unwrap(mesh, seam_in.cut, config.unwrap, given=seam_in.given)
+    seam_in, result = _seams_and_atlas(mesh, config.seams, config)
     timings = {
         "source": seam_in.info.get("seconds_source", 0.0),
         "snap_and_paths": seam_in.info.get("seconds_snap", 0.0),
         **result.timings,
     }
+    if "seconds_select" in seam_in.info:
+        timings["select"] = seam_in.info["seconds_select"]  # every set's unwrap, the kept one's included
     t = time.perf_counter()
     others = _compare_unwraps(mesh, config)
     if others:
@@ -382,10 +383,21 @@ def _compare_unwraps(mesh: Mesh, config: InferConfig) -> list[tuple[str, object]
     for src in config.compare:
         if src == config.seams:
             continue
-        gen = dict(config.generate.kwargs(), remesh_faces=config.remesh_faces) if src == "model" else {}
-        s = seams_for(mesh, src, ckpt=config.ckpt, snap=config.snap, **gen)
-        out.append((source_name(src), unwrap(mesh, s.cut, config.unwrap, given=s.given)))
+        out.append((source_name(src), _seams_and_atlas(mesh, src, config)[1]))
     return out
+
+
+def _seams_and_atlas(mesh: Mesh, source: str, config: InferConfig):
+    """(SeamInput, UnwrapResult) of one seam source: the model's several sets are each unwrapped
+    and the cheapest atlas kept (`infer.judge.best_model_seams`) when its options say so."""
+    if source == "model" and config.generate.by_atlas:
+        from seamgpt.infer.judge import best_model_seams
+
+        return best_model_seams(mesh, config.ckpt, config.unwrap, config.generate, snap=config.snap,
+                                remesh_faces=config.remesh_faces)
+    gen = dict(config.generate.kwargs(), remesh_faces=config.remesh_faces) if source == "model" else {}
+    s = seams_for(mesh, source, ckpt=config.ckpt, snap=config.snap, **gen)
+    return s, unwrap(mesh, s.cut, config.unwrap, given=s.given)
 
 
 def _write_viewer(path: Path, mesh: Mesh, config: InferConfig, result, others) -> None:

@@ -12,9 +12,9 @@ seams' own), and scored by what a user wants:
 
     cost = w_distortion * mean distortion + w_charts * charts + w_seam * seam length / sqrt(area)
 
-(defaults 1, 0.01, 0.02: ten charts weigh as much as 0.1 of distortion; a seam as long as the
-side of a square of the mesh's area, 0.02). A sample whose unwrap fails, or folds a face,
-costs FAIL_COST more than any valid one. The lowest-cost sample is `chosen`, the highest
+(`infer.judge.AtlasCost`; defaults 1, 0.01, 0.02: ten charts weigh as much as 0.1 of distortion;
+a seam as long as the side of a square of the mesh's area, 0.02). A sample whose unwrap fails,
+or folds a face, costs FAIL_COST more than any valid one. The lowest-cost sample is `chosen`, the highest
 `rejected`; a mesh whose best and worst are closer than `min_gap` gives no pair (a reject row
 says so). Rows are `train.preference.PAIR_SCHEMA`.
 
@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
+from seamgpt.infer.judge import FAIL_COST, UNWRAP_ERRORS, AtlasCost  # noqa: F401  (FAIL_COST: part of this module's contract)
 from seamgpt.seam_extract.cluster import ray_init
 from seamgpt.seam_extract.files import atomic_path, file_sha256, remove_stale_temps, write_text_atomic
 from seamgpt.seam_extract.options import from_mapping
@@ -48,7 +49,6 @@ from seamgpt.seam_extract.tables import sql_str, table_from_parquet, write_shard
 from seamgpt.train.generate import TOP_P_DEFAULT
 from seamgpt.train.preference import ARRAY_COLUMNS, PAIR_SCHEMA
 
-FAIL_COST = 10.0  # added to the cost of a sample the back end could not unwrap flip-free
 ROW_GROUP_ROWS = 16  # rows per Parquet row group of a pairs shard
 REJECT_SCHEMA = pa.schema([
     pa.field("asset_id", pa.string(), nullable=False),
@@ -106,28 +106,20 @@ class PairSpec:
 
 def score_seams(mesh, segments: np.ndarray, spec: PairSpec, name: str = "sample") -> dict:
     """Snap, cut and unwrap `segments` on `mesh` with the bound off; returns the sample's
-    distortion, charts, seam length / sqrt(area), whether it is valid, and its cost."""
+    distortion, charts, seam length / sqrt(area), whether it is valid, and its cost
+    (`infer.judge.AtlasCost` with the spec's weights)."""
     from seamgpt.infer.backend.bound import BoundConfig
-    from seamgpt.infer.backend.metrics import distortion
     from seamgpt.infer.backend.snap import SnapConfig, snap_segments
     from seamgpt.infer.backend.unwrap import UnwrapConfig, unwrap
 
-    area = float(mesh.face_areas.sum())
+    cost = AtlasCost(spec.w_distortion, spec.w_charts, spec.w_seam)
     cfg = UnwrapConfig(bound=BoundConfig(max_distortion=0.0))
     try:
         cut = snap_segments(mesh, segments, SnapConfig(), name=name).cut
-        r = unwrap(mesh, cut, cfg)
-        st = distortion(r.vertices, r.faces, r.corner_uv)
-        folded = float(r.metrics["folded_frac"])
-        d, charts, seam = float(st.mean), int(r.n_charts), float(r.seam_length) / max(np.sqrt(area), 1e-12)
-        valid = bool(np.isfinite(d) and folded == 0.0)
-        error = None
-    except (ValueError, RuntimeError, FloatingPointError, np.linalg.LinAlgError) as exc:
-        d, charts, seam, valid, error = float("nan"), 0, 0.0, False, f"{type(exc).__name__}: {exc}"
-    cost = spec.w_distortion * (d if np.isfinite(d) else 0.0) + spec.w_charts * charts + spec.w_seam * seam
-    if not valid:
-        cost += FAIL_COST
-    return {"distortion": d, "charts": charts, "seam": seam, "valid": valid, "cost": float(cost), "error": error}
+        r, error = unwrap(mesh, cut, cfg), None
+    except UNWRAP_ERRORS as exc:
+        r, error = None, f"{type(exc).__name__}: {exc}"
+    return {**cost.score(float(mesh.face_areas.sum()), r), "error": error}
 
 
 def pair_row(rec, split: str, model, spec: PairSpec) -> dict:

@@ -361,17 +361,16 @@ def mesh_condition(mesh, model, *, seed: int = 0, r: float | None = None) -> Mes
                          max_tokens)
 
 
-def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 1, temperature: float = 0.0,
-                   top_p: float = TOP_P_DEFAULT, seed: int = 0, on_mesh: bool = False, max_tokens: int | None = None,
-                   device: str | None = None, model=None, threads: int = 1,
-                   beam: int | None = None, memory_mb: int = 0,
-                   min_length: float = MIN_LENGTH_DEFAULT) -> tuple[np.ndarray, dict]:
-    """Model-generated seams of `mesh` (a seam_extract.Mesh). beam: segment beam width of greedy
-    decoding (default BEAM_DEFAULT at temperature 0, 1 when sampling). min_length: the samples
-    may not end before writing this fraction of the segments R asks for (`min_segments`).
-
-    Returns (segments (S, 2, 3) float64 in the mesh's input frame, info). With several samples,
-    the one whose R is closest to the requested R is returned; info["samples"] has them all."""
+def generate_seam_sets(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 1, temperature: float = 0.0,
+                       top_p: float = TOP_P_DEFAULT, seed: int = 0, on_mesh: bool = False, max_tokens: int | None = None,
+                       device: str | None = None, model=None, threads: int = 1,
+                       beam: int | None = None, memory_mb: int = 0,
+                       min_length: float = MIN_LENGTH_DEFAULT) -> tuple[list[np.ndarray], dict]:
+    """Every one of `n_samples` seam sets the model writes for `mesh` (a seam_extract.Mesh):
+    (a list of (S_i, 2, 3) float64 segments in the mesh's input frame, info with "samples", one
+    JSON-ready dict per set, and the run's settings). beam: segment beam width of greedy decoding
+    (default BEAM_DEFAULT at temperature 0, 1 when sampling). min_length: the samples may not
+    end before writing this fraction of the segments R asks for (`min_segments`)."""
     if mesh.n_faces == 0:
         raise ValueError(f"{mesh.source or 'mesh'}: no faces to generate seams for")
     if r is not None and not (np.isfinite(r) and r > 0):
@@ -388,7 +387,6 @@ def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 
     cfg = GenerateConfig(temperature=temperature, top_p=top_p, n_samples=n_samples, seed=seed,
                          max_tokens=c.max_tokens if max_tokens is None else max_tokens, on_mesh=on_mesh,
                          threads=threads, beam=beam, min_segments=min_segments(c.r, mesh.n_vertices, min_length))
-    max_tokens = cfg.max_tokens
     seqs, gen_info = generate_tokens(model, c.points, r_target, cfg, keys=c.keys, anchors=c.anchors, device=device)
     # info stays JSON-ready (the infer report embeds it): plain ints / floats / lists
     samples = []
@@ -397,13 +395,24 @@ def generate_seams(mesh, ckpt_path, *, r: float | None = None, n_samples: int = 
         frac = endpoint_on_vertex_fraction(q, vq)
         samples.append({"n_tokens": int(len(s)), "n_segments": int(len(q)), "r": len(q) / max(1, mesh.n_vertices),
                         "ended": bool(len(s) and s[-1] == EOS),
-                        "endpoint_on_vertex_fraction": None if np.isnan(frac) else frac})
-    best = int(np.argmin([abs(s["r"] - r_target) for s in samples]))
-    chosen = samples[best]
-    info = {**gen_info, "generation_seconds": gen_info["seconds"], "r_target": r_target, "max_tokens": max_tokens, "sample": best, "tokens": [int(x) for x in seqs[best]],
-            "n_tokens": chosen["n_tokens"], "n_segments": chosen["n_segments"], "r_generated": chosen["r"],
-            "endpoint_on_vertex_fraction": chosen["endpoint_on_vertex_fraction"], "on_mesh": on_mesh,
-            "temperature": temperature, "top_p": top_p, "seed": seed, "beam": beam, "device": str(device),
-            "min_length": float(min_length), "min_segments": cfg.min_segments,
+                        "endpoint_on_vertex_fraction": None if np.isnan(frac) else frac,
+                        "tokens": [int(x) for x in s]})
+    info = {**gen_info, "generation_seconds": gen_info["seconds"], "r_target": r_target, "max_tokens": cfg.max_tokens,
+            "on_mesh": on_mesh, "temperature": temperature, "top_p": top_p, "seed": seed, "beam": beam,
+            "device": str(device), "min_length": float(min_length), "min_segments": cfg.min_segments,
             "samples": samples, "n_bins": N_BINS}
-    return detokenize(seqs[best], norm), info
+    return [detokenize(s, norm) for s in seqs], info
+
+
+def generate_seams(mesh, ckpt_path, **kwargs) -> tuple[np.ndarray, dict]:
+    """Model-generated seams of `mesh`: `generate_seam_sets` (the same keywords), of which the
+    set whose R is closest to the requested R is returned, with info naming it ("sample",
+    "tokens", "n_tokens", "n_segments", "r_generated", "endpoint_on_vertex_fraction")."""
+    sets, info = generate_seam_sets(mesh, ckpt_path, **kwargs)
+    samples = info["samples"]
+    best = int(np.argmin([abs(s["r"] - info["r_target"]) for s in samples]))
+    chosen = samples[best]
+    info.update(sample=best, tokens=chosen["tokens"], n_tokens=chosen["n_tokens"], n_segments=chosen["n_segments"],
+                r_generated=chosen["r"], endpoint_on_vertex_fraction=chosen["endpoint_on_vertex_fraction"])
+    info["samples"] = [{k: v for k, v in s.items() if k != "tokens"} for s in samples]
+    return sets[best], info

@@ -1,0 +1,109 @@
+"""The back end as a judge of seams: what an atlas costs a user, and the best of several seam sets.
+
+    cost = w_distortion * mean distortion + w_charts * charts + w_seam * seam length / sqrt(area)
+
+(defaults 1, 0.01, 0.02: ten charts weigh as much as 0.1 of distortion; a seam as long as the
+side of a square of the mesh's area, 0.02); an atlas with a folded face, or a non-finite
+distortion, or seams the back end could not unwrap, costs FAIL_COST more than any valid one.
+The same cost scores the preference pairs (`infer.pairs`, issue 25) and picks one of several
+model seam sets at inference (`--samples N`: `choose`). Nothing in it reads a reference: it is
+what the unwrap of the mesh alone says.
+
+    python -c "from seamgpt.infer.judge import choose; from seamgpt.infer.backend.unwrap import UnwrapConfig; \
+from seamgpt.infer.backend.bound import BoundConfig; from seamgpt.seam_extract.procedural import uv_cylinder; \
+from seamgpt.seam_extract.seams import seam_edge_mask; import numpy as np; m = uv_cylinder(); \
+print(choose(m, [np.zeros(len(m.topology.edges), bool), seam_edge_mask(m)], UnwrapConfig(bound=BoundConfig(0.0)))[2])"
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+FAIL_COST = 10.0  # added to the cost of seams the back end could not unwrap flip-free
+
+
+@dataclass(frozen=True)
+class AtlasCost:
+    w_distortion: float = 1.0
+    w_charts: float = 0.01
+    w_seam: float = 0.02
+
+    def __post_init__(self) -> None:
+        if not all(np.isfinite(w) and w >= 0 for w in (self.w_distortion, self.w_charts, self.w_seam)):
+            raise ValueError(f"the cost weights must be finite and >= 0, got {self}")
+
+    def score(self, area: float, result) -> dict:
+        """The cost of one atlas (an `infer.backend.unwrap.UnwrapResult`, or None for an unwrap
+        that failed) of a mesh of 3D surface `area`: {distortion, charts, seam, valid, cost}."""
+        if result is None:
+            return {"distortion": float("nan"), "charts": 0, "seam": 0.0, "valid": False, "cost": FAIL_COST}
+        d = float(result.distortion.mean)
+        charts = int(result.n_charts)
+        seam = float(result.seam_length) / max(np.sqrt(area), 1e-12)
+        valid = bool(np.isfinite(d) and float(result.metrics["folded_frac"]) == 0.0)
+        cost = self.w_distortion * (d if np.isfinite(d) else 0.0) + self.w_charts * charts + self.w_seam * seam
+        return {"distortion": d, "charts": charts, "seam": seam, "valid": valid, "cost": float(cost + (0.0 if valid else FAIL_COST))}
+
+
+UNWRAP_ERRORS = (ValueError, RuntimeError, FloatingPointError, np.linalg.LinAlgError)
+
+
+def choose(mesh, cuts: list[np.ndarray], config, given: list[np.ndarray | None] | None = None,
+           cost: AtlasCost = AtlasCost()) -> tuple[int, list, list[dict]]:
+    """Unwrap `mesh` along each cut (E,) bool of `cuts` with the back end's `config` (an
+    UnwrapConfig; `given[i]` the seams the bound keeps of cut i, None: all of it) and keep the
+    cheapest: (index of the best, the UnwrapResults (None where one failed), the scores, each
+    with its "error" or None). Ties go to the earlier cut, so the first is kept unless another
+    is strictly cheaper."""
+    from seamgpt.infer.backend.unwrap import unwrap
+
+    if not cuts:
+        raise ValueError(f"{mesh.source or 'mesh'}: no seam sets to choose from")
+    area = float(mesh.face_areas.sum())
+    results, scores = [], []
+    for i, cut in enumerate(cuts):
+        try:
+            r = unwrap(mesh, cut, config, given=None if given is None else given[i])
+            error = None
+        except UNWRAP_ERRORS as exc:
+            r, error = None, f"{type(exc).__name__}: {exc}"
+        results.append(r)
+        scores.append({**cost.score(area, r), "error": error})
+    best = int(np.argmin([s["cost"] for s in scores]))
+    return best, results, scores
+
+
+def best_model_seams(mesh, ckpt, unwrap_config, options, *, snap=None, remesh_faces: int = 20000,
+                     cost: AtlasCost = AtlasCost(), name: str | None = None, **extra):
+    """The model's `options.n_samples` seam sets for `mesh` (`infer.sources.model_seam_sets`),
+    each snapped and unwrapped with `unwrap_config`, the cheapest kept: (its SeamInput, whose
+    info["selection"] lists every set's score and ["chosen"] names the kept one, and its
+    UnwrapResult). `options` is an `infer.sources.ModelOptions`; `extra` goes to the sampler
+    (a preloaded `model`, `threads`). Raises ValueError when no set unwraps."""
+    from seamgpt.infer.backend.snap import SnapConfig, snap_segments
+    from seamgpt.infer.sources import SeamInput, model_seam_sets
+
+    snap = snap or SnapConfig()
+    label = name or mesh.source or "mesh"
+    t = time.perf_counter()
+    sets, info = model_seam_sets(mesh, ckpt, remesh_faces, **options.kwargs(), **extra)
+    info["seconds_source"] = time.perf_counter() - t
+    t = time.perf_counter()
+    snaps = [snap_segments(mesh, seg, snap, name=f"{label}: model seams, set {i}") for i, seg in enumerate(sets)]
+    info["seconds_snap"] = time.perf_counter() - t
+    t = time.perf_counter()
+    best, results, scores = choose(mesh, [s.cut for s in snaps], unwrap_config, cost=cost)
+    info["seconds_select"] = time.perf_counter() - t
+    if results[best] is None:
+        raise ValueError(f"{label}: none of the model's {len(sets)} seam sets unwraps: {scores[0]['error']}")
+    for sc, s in zip(scores, info["samples"]):
+        sc.update(n_segments=s["n_segments"], n_tokens=s["n_tokens"])
+    chosen = info["samples"][best]
+    info.update(source="model", select="atlas", chosen=best, selection=scores, tokens=chosen["tokens"],
+                n_tokens=chosen["n_tokens"], n_segments=chosen["n_segments"], r_generated=chosen["r"],
+                endpoint_on_vertex_fraction=chosen["endpoint_on_vertex_fraction"])
+    info["samples"] = [{k: v for k, v in s.items() if k != "tokens"} for s in info["samples"]]
+    return SeamInput(sets[best], snaps[best], info), results[best]
