@@ -268,8 +268,12 @@ def main(argv=None) -> int:
         meshes = split_meshes(args.build, args.split, args.max_faces, args.per_repository)
         if args.limit:
             meshes = meshes[: args.limit]
-        gen = {k: v for k, v in (("beam", args.beam), ("temperature", args.temperature), ("n_samples", args.samples),
-                                 ("min_length", args.min_length), ("select", args.select)) if v is not None}
+        from seamgpt.infer.inference import InferOptions
+
+        dflt = InferOptions()  # infer's decoding unless a flag says otherwise
+        gen = {k: v for k, v in (("beam", args.beam), ("temperature", args.temperature),
+                                 ("n_samples", dflt.samples if args.samples is None else args.samples),
+                                 ("min_length", args.min_length), ("select", args.select or dflt.select)) if v is not None}
     print(f"{len(meshes)} meshes of split {args.split!r}; model {name} ({ckpt}); tau {tau}", flush=True)
     t = time.perf_counter()
     out = args.json or (args.out / f"eval_corpus_{name}.json" if args.out else REPO / "bench" / "results" / f"eval_corpus_{name}.json")

@@ -3,6 +3,7 @@
     python bench/eval_generalise.py --out /tmp/gen                                 # the shipped weights, 12 held-out shapes
     python bench/eval_generalise.py --ckpt runs/demo --out /tmp/gen                # a run's model
     python bench/eval_generalise.py --out /tmp/gen --max-distortion 0 --no-greedy  # the seams alone: the bound off
+    python bench/eval_generalise.py --out /tmp/gen --max-distortion 0 --no-greedy --samples 4  # the cheapest of 4 seam sets
     python bench/eval_generalise.py --ckpt runs/small --out /tmp/gen --n 8 --no-greedy       # 8 shapes, beam only
     python bench/eval_generalise.py --write-only --out /tmp/gen                    # only the meshes
     python bench/eval_generalise.py --ckpt runs/demo --out /tmp/gen --free-only    # no on-mesh eval rows
@@ -72,6 +73,8 @@ def main(argv=None) -> None:
     p.add_argument("--write-only", action="store_true")
     p.add_argument("--beam", type=int, default=None, help="segment beam of greedy decoding (default: infer's, 2)")
     p.add_argument("--no-greedy", action="store_true", help="free decoding with --beam only, not also token-wise")
+    p.add_argument("--samples", type=int, default=None,
+                   help="on-mesh rows: seam sets drawn per mesh, the cheapest atlas kept (default: infer's --samples; 1: the greedy decode)")
     p.add_argument("--free-only", action="store_true", help="free decoding only, no on-mesh eval rows")
     p.add_argument("--json", type=Path, default=REPO / "bench" / "results" / "eval_generalise.json")
     args = p.parse_args(argv)
@@ -84,6 +87,12 @@ def main(argv=None) -> None:
             p.error(str(exc))
     if args.beam is not None and args.beam < 1:
         p.error(f"--beam must be >= 1, got {args.beam}")
+    if args.samples is None:
+        from seamgpt.infer.inference import InferOptions
+
+        args.samples = InferOptions().samples
+    if args.samples < 1:
+        p.error(f"--samples must be >= 1, got {args.samples}")
     meshes = write_set(args.out, args.n, args.seed)
     print(f"wrote {len(meshes)} meshes to {args.out / 'meshes'}")
     if args.write_only:
@@ -136,7 +145,7 @@ def main(argv=None) -> None:
     if args.max_distortion is not None:
         unwrap = replace(unwrap, bound=replace(unwrap.bound, max_distortion=args.max_distortion))
     cfg = EvalConfig(methods=("xatlas", "artist", "model"), ckpt=args.ckpt, unwrap=unwrap,
-                     generate=ModelOptions(on_mesh=True, beam=args.beam))
+                     generate=ModelOptions(on_mesh=True, beam=args.beam, n_samples=args.samples))
     rows = run_eval(args.out / "meshes", args.out / "eval", cfg)
     by = {(Path(r["mesh"]).stem, r["method"]): r for r in rows}  # eval names rows by file name
     per_mesh = []
@@ -156,7 +165,7 @@ def main(argv=None) -> None:
     n = len(per_mesh)
     res = {
         "ckpt": str(args.ckpt), "meshes": n, "seed": args.seed, "max_distortion": unwrap.bound.max_distortion,
-        "beam": args.beam, "free_endpoint_on_vertex_fraction": free_runs[args.beam]["endpoint_on_vertex_fraction"],
+        "beam": args.beam, "samples": args.samples, "free_endpoint_on_vertex_fraction": free_runs[args.beam]["endpoint_on_vertex_fraction"],
         "free_decoding": list(free_runs.values()),
         "on_mesh_valid_frac": sum(r["model_valid"] for r in per_mesh) / max(n, 1),
         "on_mesh_charts_ok_frac": sum(r["charts_ok"] for r in per_mesh) / max(n, 1),

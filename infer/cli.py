@@ -72,9 +72,9 @@ def _add_model_args(p) -> None:
     p.add_argument("--temperature", type=float, default=0.0, help="model: sampling temperature (0: greedy)")
     p.add_argument("--top-p", type=float, default=None,
                    help="model: nucleus sampling mass (default: the sampler's, train.generate.TOP_P_DEFAULT)")
-    p.add_argument("--samples", type=int, default=1,
+    p.add_argument("--samples", type=int, default=4,
                    help="model: seam sets drawn (at --temperature 0: the greedy decode and N-1 sampled at temperature 1), "
-                        "one kept by --select")
+                        "one kept by --select (default 4; 1: the greedy decode alone)")
     p.add_argument("--select", default="atlas", choices=("atlas", "r"),
                    help="model, with --samples N > 1: atlas (default), each set unwrapped as configured and the cheapest "
                         "atlas kept (distortion + 0.01 per chart + 0.02 per unit of seam, infer.judge); r, the set "

@@ -77,7 +77,9 @@ class InferOptions:
     r: float | None = None
     temperature: float = 0.0
     top_p: float | None = None  # None: the sampler's default (train.generate.TOP_P_DEFAULT)
-    samples: int = 1
+    # seam sets drawn (the greedy decode and 3 sampled), the cheapest atlas kept: on the corpus's
+    # test repositories, with the bound on, 19 -> 11 charts at the same distortion (bench/RESULTS.md)
+    samples: int = 4
     select: str = "atlas"  # with samples > 1: atlas (the cheapest atlas of the sets, infer.judge) | r (nearest R)
     beam: int | None = None
     min_length: float | None = None  # None: the sampler's default (train.generate.MIN_LENGTH_DEFAULT)

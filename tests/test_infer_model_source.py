@@ -34,7 +34,15 @@ def fake_model(monkeypatch):
         on_copy = igl.point_mesh_squared_distance(seg, mesh.vertices, mesh.faces)[2]  # closest points
         return on_copy.reshape(-1, 2, 3), {"R": 0.0, "stand_in": True}
 
+    def fake_generate_seam_sets(mesh, ckpt_path, **kw):  # `--samples N` (infer's default 4): N copies
+        seg, info = fake_generate_seams(mesh, ckpt_path, **kw)
+        n = kw.get("n_samples", 1)
+        one = {"n_tokens": 6 * len(seg) + 2, "n_segments": len(seg), "r": 0.0, "ended": True,
+               "endpoint_on_vertex_fraction": 1.0, "tokens": [0]}
+        return [seg] * n, {**info, "generation_seconds": 0.0, "samples": [one] * n}
+
     monkeypatch.setattr(seamgpt.train.generate, "generate_seams", fake_generate_seams)
+    monkeypatch.setattr(seamgpt.train.generate, "generate_seam_sets", fake_generate_seam_sets)
     monkeypatch.setattr(seamgpt.train.generate, "preload_model", lambda *a, **k: None)  # eval and infer load the model up front
     return seen
 
@@ -113,4 +121,7 @@ def test_infer_cli_defaults_to_the_model_with_a_checkpoint(fake_model, tmp_path,
     assert rc == 0
     assert fake_model["kw"]["on_mesh"] is True and fake_model["kw"]["top_p"] == 0.9
     assert fake_model["kw"]["max_tokens"] == 600
-    assert json.loads((tmp_path / "o.json").read_text())["seams"] == "model"
+    rep = json.loads((tmp_path / "o.json").read_text())
+    assert rep["seams"] == "model"
+    # infer's default decoding: 4 seam sets, the cheapest atlas kept (all four the same here: the first)
+    assert len(rep["seam_source"]["selection"]) == 4 and rep["seam_source"]["chosen"] == 0
