@@ -268,13 +268,15 @@ def main(argv=None) -> int:
         meshes = split_meshes(args.build, args.split, args.max_faces, args.per_repository)
         if args.limit:
             meshes = meshes[: args.limit]
-        from seamgpt.infer.inference import InferOptions
+        gen = {}
+    from seamgpt.infer.inference import InferOptions
 
-        dflt = InferOptions()  # infer's decoding unless a flag says otherwise
-        gen = {k: v for k, v in (("beam", args.beam), ("temperature", args.temperature),
-                                 ("n_samples", dflt.samples if args.samples is None else args.samples),
-                                 ("min_length", args.min_length), ("select", args.select or dflt.select)) if v is not None}
-    print(f"{len(meshes)} meshes of split {args.split!r}; model {name} ({ckpt}); tau {tau}", flush=True)
+    dflt = InferOptions()  # infer's decoding unless a flag says otherwise
+    gen.update({k: v for k, v in (("beam", args.beam), ("temperature", args.temperature),
+                                  ("n_samples", dflt.samples if args.samples is None else args.samples),
+                                  ("min_length", args.min_length), ("select", args.select or dflt.select)) if v is not None})
+    print(f"{len(meshes)} meshes of split {args.split!r}; model {name} ({ckpt}); tau {tau}; "
+          f"{gen['n_samples']} seam sets, kept by {gen['select']}", flush=True)
     t = time.perf_counter()
     out = args.json or (args.out / f"eval_corpus_{name}.json" if args.out else REPO / "bench" / "results" / f"eval_corpus_{name}.json")
     journal = out.with_suffix(".partial.jsonl")

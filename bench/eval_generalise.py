@@ -3,7 +3,7 @@
     python bench/eval_generalise.py --out /tmp/gen                                 # the shipped weights, 12 held-out shapes
     python bench/eval_generalise.py --ckpt runs/demo --out /tmp/gen                # a run's model
     python bench/eval_generalise.py --out /tmp/gen --max-distortion 0 --no-greedy  # the seams alone: the bound off
-    python bench/eval_generalise.py --out /tmp/gen --max-distortion 0 --no-greedy --samples 4  # the cheapest of 4 seam sets
+    python bench/eval_generalise.py --out /tmp/gen --max-distortion 0 --no-free --samples 1   # the greedy decode alone, on-mesh rows only
     python bench/eval_generalise.py --ckpt runs/small --out /tmp/gen --n 8 --no-greedy       # 8 shapes, beam only
     python bench/eval_generalise.py --write-only --out /tmp/gen                    # only the meshes
     python bench/eval_generalise.py --ckpt runs/demo --out /tmp/gen --free-only    # no on-mesh eval rows
@@ -76,6 +76,7 @@ def main(argv=None) -> None:
     p.add_argument("--samples", type=int, default=None,
                    help="on-mesh rows: seam sets drawn per mesh, the cheapest atlas kept (default: infer's --samples; 1: the greedy decode)")
     p.add_argument("--free-only", action="store_true", help="free decoding only, no on-mesh eval rows")
+    p.add_argument("--no-free", action="store_true", help="the on-mesh eval rows only, no free decoding")
     p.add_argument("--json", type=Path, default=REPO / "bench" / "results" / "eval_generalise.json")
     args = p.parse_args(argv)
     if not args.write_only and not args.ckpt:
@@ -112,7 +113,7 @@ def main(argv=None) -> None:
         vq = quantize(fit_normalization(mesh.vertices).apply(mesh.vertices))
         loaded.append((name, mesh, decode(tokenize_mesh(mesh).tokens), vq))
     free_runs = {}
-    for beam in sorted({args.beam} if args.no_greedy else {1, args.beam}):  # token-wise greedy, infer's beam
+    for beam in [] if args.no_free else sorted({args.beam} if args.no_greedy else {1, args.beam}):  # token-wise greedy, infer's beam
         free, t0 = [], time.perf_counter()
         for name, mesh, reference, vq in loaded:
             _, info = generate_seams(mesh, args.ckpt, on_mesh=False, beam=beam)
@@ -165,7 +166,7 @@ def main(argv=None) -> None:
     n = len(per_mesh)
     res = {
         "ckpt": str(args.ckpt), "meshes": n, "seed": args.seed, "max_distortion": unwrap.bound.max_distortion,
-        "beam": args.beam, "samples": args.samples, "free_endpoint_on_vertex_fraction": free_runs[args.beam]["endpoint_on_vertex_fraction"],
+        "beam": args.beam, "samples": args.samples, "free_endpoint_on_vertex_fraction": free_runs[args.beam]["endpoint_on_vertex_fraction"] if free_runs else None,
         "free_decoding": list(free_runs.values()),
         "on_mesh_valid_frac": sum(r["model_valid"] for r in per_mesh) / max(n, 1),
         "on_mesh_charts_ok_frac": sum(r["charts_ok"] for r in per_mesh) / max(n, 1),

@@ -123,3 +123,6 @@ def test_eval_corpus_bench_smoke(tmp_path):
     assert got["summary"]["evaluated"] == 2 and set(got["summary"]["targets"]) and "model seams, bound on" in r.stdout
     for m in got["meshes"]:
         assert m["artist_off"]["f1"] == 1.0  # the artist's seams, unbounded, are the artist's seams
+        # infer's default decoding: 4 seam sets, each row keeping the cheapest atlas of its own config
+        for key in ("model_off", "model_on"):
+            assert len(m[key]["costs"]) == 4 and m[key]["costs"][m[key]["chosen"]] == min(m[key]["costs"])
