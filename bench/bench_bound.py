@@ -40,6 +40,7 @@ import platform
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -126,11 +127,13 @@ def xatlas_row(mesh: Mesh) -> dict:
 
 
 def ours_row(mesh: Mesh, source: str, config: UnwrapConfig, ckpt: str | None = None) -> tuple[dict, object]:
-    from seamgpt.infer.sources import seams_for
+    """Our atlas of one seam source; the model decodes as `seamgpt infer --seams model --on-mesh`
+    does (its seam sets, the cheapest atlas kept)."""
+    from seamgpt.infer.inference import InferOptions, seams_and_atlas
 
     t = time.perf_counter()
-    s = seams_for(mesh, source, ckpt=ckpt)
-    r = unwrap(mesh, s.cut, config, given=s.given)
+    cfg = replace(InferOptions(on_mesh=True, ckpt=ckpt).config(source), unwrap=config)
+    s, r = seams_and_atlas(mesh, source, cfg)
     sec = time.perf_counter() - t
     mt = r.metrics
     valid_fold = bool((written_areas(r.uv, r.faces) > 0).all())

@@ -267,7 +267,7 @@ def unwrap_mesh(mesh: Mesh, config: InferConfig = InferConfig()) -> Atlas:
     if mesh.n_faces == 0:
         raise ValueError(f"{mesh.source or 'mesh'}: mesh has no faces")
     t0 = time.perf_counter()
-    seam_in, result = _seams_and_atlas(mesh, config.seams, config)
+    seam_in, result = seams_and_atlas(mesh, config.seams, config)
     timings = {
         "source": seam_in.info.get("seconds_source", 0.0),
         "snap_and_paths": seam_in.info.get("seconds_snap", 0.0),
@@ -385,13 +385,14 @@ def _compare_unwraps(mesh: Mesh, config: InferConfig) -> list[tuple[str, object]
     for src in config.compare:
         if src == config.seams:
             continue
-        out.append((source_name(src), _seams_and_atlas(mesh, src, config)[1]))
+        out.append((source_name(src), seams_and_atlas(mesh, src, config)[1]))
     return out
 
 
-def _seams_and_atlas(mesh: Mesh, source: str, config: InferConfig):
-    """(SeamInput, UnwrapResult) of one seam source: the model's several sets are each unwrapped
-    and the cheapest atlas kept (`infer.judge.best_model_seams`) when its options say so."""
+def seams_and_atlas(mesh: Mesh, source: str, config: InferConfig):
+    """(SeamInput, UnwrapResult) of one seam source under `config` (its seams, checkpoint, back
+    end and decoding; `config.seams` is not read): the model's several sets are each unwrapped and
+    the cheapest atlas kept (`infer.judge.best_model_seams`) when its options say so."""
     if source == "model" and config.generate.by_atlas:
         from seamgpt.infer.judge import best_model_seams
 
