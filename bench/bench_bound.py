@@ -220,6 +220,9 @@ def run_set(meshes, tau: float, args, work: Path, log=print) -> dict:
         if "artist" in row:
             ar = row["artist"]
             line += f" | artist {ar['charts']} ch / {ar['islands']} isl {ar['mean']:.3f}"
+        if "model" in row:
+            mo = row["model"]
+            line += f" | model {mo['charts']} ch {mo['mean']:.3f} {mo['seconds']:.1f}s {'ok' if mo.get('valid') else 'INVALID'}"
         if "process" in row:
             line += f" | process {row['process']['ours']:.2f}/{row['process']['xatlas']:.2f}s"
         for k in ("xatlas_error", "auto_error", "artist_error", "model_error", "process_error"):
