@@ -92,13 +92,26 @@ def best_model_seams(mesh, ckpt, unwrap_config, options, *, snap=None, remesh_fa
     sets, info = model_seam_sets(mesh, ckpt, remesh_faces, **options.kwargs(), **extra)
     info["seconds_source"] = time.perf_counter() - t
     t = time.perf_counter()
-    snaps = [snap_segments(mesh, seg, snap, name=f"{label}: model seams, set {i}") for i, seg in enumerate(sets)]
+    snaps, snap_errors = [], {}
+    for i, seg in enumerate(sets):
+        try:
+            snaps.append(snap_segments(mesh, seg, snap, name=f"{label}: model seams, set {i}"))
+        except UNWRAP_ERRORS as exc:  # that set is out of the choice, the others stay in
+            snaps.append(None)
+            snap_errors[i] = f"{type(exc).__name__}: {exc}"
     info["seconds_snap"] = time.perf_counter() - t
     t = time.perf_counter()
-    best, results, scores = choose(mesh, [s.cut for s in snaps], unwrap_config, cost=cost)
+    ok = [i for i, sn in enumerate(snaps) if sn is not None]
+    area = float(mesh.face_areas.sum())
+    results, scores = [None] * len(sets), [{**cost.score(area, None), "error": snap_errors.get(i)} for i in range(len(sets))]
+    if ok:
+        _, got, sc = choose(mesh, [snaps[i].cut for i in ok], unwrap_config, cost=cost)
+        for k, i in enumerate(ok):
+            results[i], scores[i] = got[k], sc[k]
+    best = int(np.argmin([sc["cost"] for sc in scores]))
     info["seconds_select"] = time.perf_counter() - t
     if results[best] is None:
-        raise ValueError(f"{label}: none of the model's {len(sets)} seam sets unwraps: {scores[0]['error']}")
+        raise ValueError(f"{label}: none of the model's {len(sets)} seam sets unwraps: {scores[best]['error']}")
     for sc, s in zip(scores, info["samples"]):
         sc.update(n_segments=s["n_segments"], n_tokens=s["n_tokens"])
     chosen = info["samples"][best]

@@ -150,3 +150,25 @@ def test_cli_samples_with_a_tiny_model(tmp_path):
     src = json.loads((tmp_path / "out.json").read_text())["seam_source"]
     assert len(src["selection"]) == 2 and src["chosen"] in (0, 1) and src["sampled_temperature"] == SELECT_TEMPERATURE
     assert src["selection"][src["chosen"]]["cost"] == min(s["cost"] for s in src["selection"])
+
+
+def test_a_set_that_cannot_be_snapped_is_left_out_of_the_choice(monkeypatch):
+    """One seam set the snapper refuses (NaN coordinates) costs FAIL_COST and the others are still
+    chosen from; when none can be used, the error names the mesh."""
+    m = uv_cylinder()
+    good = seam_segments(m)
+    bad = np.full((3, 2, 3), np.nan)
+
+    def fake(mesh, ckpt_path, **kw):
+        n = kw.get("n_samples", 1)
+        sets = ([bad, good, bad] if n == 3 else [bad] * n)
+        one = {"n_tokens": 8, "n_segments": 1, "r": 0.0, "ended": True, "endpoint_on_vertex_fraction": 1.0, "tokens": [0]}
+        return sets, {"generation_seconds": 0.0, "samples": [one] * n}
+
+    monkeypatch.setattr(seamgpt.train.generate, "generate_seam_sets", fake)
+    seam_in, result = best_model_seams(m, "unused", OFF, ModelOptions(n_samples=3, temperature=0.5))
+    sel = seam_in.info["selection"]
+    assert seam_in.info["chosen"] == 1 and result.n_charts == 3
+    assert sel[0]["error"] and sel[0]["cost"] >= FAIL_COST and sel[2]["cost"] >= FAIL_COST
+    with pytest.raises(ValueError, match="none of the model's 2 seam sets"):
+        best_model_seams(m, "unused", OFF, ModelOptions(n_samples=2, temperature=0.5), name="cyl.obj")
