@@ -8,8 +8,10 @@ through our back end beside xatlas and the artist's own seams, with the distorti
 Per test mesh (the original file of every accepted asset of `--split`, at most `--max-faces`):
 xatlas alone; the artist's seams through our back end; `auto` (bound on only: with the bound off
 it is the disk guarantee alone); and the model's seams (on-mesh, the default decoding of
-`seamgpt infer`), generated once and unwrapped with the bound off (`--max-distortion 0`) and on
-(`--tau`, default the back end's). Every row: mean distortion (the paper's), charts, seam length,
+`seamgpt infer`: its seam sets, `--samples`), generated once and unwrapped with the bound off
+(`--max-distortion 0`) and on (`--tau`, default the back end's), each row keeping the cheapest
+atlas of its own config as infer does (`infer.judge`; the "model cut" row is the set the
+bound-on row kept). Every row: mean distortion (the paper's), charts, seam length,
 and seam precision / recall / F1 against the artist's seams, edge by edge (`infer.backend.seam_match`; the
 atlas's seams, what a user gets), and for the model also its own snapped cut before the back end.
 Printed and written to JSON: per mesh, and the median over meshes of each figure with the
