@@ -259,13 +259,26 @@ def summarise(rows: list[dict]) -> dict:
         s["packing"] = {"skyline": med([p["skyline"] for p in pk], "packing"), "xatlas": med([p["xatlas"] for p in pk], "packing"),
                         "skyline_at_least_xatlas": int(sum(p["skyline"]["packing"] >= p["xatlas"]["packing"] - 1e-9 for p in pk)),
                         "meshes": len(pk)}
-    mo = [r for r in rows if "model" in r and "auto" in r]
+    mo = [r for r in rows if "model" in r and "auto" in r and "xatlas" in r]
     if mo:
+        ratio = lambda a, b, k: med([{"v": _ratio(r[a][k], r[b][k])} for r in mo], "v")  # noqa: E731
         s["model"] = {"meshes": len(mo), "mean": med([r["model"] for r in mo], "mean"),
                       "charts": med([r["model"] for r in mo], "charts"),
-                      "charts_over_auto": med([{"v": r["model"]["charts"] / r["auto"]["charts"]} for r in mo], "v"),
-                      "seam_over_auto": med([{"v": r["model"]["seam_length"] / r["auto"]["seam_length"]} for r in mo], "v")}
+                      "valid": int(sum(bool(r["model"].get("valid")) for r in mo)),
+                      "charts_over_xatlas": ratio("model", "xatlas", "charts"), "mean_over_xatlas": ratio("model", "xatlas", "mean"),
+                      "lower_than_xatlas": int(sum(r["model"]["mean"] <= r["xatlas"]["mean"] for r in mo)),
+                      "charts_over_auto": ratio("model", "auto", "charts"),
+                      "seam_over_auto": ratio("model", "auto", "seam_length"),
+                      "fewer_charts_than_auto": int(sum(r["model"]["charts"] < r["auto"]["charts"] for r in mo)),
+                      "more_charts_than_auto": int(sum(r["model"]["charts"] > r["auto"]["charts"] for r in mo))}
     return s
+
+
+def _ratio(a: float, b: float) -> float:
+    """a / b per mesh; 1 where both are 0 (no seam either way), NaN (left out of the median) where only b is."""
+    if b == 0:
+        return 1.0 if a == 0 else float("nan")
+    return a / b
 
 
 def subdivided(mesh: Mesh, faces: int) -> Mesh:
