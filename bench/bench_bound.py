@@ -49,7 +49,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from seamgpt.infer.backend.bound import BoundConfig  # noqa: E402
-from seamgpt.infer.backend.unwrap import UnwrapConfig, unwrap, written_areas  # noqa: E402
+from seamgpt.infer.backend.unwrap import UnwrapConfig, written_areas  # noqa: E402
 from seamgpt.seam_extract.mesh import Mesh  # noqa: E402
 
 sys.path.insert(0, str(REPO / "bench"))

@@ -85,16 +85,18 @@ def evaluate(meshes, ckpt, tau: float, log=print, gen_kwargs=None, journal: Path
     from seamgpt.infer.backend.snap import SnapConfig, snap_segments
     from seamgpt.infer.backend.unwrap import UnwrapConfig
     from seamgpt.infer.eval_methods import ours_row, run_xatlas
-    from seamgpt.infer.judge import choose
-    from seamgpt.infer.sources import model_seam_sets, model_segments, seams_for
+    from seamgpt.infer.judge import keep_cheapest, model_candidates
+    from seamgpt.infer.sources import ModelOptions, model_segments, seams_for
     from seamgpt.seam_extract.io import load_mesh
     from seamgpt.seam_extract.seams import seam_edge_mask, uv_islands
     from seamgpt.train.checkpoint import load_model
 
     model, _ = load_model(Path(ckpt))
     gen = {"on_mesh": True, "model": model, "threads": 2, **(gen_kwargs or {})}
-    select = gen.pop("select", "atlas")
-    by_atlas = gen.get("n_samples", 1) > 1 and select == "atlas"
+    extra = {k: gen.pop(k) for k in ("model", "threads")}
+    options = ModelOptions.from_mapping(gen)
+    by_atlas = options.by_atlas
+    gen = {**options.kwargs(), **extra}  # the single-set path's keywords
     on = UnwrapConfig(bound=BoundConfig(max_distortion=tau))
     off = replace(on, bound=replace(on.bound, max_distortion=0.0))
     out = []
@@ -128,18 +130,15 @@ def evaluate(meshes, ckpt, tau: float, log=print, gen_kwargs=None, journal: Path
             if by_atlas:
                 # the sets drawn once; each row keeps the cheapest atlas of its own back-end config,
                 # as `seamgpt infer --samples N` does (infer.judge)
-                sets, info = model_seam_sets(mesh, None, **gen)
-                cuts = [snap_segments(mesh, seg, SnapConfig(), name=f"{name}: model seams, set {i}").cut for i, seg in enumerate(sets)]
+                cands = model_candidates(mesh, None, options, name=name, **extra)
                 rec["model_generate_s"] = time.perf_counter() - tg
                 for key, cfg in (("model_off", off), ("model_on", on)):
                     t = time.perf_counter()
-                    best, results, scores = choose(mesh, cuts, cfg)
-                    rec[key] = _row(mesh, ours_row(results[best], time.perf_counter() - t), ref)
-                    rec[key].update(chosen=best, costs=[sc["cost"] for sc in scores])
-                chosen_on = rec["model_on"]["chosen"]
-                cut = cuts[chosen_on]
-                rec["model_tokens"] = int(info["samples"][chosen_on]["n_tokens"])
-                rec["model_cut"] = _score(mesh, cut, ref)
+                    kept, r = keep_cheapest(mesh, cands, cfg, name=name)
+                    rec[key] = _row(mesh, ours_row(r, time.perf_counter() - t), ref)
+                    rec[key].update(chosen=kept.info["chosen"], costs=[sc["cost"] for sc in kept.info["selection"]])
+                rec["model_tokens"] = int(kept.info["n_tokens"])
+                rec["model_cut"] = _score(mesh, kept.cut, ref)  # the set the bound-on row kept
             else:
                 seg, info = model_segments(mesh, None, **gen)
                 cut = snap_segments(mesh, seg, SnapConfig(), name=f"{name}: model seams").cut

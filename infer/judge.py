@@ -76,15 +76,24 @@ def choose(mesh, cuts: list[np.ndarray], config, given: list[np.ndarray | None] 
     return best, results, scores
 
 
-def best_model_seams(mesh, ckpt, unwrap_config, options, *, snap=None, remesh_faces: int = 20000,
-                     cost: AtlasCost = AtlasCost(), name: str | None = None, **extra):
-    """The model's `options.n_samples` seam sets for `mesh` (`infer.sources.model_seam_sets`),
-    each snapped and unwrapped with `unwrap_config`, the cheapest kept: (its SeamInput, whose
-    info["selection"] lists every set's score and ["chosen"] names the kept one, and its
-    UnwrapResult). `options` is an `infer.sources.ModelOptions`; `extra` goes to the sampler
-    (a preloaded `model`, `threads`). Raises ValueError when no set unwraps."""
+@dataclass
+class Candidates:
+    """The model's seam sets for one mesh, snapped: `sets` (S_i, 2, 3) segments, `snaps` their
+    SnapResults (None where the snapper refused one, `errors[i]` says why), `info` the sampler's."""
+
+    sets: list
+    snaps: list
+    errors: dict
+    info: dict
+
+
+def model_candidates(mesh, ckpt, options, *, snap=None, remesh_faces: int = 20000, name: str | None = None,
+                     **extra) -> Candidates:
+    """The model's `options.n_samples` seam sets for `mesh` (`infer.sources.model_seam_sets`;
+    `options` an `infer.sources.ModelOptions`, `extra` for the sampler: a preloaded `model`,
+    `threads`), each snapped onto it; a set the snapper refuses is kept out of any choice."""
     from seamgpt.infer.backend.snap import SnapConfig, snap_segments
-    from seamgpt.infer.sources import SeamInput, model_seam_sets
+    from seamgpt.infer.sources import model_seam_sets
 
     snap = snap or SnapConfig()
     label = name or mesh.source or "mesh"
@@ -92,31 +101,50 @@ def best_model_seams(mesh, ckpt, unwrap_config, options, *, snap=None, remesh_fa
     sets, info = model_seam_sets(mesh, ckpt, remesh_faces, **options.kwargs(), **extra)
     info["seconds_source"] = time.perf_counter() - t
     t = time.perf_counter()
-    snaps, snap_errors = [], {}
+    snaps, errors = [], {}
     for i, seg in enumerate(sets):
         try:
             snaps.append(snap_segments(mesh, seg, snap, name=f"{label}: model seams, set {i}"))
-        except UNWRAP_ERRORS as exc:  # that set is out of the choice, the others stay in
+        except UNWRAP_ERRORS as exc:
             snaps.append(None)
-            snap_errors[i] = f"{type(exc).__name__}: {exc}"
+            errors[i] = f"{type(exc).__name__}: {exc}"
     info["seconds_snap"] = time.perf_counter() - t
+    return Candidates(sets, snaps, errors, info)
+
+
+def keep_cheapest(mesh, cands: Candidates, unwrap_config, cost: AtlasCost = AtlasCost(), name: str | None = None):
+    """Of `cands`, the set whose atlas under `unwrap_config` costs least: (its SeamInput, whose
+    info["selection"] lists every set's score and ["chosen"] names the kept one, and its
+    UnwrapResult). Raises ValueError when no set unwraps."""
+    from seamgpt.infer.sources import SeamInput
+
     t = time.perf_counter()
-    ok = [i for i, sn in enumerate(snaps) if sn is not None]
+    n = len(cands.sets)
+    ok = [i for i, sn in enumerate(cands.snaps) if sn is not None]
     area = float(mesh.face_areas.sum())
-    results, scores = [None] * len(sets), [{**cost.score(area, None), "error": snap_errors.get(i)} for i in range(len(sets))]
+    results, scores = [None] * n, [{**cost.score(area, None), "error": cands.errors.get(i)} for i in range(n)]
     if ok:
-        _, got, sc = choose(mesh, [snaps[i].cut for i in ok], unwrap_config, cost=cost)
+        _, got, sc = choose(mesh, [cands.snaps[i].cut for i in ok], unwrap_config, cost=cost)
         for k, i in enumerate(ok):
             results[i], scores[i] = got[k], sc[k]
     best = int(np.argmin([sc["cost"] for sc in scores]))
-    info["seconds_select"] = time.perf_counter() - t
     if results[best] is None:
-        raise ValueError(f"{label}: none of the model's {len(sets)} seam sets unwraps: {scores[best]['error']}")
-    for sc, s in zip(scores, info["samples"]):
+        raise ValueError(f"{name or mesh.source or 'mesh'}: none of the model's {n} seam sets unwraps: {scores[best]['error']}")
+    samples = cands.info["samples"]
+    for sc, s in zip(scores, samples):
         sc.update(n_segments=s["n_segments"], n_tokens=s["n_tokens"])
-    chosen = info["samples"][best]
-    info.update(source="model", select="atlas", chosen=best, selection=scores, tokens=chosen["tokens"],
-                n_tokens=chosen["n_tokens"], n_segments=chosen["n_segments"], r_generated=chosen["r"],
-                endpoint_on_vertex_fraction=chosen["endpoint_on_vertex_fraction"])
-    info["samples"] = [{k: v for k, v in s.items() if k != "tokens"} for s in info["samples"]]
-    return SeamInput(sets[best], snaps[best], info), results[best]
+    chosen = samples[best]
+    info = {**cands.info, "source": "model", "select": "atlas", "chosen": best, "selection": scores,
+            "tokens": chosen["tokens"], "n_tokens": chosen["n_tokens"], "n_segments": chosen["n_segments"],
+            "r_generated": chosen["r"], "endpoint_on_vertex_fraction": chosen["endpoint_on_vertex_fraction"],
+            "samples": [{k: v for k, v in s.items() if k != "tokens"} for s in samples],
+            "seconds_select": time.perf_counter() - t}
+    return SeamInput(cands.sets[best], cands.snaps[best], info), results[best]
+
+
+def best_model_seams(mesh, ckpt, unwrap_config, options, *, snap=None, remesh_faces: int = 20000,
+                     cost: AtlasCost = AtlasCost(), name: str | None = None, **extra):
+    """`model_candidates`, then `keep_cheapest` under `unwrap_config`: what `seamgpt infer --seams
+    model --samples N` does (N > 1, `--select atlas`)."""
+    cands = model_candidates(mesh, ckpt, options, snap=snap, remesh_faces=remesh_faces, name=name, **extra)
+    return keep_cheapest(mesh, cands, unwrap_config, cost=cost, name=name)
