@@ -85,7 +85,7 @@ def evaluate(meshes, ckpt, tau: float, log=print, gen_kwargs=None, journal: Path
     from seamgpt.infer.backend.snap import SnapConfig, snap_segments
     from seamgpt.infer.backend.unwrap import UnwrapConfig
     from seamgpt.infer.eval_methods import ours_row, run_xatlas
-    from seamgpt.infer.judge import keep_cheapest, model_candidates
+    from seamgpt.infer.judge import keep_cheapest, keep_nearest_r, model_candidates
     from seamgpt.infer.sources import ModelOptions, model_segments, seams_for
     from seamgpt.seam_extract.io import load_mesh
     from seamgpt.seam_extract.seams import seam_edge_mask, uv_islands
@@ -95,7 +95,6 @@ def evaluate(meshes, ckpt, tau: float, log=print, gen_kwargs=None, journal: Path
     gen = {"on_mesh": True, "model": model, "threads": 2, **(gen_kwargs or {})}
     extra = {k: gen.pop(k) for k in ("model", "threads")}
     options = ModelOptions.from_mapping(gen)
-    by_atlas = options.by_atlas
     gen = {**options.kwargs(), **extra}  # the single-set path's keywords
     on = UnwrapConfig(bound=BoundConfig(max_distortion=tau))
     off = replace(on, bound=replace(on.bound, max_distortion=0.0))
@@ -127,7 +126,7 @@ def evaluate(meshes, ckpt, tau: float, log=print, gen_kwargs=None, journal: Path
             au = seams_for(mesh, "auto")
             rec["auto_on"] = _ours(mesh, au.cut, on, ref, given=au.given)
             tg = time.perf_counter()
-            if by_atlas:
+            if options.by_atlas:
                 # the sets drawn once; each row keeps the cheapest atlas of its own back-end config,
                 # as `seamgpt infer --samples N` does (infer.judge)
                 cands = model_candidates(mesh, None, options, name=name, **extra)
@@ -139,6 +138,13 @@ def evaluate(meshes, ckpt, tau: float, log=print, gen_kwargs=None, journal: Path
                     rec[key].update(chosen=kept.info["chosen"], costs=[sc["cost"] for sc in kept.info["selection"]])
                 rec["model_tokens"] = int(kept.info["n_tokens"])
                 rec["model_cut"] = _score(mesh, kept.cut, ref)  # the set the bound-on row kept
+            elif options.n_samples > 1:  # --select r: the set nearest R, for both rows
+                kept = keep_nearest_r(model_candidates(mesh, None, options, name=name, **extra), name=name)
+                rec["model_generate_s"] = time.perf_counter() - tg
+                rec["model_tokens"] = int(kept.info["n_tokens"])
+                rec["model_cut"] = _score(mesh, kept.cut, ref)
+                rec["model_off"] = _ours(mesh, kept.cut, off, ref)
+                rec["model_on"] = _ours(mesh, kept.cut, on, ref)
             else:
                 seg, info = model_segments(mesh, None, **gen)
                 cut = snap_segments(mesh, seg, SnapConfig(), name=f"{name}: model seams").cut

@@ -227,10 +227,11 @@ def evaluate_mesh(name: str, mesh: Mesh, config: EvalConfig, blender_ok: bool,
 
         def model():
             t = time.perf_counter()
-            if config.generate.by_atlas:
-                from seamgpt.infer.judge import best_model_seams
+            if config.generate.n_samples > 1:  # the seam sets and the choice, as infer makes them
+                from seamgpt.infer.inference import InferConfig, seams_and_atlas
 
-                _, r = best_model_seams(mesh, config.ckpt, config.unwrap, config.generate, name=name)
+                _, r = seams_and_atlas(mesh, "model", InferConfig(seams="model", ckpt=config.ckpt, unwrap=config.unwrap,
+                                                                  generate=config.generate))
                 return ours_row(r, time.perf_counter() - t)
             seg, _ = model_segments(mesh, config.ckpt, **config.generate.kwargs())
             cut = snap_segments(mesh, seg, SnapConfig(), name=f"{name}: model seams").cut

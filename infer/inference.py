@@ -391,13 +391,17 @@ def _compare_unwraps(mesh: Mesh, config: InferConfig) -> list[tuple[str, object]
 
 def seams_and_atlas(mesh: Mesh, source: str, config: InferConfig):
     """(SeamInput, UnwrapResult) of one seam source under `config` (its seams, checkpoint, back
-    end and decoding; `config.seams` is not read): the model's several sets are each unwrapped and
-    the cheapest atlas kept (`infer.judge.best_model_seams`) when its options say so."""
-    if source == "model" and config.generate.by_atlas:
-        from seamgpt.infer.judge import best_model_seams
+    end and decoding; `config.seams` is not read). The model's several sets (`--samples N`,
+    `infer.judge.model_candidates`) are each unwrapped and the cheapest atlas kept (`--select
+    atlas`), or the one nearest R is (`--select r`)."""
+    if source == "model" and config.generate.n_samples > 1:
+        from seamgpt.infer.judge import keep_cheapest, keep_nearest_r, model_candidates
 
-        return best_model_seams(mesh, config.ckpt, config.unwrap, config.generate, snap=config.snap,
-                                remesh_faces=config.remesh_faces)
+        cands = model_candidates(mesh, config.ckpt, config.generate, snap=config.snap, remesh_faces=config.remesh_faces)
+        if config.generate.select == "atlas":
+            return keep_cheapest(mesh, cands, config.unwrap)
+        s = keep_nearest_r(cands, name=mesh.source)
+        return s, unwrap(mesh, s.cut, config.unwrap, given=s.given)
     gen = dict(config.generate.kwargs(), remesh_faces=config.remesh_faces) if source == "model" else {}
     s = seams_for(mesh, source, ckpt=config.ckpt, snap=config.snap, **gen)
     return s, unwrap(mesh, s.cut, config.unwrap, given=s.given)

@@ -142,6 +142,25 @@ def keep_cheapest(mesh, cands: Candidates, unwrap_config, cost: AtlasCost = Atla
     return SeamInput(cands.sets[best], cands.snaps[best], info), results[best]
 
 
+def keep_nearest_r(cands: Candidates, name: str | None = None):
+    """Of `cands`, the set whose length (segments / vertices) is closest to the R asked for
+    (`--select r`): its SeamInput, nothing unwrapped. Raises ValueError when none could be snapped."""
+    from seamgpt.infer.sources import SeamInput
+
+    samples = cands.info["samples"]
+    ok = [i for i, sn in enumerate(cands.snaps) if sn is not None]
+    if not ok:
+        raise ValueError(f"{name or 'mesh'}: none of the model's {len(cands.sets)} seam sets could be snapped: "
+                         f"{next(iter(cands.errors.values()), '')}")
+    best = min(ok, key=lambda i: abs(samples[i]["r"] - cands.info["r_target"]))
+    chosen = samples[best]
+    info = {**cands.info, "source": "model", "select": "r", "chosen": best, "sample": best, "tokens": chosen["tokens"],
+            "n_tokens": chosen["n_tokens"], "n_segments": chosen["n_segments"], "r_generated": chosen["r"],
+            "endpoint_on_vertex_fraction": chosen["endpoint_on_vertex_fraction"],
+            "samples": [{k: v for k, v in s.items() if k != "tokens"} for s in samples]}
+    return SeamInput(cands.sets[best], cands.snaps[best], info)
+
+
 def best_model_seams(mesh, ckpt, unwrap_config, options, *, snap=None, remesh_faces: int = 20000,
                      cost: AtlasCost = AtlasCost(), name: str | None = None, **extra):
     """`model_candidates`, then `keep_cheapest` under `unwrap_config`: what `seamgpt infer --seams

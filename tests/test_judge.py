@@ -112,12 +112,6 @@ def test_infer_with_samples_keeps_the_chosen_atlas_and_reports_every_set(stand_i
     rep = atlas.save(tmp_path / "o.glb")
     sel = json.loads((tmp_path / "o.json").read_text())["seam_source"]["selection"]
     assert [s["charts"] for s in sel] == [s["charts"] for s in rep["seam_source"]["selection"]] and len(sel) == 3
-    # select="r": the old rule, no unwraps to choose by
-    stand_in.clear()
-    monkey = seamgpt.train.generate.generate_seam_sets
-    r_atlas = unwrap_mesh(m, InferOptions(ckpt="unused", samples=3, select="r", max_distortion=0.0, previews=False,
-                                          html=False).config("model"))
-    assert monkey is seamgpt.train.generate.generate_seam_sets and "selection" not in r_atlas.seam_input.info
 
 
 def test_model_options_refuse_a_bad_rule_or_count():
@@ -172,3 +166,16 @@ def test_a_set_that_cannot_be_snapped_is_left_out_of_the_choice(monkeypatch):
     assert sel[0]["error"] and sel[0]["cost"] >= FAIL_COST and sel[2]["cost"] >= FAIL_COST
     with pytest.raises(ValueError, match="none of the model's 2 seam sets"):
         best_model_seams(m, "unused", OFF, ModelOptions(n_samples=2, temperature=0.5), name="cyl.obj")
+
+
+def test_select_r_keeps_the_set_nearest_r_among_the_greedy_and_sampled(stand_in):
+    """`--select r` draws the same sets (the greedy decode, then samples) and keeps the one whose
+    length is closest to R, unwrapping only that one."""
+    m = uv_cylinder()
+    atlas = unwrap_mesh(m, InferOptions(ckpt="unused", samples=3, select="r", max_distortion=0.0, previews=False,
+                                        html=False).config("model"))
+    info = atlas.seam_input.info
+    rs = [s["r"] for s in info["samples"]]
+    assert len(stand_in) == 2 and stand_in[0]["n_samples"] == 1 and stand_in[1]["n_samples"] == 2
+    assert info["chosen"] == min(range(3), key=lambda i: abs(rs[i] - info["r_target"])) and "selection" not in info
+    assert "select" not in atlas.timings and info["select"] == "r"
