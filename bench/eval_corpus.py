@@ -139,7 +139,7 @@ def evaluate(meshes, ckpt, tau: float, log=print, gen_kwargs=None, journal: Path
                 rec["model_tokens"] = int(kept.info["n_tokens"])
                 rec["model_cut"] = _score(mesh, kept.cut, ref)  # the set the bound-on row kept
             elif options.n_samples > 1:  # --select r: the set nearest R, for both rows
-                kept = keep_nearest_r(model_candidates(mesh, None, options, name=name, **extra), name=name)
+                kept = keep_nearest_r(mesh, model_candidates(mesh, None, options, name=name, **extra), name=name)
                 rec["model_generate_s"] = time.perf_counter() - tg
                 rec["model_tokens"] = int(kept.info["n_tokens"])
                 rec["model_cut"] = _score(mesh, kept.cut, ref)

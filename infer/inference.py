@@ -399,8 +399,8 @@ def seams_and_atlas(mesh: Mesh, source: str, config: InferConfig):
 
         cands = model_candidates(mesh, config.ckpt, config.generate, snap=config.snap, remesh_faces=config.remesh_faces)
         if config.generate.select == "atlas":
-            return keep_cheapest(mesh, cands, config.unwrap)
-        s = keep_nearest_r(cands, name=mesh.source)
+            return keep_cheapest(mesh, cands, config.unwrap, snap=config.snap)
+        s = keep_nearest_r(mesh, cands, snap=config.snap)
         return s, unwrap(mesh, s.cut, config.unwrap, given=s.given)
     gen = dict(config.generate.kwargs(), remesh_faces=config.remesh_faces) if source == "model" else {}
     s = seams_for(mesh, source, ckpt=config.ckpt, snap=config.snap, **gen)

@@ -78,10 +78,13 @@ def choose(mesh, cuts: list[np.ndarray], config, given: list[np.ndarray | None] 
 
 @dataclass
 class Candidates:
-    """The model's seam sets for one mesh, snapped: `sets` (S_i, 2, 3) segments, `snaps` their
-    SnapResults (None where the snapper refused one, `errors[i]` says why), `info` the sampler's."""
+    """The model's seam sets for one mesh: `sets` (S_i, 2, 3) segments in the mesh's frame,
+    `judge` the mesh they are judged on (the mesh itself, or over `remesh_faces` the decimated
+    copy the model read), `snaps` their SnapResults on `judge` (None where the snapper refused
+    one, `errors[i]` says why), `info` the sampler's."""
 
     sets: list
+    judge: object
     snaps: list
     errors: dict
     info: dict
@@ -91,74 +94,102 @@ def model_candidates(mesh, ckpt, options, *, snap=None, remesh_faces: int = 2000
                      **extra) -> Candidates:
     """The model's `options.n_samples` seam sets for `mesh` (`infer.sources.model_seam_sets`;
     `options` an `infer.sources.ModelOptions`, `extra` for the sampler: a preloaded `model`,
-    `threads`), each snapped onto it; a set the snapper refuses is kept out of any choice."""
+    `threads`), each snapped onto the mesh they are judged on: `mesh`, or when it is over
+    `remesh_faces` the decimated copy the model read (a set is then unwrapped on the full mesh
+    only once it is kept). A set the snapper refuses is kept out of any choice."""
     from seamgpt.infer.backend.snap import SnapConfig, snap_segments
-    from seamgpt.infer.sources import model_seam_sets
+    from seamgpt.infer.sources import _model_mesh, model_seam_sets
 
     snap = snap or SnapConfig()
     label = name or mesh.source or "mesh"
     t = time.perf_counter()
-    sets, info = model_seam_sets(mesh, ckpt, remesh_faces, **options.kwargs(), **extra)
+    work, remesh_info = _model_mesh(mesh, remesh_faces)
+    sets, info = model_seam_sets(work, ckpt, max(remesh_faces, work.n_faces), **options.kwargs(), **extra)
+    info.update(remesh_info, judged_on_faces=int(work.n_faces))
     info["seconds_source"] = time.perf_counter() - t
     t = time.perf_counter()
     snaps, errors = [], {}
     for i, seg in enumerate(sets):
         try:
-            snaps.append(snap_segments(mesh, seg, snap, name=f"{label}: model seams, set {i}"))
+            snaps.append(snap_segments(work, seg, snap, name=f"{label}: model seams, set {i}"))
         except UNWRAP_ERRORS as exc:
             snaps.append(None)
             errors[i] = f"{type(exc).__name__}: {exc}"
     info["seconds_snap"] = time.perf_counter() - t
-    return Candidates(sets, snaps, errors, info)
+    return Candidates(sets, work, snaps, errors, info)
 
 
-def keep_cheapest(mesh, cands: Candidates, unwrap_config, cost: AtlasCost = AtlasCost(), name: str | None = None):
-    """Of `cands`, the set whose atlas under `unwrap_config` costs least: (its SeamInput, whose
-    info["selection"] lists every set's score and ["chosen"] names the kept one, and its
-    UnwrapResult). Raises ValueError when no set unwraps."""
+def _on_mesh(mesh, cands: Candidates, i: int, snap=None):
+    """Set i's SnapResult on `mesh` itself (the one made when it was judged there)."""
+    if cands.judge is mesh:
+        return cands.snaps[i]
+    from seamgpt.infer.backend.snap import SnapConfig, snap_segments
+
+    return snap_segments(mesh, cands.sets[i], snap or SnapConfig(), name=f"{mesh.source or 'mesh'}: model seams, set {i}")
+
+
+def _chosen_info(cands: Candidates, best: int, **more) -> dict:
+    samples = cands.info["samples"]
+    chosen = samples[best]
+    return {**cands.info, "source": "model", "chosen": best, "tokens": chosen["tokens"], "n_tokens": chosen["n_tokens"],
+            "n_segments": chosen["n_segments"], "r_generated": chosen["r"],
+            "endpoint_on_vertex_fraction": chosen["endpoint_on_vertex_fraction"],
+            "samples": [{k: v for k, v in s.items() if k != "tokens"} for s in samples], **more}
+
+
+def keep_cheapest(mesh, cands: Candidates, unwrap_config, cost: AtlasCost = AtlasCost(), name: str | None = None,
+                  snap=None):
+    """Of `cands`, the set whose atlas under `unwrap_config` costs least on the mesh they are
+    judged on: (its SeamInput on `mesh`, whose info["selection"] lists every set's score and
+    ["chosen"] names the kept one, and its UnwrapResult on `mesh`). A kept set that `mesh` itself
+    cannot take gives way to the next cheapest. Raises ValueError when no set unwraps."""
+    from seamgpt.infer.backend.unwrap import unwrap
     from seamgpt.infer.sources import SeamInput
 
     t = time.perf_counter()
     n = len(cands.sets)
+    judge = cands.judge
     ok = [i for i, sn in enumerate(cands.snaps) if sn is not None]
-    area = float(mesh.face_areas.sum())
+    area = float(judge.face_areas.sum())
     results, scores = [None] * n, [{**cost.score(area, None), "error": cands.errors.get(i)} for i in range(n)]
     if ok:
-        _, got, sc = choose(mesh, [cands.snaps[i].cut for i in ok], unwrap_config, cost=cost)
+        _, got, sc = choose(judge, [cands.snaps[i].cut for i in ok], unwrap_config, cost=cost)
         for k, i in enumerate(ok):
             results[i], scores[i] = got[k], sc[k]
-    best = int(np.argmin([sc["cost"] for sc in scores]))
-    if results[best] is None:
-        raise ValueError(f"{name or mesh.source or 'mesh'}: none of the model's {n} seam sets unwraps: {scores[best]['error']}")
-    samples = cands.info["samples"]
-    for sc, s in zip(scores, samples):
-        sc.update(n_segments=s["n_segments"], n_tokens=s["n_tokens"])
-    chosen = samples[best]
-    info = {**cands.info, "source": "model", "select": "atlas", "chosen": best, "selection": scores,
-            "tokens": chosen["tokens"], "n_tokens": chosen["n_tokens"], "n_segments": chosen["n_segments"],
-            "r_generated": chosen["r"], "endpoint_on_vertex_fraction": chosen["endpoint_on_vertex_fraction"],
-            "samples": [{k: v for k, v in s.items() if k != "tokens"} for s in samples],
-            "seconds_select": time.perf_counter() - t}
-    return SeamInput(cands.sets[best], cands.snaps[best], info), results[best]
+    for sc, smp in zip(scores, cands.info["samples"]):
+        sc.update(n_segments=smp["n_segments"], n_tokens=smp["n_tokens"])
+    label = name or mesh.source or "mesh"
+    for best in np.argsort([sc["cost"] for sc in scores], kind="stable").tolist():
+        if results[best] is None:
+            break  # the rest failed too (their cost is FAIL_COST, after every valid one)
+        if judge is mesh:
+            kept, result = cands.snaps[best], results[best]
+        else:
+            try:
+                kept = _on_mesh(mesh, cands, best, snap)
+                result = unwrap(mesh, kept.cut, unwrap_config)
+            except UNWRAP_ERRORS as exc:
+                scores[best]["error"] = f"on the full mesh: {type(exc).__name__}: {exc}"
+                continue
+        info = _chosen_info(cands, best, select="atlas", selection=scores, seconds_select=time.perf_counter() - t)
+        return SeamInput(cands.sets[best], kept, info), result
+    raise ValueError(f"{label}: none of the model's {n} seam sets unwraps: "
+                     f"{next((sc['error'] for sc in scores if sc['error']), 'no valid atlas')}")
 
 
-def keep_nearest_r(cands: Candidates, name: str | None = None):
+def keep_nearest_r(mesh, cands: Candidates, name: str | None = None, snap=None):
     """Of `cands`, the set whose length (segments / vertices) is closest to the R asked for
-    (`--select r`): its SeamInput, nothing unwrapped. Raises ValueError when none could be snapped."""
+    (`--select r`): its SeamInput on `mesh`, nothing unwrapped. Raises ValueError when none
+    could be snapped."""
     from seamgpt.infer.sources import SeamInput
 
     samples = cands.info["samples"]
     ok = [i for i, sn in enumerate(cands.snaps) if sn is not None]
     if not ok:
-        raise ValueError(f"{name or 'mesh'}: none of the model's {len(cands.sets)} seam sets could be snapped: "
+        raise ValueError(f"{name or mesh.source or 'mesh'}: none of the model's {len(cands.sets)} seam sets could be snapped: "
                          f"{next(iter(cands.errors.values()), '')}")
     best = min(ok, key=lambda i: abs(samples[i]["r"] - cands.info["r_target"]))
-    chosen = samples[best]
-    info = {**cands.info, "source": "model", "select": "r", "chosen": best, "sample": best, "tokens": chosen["tokens"],
-            "n_tokens": chosen["n_tokens"], "n_segments": chosen["n_segments"], "r_generated": chosen["r"],
-            "endpoint_on_vertex_fraction": chosen["endpoint_on_vertex_fraction"],
-            "samples": [{k: v for k, v in s.items() if k != "tokens"} for s in samples]}
-    return SeamInput(cands.sets[best], cands.snaps[best], info)
+    return SeamInput(cands.sets[best], _on_mesh(mesh, cands, best, snap), _chosen_info(cands, best, select="r", sample=best))
 
 
 def best_model_seams(mesh, ckpt, unwrap_config, options, *, snap=None, remesh_faces: int = 20000,
@@ -166,4 +197,4 @@ def best_model_seams(mesh, ckpt, unwrap_config, options, *, snap=None, remesh_fa
     """`model_candidates`, then `keep_cheapest` under `unwrap_config`: what `seamgpt infer --seams
     model --samples N` does (N > 1, `--select atlas`)."""
     cands = model_candidates(mesh, ckpt, options, snap=snap, remesh_faces=remesh_faces, name=name, **extra)
-    return keep_cheapest(mesh, cands, unwrap_config, cost=cost, name=name)
+    return keep_cheapest(mesh, cands, unwrap_config, cost=cost, name=name, snap=snap)

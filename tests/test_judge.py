@@ -4,6 +4,7 @@ mesh (none, the artist's, a part of them), so the choice can be checked; one tes
 untrained model through `seamgpt infer` for the plumbing."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -179,3 +180,38 @@ def test_select_r_keeps_the_set_nearest_r_among_the_greedy_and_sampled(stand_in)
     assert len(stand_in) == 2 and stand_in[0]["n_samples"] == 1 and stand_in[1]["n_samples"] == 2
     assert info["chosen"] == min(range(3), key=lambda i: abs(rs[i] - info["r_target"])) and "selection" not in info
     assert "select" not in atlas.timings and info["select"] == "r"
+
+
+def test_a_big_mesh_is_judged_on_the_models_copy_and_only_the_kept_set_unwrapped_on_it(monkeypatch):
+    """Over remesh_faces the sets are judged on the decimated copy the model read; only the kept
+    one is snapped onto the full mesh and unwrapped there."""
+    import seamgpt.infer.backend.unwrap as unwrap_mod
+
+    m = uv_cylinder(48, 12)  # 1248 faces
+    art = seam_segments(m)  # the original's seams, in its frame: near the copy's surface too
+    seen = {}
+
+    def fake(mesh, ckpt_path, **kw):
+        seen.setdefault("faces", mesh.n_faces)
+        n = kw.get("n_samples", 1)
+        sets = [[np.zeros((0, 2, 3))], [art, np.zeros((0, 2, 3))]][len(seen.setdefault("calls", [])) > 0][:n]
+        seen["calls"].append(n)
+        one = {"n_tokens": 8, "n_segments": 1, "r": 0.0, "ended": True, "endpoint_on_vertex_fraction": 1.0, "tokens": [0]}
+        return sets, {"generation_seconds": 0.0, "r_target": 0.2, "samples": [one] * n}
+
+    monkeypatch.setattr(seamgpt.train.generate, "generate_seam_sets", fake)
+    sizes = []
+    real = unwrap_mod.unwrap
+
+    def counting(mesh, *a, **k):
+        sizes.append(mesh.n_faces)
+        return real(mesh, *a, **k)
+
+    monkeypatch.setattr(unwrap_mod, "unwrap", counting)
+    atlas = unwrap_mesh(m, replace(InferOptions(ckpt="unused", samples=3, max_distortion=0.0, previews=False, html=False).config("model"),
+                                   remesh_faces=400))
+    info = atlas.seam_input.info
+    assert seen["faces"] <= 400 and info["remeshed"] and info["judged_on_faces"] == seen["faces"]
+    assert info["chosen"] == 1 and atlas.result.n_charts == 3  # the artist's seams, carried back
+    assert sorted(sizes) == [seen["faces"]] * 3 + [m.n_faces]  # three judged on the copy, one on the mesh
+    assert atlas.seam_input.cut.shape == (len(m.topology.edges),) and atlas.result.faces.shape == m.faces.shape
