@@ -82,11 +82,10 @@ def evaluate(meshes, ckpt, tau: float, log=print, gen_kwargs=None, journal: Path
     """Every mesh's record; with `journal`, each record is appended to it as it is done and
     meshes already there are not run again (a crash in native code loses no finished mesh)."""
     from seamgpt.infer.backend.bound import BoundConfig
-    from seamgpt.infer.backend.snap import SnapConfig, snap_segments
     from seamgpt.infer.backend.unwrap import UnwrapConfig
     from seamgpt.infer.eval_methods import ours_row, run_xatlas
     from seamgpt.infer.judge import keep_cheapest, keep_nearest_r, model_candidates
-    from seamgpt.infer.sources import ModelOptions, model_segments, seams_for
+    from seamgpt.infer.sources import ModelOptions, seams_for
     from seamgpt.seam_extract.io import load_mesh
     from seamgpt.seam_extract.seams import seam_edge_mask, uv_islands
     from seamgpt.train.checkpoint import load_model
@@ -95,7 +94,6 @@ def evaluate(meshes, ckpt, tau: float, log=print, gen_kwargs=None, journal: Path
     gen = {"on_mesh": True, "model": model, "threads": 2, **(gen_kwargs or {})}
     extra = {k: gen.pop(k) for k in ("model", "threads")}
     options = ModelOptions.from_mapping(gen)
-    gen = {**options.kwargs(), **extra}  # the single-set path's keywords
     on = UnwrapConfig(bound=BoundConfig(max_distortion=tau))
     off = replace(on, bound=replace(on.bound, max_distortion=0.0))
     out = []
@@ -126,33 +124,22 @@ def evaluate(meshes, ckpt, tau: float, log=print, gen_kwargs=None, journal: Path
             au = seams_for(mesh, "auto")
             rec["auto_on"] = _ours(mesh, au.cut, on, ref, given=au.given)
             tg = time.perf_counter()
+            cands = model_candidates(mesh, None, options, name=name, **extra)  # drawn once for both rows
+            rec["model_generate_s"] = time.perf_counter() - tg
             if options.by_atlas:
-                # the sets drawn once; each row keeps the cheapest atlas of its own back-end config,
-                # as `seamgpt infer --samples N` does (infer.judge)
-                cands = model_candidates(mesh, None, options, name=name, **extra)
-                rec["model_generate_s"] = time.perf_counter() - tg
+                # each row keeps the cheapest atlas of its own back-end config, as `seamgpt infer
+                # --samples N` does (infer.judge)
                 for key, cfg in (("model_off", off), ("model_on", on)):
                     t = time.perf_counter()
                     kept, r = keep_cheapest(mesh, cands, cfg, name=name)
                     rec[key] = _row(mesh, ours_row(r, time.perf_counter() - t), ref)
                     rec[key].update(chosen=kept.info["chosen"], costs=[sc["cost"] for sc in kept.info["selection"]])
-                rec["model_tokens"] = int(kept.info["n_tokens"])
-                rec["model_cut"] = _score(mesh, kept.cut, ref)  # the set the bound-on row kept
-            elif options.n_samples > 1:  # --select r: the set nearest R, for both rows
-                kept = keep_nearest_r(mesh, model_candidates(mesh, None, options, name=name, **extra), name=name)
-                rec["model_generate_s"] = time.perf_counter() - tg
-                rec["model_tokens"] = int(kept.info["n_tokens"])
-                rec["model_cut"] = _score(mesh, kept.cut, ref)
+            else:  # one set, or --select r: the set nearest R, for both rows
+                kept = keep_nearest_r(mesh, cands, name=name)
                 rec["model_off"] = _ours(mesh, kept.cut, off, ref)
                 rec["model_on"] = _ours(mesh, kept.cut, on, ref)
-            else:
-                seg, info = model_segments(mesh, None, **gen)
-                cut = snap_segments(mesh, seg, SnapConfig(), name=f"{name}: model seams").cut
-                rec["model_generate_s"] = time.perf_counter() - tg
-                rec["model_tokens"] = int(info.get("n_tokens", 0) or 0)
-                rec["model_cut"] = _score(mesh, cut, ref)
-                rec["model_off"] = _ours(mesh, cut, off, ref)
-                rec["model_on"] = _ours(mesh, cut, on, ref)
+            rec["model_tokens"] = int(kept.info["n_tokens"])
+            rec["model_cut"] = _score(mesh, kept.cut, ref)  # with several sets, the one the bound-on row kept
         except Exception as exc:  # one mesh failing must not end the benchmark; it is reported
             rec["error"] = f"{type(exc).__name__}: {exc}"
         rec["seconds"] = time.perf_counter() - t0

@@ -223,19 +223,13 @@ def evaluate_mesh(name: str, mesh: Mesh, config: EvalConfig, blender_ok: bool,
 
             attempt("seams", from_file)
     if "model" in config.methods:
-        from seamgpt.infer.sources import model_segments
+        from seamgpt.infer.inference import InferConfig, seams_and_atlas
 
-        def model():
+        def model():  # the seam sets and the choice, as infer makes them
             t = time.perf_counter()
-            if config.generate.n_samples > 1:  # the seam sets and the choice, as infer makes them
-                from seamgpt.infer.inference import InferConfig, seams_and_atlas
-
-                _, r = seams_and_atlas(mesh, "model", InferConfig(seams="model", ckpt=config.ckpt, unwrap=config.unwrap,
-                                                                  generate=config.generate))
-                return ours_row(r, time.perf_counter() - t)
-            seg, _ = model_segments(mesh, config.ckpt, **config.generate.kwargs())
-            cut = snap_segments(mesh, seg, SnapConfig(), name=f"{name}: model seams").cut
-            return run_ours(mesh, cut, config.unwrap, time.perf_counter() - t)
+            _, r = seams_and_atlas(mesh, "model", InferConfig(seams="model", ckpt=config.ckpt, unwrap=config.unwrap,
+                                                              generate=config.generate))
+            return ours_row(r, time.perf_counter() - t)
 
         attempt("model", model)
     return rows, errors

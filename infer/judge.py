@@ -98,14 +98,14 @@ def model_candidates(mesh, ckpt, options, *, snap=None, remesh_faces: int = 2000
     `remesh_faces` the decimated copy the model read (a set is then unwrapped on the full mesh
     only once it is kept). A set the snapper refuses is kept out of any choice."""
     from seamgpt.infer.backend.snap import SnapConfig, snap_segments
-    from seamgpt.infer.sources import _model_mesh, model_seam_sets
+    from seamgpt.infer.sources import model_mesh, model_seam_sets
 
     snap = snap or SnapConfig()
     label = name or mesh.source or "mesh"
     t = time.perf_counter()
-    work, remesh_info = _model_mesh(mesh, remesh_faces)
-    sets, info = model_seam_sets(work, ckpt, max(remesh_faces, work.n_faces), **options.kwargs(), **extra)
-    info.update(remesh_info, judged_on_faces=int(work.n_faces))
+    work, info = model_mesh(mesh, remesh_faces)
+    sets, gen_info = model_seam_sets(work, ckpt, **options.kwargs(), **extra)
+    info.update(gen_info, judged_on_faces=int(work.n_faces))
     info["seconds_source"] = time.perf_counter() - t
     t = time.perf_counter()
     snaps, errors = [], {}

@@ -152,7 +152,7 @@ def model_checkpoint(ckpt: str | Path | None) -> str:
     return str(shipped)
 
 
-def _model_mesh(mesh: Mesh, remesh_faces: int) -> tuple[Mesh, dict]:
+def model_mesh(mesh: Mesh, remesh_faces: int) -> tuple[Mesh, dict]:
     """The mesh the model reads: `mesh`, or a decimated copy when it is over `remesh_faces`."""
     info: dict = {"remeshed": False}
     if mesh.n_faces <= remesh_faces:
@@ -173,33 +173,31 @@ def model_segments(mesh: Mesh, ckpt: str | Path | None, remesh_faces: int = 2000
         ckpt = model_checkpoint(ckpt)
     from seamgpt.train.generate import generate_seams
 
-    work, info = _model_mesh(mesh, remesh_faces)
+    work, info = model_mesh(mesh, remesh_faces)
     segments, gen_info = generate_seams(work, ckpt, **generate_kwargs)
     info.update(gen_info)
     return np.asarray(segments, np.float64).reshape(-1, 2, 3), info
 
 
-def model_seam_sets(mesh: Mesh, ckpt: str | Path | None, remesh_faces: int = 20000, **generate_kwargs) -> tuple[list[np.ndarray], dict]:
-    """`n_samples` seam sets of the model for one mesh (decimated once when big): at temperature 0
-    the greedy decode first, then n_samples - 1 sets sampled at SELECT_TEMPERATURE (beam 1); at a
-    temperature above 0, all sampled at it. returns (the sets, info; info["samples"] one entry
-    per set, in order)."""
+def model_seam_sets(mesh: Mesh, ckpt: str | Path | None, **generate_kwargs) -> tuple[list[np.ndarray], dict]:
+    """`n_samples` seam sets of the model for `mesh` as it is (the caller decimates a big one,
+    `model_mesh`): at temperature 0 the greedy decode first, then n_samples - 1 sets sampled at
+    SELECT_TEMPERATURE (beam 1); at a temperature above 0, all sampled at it. returns (the sets,
+    info; info["samples"] one entry per set, in order)."""
     if generate_kwargs.get("model") is None:
         ckpt = model_checkpoint(ckpt)
     from seamgpt.train.generate import generate_seam_sets
 
     gen = dict(generate_kwargs)
     n = int(gen.pop("n_samples", 1))
-    work, info = _model_mesh(mesh, remesh_faces)
     if gen.get("temperature", 0.0) == 0 and n > 1:
-        first, info0 = generate_seam_sets(work, ckpt, **gen, n_samples=1)
-        rest, info1 = generate_seam_sets(work, ckpt, **{**gen, "temperature": SELECT_TEMPERATURE, "beam": 1}, n_samples=n - 1)
+        first, info = generate_seam_sets(mesh, ckpt, **gen, n_samples=1)
+        rest, info1 = generate_seam_sets(mesh, ckpt, **{**gen, "temperature": SELECT_TEMPERATURE, "beam": 1}, n_samples=n - 1)
         sets = first + rest
-        info.update(info0, samples=info0["samples"] + info1["samples"], sampled_temperature=SELECT_TEMPERATURE,
-                    generation_seconds=info0["generation_seconds"] + info1["generation_seconds"])
+        info.update(samples=info["samples"] + info1["samples"], sampled_temperature=SELECT_TEMPERATURE,
+                    generation_seconds=info["generation_seconds"] + info1["generation_seconds"])
     else:
-        sets, gen_info = generate_seam_sets(work, ckpt, **gen, n_samples=n)
-        info.update(gen_info)
+        sets, info = generate_seam_sets(mesh, ckpt, **gen, n_samples=n)
     return [np.asarray(x, np.float64).reshape(-1, 2, 3) for x in sets], info
 
 
