@@ -79,6 +79,11 @@ def _add_model_args(p) -> None:
                    help="model, with --samples N > 1: atlas (default), each set unwrapped as configured and the cheapest "
                         "atlas kept (distortion + 0.01 per chart + 0.02 per unit of seam, infer.judge); r, the set "
                         "whose length is closest to R")
+    from seamgpt.infer.backend.snap import MIN_CHART_AREA
+
+    p.add_argument("--min-chart-area", type=float, default=MIN_CHART_AREA, metavar="FRAC",
+                   help="model: a chart its snapped seams enclose with under FRAC of its part's area (a sliver between "
+                        f"two paths a face apart) joins a neighbour, one side kept as a slit; 0: keep every chart (default {MIN_CHART_AREA})")
     p.add_argument("--beam", type=int, default=None,
                    help="model: segment beam width of greedy decoding (default 2; 1: token-wise greedy; sampling: 1)")
     p.add_argument("--min-length", type=float, default=None,

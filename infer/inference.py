@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from seamgpt.infer.backend.snap import SnapConfig
+from seamgpt.infer.backend.snap import MIN_CHART_AREA, SnapConfig
 from seamgpt.infer.backend.unwrap import UnwrapConfig, unwrap
 from seamgpt.infer.outputs.export import write_json, write_uv_mesh
 from seamgpt.infer.sources import SOURCES, ModelOptions, seams_for
@@ -81,6 +81,9 @@ class InferOptions:
     # test repositories, with the bound on, 19 -> 11 charts at the same distortion (bench/RESULTS.md)
     samples: int = 4
     select: str = "atlas"  # with samples > 1: atlas (the cheapest atlas of the sets, infer.judge) | r (nearest R)
+    # a chart the model's snapped seams enclose with under this fraction of its part's area (a
+    # sliver between two paths a face apart) joins a neighbour; 0: kept (infer.backend.snap.absorb_specks)
+    min_chart_area: float = MIN_CHART_AREA
     beam: int | None = None
     min_length: float | None = None  # None: the sampler's default (train.generate.MIN_LENGTH_DEFAULT)
     seed: int = 0
@@ -120,7 +123,8 @@ class InferOptions:
     def model_options(self) -> ModelOptions:
         return ModelOptions(r=self.r, temperature=self.temperature, top_p=self.top_p, n_samples=self.samples,
                             select=self.select, seed=self.seed, on_mesh=self.on_mesh, max_tokens=self.max_tokens, device=self.device,
-                            beam=self.beam, min_length=self.min_length, memory_mb=self.memory_mb)
+                            beam=self.beam, min_length=self.min_length, memory_mb=self.memory_mb,
+                            min_chart_area=self.min_chart_area)
 
     def config(self, seams: str) -> InferConfig:
         return InferConfig(seams=seams, ckpt=self.ckpt, unwrap=self.unwrap_config(), previews=self.previews,
@@ -402,7 +406,8 @@ def seams_and_atlas(mesh: Mesh, source: str, config: InferConfig):
             return keep_cheapest(mesh, cands, config.unwrap, snap=config.snap)
         s = keep_nearest_r(mesh, cands, snap=config.snap)
         return s, unwrap(mesh, s.cut, config.unwrap, given=s.given)
-    gen = dict(config.generate.kwargs(), remesh_faces=config.remesh_faces) if source == "model" else {}
+    gen = dict(config.generate.kwargs(), remesh_faces=config.remesh_faces,
+               min_chart_area=config.generate.min_chart_area) if source == "model" else {}
     s = seams_for(mesh, source, ckpt=config.ckpt, snap=config.snap, **gen)
     return s, unwrap(mesh, s.cut, config.unwrap, given=s.given)
 

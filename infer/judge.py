@@ -88,6 +88,7 @@ class Candidates:
     snaps: list
     errors: dict
     info: dict
+    min_chart_area: float = 0.0  # the specks joined to a neighbour in every snap (`snap_model_segments`)
 
 
 def model_candidates(mesh, ckpt, options, *, snap=None, remesh_faces: int = 20000, name: str | None = None,
@@ -97,7 +98,7 @@ def model_candidates(mesh, ckpt, options, *, snap=None, remesh_faces: int = 2000
     `threads`), each snapped onto the mesh they are judged on: `mesh`, or when it is over
     `remesh_faces` the decimated copy the model read (a set is then unwrapped on the full mesh
     only once it is kept). A set the snapper refuses is kept out of any choice."""
-    from seamgpt.infer.backend.snap import SnapConfig, snap_segments
+    from seamgpt.infer.backend.snap import SnapConfig, snap_model_segments
     from seamgpt.infer.sources import model_mesh, model_seam_sets
 
     snap = snap or SnapConfig()
@@ -111,21 +112,23 @@ def model_candidates(mesh, ckpt, options, *, snap=None, remesh_faces: int = 2000
     snaps, errors = [], {}
     for i, seg in enumerate(sets):
         try:
-            snaps.append(snap_segments(work, seg, snap, name=f"{label}: model seams, set {i}"))
+            snaps.append(snap_model_segments(work, seg, snap, name=f"{label}: model seams, set {i}",
+                                             min_chart_area=options.min_chart_area))
         except UNWRAP_ERRORS as exc:
             snaps.append(None)
             errors[i] = f"{type(exc).__name__}: {exc}"
     info["seconds_snap"] = time.perf_counter() - t
-    return Candidates(sets, work, snaps, errors, info)
+    return Candidates(sets, work, snaps, errors, info, options.min_chart_area)
 
 
 def _on_mesh(mesh, cands: Candidates, i: int, snap=None):
     """Set i's SnapResult on `mesh` itself (the one made when it was judged there)."""
     if cands.judge is mesh:
         return cands.snaps[i]
-    from seamgpt.infer.backend.snap import SnapConfig, snap_segments
+    from seamgpt.infer.backend.snap import SnapConfig, snap_model_segments
 
-    return snap_segments(mesh, cands.sets[i], snap or SnapConfig(), name=f"{mesh.source or 'mesh'}: model seams, set {i}")
+    return snap_model_segments(mesh, cands.sets[i], snap or SnapConfig(), name=f"{mesh.source or 'mesh'}: model seams, set {i}",
+                               min_chart_area=cands.min_chart_area)
 
 
 def _chosen_info(cands: Candidates, best: int, **more) -> dict:

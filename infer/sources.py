@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from seamgpt.infer.backend.cut import AUTO_SHARP_DEGREES, sharp_edges
-from seamgpt.infer.backend.snap import SnapConfig, SnapResult, snap_segments
+from seamgpt.infer.backend.snap import MIN_CHART_AREA, SnapConfig, SnapResult, snap_model_segments, snap_segments
 from seamgpt.seam_extract.mesh import Mesh
 
 SOURCES = ("artist", "xatlas", "auto", "model")  # anything else is a seam file path
@@ -56,8 +56,13 @@ class ModelOptions:
     # closest to R (no unwrap). With temperature 0 the first set is the greedy decode and the
     # others are sampled at SELECT_TEMPERATURE
     select: str = "atlas"
+    # a chart the snapped seams enclose with less than this fraction of its part's area joins a
+    # neighbour (`infer.backend.snap.absorb_specks`); 0: every chart kept as the seams make it
+    min_chart_area: float = MIN_CHART_AREA
 
     def __post_init__(self) -> None:
+        if not (0 <= self.min_chart_area < 1):
+            raise ValueError(f"min_chart_area must be in [0, 1), got {self.min_chart_area}")
         if self.select not in SELECT_RULES:
             raise ValueError(f"select must be one of {SELECT_RULES}, got {self.select!r}")
         if self.n_samples < 1:
@@ -201,8 +206,12 @@ def model_seam_sets(mesh: Mesh, ckpt: str | Path | None, **generate_kwargs) -> t
     return [np.asarray(x, np.float64).reshape(-1, 2, 3) for x in sets], info
 
 
-def seams_for(mesh: Mesh, source: str, *, ckpt: str | Path | None = None, snap: SnapConfig = SnapConfig(), **generate_kwargs) -> SeamInput:
+def seams_for(mesh: Mesh, source: str, *, ckpt: str | Path | None = None, snap: SnapConfig = SnapConfig(),
+              min_chart_area: float = MIN_CHART_AREA, **generate_kwargs) -> SeamInput:
     """Segments from `source` ('artist', 'xatlas', 'auto', 'model' or a file path) and their cut set on `mesh`.
+
+    The model's seams have their specks joined to a neighbour (`min_chart_area`,
+    `infer.backend.snap.absorb_specks`); the artist's and a file's are snapped as they are.
 
     `auto` is the mesh's sharp edges as proposals only (`given` all False): the bound cuts and
     merges the rest.
@@ -235,6 +244,9 @@ def seams_for(mesh: Mesh, source: str, *, ckpt: str | Path | None = None, snap: 
         seg, name = file_segments(source), str(source)
     info["seconds_source"] = time.perf_counter() - t
     t = time.perf_counter()
-    res = snap_segments(mesh, seg, snap, name=name)
+    if source == "model":
+        res = snap_model_segments(mesh, seg, snap, name=name, min_chart_area=min_chart_area)
+    else:
+        res = snap_segments(mesh, seg, snap, name=name)
     info["seconds_snap"] = time.perf_counter() - t
     return SeamInput(seg, res, info)

@@ -167,3 +167,117 @@ def snap_segments(mesh: Mesh, segments: np.ndarray, config: SnapConfig = SnapCon
         n_far=n_far,
         max_dist=float(dist.max()),
     )
+
+
+def snap_model_segments(mesh: Mesh, segments: np.ndarray, config: SnapConfig = SnapConfig(), name: str = "model seams",
+                        min_chart_area: float = 0.0) -> SnapResult:
+    """`snap_segments`, then the specks its paths enclose joined to a neighbour (`absorb_specks`,
+    `min_chart_area` 0: none): the model's seams. `extra["specks"]` says how many, and how many
+    cut edges that took."""
+    res = snap_segments(mesh, segments, config, name=name)
+    res.cut, res.extra["specks"] = absorb_specks(mesh, res.cut, min_chart_area)
+    return res
+
+
+# a chart the model's snapped seams enclose with less than this fraction of the area of its part
+# of the surface (its connected component) is a speck (`absorb_specks`)
+MIN_CHART_AREA = 0.005
+
+
+def absorb_specks(mesh: Mesh, cut: np.ndarray, min_area: float = MIN_CHART_AREA, max_rounds: int = 16) -> tuple[np.ndarray, dict]:
+    """The cut with its specks joined to a neighbour: (cut (E,) bool, {"specks", "edges"}).
+
+    Snapped one by one, a model's segments that run side by side, or back and forth, become two
+    mesh paths a face or two apart: the strip between them is a chart of its own, a sliver of one
+    to a few faces that no artist cuts and that costs the atlas a chart (a held-out cylinder: 37
+    of its 38 charts). A speck is a chart with less than `min_area` of the area of its connected
+    component (a whole small part of the mesh is never one). It joins the neighbour it shares the
+    longest seam with: the seam between them is uncut. Where that neighbour is its only one (the
+    strip lies inside one chart), one side of the strip stays cut, as a slit: the shortest path,
+    along the strip's boundary, between its two boundary vertices farthest apart; so the seam the
+    model drew there is kept, once. Rounds repeat until no speck has a neighbour (specks that
+    joined each other may still be one). `min_area` 0 returns the cut as it is.
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    cut = np.asarray(cut, bool).copy()
+    info = {"specks": 0, "edges": 0}
+    if min_area <= 0 or not cut.any():
+        return cut, info
+    topo = mesh.topology
+    e_id, fa, fb = topo.manifold_pairs()
+    n_f = mesh.n_faces
+    area = mesh.face_areas
+    g = coo_matrix((np.ones(len(e_id), np.int8), (fa, fb)), shape=(n_f, n_f))
+    _, comp = connected_components(g, directed=False)
+    comp_area = np.bincount(comp, area)
+    elen = np.linalg.norm(mesh.vertices[topo.edges[:, 0]] - mesh.vertices[topo.edges[:, 1]], axis=1)
+    for _ in range(max_rounds):
+        keep = ~cut[e_id]
+        g = coo_matrix((np.ones(int(keep.sum()), np.int8), (fa[keep], fb[keep])), shape=(n_f, n_f))
+        n_c, label = connected_components(g, directed=False)
+        c_area = np.bincount(label, area, minlength=n_c)
+        c_comp = np.zeros(n_c, np.int64)
+        c_comp[label] = comp
+        speck = c_area < min_area * comp_area[c_comp]
+        la, lb = label[fa], label[fb]
+        border = cut[e_id] & (la != lb)
+        if not speck.any() or not border.any():
+            break
+        # per (speck, neighbour) pair the seam length they share
+        bs, bn, be = [], [], []
+        for x, y in ((la, lb), (lb, la)):
+            s = border & speck[x]
+            bs.append(x[s]), bn.append(y[s]), be.append(e_id[s])
+        bs, bn, be = np.concatenate(bs), np.concatenate(bn), np.concatenate(be)
+        if not len(bs):
+            break
+        key = bs * n_c + bn
+        uk, inv = np.unique(key, return_inverse=True)
+        shared = np.bincount(inv, elen[be])
+        ps, pn = uk // n_c, uk % n_c
+        # each speck's neighbour with the longest shared seam (ties: the lower id)
+        order = np.lexsort((pn, -shared, ps))
+        first = np.r_[True, ps[order][1:] != ps[order][:-1]]
+        chosen = dict(zip(ps[order][first].tolist(), pn[order][first].tolist()))
+        n_nbr = np.bincount(ps, minlength=n_c)
+        changed = False
+        for s, n in chosen.items():
+            edges = np.unique(be[(bs == s) & (bn == n)])
+            if n_nbr[s] == 1:  # the strip lies inside one chart: one side of it stays, a slit
+                edges = np.setdiff1d(edges, _slit(mesh, topo.edges[edges], edges, elen))
+            if len(edges):
+                cut[edges] = False
+                info["edges"] += len(edges)
+                changed = True
+            info["specks"] += 1
+        if not changed:
+            break
+    return cut, info
+
+
+def _slit(mesh: Mesh, ev: np.ndarray, eid: np.ndarray, elen: np.ndarray) -> np.ndarray:
+    """Of a strip's boundary edges (vertex pairs ev (k, 2), mesh edge ids eid (k,)) the shortest
+    path between the two of its vertices farthest apart: the edge ids to keep cut."""
+    from scipy.sparse.csgraph import dijkstra
+
+    verts, local = np.unique(ev, return_inverse=True)
+    local = local.reshape(-1, 2)
+    if len(verts) < 3:
+        return eid
+    p = mesh.vertices[verts]
+    a = int(np.argmax(np.linalg.norm(p - p.mean(0), axis=1)))
+    b = int(np.argmax(np.linalg.norm(p - p[a], axis=1)))
+    n = len(verts)
+    w = np.maximum(elen[eid], 1e-12)
+    graph = coo_matrix((w, (local[:, 0], local[:, 1])), shape=(n, n)).tocsr()
+    _, pred = dijkstra(graph, directed=False, indices=a, return_predecessors=True)
+    if pred[b] < 0:
+        return eid
+    pos = {(min(u, v), max(u, v)): k for k, (u, v) in enumerate(local.tolist())}
+    keep, v = [], b
+    while v != a:
+        u = int(pred[v])
+        keep.append(pos[(min(u, v), max(u, v))])
+        v = u
+    return eid[np.asarray(keep, np.int64)]
