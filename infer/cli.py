@@ -319,7 +319,7 @@ def _pairs(args) -> int:
         spec = PairSpec(data=args.data, splits=tuple(x.strip() for x in args.splits.split(",") if x.strip()),
                         ckpt=args.ckpt, samples=args.samples, temperature=args.temperature,
                         seed=args.seed, limit=args.limit, max_faces=args.max_faces, w_distortion=args.w_distortion,
-                        w_charts=args.w_charts, w_seam=args.w_seam, min_gap=args.min_gap,
+                        w_charts=args.w_charts, w_seam=args.w_seam, min_gap=args.min_gap, min_chart_area=args.min_chart_area,
                         shard_assets=args.shard_assets, timeout_s=args.timeout,
                         **({} if args.top_p is None else {"top_p": args.top_p}))
         summary = make_pairs(spec, args.out, workers=args.workers, use_ray=not args.no_ray, address=args.address)
@@ -451,6 +451,10 @@ def register(sub) -> None:
     p.add_argument("--w-charts", type=float, default=0.01, help="cost weight per chart (default 0.01)")
     p.add_argument("--w-seam", type=float, default=0.02, help="cost weight of seam length / sqrt(area) (default 0.02)")
     p.add_argument("--min-gap", type=float, default=0.02, help="no pair where best and worst cost differ less")
+    from seamgpt.infer.backend.snap import MIN_CHART_AREA
+
+    p.add_argument("--min-chart-area", type=float, default=MIN_CHART_AREA, metavar="FRAC",
+                   help=f"the specks a sample's snapped seams enclose join a neighbour, as in infer (default {MIN_CHART_AREA}; 0: kept)")
     p.add_argument("--shard-assets", type=int, default=16, help="meshes per shard / Ray task (default 16)")
     p.add_argument("--timeout", type=float, default=300.0, metavar="S", help="per mesh (its samples and unwraps)")
     p.add_argument("--workers", type=int, default=2, help="local Ray workers (default 2)")

@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
+from seamgpt.infer.backend.snap import MIN_CHART_AREA
 from seamgpt.infer.judge import FAIL_COST, UNWRAP_ERRORS, AtlasCost  # noqa: F401  (FAIL_COST: part of this module's contract)
 from seamgpt.seam_extract.cluster import ray_init
 from seamgpt.seam_extract.files import atomic_path, file_sha256, remove_stale_temps, write_text_atomic
@@ -77,6 +78,9 @@ class PairSpec:
     w_charts: float = 0.01
     w_seam: float = 0.02
     min_gap: float = 0.02
+    # the specks a sample's snapped seams enclose join a neighbour, as infer's model source does
+    # (infer.backend.snap.absorb_specks); a spec written before this field read it as 0
+    min_chart_area: float = MIN_CHART_AREA
     shard_assets: int = 16
     timeout_s: float = 300.0  # per mesh: its samples and their unwraps
     ckpt_sha256: str = field(default="", compare=False)  # recorded, so a rebuild knows which weights
@@ -90,6 +94,8 @@ class PairSpec:
             raise ValueError("limit >= 0, max_faces >= 1, shard_assets >= 1 and timeout_s > 0")
         if min(self.w_distortion, self.w_charts, self.w_seam, self.min_gap) < 0:
             raise ValueError("the cost weights and min_gap must be >= 0")
+        if not (0 <= self.min_chart_area < 1):
+            raise ValueError(f"min_chart_area must be in [0, 1), got {self.min_chart_area}")
         if not self.splits or not all(isinstance(s, str) and s for s in self.splits):
             raise ValueError(f"splits must be split names, got {self.splits!r}")
 
@@ -98,7 +104,8 @@ class PairSpec:
 
     @classmethod
     def from_dict(cls, d: dict) -> "PairSpec":
-        return from_mapping(cls, {**d, "splits": tuple(d.get("splits", cls.splits))}, "pair spec")
+        # a stored spec from before min_chart_area scored its samples with every speck kept
+        return from_mapping(cls, {"min_chart_area": 0.0, **d, "splits": tuple(d.get("splits", cls.splits))}, "pair spec")
 
 
 # ------------------------------------------------------------------------------------ scoring
@@ -109,13 +116,13 @@ def score_seams(mesh, segments: np.ndarray, spec: PairSpec, name: str = "sample"
     distortion, charts, seam length / sqrt(area), whether it is valid, and its cost
     (`infer.judge.AtlasCost` with the spec's weights)."""
     from seamgpt.infer.backend.bound import BoundConfig
-    from seamgpt.infer.backend.snap import SnapConfig, snap_segments
+    from seamgpt.infer.backend.snap import SnapConfig, snap_model_segments
     from seamgpt.infer.backend.unwrap import UnwrapConfig, unwrap
 
     cost = AtlasCost(spec.w_distortion, spec.w_charts, spec.w_seam)
     cfg = UnwrapConfig(bound=BoundConfig(max_distortion=0.0))
     try:
-        cut = snap_segments(mesh, segments, SnapConfig(), name=name).cut
+        cut = snap_model_segments(mesh, segments, SnapConfig(), name=name, min_chart_area=spec.min_chart_area).cut
         r, error = unwrap(mesh, cut, cfg), None
     except UNWRAP_ERRORS as exc:
         r, error = None, f"{type(exc).__name__}: {exc}"
@@ -257,7 +264,7 @@ def _check_out(out: Path, spec: PairSpec) -> None:
     sj = out / "spec.json"
     if sj.is_file():
         try:
-            old = json.loads(sj.read_text())
+            old = {"min_chart_area": 0.0, **json.loads(sj.read_text())}  # as from_dict reads it
         except (OSError, ValueError) as exc:
             raise PairsError(f"{sj}: unreadable ({exc}); remove the folder or pass another -o") from None
         mine = spec.to_dict()

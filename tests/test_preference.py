@@ -139,6 +139,22 @@ def test_score_prefers_artist_seams_to_none_on_a_cylinder():
     assert artist["cost"] == pytest.approx(artist["distortion"] + 0.01 * artist["charts"] + 0.02 * artist["seam"])
 
 
+def test_a_spec_from_before_min_chart_area_reads_as_zero_and_resumes_only_as_zero(tmp_path):
+    from seamgpt.infer.backend.snap import MIN_CHART_AREA
+    from seamgpt.infer.pairs import PairsError, PairSpec, _check_out
+
+    new = PairSpec(data="unused")
+    assert new.min_chart_area == MIN_CHART_AREA and PairSpec.from_dict(new.to_dict()) == new
+    old = {k: v for k, v in new.to_dict().items() if k != "min_chart_area"}
+    assert PairSpec.from_dict(old).min_chart_area == 0.0
+    (tmp_path / "spec.json").write_text(json.dumps(old))
+    _check_out(tmp_path, PairSpec(data="unused", min_chart_area=0.0))  # the same spec: resumes
+    with pytest.raises(PairsError, match=r"min_chart_area: 0.0 -> 0.005"):
+        _check_out(tmp_path, new)
+    with pytest.raises(ValueError, match="min_chart_area"):
+        PairSpec(data="unused", min_chart_area=1.0)
+
+
 def test_make_pairs_writes_indexed_shards_resumes_and_refuses_another_spec(tiny_run, build, tmp_path):
     import duckdb
 
