@@ -238,21 +238,26 @@ def absorb_specks(mesh: Mesh, cut: np.ndarray, min_area: float = MIN_CHART_AREA,
         ps, pn = uk // n_c, uk % n_c
         # each speck's neighbour with the longest shared seam (ties: the lower id)
         order = np.lexsort((pn, -shared, ps))
-        first = np.r_[True, ps[order][1:] != ps[order][:-1]]
-        chosen = dict(zip(ps[order][first].tolist(), pn[order][first].tolist()))
+        first = order[np.r_[True, ps[order][1:] != ps[order][:-1]]]  # pair index per speck
         n_nbr = np.bincount(ps, minlength=n_c)
-        changed = False
-        for s, n in chosen.items():
-            edges = np.unique(be[(bs == s) & (bn == n)])
-            if n_nbr[s] == 1:  # the strip lies inside one chart: one side of it stays, a slit
-                edges = np.setdiff1d(edges, _slit(mesh, topo.edges[edges], edges, elen))
-            if len(edges):
-                cut[edges] = False
-                info["edges"] += len(edges)
-                changed = True
-            info["specks"] += 1
-        if not changed:
+        bubble = n_nbr[ps[first]] == 1  # the strip lies inside one chart: one side of it stays, a slit
+        # every (speck, chosen neighbour) edge is uncut, but those of a bubble's slit
+        chosen = np.zeros(len(uk), bool)
+        chosen[first] = True
+        drop = np.zeros(len(cut), bool)
+        drop[be[chosen[inv]]] = True
+        if bubble.any():
+            by_pair = np.argsort(inv, kind="stable")
+            bounds = np.searchsorted(inv[by_pair], np.arange(len(uk) + 1))
+            for k in first[bubble].tolist():
+                edges = np.unique(be[by_pair[bounds[k]:bounds[k + 1]]])
+                drop[_slit(mesh, topo.edges[edges], edges, elen)] = False
+        drop &= cut
+        info["specks"] += len(first)
+        if not drop.any():
             break
+        cut[drop] = False
+        info["edges"] += int(drop.sum())
     return cut, info
 
 
