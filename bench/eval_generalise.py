@@ -75,6 +75,8 @@ def main(argv=None) -> None:
     p.add_argument("--no-greedy", action="store_true", help="free decoding with --beam only, not also token-wise")
     p.add_argument("--samples", type=int, default=None,
                    help="on-mesh rows: seam sets drawn per mesh, the cheapest atlas kept (default: infer's --samples; 1: the greedy decode)")
+    p.add_argument("--min-chart-area", type=float, default=None, metavar="FRAC",
+                   help="on-mesh rows: specks of the snapped seams joined below FRAC of the part's area (default: infer's; 0: kept)")
     p.add_argument("--free-only", action="store_true", help="free decoding only, no on-mesh eval rows")
     p.add_argument("--no-free", action="store_true", help="the on-mesh eval rows only, no free decoding")
     p.add_argument("--json", type=Path, default=REPO / "bench" / "results" / "eval_generalise.json")
@@ -146,7 +148,8 @@ def main(argv=None) -> None:
     if args.max_distortion is not None:
         unwrap = replace(unwrap, bound=replace(unwrap.bound, max_distortion=args.max_distortion))
     cfg = EvalConfig(methods=("xatlas", "artist", "model"), ckpt=args.ckpt, unwrap=unwrap,
-                     generate=ModelOptions(on_mesh=True, beam=args.beam, n_samples=args.samples))
+                     generate=ModelOptions(on_mesh=True, beam=args.beam, n_samples=args.samples,
+                                           **({} if args.min_chart_area is None else {"min_chart_area": args.min_chart_area})))
     rows = run_eval(args.out / "meshes", args.out / "eval", cfg)
     by = {(Path(r["mesh"]).stem, r["method"]): r for r in rows}  # eval names rows by file name
     per_mesh = []
@@ -166,7 +169,7 @@ def main(argv=None) -> None:
     n = len(per_mesh)
     res = {
         "ckpt": str(args.ckpt), "meshes": n, "seed": args.seed, "max_distortion": unwrap.bound.max_distortion,
-        "beam": args.beam, "samples": args.samples, "free_endpoint_on_vertex_fraction": free_runs[args.beam]["endpoint_on_vertex_fraction"] if free_runs else None,
+        "beam": args.beam, "samples": args.samples, "min_chart_area": cfg.generate.min_chart_area, "free_endpoint_on_vertex_fraction": free_runs[args.beam]["endpoint_on_vertex_fraction"] if free_runs else None,
         "free_decoding": list(free_runs.values()),
         "on_mesh_valid_frac": sum(r["model_valid"] for r in per_mesh) / max(n, 1),
         "on_mesh_charts_ok_frac": sum(r["charts_ok"] for r in per_mesh) / max(n, 1),
