@@ -27,7 +27,9 @@ the same run (packing efficiency: UV area over the UVs' bounding rectangle).
 Timings: in memory (mesh loaded -> packed UVs; ours includes the seam source) and, unless
 `--no-process`, process to process: `seamgpt infer MESH --seams auto --no-previews --no-html`
 against a minimal xatlas script with the same loader and GLB writer, alternating, best of
-`--repeat`; ratios ours / xatlas. Writes bench/results/bench_bound.json (`--json`).
+`--repeat`; ratios ours / xatlas. Writes bench/results/bench_bound.json (`--json`); each mesh's
+row is also kept in JSON.partial.jsonl as it finishes, so that `--resume` after a run that died
+runs only the meshes it had not finished (bench/journal.py).
 """
 
 from __future__ import annotations
@@ -54,6 +56,7 @@ from seamgpt.seam_extract.mesh import Mesh  # noqa: E402
 
 sys.path.insert(0, str(REPO / "bench"))
 from bench_unwrap import SHARED, timed_against_xatlas  # noqa: E402  (the same meshes and xatlas process as bench_unwrap)
+from journal import Journal  # noqa: E402
 
 
 
@@ -172,15 +175,22 @@ def med(rows: list[dict], key: str) -> float:
     return float(np.median(v)) if v else float("nan")
 
 
-def run_set(meshes, tau: float, args, work: Path, log=print) -> dict:
+def run_set(meshes, tau: float, args, work: Path, log=print, journal=None, label: str = "") -> dict:
+    """Every mesh's row at `tau`; with `journal` (bench/journal.py) each row is kept in it as it is
+    done, under `label|tau|mesh`, and rows already there are not run again."""
     from seamgpt.seam_extract.io import load_mesh
     from seamgpt.seam_extract.seams import uv_islands
 
     shrink = {} if args.partial_shrink is None else {"partial_shrink": args.partial_shrink}
     rounds = {} if args.merge_rounds is None else {"merge_rounds": args.merge_rounds}
     config = UnwrapConfig(bound=BoundConfig(max_distortion=tau, partial_merge=args.partial_merge, **shrink, **rounds))
+    journal = journal or Journal(None)
     rows = []
     for i, (name, src) in enumerate(meshes, 1):
+        if (kept := journal.get(f"{label}|{tau}|{name}")) is not None:
+            rows.append(kept)
+            log(f"[{i}/{len(meshes)}] {name[:40]:40s} kept from the journal")
+            continue
         mesh = src if isinstance(src, Mesh) else load_mesh(src)
         if mesh.n_faces == 0:
             continue
@@ -211,7 +221,7 @@ def run_set(meshes, tau: float, args, work: Path, log=print) -> dict:
                 row["process"] = dict(zip(("ours", "xatlas"), process_times(src, tau, args.repeat, work)))
             except Exception as exc:
                 row["process_error"] = str(exc)
-        rows.append(row)
+        rows.append(journal.add(f"{label}|{tau}|{name}", row))
         a, x = row.get("auto", {}), row.get("xatlas", {})
         line = (f"[{i}/{len(meshes)}] {name[:40]:40s} {mesh.n_faces:7d} | auto {a.get('charts', '-'):>5} ch "
                 f"{a.get('mean', float('nan')):.3f} worst {a.get('worst_chart', float('nan')):.3f} "
@@ -395,6 +405,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scale", action="store_true", help="auto at 200K, 500K and 1M faces (subdivided armadillo)")
     ap.add_argument("--smoke", action="store_true")
     ap.add_argument("--json", default=str(REPO / "bench" / "results" / "bench_bound.json"))
+    ap.add_argument("--resume", action="store_true",
+                    help="keep the rows already in the JSON's .partial.jsonl journal (a run that died loses no finished mesh)")
     ap.add_argument("--table", default=None, metavar="JSON", help="print the markdown tables of a run's JSON and stop")
     args = ap.parse_args(argv)
     if args.table:
@@ -418,13 +430,14 @@ def main(argv=None) -> int:
                 print(f"no meshes at {SHARED}: run with --smoke")
                 return 2
             sets = ("fam", "artist") if args.set == "both" else (args.set,)
+            journal = Journal(Path(args.json), resume=args.resume)
             for which in sets:
                 meshes = mesh_list(which, args.max_faces)
                 if args.limit:
                     meshes = meshes[: args.limit]
                 for tau in taus:
                     print(f"== {which}: {len(meshes)} meshes, tau {tau}")
-                    res = run_set(meshes, tau, args, work)
+                    res = run_set(meshes, tau, args, work, journal=journal, label=which)
                     out.setdefault(which, []).append(res)
                     print(json.dumps(res["summary"], indent=1))
     out["load_after"] = os.getloadavg()

@@ -31,8 +31,10 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "bench"))
 
 import numpy as np  # noqa: E402
+from journal import Journal  # noqa: E402  (bench/journal.py)
 
 
 def split_meshes(build: Path, split: str, max_faces: int, per_repository: int = 0) -> list[tuple[str, str, int]]:
@@ -78,9 +80,10 @@ def _row(mesh, r: dict, reference) -> dict:
             **_score(mesh, r["result"].seams, reference)}
 
 
-def evaluate(meshes, ckpt, tau: float, log=print, gen_kwargs=None, journal: Path | None = None) -> list[dict]:
-    """Every mesh's record; with `journal`, each record is appended to it as it is done and
-    meshes already there are not run again (a crash in native code loses no finished mesh)."""
+def evaluate(meshes, ckpt, tau: float, log=print, gen_kwargs=None, journal=None) -> list[dict]:
+    """Every mesh's record; with `journal` (bench/journal.py), each record is kept in it as it
+    is done and meshes already there are not run again (a crash in native code loses no
+    finished mesh)."""
     from seamgpt.infer.backend.bound import BoundConfig
     from seamgpt.infer.backend.unwrap import UnwrapConfig
     from seamgpt.infer.eval_methods import ours_row, run_xatlas
@@ -96,18 +99,11 @@ def evaluate(meshes, ckpt, tau: float, log=print, gen_kwargs=None, journal: Path
     options = ModelOptions.from_mapping(gen)
     on = UnwrapConfig(bound=BoundConfig(max_distortion=tau))
     off = replace(on, bound=replace(on.bound, max_distortion=0.0))
+    journal = journal or Journal(None)
     out = []
-    done = {}
-    if journal is not None and journal.is_file():
-        for line in journal.read_text().splitlines():
-            try:
-                r = json.loads(line)
-                done[r["mesh"]] = r
-            except (ValueError, KeyError):
-                continue  # a torn last line
     for i, (name, path, faces) in enumerate(meshes, 1):
-        if name in done:
-            out.append(done[name])
+        if (kept_rec := journal.get(name)) is not None:
+            out.append(kept_rec)
             continue
         t0 = time.perf_counter()
         rec = {"mesh": name, "faces": faces}
@@ -143,10 +139,7 @@ def evaluate(meshes, ckpt, tau: float, log=print, gen_kwargs=None, journal: Path
         except Exception as exc:  # one mesh failing must not end the benchmark; it is reported
             rec["error"] = f"{type(exc).__name__}: {exc}"
         rec["seconds"] = time.perf_counter() - t0
-        out.append(rec)
-        if journal is not None:
-            with journal.open("a") as fh:
-                fh.write(json.dumps(rec, default=float) + "\n")
+        out.append(journal.add(name, rec))
         if "error" in rec:
             log(f"[{i}/{len(meshes)}] {name}: ERROR {rec['error']}")
         else:
@@ -273,11 +266,8 @@ def main(argv=None) -> int:
           f"{gen['n_samples']} seam sets, kept by {gen['select']}", flush=True)
     t = time.perf_counter()
     out = args.json or (args.out / f"eval_corpus_{name}.json" if args.out else REPO / "bench" / "results" / f"eval_corpus_{name}.json")
-    journal = out.with_suffix(".partial.jsonl")
-    if not args.resume:
-        journal.unlink(missing_ok=True)
     out.parent.mkdir(parents=True, exist_ok=True)
-    recs = evaluate(meshes, ckpt, tau, gen_kwargs=gen, journal=journal)
+    recs = evaluate(meshes, ckpt, tau, gen_kwargs=gen, journal=Journal(out, resume=args.resume))
     summary = summarise(recs)
     summary.update(model=name, ckpt=str(ckpt), split=args.split, tau=tau, seconds=time.perf_counter() - t,
                    build=str(args.build) if args.build else None)
