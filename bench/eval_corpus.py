@@ -218,6 +218,8 @@ def main(argv=None) -> int:
                    help="model decoding, with --samples N > 1: the cheapest atlas of each row's config, or the set nearest R (default: infer's)")
     p.add_argument("--min-length", type=float, default=None,
                    help="model decoding: no EOS before this fraction of the segments R asks for (default: infer's)")
+    p.add_argument("--min-chart-area", type=float, default=None, metavar="FRAC",
+                   help="the specks of the model's snapped seams joined below FRAC of the part's area (default: infer's; 0: kept)")
     args = p.parse_args(argv)
     from seamgpt.infer.backend.bound import BoundConfig
 
@@ -261,7 +263,8 @@ def main(argv=None) -> int:
     dflt = InferOptions()  # infer's decoding unless a flag says otherwise
     gen.update({k: v for k, v in (("beam", args.beam), ("temperature", args.temperature),
                                   ("n_samples", dflt.samples if args.samples is None else args.samples),
-                                  ("min_length", args.min_length), ("select", args.select or dflt.select)) if v is not None})
+                                  ("min_length", args.min_length), ("select", args.select or dflt.select),
+                                  ("min_chart_area", args.min_chart_area)) if v is not None})
     print(f"{len(meshes)} meshes of split {args.split!r}; model {name} ({ckpt}); tau {tau}; "
           f"{gen['n_samples']} seam sets, kept by {gen['select']}", flush=True)
     t = time.perf_counter()
