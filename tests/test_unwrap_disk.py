@@ -154,3 +154,28 @@ def test_batch_disk_flags_match_per_chart_topology():
             used, local = np.unique(sub, return_inverse=True)
             local = local.reshape(-1, 3)
             assert flags[c] == chart_topology(local, len(used)).is_disk == (_euler_and_loops(local) == (1, 1))
+
+
+def test_a_closed_box_opens_as_a_net_through_its_corners_with_the_bound_off():
+    """Closed, a box slit along one path keeps its corners' curvature inside the chart; cut along
+    a tree through its eight corners (`cone_tree`) it unfolds flat. unwrap does that when the
+    bound is off (nothing would split the chart after the disk cut)."""
+    from seamgpt.infer.backend.bound import BoundConfig
+    from seamgpt.infer.backend.flatten import flatten_chart
+    from seamgpt.infer.backend.metrics import mean_distortion
+    from seamgpt.infer.backend.unwrap import UnwrapConfig, unwrap
+
+    m = uv_cube(4)
+    ch = charts_from_cut(m.vertices, m.faces, np.zeros(len(m.topology.edges), bool))
+    figures = {}
+    for how in ("sweep", "cones"):
+        disks, extra = ensure_disks(ch, m.vertices, closed_cut=how)
+        assert len(disks) == 1 and disks[0].is_disk and extra["closed"]["cuts"] == 1
+        d = disks[0]
+        uv = flatten_chart(m.vertices[d.parent], d.faces)
+        figures[how] = mean_distortion(m.vertices[d.parent], d.faces, uv[d.faces])
+        figures[how + "_edges"] = extra["closed"]["edges"]
+    assert figures["cones"] < 0.01 < 0.1 < figures["sweep"], figures
+    assert figures["cones_edges"] >= 7  # at least the seven edges of a box's net
+    r = unwrap(m, None, UnwrapConfig(bound=BoundConfig(max_distortion=0)))
+    assert r.n_charts == 1 and r.distortion.mean < 0.01

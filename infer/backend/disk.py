@@ -218,13 +218,63 @@ def _first_per_group(group: np.ndarray, key: np.ndarray, largest: bool) -> tuple
     return g[head], order[head]
 
 
+# a closed chart's cut through its cones (`cone_tree`): vertices whose angle defect is over this
+# (radians), the largest first, at most CLOSED_CONES of them
+CLOSED_CONE_DEFECT = 0.25
+CLOSED_CONES = 24
+
+
+def cone_tree(vertices: np.ndarray, faces: np.ndarray, verts: np.ndarray, graph) -> list[tuple[int, int]] | None:
+    """The cut of a closed chart through its cones: (vertex pairs of a tree of shortest paths),
+    or None where the chart has fewer than two cones (the caller's double sweep then).
+
+    vertices (V', 3) and faces (F', 3) of a cut mesh, verts the chart's vertices, graph its edge
+    graph (csr, lengths). A closed chart cut along one path flattens with all of its curvature
+    left inside it (a box slit along one edge); cut along a tree through the vertices where the
+    curvature sits (angle defect over CLOSED_CONE_DEFECT, at most CLOSED_CONES of the largest), it
+    opens as a net (a box along seven of its edges: flat). The tree grows from the largest cone,
+    each step the shortest path from the tree to the nearest cone not yet on it (Prim's, one
+    Dijkstra a cone), so it is a tree: a sphere cut along a tree is a disk.
+    """
+    p = vertices[faces]
+    a = p[:, [1, 2, 0]] - p
+    b = p[:, [2, 0, 1]] - p
+    cos = (a * b).sum(-1) / np.maximum(np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1), 1e-300)
+    angle = np.bincount(faces.reshape(-1), np.arccos(np.clip(cos, -1.0, 1.0)).reshape(-1), minlength=len(vertices))
+    defect = np.abs(2 * np.pi - angle[verts])
+    order = np.argsort(-defect, kind="stable")
+    cones = verts[order[defect[order] > CLOSED_CONE_DEFECT][:CLOSED_CONES]]
+    if len(cones) < 2:
+        return None
+    local = np.full(len(vertices), -1, np.int64)
+    local[verts] = np.arange(len(verts))
+    sub = graph[verts][:, verts]
+    on_tree = [int(local[cones[0]])]
+    todo = set(int(local[c]) for c in cones[1:])
+    pairs: list[tuple[int, int]] = []
+    while todo:
+        dist, pred, _ = dijkstra(sub, directed=False, indices=on_tree, min_only=True, return_predecessors=True)
+        rest = np.fromiter(todo, np.int64)
+        d = dist[rest]
+        if not np.isfinite(d).any():
+            break
+        t = int(rest[np.argmin(d)])
+        path = _path_edges(pred, t)
+        pairs += [(int(verts[u]), int(verts[v])) for u, v in path]
+        on_tree += [v for _, v in path]
+        todo -= set(on_tree)
+    return pairs if len(pairs) >= 2 else None
+
+
 def _round_cuts(vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray, st: _CutStats, todo: np.ndarray,
-                last: bool) -> list[tuple[int, str, np.ndarray]]:
+                last: bool, closed_cut: str = "sweep") -> list[tuple[int, str, np.ndarray]]:
     """Extra cut paths for every non-disk chart of a cut mesh, all charts in one pass.
 
     vertices : (V', 3) positions of the cut mesh's vertices; faces : (F, 3) its faces;
     labels : (F,) chart per face; todo : (C,) bool charts to open
     last     : the final round: cut every todo chart into its triangles
+    closed_cut : "sweep", a closed chart is slit along one path between two vertices far apart;
+             "cones", along a tree through its cones (`cone_tree`; the sweep where it has none)
     returns [(chart, kind, (K, 2) vertex pairs of one path)]
     """
     topo = st.topo
@@ -244,6 +294,16 @@ def _round_cuts(vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray, st:
         graph = _edge_graph(vertices, topo.edges[interior], n_v)
 
     closed = np.flatnonzero(kinds == "closed")
+    if len(closed) and closed_cut == "cones":
+        swept = []
+        for c in closed.tolist():
+            verts = np.flatnonzero(st.v_chart == c)
+            tree = cone_tree(vertices, faces, verts, graph)
+            if tree is None:
+                swept.append(c)
+            else:
+                out.append((c, "closed", np.asarray(tree, np.int64).reshape(-1, 2)))
+        closed = np.asarray(swept, np.int64)
     if len(closed):
         # double sweep: the farthest vertex from any start, then the farthest from that one
         vs = np.flatnonzero(np.isin(st.v_chart, closed))
@@ -298,10 +358,12 @@ def _round_cuts(vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray, st:
     return out
 
 
-def ensure_disks(charts: list[Chart], vertices: np.ndarray, max_rounds: int = 6) -> tuple[list[Chart], dict]:
+def ensure_disks(charts: list[Chart], vertices: np.ndarray, max_rounds: int = 6,
+                 closed_cut: str = "sweep") -> tuple[list[Chart], dict]:
     """Cut every chart until all are disks.
 
     vertices : (V, 3) float64 input-mesh positions
+    closed_cut : how a closed chart is opened (`_round_cuts`): "sweep" or "cones"
     returns (disk charts, extra cuts {kind: {"cuts": paths added, "edges": edges cut}})
 
     Charts already known to be disks pass through; the others are cut as one mesh (they share
@@ -350,7 +412,8 @@ def ensure_disks(charts: list[Chart], vertices: np.ndarray, max_rounds: int = 6)
             # this round's cut is the last: its split and counts give the charts
             return done + _charts(new_faces, new_parent, labels, st.is_disk, face_ids, parent), extra
         opened = np.zeros(len(todo), bool)
-        for c, kind, pairs in _round_cuts(pos[new_parent], new_faces, labels, st, todo, last=round_ == max_rounds):
+        for c, kind, pairs in _round_cuts(pos[new_parent], new_faces, labels, st, todo, last=round_ == max_rounds,
+                                          closed_cut=closed_cut):
             new = mark(pairs)
             if new:
                 opened[c] = True

@@ -370,7 +370,9 @@ def unwrap(mesh: Mesh, cut: np.ndarray | None = None, config: UnwrapConfig = Unw
     timings["cut"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    charts, more = ensure_disks(charts, mesh.vertices)
+    # with the bound off nothing splits a chart after this: a closed one is opened along a tree
+    # through its cones, not slit along one path (a box: a net, not a bag)
+    charts, more = ensure_disks(charts, mesh.vertices, closed_cut="sweep" if bound.on else "cones")
     for k, v in more.items():
         extra[k]["cuts"] += v["cuts"]
         extra[k]["edges"] += v["edges"]
