@@ -60,3 +60,26 @@ def demo_index(tmp: Path, name: str, n_assets: int, seed: int, tables: str) -> P
     run_build(load_spec(spec), out, use_ray=False, progress=False, log=lambda *a: None)
     build_index(out, log=lambda *a: None)
     return out
+
+
+def slit_cut(mesh):
+    """(E,) bool: a slit along the shortest path between two vertices of the capped cylinder far
+    apart (its two rims). Cut along it alone, the cylinder is one disk that flattens stretched
+    (uncut, the back end would open it through its cones, flat enough to compete)."""
+    import numpy as np
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    e = mesh.topology.edges
+    w = np.linalg.norm(mesh.vertices[e[:, 0]] - mesh.vertices[e[:, 1]], axis=1)
+    g = coo_matrix((w, (e[:, 0], e[:, 1])), shape=(mesh.n_vertices,) * 2).tocsr()
+    a = int(np.argmin(mesh.vertices[:, 1]))
+    dist, pred = dijkstra(g, directed=False, indices=a, return_predecessors=True)
+    v = int(np.argmax(np.where(np.isfinite(dist), dist, -1)))
+    pairs = []
+    while v != a:
+        pairs.append(sorted((int(pred[v]), v)))
+        v = int(pred[v])
+    cut = np.zeros(len(e), bool)
+    cut[np.searchsorted(e[:, 0] * mesh.n_vertices + e[:, 1], [p * mesh.n_vertices + q for p, q in pairs])] = True
+    return cut

@@ -18,13 +18,16 @@ from seamgpt.infer.sources import SELECT_TEMPERATURE, ModelOptions, model_seam_s
 from seamgpt.seam_extract.procedural import uv_cylinder
 from seamgpt.seam_extract.seams import seam_edge_mask, seam_segments
 
+from conftest import slit_cut
+
 OFF = UnwrapConfig(bound=BoundConfig(max_distortion=0.0))
 
 
 def _sets(mesh):
-    """The stand-in's seam sets of a capped cylinder, in turn: none (the disk guarantee's cut
-    alone: one stretched chart), the artist's (three unstretched islands), none again."""
-    return [np.zeros((0, 2, 3)), seam_segments(mesh), np.zeros((0, 2, 3))]
+    """The stand-in's seam sets of a capped cylinder, in turn: a slit (one stretched chart), the
+    artist's (three unstretched islands), the slit again."""
+    slit = mesh.vertices[mesh.topology.edges[slit_cut(mesh)]]
+    return [slit, seam_segments(mesh), slit]
 
 
 @pytest.fixture
@@ -49,7 +52,7 @@ def test_atlas_cost_counts_distortion_charts_and_seam():
     m = uv_cylinder()
     area = float(m.face_areas.sum())
     cost = AtlasCost()
-    none = cost.score(area, unwrap(m, np.zeros(len(m.topology.edges), bool), OFF))
+    none = cost.score(area, unwrap(m, slit_cut(m), OFF))
     art = cost.score(area, unwrap(m, seam_edge_mask(m), OFF))
     assert none["valid"] and art["valid"]
     assert art["distortion"] < 0.05 < none["distortion"]  # the artist's islands lie flat
@@ -68,7 +71,7 @@ def test_atlas_cost_counts_distortion_charts_and_seam():
 
 def test_choose_keeps_the_cheapest_and_the_first_of_equals():
     m = uv_cylinder()
-    none, art = np.zeros(len(m.topology.edges), bool), seam_edge_mask(m)
+    none, art = slit_cut(m), seam_edge_mask(m)
     best, results, scores = choose(m, [none, art, none], OFF)
     assert best == 1 and len(results) == len(scores) == 3
     assert scores[1]["cost"] == min(s["cost"] for s in scores)
@@ -86,7 +89,7 @@ def test_sets_at_temperature_zero_are_the_greedy_decode_then_samples(stand_in):
     assert first["n_samples"] == 1 and first["temperature"] == 0.0 and first["beam"] == 2
     assert rest["n_samples"] == 3 and rest["temperature"] == SELECT_TEMPERATURE and rest["beam"] == 1
     assert first["seed"] == rest["seed"] == 3
-    assert len(sets[0]) == 0  # the stand-in's greedy set: no seams
+    assert np.array_equal(sets[0], _sets(m)[0])  # the stand-in's greedy set: the slit
     stand_in.clear()
     sets, _ = model_seam_sets(m, "unused", n_samples=3, temperature=0.7)
     assert len(stand_in) == 1 and stand_in[0]["n_samples"] == 3 and stand_in[0]["temperature"] == 0.7

@@ -132,9 +132,11 @@ def test_score_prefers_artist_seams_to_none_on_a_cylinder():
     mesh = uv_cylinder()
     spec = PairSpec(data="unused")
     artist = score_seams(mesh, seam_segments(mesh), spec)
-    none = score_seams(mesh, np.zeros((0, 2, 3)), spec)
+    from conftest import slit_cut
+
+    none = score_seams(mesh, mesh.vertices[mesh.topology.edges[slit_cut(mesh)]], spec)
     assert artist["valid"] and none["valid"]
-    assert artist["distortion"] < 0.1 < none["distortion"]  # an uncut cylinder (tube) is not a disk, made one by force
+    assert artist["distortion"] < 0.1 < none["distortion"]  # slit once, rim to rim: one stretched disk
     assert artist["cost"] < none["cost"] < FAIL_COST
     assert artist["cost"] == pytest.approx(artist["distortion"] + 0.01 * artist["charts"] + 0.02 * artist["seam"])
 

@@ -18,7 +18,7 @@ _BREAK = {
             "U.pack_charts = bad\n",
     # a chart is duplicated between the disk step and the flattener (its faces twice)
     "lost": "import seamgpt.infer.backend.unwrap as U\nreal = U.ensure_disks\n"
-            "def bad(charts, v):\n    charts, more = real(charts, v)\n    return charts + charts[:1], more\n"
+            "def bad(charts, v, **k):\n    charts, more = real(charts, v, **k)\n    return charts + charts[:1], more\n"
             "U.ensure_disks = bad\n",
     "nan": "import seamgpt.infer.backend.unwrap as U, numpy as np\nreal = U.pack_charts\n"
            "def bad(*a, **k):\n    packed, name = real(*a, **k)\n    packed[0] = packed[0] * np.nan\n    return packed, name\n"
