@@ -224,33 +224,36 @@ CLOSED_CONE_DEFECT = 0.25
 CLOSED_CONES = 24
 
 
-def cone_tree(vertices: np.ndarray, faces: np.ndarray, verts: np.ndarray, graph) -> list[tuple[int, int]] | None:
+def angle_defects(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(V,) |2 pi - the sum of a vertex's corner angles| (a closed chart's vertices are all interior)."""
+    p = vertices[faces]
+    a = p[:, [1, 2, 0]] - p
+    b = p[:, [2, 0, 1]] - p
+    cos = (a * b).sum(-1) / np.maximum(np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1), 1e-300)
+    angle = np.bincount(faces.reshape(-1), np.arccos(np.clip(cos, -1.0, 1.0)).reshape(-1), minlength=len(vertices))
+    return np.abs(2 * np.pi - angle)
+
+
+def cone_tree(defect: np.ndarray, verts: np.ndarray, graph) -> list[tuple[int, int]] | None:
     """The cut of a closed chart through its cones: (vertex pairs of a tree of shortest paths),
     or None where the chart has fewer than two cones (the caller's double sweep then).
 
-    vertices (V', 3) and faces (F', 3) of a cut mesh, verts the chart's vertices, graph its edge
-    graph (csr, lengths). A closed chart cut along one path flattens with all of its curvature
+    defect (V',) `angle_defects` of a cut mesh's vertices, verts the chart's vertices, graph the
+    cut mesh's edge graph (csr, lengths). A closed chart cut along one path flattens with all of its curvature
     left inside it (a box slit along one edge); cut along a tree through the vertices where the
     curvature sits (angle defect over CLOSED_CONE_DEFECT, at most CLOSED_CONES of the largest), it
     opens as a net (a box along seven of its edges: flat). The tree grows from the largest cone,
     each step the shortest path from the tree to the nearest cone not yet on it (Prim's, one
     Dijkstra a cone), so it is a tree: a sphere cut along a tree is a disk.
     """
-    p = vertices[faces]
-    a = p[:, [1, 2, 0]] - p
-    b = p[:, [2, 0, 1]] - p
-    cos = (a * b).sum(-1) / np.maximum(np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1), 1e-300)
-    angle = np.bincount(faces.reshape(-1), np.arccos(np.clip(cos, -1.0, 1.0)).reshape(-1), minlength=len(vertices))
-    defect = np.abs(2 * np.pi - angle[verts])
-    order = np.argsort(-defect, kind="stable")
-    cones = verts[order[defect[order] > CLOSED_CONE_DEFECT][:CLOSED_CONES]]
+    d = defect[verts]
+    order = np.argsort(-d, kind="stable")
+    cones = order[d[order] > CLOSED_CONE_DEFECT][:CLOSED_CONES]  # local ids
     if len(cones) < 2:
         return None
-    local = np.full(len(vertices), -1, np.int64)
-    local[verts] = np.arange(len(verts))
     sub = graph[verts][:, verts]
-    on_tree = [int(local[cones[0]])]
-    todo = set(int(local[c]) for c in cones[1:])
+    on_tree = [int(cones[0])]
+    todo = set(int(c) for c in cones[1:])
     pairs: list[tuple[int, int]] = []
     while todo:
         dist, pred, _ = dijkstra(sub, directed=False, indices=on_tree, min_only=True, return_predecessors=True)
@@ -296,9 +299,12 @@ def _round_cuts(vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray, st:
     closed = np.flatnonzero(kinds == "closed")
     if len(closed) and closed_cut == "cones":
         swept = []
-        for c in closed.tolist():
-            verts = np.flatnonzero(st.v_chart == c)
-            tree = cone_tree(vertices, faces, verts, graph)
+        defect = angle_defects(vertices, faces)
+        by_chart = np.argsort(st.v_chart, kind="stable")  # each chart's vertices, ascending
+        bounds = np.searchsorted(st.v_chart[by_chart], np.r_[closed, closed + 1])
+        for k, c in enumerate(closed.tolist()):
+            verts = by_chart[bounds[k]:bounds[len(closed) + k]]
+            tree = cone_tree(defect, verts, graph)
             if tree is None:
                 swept.append(c)
             else:
