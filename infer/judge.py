@@ -132,12 +132,9 @@ def _on_mesh(mesh, cands: Candidates, i: int, snap=None):
 
 
 def _chosen_info(cands: Candidates, best: int, **more) -> dict:
-    samples = cands.info["samples"]
-    chosen = samples[best]
-    return {**cands.info, "source": "model", "chosen": best, "tokens": chosen["tokens"], "n_tokens": chosen["n_tokens"],
-            "n_segments": chosen["n_segments"], "r_generated": chosen["r"],
-            "endpoint_on_vertex_fraction": chosen["endpoint_on_vertex_fraction"],
-            "samples": [{k: v for k, v in s.items() if k != "tokens"} for s in samples], **more}
+    from seamgpt.train.generate import chosen_info
+
+    return chosen_info(cands.info, best, source="model", chosen=best, **more)
 
 
 def keep_cheapest(mesh, cands: Candidates, unwrap_config, cost: AtlasCost = AtlasCost(), name: str | None = None,
@@ -186,12 +183,13 @@ def keep_nearest_r(mesh, cands: Candidates, name: str | None = None, snap=None):
     could be snapped."""
     from seamgpt.infer.sources import SeamInput
 
-    samples = cands.info["samples"]
+    from seamgpt.train.generate import nearest_r
+
     ok = [i for i, sn in enumerate(cands.snaps) if sn is not None]
     if not ok:
         raise ValueError(f"{name or mesh.source or 'mesh'}: none of the model's {len(cands.sets)} seam sets could be snapped: "
                          f"{next(iter(cands.errors.values()), '')}")
-    best = min(ok, key=lambda i: abs(samples[i]["r"] - cands.info["r_target"]))
+    best = nearest_r(cands.info, ok)
     return SeamInput(cands.sets[best], _on_mesh(mesh, cands, best, snap), _chosen_info(cands, best, select="r", sample=best))
 
 

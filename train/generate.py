@@ -404,15 +404,27 @@ def generate_seam_sets(mesh, ckpt_path, *, r: float | None = None, n_samples: in
     return [detokenize(s, norm) for s in seqs], info
 
 
+def nearest_r(info: dict, among=None) -> int:
+    """Of `generate_seam_sets`' sets (`among` their indices, default all), the one whose R is
+    closest to the R asked for."""
+    samples = info["samples"]
+    return min(range(len(samples)) if among is None else among, key=lambda i: abs(samples[i]["r"] - info["r_target"]))
+
+
+def chosen_info(info: dict, best: int, **more) -> dict:
+    """`generate_seam_sets`' info with set `best` named the chosen one ("tokens", "n_tokens",
+    "n_segments", "r_generated", "endpoint_on_vertex_fraction"), the samples without their tokens."""
+    samples = info["samples"]
+    chosen = samples[best]
+    return {**info, "tokens": chosen["tokens"], "n_tokens": chosen["n_tokens"], "n_segments": chosen["n_segments"],
+            "r_generated": chosen["r"], "endpoint_on_vertex_fraction": chosen["endpoint_on_vertex_fraction"],
+            "samples": [{k: v for k, v in s.items() if k != "tokens"} for s in samples], **more}
+
+
 def generate_seams(mesh, ckpt_path, **kwargs) -> tuple[np.ndarray, dict]:
     """Model-generated seams of `mesh`: `generate_seam_sets` (the same keywords), of which the
     set whose R is closest to the requested R is returned, with info naming it ("sample",
     "tokens", "n_tokens", "n_segments", "r_generated", "endpoint_on_vertex_fraction")."""
     sets, info = generate_seam_sets(mesh, ckpt_path, **kwargs)
-    samples = info["samples"]
-    best = int(np.argmin([abs(s["r"] - info["r_target"]) for s in samples]))
-    chosen = samples[best]
-    info.update(sample=best, tokens=chosen["tokens"], n_tokens=chosen["n_tokens"], n_segments=chosen["n_segments"],
-                r_generated=chosen["r"], endpoint_on_vertex_fraction=chosen["endpoint_on_vertex_fraction"])
-    info["samples"] = [{k: v for k, v in s.items() if k != "tokens"} for s in samples]
-    return sets[best], info
+    best = nearest_r(info)
+    return sets[best], chosen_info(info, best, sample=best)

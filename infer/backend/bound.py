@@ -42,7 +42,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from seamgpt.infer.backend.cut import seam_mask_from_split
-from seamgpt.infer.backend.disk import Chart, charts_from_cut, ensure_disks
+from seamgpt.infer.backend.disk import CONE_DEFECT, Chart, angle_defects, charts_from_cut, ensure_disks
 from seamgpt.infer.backend.flatten import FlattenConfig, flatten_charts, lscm_union
 from seamgpt.infer.backend.metrics import chart_distortion
 from seamgpt.seam_extract.geometry import triangle_areas
@@ -398,21 +398,12 @@ def _resplit(vertices, charts, uvs, fig, ok, config: BoundConfig, flatten: Flatt
     return charts, uvs, fig, ok
 
 
-# a vertex whose angle defect (2 pi minus its corner angles) is over this is a cone: a merge
-# that made it interior would have to stretch around it (a cube's corners: pi / 2)
-CONE_DEFECT = 0.25
-
-
 def _cones(vertices: np.ndarray, faces: np.ndarray, topo: EdgeTopology) -> np.ndarray:
-    """(V,) bool: interior vertices whose angle defect is over CONE_DEFECT."""
-    p = vertices[faces]  # (F, 3, 3)
-    a = p[:, [1, 2, 0]] - p
-    b = p[:, [2, 0, 1]] - p
-    cos = (a * b).sum(-1) / np.maximum(np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1), 1e-300)
-    angle = np.bincount(faces.reshape(-1), np.arccos(np.clip(cos, -1.0, 1.0)).reshape(-1), minlength=len(vertices))
+    """(V,) bool: interior vertices whose angle defect is over CONE_DEFECT (a merge that made one
+    interior would have to stretch around it)."""
     on_boundary = np.zeros(len(vertices), bool)
     on_boundary[topo.edges[topo.face_count != 2].reshape(-1)] = True
-    return ~on_boundary & (np.abs(2 * np.pi - angle) > CONE_DEFECT)
+    return ~on_boundary & (angle_defects(vertices, faces) > CONE_DEFECT)
 
 
 def _longest_runs(ev: np.ndarray, trial: np.ndarray, length: np.ndarray, cone: np.ndarray, n_v: int) -> np.ndarray:

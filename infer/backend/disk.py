@@ -218,14 +218,15 @@ def _first_per_group(group: np.ndarray, key: np.ndarray, largest: bool) -> tuple
     return g[head], order[head]
 
 
-# a closed chart's cut through its cones (`cone_tree`): vertices whose angle defect is over this
-# (radians), the largest first, at most CLOSED_CONES of them
-CLOSED_CONE_DEFECT = 0.25
+# a vertex whose angle defect (2 pi minus its corner angles) is over this is a cone: the bound's
+# partial merges keep it off a join (infer.backend.bound), a closed chart's cut runs through the
+# largest, at most CLOSED_CONES of them (`cone_tree`); a cube's corners: pi / 2
+CONE_DEFECT = 0.25
 CLOSED_CONES = 24
 
 
 def angle_defects(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(V,) |2 pi - the sum of a vertex's corner angles| (a closed chart's vertices are all interior)."""
+    """(V,) |2 pi - the sum of each vertex's corner angles|: its angle defect (a curvature only at interior vertices)."""
     p = vertices[faces]
     a = p[:, [1, 2, 0]] - p
     b = p[:, [2, 0, 1]] - p
@@ -241,14 +242,14 @@ def cone_tree(defect: np.ndarray, verts: np.ndarray, graph) -> list[tuple[int, i
     defect (V',) `angle_defects` of a cut mesh's vertices, verts the chart's vertices, graph the
     cut mesh's edge graph (csr, lengths). A closed chart cut along one path flattens with all of its curvature
     left inside it (a box slit along one edge); cut along a tree through the vertices where the
-    curvature sits (angle defect over CLOSED_CONE_DEFECT, at most CLOSED_CONES of the largest), it
+    curvature sits (angle defect over CONE_DEFECT, at most CLOSED_CONES of the largest), it
     opens as a net (a box along seven of its edges: flat). The tree grows from the largest cone,
     each step the shortest path from the tree to the nearest cone not yet on it (Prim's, one
     Dijkstra a cone), so it is a tree: a sphere cut along a tree is a disk.
     """
     d = defect[verts]
     order = np.argsort(-d, kind="stable")
-    cones = order[d[order] > CLOSED_CONE_DEFECT][:CLOSED_CONES]  # local ids
+    cones = order[d[order] > CONE_DEFECT][:CLOSED_CONES]  # local ids
     if len(cones) < 2:
         return None
     sub = graph[verts][:, verts]

@@ -198,7 +198,7 @@ def absorb_specks(mesh: Mesh, cut: np.ndarray, min_area: float = MIN_CHART_AREA,
     model drew there is kept, once. Rounds repeat until no speck has a neighbour (specks that
     joined each other may still be one). `min_area` 0 returns the cut as it is.
     """
-    from scipy.sparse.csgraph import connected_components
+    from seamgpt.infer.backend.cut import chart_labels
 
     cut = np.asarray(cut, bool).copy()
     info = {"specks": 0, "edges": 0}
@@ -206,16 +206,13 @@ def absorb_specks(mesh: Mesh, cut: np.ndarray, min_area: float = MIN_CHART_AREA,
         return cut, info
     topo = mesh.topology
     e_id, fa, fb = topo.manifold_pairs()
-    n_f = mesh.n_faces
     area = mesh.face_areas
-    g = coo_matrix((np.ones(len(e_id), np.int8), (fa, fb)), shape=(n_f, n_f))
-    _, comp = connected_components(g, directed=False)
+    comp = chart_labels(mesh.faces, topo, np.zeros_like(cut))  # the mesh's connected parts
     comp_area = np.bincount(comp, area)
     elen = np.linalg.norm(mesh.vertices[topo.edges[:, 0]] - mesh.vertices[topo.edges[:, 1]], axis=1)
     for _ in range(max_rounds):
-        keep = ~cut[e_id]
-        g = coo_matrix((np.ones(int(keep.sum()), np.int8), (fa[keep], fb[keep])), shape=(n_f, n_f))
-        n_c, label = connected_components(g, directed=False)
+        label = chart_labels(mesh.faces, topo, cut)
+        n_c = int(label.max()) + 1
         c_area = np.bincount(label, area, minlength=n_c)
         c_comp = np.zeros(n_c, np.int64)
         c_comp[label] = comp
@@ -266,6 +263,8 @@ def _slit(mesh: Mesh, ev: np.ndarray, eid: np.ndarray, elen: np.ndarray) -> np.n
     path between the two of its vertices farthest apart: the edge ids to keep cut."""
     from scipy.sparse.csgraph import dijkstra
 
+    from seamgpt.infer.backend.disk import _path_edges
+
     verts, local = np.unique(ev, return_inverse=True)
     local = local.reshape(-1, 2)
     if len(verts) < 3:
@@ -274,15 +273,8 @@ def _slit(mesh: Mesh, ev: np.ndarray, eid: np.ndarray, elen: np.ndarray) -> np.n
     a = int(np.argmax(np.linalg.norm(p - p.mean(0), axis=1)))
     b = int(np.argmax(np.linalg.norm(p - p[a], axis=1)))
     n = len(verts)
-    w = np.maximum(elen[eid], 1e-12)
-    graph = coo_matrix((w, (local[:, 0], local[:, 1])), shape=(n, n)).tocsr()
+    graph = coo_matrix((np.maximum(elen[eid], 1e-12), (local[:, 0], local[:, 1])), shape=(n, n)).tocsr()
     _, pred = dijkstra(graph, directed=False, indices=a, return_predecessors=True)
     if pred[b] < 0:
         return eid
-    pos = {(min(u, v), max(u, v)): k for k, (u, v) in enumerate(local.tolist())}
-    keep, v = [], b
-    while v != a:
-        u = int(pred[v])
-        keep.append(pos[(min(u, v), max(u, v))])
-        v = u
-    return eid[np.asarray(keep, np.int64)]
+    return edge_lookup(mesh.topology.edges, mesh.n_vertices, verts[np.asarray(_path_edges(pred, b), np.int64)])
